@@ -1,0 +1,711 @@
+"""Reading slice files and stacks; writing contour CSV, meshes and reports atomically.
+
+Formats of one slice file (chosen by extension):
+
+``.xyz`` / ``.txt``
+    whitespace-separated columns ``x y`` or ``x y z``; ``#`` starts a comment.
+``.csv``
+    comma-separated, the same columns; an optional first line naming ``x,y[,z]`` in any
+    order; ``#`` comments.
+``.npy``
+    an array of shape (N, 2) or (N, 3).
+
+Two columns: z comes from the slice's position in the stack (``z0 + i * z_spacing``).
+Three columns: z must be constant within ``z_tolerance`` in the file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import glob as _glob
+import json
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .contour import Contour
+from .errors import InputError, SliceFileError
+
+__all__ = [
+    "SLICE_EXTENSIONS",
+    "Slice",
+    "Stack",
+    "atomic_dir",
+    "atomic_file",
+    "natural_key",
+    "read_contours_csv",
+    "read_contours_dir",
+    "read_slice",
+    "read_stack",
+    "write_contours_csv",
+    "write_json",
+    "write_mesh",
+]
+
+SLICE_EXTENSIONS = (".xyz", ".txt", ".csv", ".npy")
+MESH_EXTENSIONS = (".stl", ".ply", ".obj", ".off", ".glb")
+
+
+@dataclass(frozen=True, eq=False)
+class Slice:
+    """Points of one slice.
+
+    Attributes
+    ----------
+    points : ndarray of shape (N, 2)
+        Distinct points (duplicates dropped, first occurrence kept, input order).
+    z : float or None
+        The slice's level from the file's third column, or None for 2-column files.
+    source : str
+        File the slice came from (with ``#z=...`` for a slice of a stacked file).
+    stem : str
+        Name used for per-slice outputs.
+    n_read : int
+        Rows read, before dropping duplicates.
+    n_duplicates : int
+        Rows dropped as exact duplicates.
+    filled : bool
+        True for a slice synthesised by ``--fill-missing``.
+    """
+
+    points: np.ndarray
+    z: float | None
+    source: str
+    stem: str
+    n_read: int
+    n_duplicates: int
+    filled: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class Stack:
+    """Slices in increasing z.
+
+    Attributes
+    ----------
+    slices : list of Slice
+    z : ndarray of shape (S,)
+        Strictly increasing levels.
+    errors : list of (stem, z or None, SliceFileError)
+        Files that could not be read when reading with ``on_error="collect"``.
+    """
+
+    slices: list[Slice]
+    z: np.ndarray
+    errors: list[tuple[str, float | None, SliceFileError]] = field(default_factory=list)
+
+
+def natural_key(name: str) -> tuple:
+    """Sort key that orders embedded numbers numerically (``s2`` before ``s10``).
+
+    Parameters
+    ----------
+    name : str
+
+    Returns
+    -------
+    tuple
+
+    Examples
+    --------
+    >>> sorted(["s10.xyz", "s2.xyz", "s1.xyz"], key=natural_key)
+    ['s1.xyz', 's2.xyz', 's10.xyz']
+    """
+    parts = re.split(r"(\d+)", name)
+    return tuple((0, int(p), p) if p.isdigit() else (1, 0, p.lower()) for p in parts)
+
+
+_FLOAT_RE = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
+
+
+def _parse_text(path: Path, text: str, sep: str | None) -> tuple[np.ndarray, list[int]]:
+    """Parse rows of floats, reporting the first bad line. Returns (values, line numbers)."""
+    rows: list[list[float]] = []
+    linenos: list[int] = []
+    ncols: int | None = None
+    header_cols: list[str] | None = None
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields_ = [f.strip() for f in line.split(sep)] if sep else line.split()
+        if (
+            sep == ","
+            and not rows
+            and header_cols is None
+            and any(
+                not _FLOAT_RE.match(f) and f.lower() not in ("nan", "inf", "-inf", "+inf")
+                for f in fields_
+            )
+        ):
+            names = [f.lower() for f in fields_]
+            if sorted(names) in (["x", "y"], ["x", "y", "z"]):
+                header_cols = names
+                continue
+            raise SliceFileError(
+                str(path), f"header must name the columns x,y or x,y,z; found {line!r}", line=lineno
+            )
+        if ncols is None:
+            ncols = len(fields_)
+            if ncols not in (2, 3):
+                raise SliceFileError(
+                    str(path), f"expected 2 or 3 columns (x y [z]), found {ncols}", line=lineno
+                )
+            if header_cols is not None and len(header_cols) != ncols:
+                raise SliceFileError(
+                    str(path),
+                    f"header names {len(header_cols)} columns but the row has {ncols}",
+                    line=lineno,
+                )
+        elif len(fields_) != ncols:
+            raise SliceFileError(
+                str(path),
+                f"expected {ncols} columns as on the first row, found {len(fields_)}",
+                line=lineno,
+            )
+        try:
+            vals = [float(f) for f in fields_]
+        except ValueError:
+            bad = next(f for f in fields_ if not _is_float(f))
+            raise SliceFileError(str(path), f"non-numeric field {bad!r}", line=lineno) from None
+        if not all(np.isfinite(vals)):
+            raise SliceFileError(str(path), f"non-finite value in {line!r}", line=lineno)
+        rows.append(vals)
+        linenos.append(lineno)
+    if not rows:
+        raise SliceFileError(str(path), "no data rows (empty file)")
+    arr = np.asarray(rows, dtype=np.float64)
+    if header_cols is not None:
+        order = [header_cols.index(c) for c in ("x", "y", "z")[: arr.shape[1]]]
+        arr = arr[:, order]
+    return arr, linenos
+
+
+def _is_float(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def _load_array(path: Path) -> tuple[np.ndarray, list[int] | None]:
+    ext = path.suffix.lower()
+    if ext not in SLICE_EXTENSIONS:
+        raise SliceFileError(
+            str(path), f"unknown extension {ext!r}; expected one of {', '.join(SLICE_EXTENSIONS)}"
+        )
+    try:
+        if ext == ".npy":
+            arr = np.load(path, allow_pickle=False)
+            linenos = None
+        else:
+            text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise SliceFileError(str(path), f"not a text file ({err.reason})") from err
+    except (OSError, ValueError) as err:
+        raise SliceFileError(str(path), f"cannot read file: {err}") from err
+    if ext == ".npy":
+        if arr.ndim != 2 or arr.shape[1] not in (2, 3):
+            raise SliceFileError(
+                str(path), f"expected an array of shape (N, 2) or (N, 3), found {arr.shape}"
+            )
+        if not np.issubdtype(arr.dtype, np.number):
+            raise SliceFileError(str(path), f"expected a numeric array, found dtype {arr.dtype}")
+        arr = np.asarray(arr, dtype=np.float64)
+        bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
+        if len(bad):
+            raise SliceFileError(
+                str(path), f"non-finite value in row {bad[0]}", line=int(bad[0]) + 1
+            )
+        if len(arr) == 0:
+            raise SliceFileError(str(path), "no data rows (empty array)")
+        return arr, linenos
+    return _parse_text(path, text, "," if ext == ".csv" else None)
+
+
+def _z_of(
+    path: Path, arr: np.ndarray, linenos: list[int] | None, tol: float | None
+) -> float | None:
+    if arr.shape[1] == 2:
+        return None
+    z = arr[:, 2]
+    zmed = float(np.median(z))
+    if tol is None:
+        # no stack spacing known: relative to the slice's in-plane extent
+        ext = float(np.ptp(arr[:, :2], axis=0).max()) or 1.0
+        tol = 1e-6 * max(ext, abs(zmed), 1.0)
+    dev = np.abs(z - zmed)
+    i = int(np.argmax(dev))
+    if dev[i] > tol:
+        line = linenos[i] if linenos is not None else i + 1
+        raise SliceFileError(
+            str(path),
+            f"slice is not planar: z = {z[i]:g} differs from the slice's z = {zmed:g} by "
+            f"{dev[i]:.3g} > z tolerance {tol:.3g}",
+            line=line,
+        )
+    return zmed
+
+
+def _dedupe(points: np.ndarray) -> tuple[np.ndarray, int]:
+    _, first = np.unique(points, axis=0, return_index=True)
+    first.sort()
+    return np.ascontiguousarray(points[first]), len(points) - len(first)
+
+
+def _make_slice(path: Path, pts: np.ndarray, z: float | None, stem: str, source: str) -> Slice:
+    uniq, ndup = _dedupe(pts)
+    if len(uniq) < 3:
+        raise SliceFileError(source, f"a slice needs at least 3 distinct points, found {len(uniq)}")
+    return Slice(uniq, z, source, stem, len(pts), ndup)
+
+
+def read_slice(path: str | os.PathLike, *, z_tolerance: float | None = None) -> Slice:
+    """Read one slice file.
+
+    Parameters
+    ----------
+    path : path-like
+    z_tolerance : float, optional
+        Largest allowed deviation of z within the file (3-column files).
+
+    Returns
+    -------
+    Slice
+
+    Raises
+    ------
+    SliceFileError
+        With the file name and line of the first problem.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "s1.xyz"
+    >>> _ = p.write_text("# x y z\\n0 0 5\\n1 0 5\\n0 1 5\\n0 1 5\\n")
+    >>> s = read_slice(p); s.points.shape, s.z, s.n_duplicates
+    ((3, 2), 5.0, 1)
+    """
+    p = Path(path)
+    arr, linenos = _load_array(p)
+    z = _z_of(p, arr, linenos, z_tolerance)
+    return _make_slice(p, arr[:, :2], z, p.stem, str(p))
+
+
+def _resolve_inputs(
+    source: str | os.PathLike | Sequence[str | os.PathLike],
+) -> tuple[list[Path], bool]:
+    """Files of a stack, and whether ``source`` was one stacked file."""
+    if isinstance(source, list | tuple):
+        files = [Path(s) for s in source]
+        return sorted(files, key=lambda f: natural_key(f.name)), False
+    s = str(source)
+    p = Path(s)
+    if p.is_dir():
+        files = [f for f in p.iterdir() if f.is_file() and f.suffix.lower() in SLICE_EXTENSIONS]
+        if not files:
+            raise InputError(f"{p}: no slice files ({', '.join(SLICE_EXTENSIONS)}) in this folder")
+        return sorted(files, key=lambda f: natural_key(f.name)), False
+    if p.is_file():
+        return [p], True
+    if any(ch in s for ch in "*?["):
+        files = [Path(f) for f in _glob.glob(s) if Path(f).is_file()]
+        if not files:
+            raise InputError(f"{s}: the pattern matches no files")
+        return sorted(files, key=lambda f: natural_key(f.name)), False
+    raise InputError(f"{s}: no such file or folder")
+
+
+def read_stack(
+    source: str | os.PathLike | Sequence[str | os.PathLike],
+    *,
+    z_spacing: float = 1.0,
+    z0: float = 0.0,
+    z_tolerance: float | None = None,
+    on_error: str = "raise",
+) -> Stack:
+    """Read a stack: a folder, a glob pattern, a list of files, or one stacked file.
+
+    Parameters
+    ----------
+    source : path-like, str pattern or sequence of paths
+        A folder (files in natural order, then by z where files carry z), a glob, or ONE
+        file of x,y,z rows grouped into slices by z.
+    z_spacing, z0 : float
+        Levels of 2-column files: ``z0 + i * z_spacing`` in file order.
+    z_tolerance : float, optional
+        Largest deviation of z within one slice. Default: 1e-3 of the stack's z spacing.
+    on_error : {"raise", "collect"}
+        Whether a bad slice file raises or is collected in :attr:`Stack.errors`.
+
+    Returns
+    -------
+    Stack
+
+    Raises
+    ------
+    InputError, SliceFileError
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> for i in (10, 2):
+    ...     _ = (d / f"s{i}.xyz").write_text("0 0\\n1 0\\n0 1\\n")
+    >>> st = read_stack(d, z_spacing=2.0)
+    >>> [s.stem for s in st.slices], st.z.tolist()
+    (['s2', 's10'], [0.0, 2.0])
+    """
+    if on_error not in ("raise", "collect"):
+        raise InputError(f"on_error must be 'raise' or 'collect', got {on_error!r}")
+    if not (z_spacing > 0):
+        raise InputError(f"z_spacing must be positive, got {z_spacing}")
+    files, single = _resolve_inputs(source)
+    if single:
+        return _read_stacked_file(files[0], z_tolerance=z_tolerance)
+    errors: list[tuple[str, float | None, SliceFileError]] = []
+    loaded: list[tuple[Path, np.ndarray, list[int] | None]] = []
+    failed: dict[int, SliceFileError] = {}
+    for i, f in enumerate(files):
+        try:
+            arr, ln = _load_array(f)
+            loaded.append((f, arr, ln))
+        except SliceFileError as err:
+            if on_error == "raise":
+                raise
+            failed[i] = err
+    three = [x[1].shape[1] == 3 for x in loaded]
+    if any(three) and not all(three):
+        f = next(x[0] for x in loaded if x[1].shape[1] == 2)
+        raise SliceFileError(str(f), "this file has 2 columns but other slices of the stack have z")
+    slices: list[Slice] = []
+    if loaded and all(three):
+        errors.extend((files[i].stem, None, e) for i, e in failed.items())
+        zs = np.array([np.median(x[1][:, 2]) for x in loaded])
+        spacing = float(np.median(np.diff(np.sort(zs)))) if len(zs) > 1 else 0.0
+        tol = z_tolerance if z_tolerance is not None else (1e-3 * spacing if spacing > 0 else None)
+        for f, arr, ln in loaded:
+            try:
+                z = _z_of(f, arr, ln, tol)
+                slices.append(_make_slice(f, arr[:, :2], z, f.stem, str(f)))
+            except SliceFileError as err:
+                if on_error == "raise":
+                    raise
+                errors.append((f.stem, float(np.median(arr[:, 2])), err))
+        slices.sort(key=lambda s: s.z)
+        _check_distinct_z(slices)
+    else:
+        # 2-column files: the level follows the file order, failed files keep their place
+        by_name = {x[0]: x for x in loaded}
+        for i, f in enumerate(files):
+            z = z0 + i * z_spacing
+            if i in failed:
+                errors.append((f.stem, z, failed[i]))
+                continue
+            _, arr, _ = by_name[f]
+            try:
+                s = _make_slice(f, arr, None, f.stem, str(f))
+            except SliceFileError as err:
+                if on_error == "raise":
+                    raise
+                errors.append((f.stem, z, err))
+                continue
+            slices.append(Slice(s.points, z, s.source, s.stem, s.n_read, s.n_duplicates))
+    zarr = np.array([s.z for s in slices], dtype=np.float64)
+    return Stack(slices, zarr, errors)
+
+
+def _check_distinct_z(slices: list[Slice]) -> None:
+    for a, b in zip(slices, slices[1:], strict=False):
+        if a.z == b.z:
+            raise SliceFileError(
+                b.source, f"same z = {b.z:g} as {a.source}; each slice needs its own z"
+            )
+
+
+def _read_stacked_file(path: Path, *, z_tolerance: float | None) -> Stack:
+    arr, linenos = _load_array(path)
+    if arr.shape[1] != 3:
+        raise SliceFileError(
+            str(path), "a single input file must hold all slices as x,y,z rows (found 2 columns)"
+        )
+    z = arr[:, 2]
+    zs = np.unique(z)
+    # group rows whose z differ by less than the tolerance (default 1e-3 of the spacing)
+    if len(zs) > 1:
+        gaps = np.diff(zs)
+        big = gaps[gaps > 1e-9 * max(1.0, float(np.abs(zs).max()))]
+        spacing = float(np.median(big)) if len(big) else 0.0
+    else:
+        spacing = 0.0
+    tol = z_tolerance if z_tolerance is not None else (1e-3 * spacing if spacing > 0 else 0.0)
+    breaks = np.flatnonzero(np.diff(zs) > tol) + 1
+    groups = np.split(zs, breaks)
+    slices = []
+    for k, g in enumerate(groups):
+        sel = (z >= g[0]) & (z <= g[-1])
+        zk = float(np.median(z[sel]))
+        stem = f"{path.stem}_{k:04d}"
+        slices.append(_make_slice(path, arr[sel, :2], zk, stem, f"{path}#z={zk:g}"))
+    return Stack(slices, np.array([s.z for s in slices]), [])
+
+
+# ---------------------------------------------------------------- atomic outputs
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it to ``path`` on success only.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> target = pathlib.Path(tempfile.mkdtemp()) / "a.txt"
+    >>> with atomic_file(target) as tmp:
+    ...     _ = tmp.write_text("hi")
+    >>> target.read_text()
+    'hi'
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.stem}.", suffix=path.suffix + ".part", dir=path.parent
+    )
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | os.PathLike, *, force: bool = False) -> Iterator[Path]:
+    """Yield a temporary folder beside ``path``; it replaces ``path`` on success only.
+
+    Parameters
+    ----------
+    path : path-like
+        Output folder.
+    force : bool
+        Replace an existing folder. Without it an existing ``path`` is refused.
+
+    Raises
+    ------
+    InputError
+        When ``path`` exists and ``force`` is false, or is a file.
+    """
+    path = Path(path)
+    if path.exists() and not force:
+        raise InputError(f"{path}: output folder exists; use --force to replace it")
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{path}: exists and is not a folder")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent))
+    try:
+        yield tmp
+        if path.exists():
+            old = path.with_name(f".{path.name}.old.{os.getpid()}")
+            os.replace(path, old)
+            os.replace(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+# ---------------------------------------------------------------- contours CSV
+
+CONTOUR_HEADER = "contour,closed,x,y,z"
+
+
+def write_contours_csv(path: str | os.PathLike, contours: Sequence[Contour], z: float) -> None:
+    """Write one slice's contours: header ``contour,closed,x,y,z``, one row per vertex.
+
+    Closed contours do not repeat their first vertex. Written atomically.
+
+    Parameters
+    ----------
+    path : path-like
+    contours : sequence of Contour
+    z : float
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "c.csv"
+    >>> c = Contour(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), closed=True)
+    >>> write_contours_csv(p, [c], 2.5)
+    >>> p.read_text().splitlines()[:2]
+    ['contour,closed,x,y,z', '0,1,0,0,2.5']
+    """
+    lines = [CONTOUR_HEADER]
+    for k, c in enumerate(contours):
+        cl = int(bool(c.closed))
+        lines.extend(f"{k},{cl},{x!r},{y!r},{z!r}" for x, y in c.points.tolist())
+    lines = [_fmt_line(ln) for ln in lines]
+    with atomic_file(path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _fmt_line(line: str) -> str:
+    # repr of floats is the shortest round-tripping form; drop a trailing ".0"
+    return re.sub(r"(?<=[\d])\.0(?=,|$)", "", line)
+
+
+def read_contours_csv(path: str | os.PathLike) -> tuple[list[Contour], float | None]:
+    """Read a contour CSV written by :func:`write_contours_csv`.
+
+    Nesting depth and parents are recomputed from geometry by the caller when needed
+    (:func:`ellipca_cli.topology.nest`); here every contour has depth 0.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    contours : list of Contour
+    z : float or None
+        The slice level (None for a file with no rows).
+
+    Raises
+    ------
+    SliceFileError
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise SliceFileError(str(p), f"cannot read file: {err}") from err
+    lines = text.splitlines()
+    if not lines or lines[0].strip().replace(" ", "") != CONTOUR_HEADER:
+        raise SliceFileError(str(p), f"expected header {CONTOUR_HEADER!r}", line=1)
+    ids: list[int] = []
+    closed: list[int] = []
+    xyz: list[tuple[float, float, float]] = []
+    for lineno, raw in enumerate(lines[1:], start=2):
+        if not raw.strip():
+            continue
+        f = raw.split(",")
+        if len(f) != 5:
+            raise SliceFileError(str(p), f"expected 5 fields, found {len(f)}", line=lineno)
+        try:
+            ids.append(int(f[0]))
+            closed.append(int(f[1]))
+            xyz.append((float(f[2]), float(f[3]), float(f[4])))
+        except ValueError:
+            raise SliceFileError(str(p), f"bad field in {raw!r}", line=lineno) from None
+        if not np.isfinite(xyz[-1]).all():
+            raise SliceFileError(str(p), f"non-finite value in {raw!r}", line=lineno)
+    if not xyz:
+        return [], None
+    arr = np.asarray(xyz)
+    ida = np.asarray(ids)
+    out = []
+    zs = arr[:, 2]
+    for k in dict.fromkeys(ids):
+        sel = ida == k
+        if not np.all(np.diff(np.flatnonzero(sel)) == 1):
+            raise SliceFileError(str(p), f"rows of contour {k} are not contiguous")
+        cl = {closed[i] for i in np.flatnonzero(sel)}
+        if len(cl) != 1:
+            raise SliceFileError(str(p), f"contour {k} has mixed closed flags")
+        out.append(Contour(arr[sel, :2], closed=bool(cl.pop())))
+    return out, float(np.median(zs))
+
+
+def read_contours_dir(
+    source: str | os.PathLike,
+) -> tuple[list[list[Contour]], np.ndarray, list[str]]:
+    """Read a folder (or glob) of contour CSV files, one per slice, sorted by z.
+
+    Parameters
+    ----------
+    source : path-like or glob pattern
+
+    Returns
+    -------
+    contours : list (S) of list of Contour
+    z : ndarray of shape (S,)
+    stems : list of str
+
+    Raises
+    ------
+    InputError
+    """
+    s = str(source)
+    p = Path(s)
+    if p.is_dir():
+        files = sorted(p.glob("*.csv"), key=lambda f: natural_key(f.name))
+    else:
+        files = sorted((Path(f) for f in _glob.glob(s)), key=lambda f: natural_key(f.name))
+    if not files:
+        raise InputError(f"{s}: no contour .csv files found")
+    items = []
+    for f in files:
+        cs, z = read_contours_csv(f)
+        if z is None:
+            raise SliceFileError(str(f), "no contour rows; cannot tell its z")
+        items.append((z, f.stem, cs, f))
+    items.sort(key=lambda t: t[0])
+    for a, b in zip(items, items[1:], strict=False):
+        if a[0] == b[0]:
+            raise SliceFileError(str(b[3]), f"same z = {b[0]:g} as {a[3]}")
+    return [t[2] for t in items], np.array([t[0] for t in items]), [t[1] for t in items]
+
+
+# ---------------------------------------------------------------- meshes and reports
+
+
+def write_mesh(path: str | os.PathLike, mesh: Any) -> None:
+    """Write a trimesh.Trimesh; the format follows the extension (.stl .ply .obj .off .glb).
+
+    Parameters
+    ----------
+    path : path-like
+    mesh : trimesh.Trimesh
+
+    Raises
+    ------
+    InputError
+        On an unknown extension.
+    """
+    p = Path(path)
+    ext = p.suffix.lower()
+    if ext not in MESH_EXTENSIONS:
+        raise InputError(
+            f"{p}: unknown mesh format {ext!r}; expected one of {', '.join(MESH_EXTENSIONS)}"
+        )
+    with atomic_file(p) as tmp:
+        mesh.export(str(tmp), file_type=ext[1:])
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> None:
+    """Write JSON atomically (indent 2, sorted keys for stable diffs)."""
+    with atomic_file(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if hasattr(o, "value"):
+        return o.value
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -1,0 +1,277 @@
+"""Parameters (frozen dataclasses with documented defaults), option enums and strict mode.
+
+Every tolerance is expressed in units of the estimated sampling interval δ (or of the
+support radius, itself a multiple of δ), never as an absolute length, so results do not
+depend on the units of the input.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from .errors import InputError
+
+__all__ = [
+    "CapMode",
+    "LoftMethod",
+    "LoftParams",
+    "NoiseModel",
+    "SplitMode",
+    "TopologyParams",
+    "TraceParams",
+    "is_strict",
+    "set_strict",
+]
+
+_STRICT = False
+
+
+def set_strict(flag: bool) -> None:
+    """Turn the expensive invariant checks on or off (tests turn them on).
+
+    Parameters
+    ----------
+    flag : bool
+
+    Examples
+    --------
+    >>> set_strict(False); is_strict()
+    False
+    """
+    global _STRICT
+    _STRICT = bool(flag)
+
+
+def is_strict() -> bool:
+    """Whether strict invariant checking is on.
+
+    Returns
+    -------
+    bool
+
+    Examples
+    --------
+    >>> isinstance(is_strict(), bool)
+    True
+    """
+    return _STRICT
+
+
+class _ChoiceEnum(str, enum.Enum):
+    """String enum whose parse error lists the valid choices."""
+
+    @classmethod
+    def parse(cls, value: Any, *, name: str = "value") -> _ChoiceEnum:
+        """Return the member named ``value`` (case-insensitive).
+
+        Raises
+        ------
+        InputError
+            When ``value`` is not one of the choices; the message lists them.
+        """
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(str(value).lower())
+        except ValueError:
+            choices = ", ".join(repr(m.value) for m in cls)
+            raise InputError(f"{name} must be one of {choices}, got {value!r}") from None
+
+    def __str__(self) -> str:
+        return self.value
+
+
+class SplitMode(_ChoiceEnum):
+    """How a crossing's four half-branches are reconnected (paper, Fig. 4(d)).
+
+    ``left``: keep every branch's direction (Seifert smoothing): a figure-eight becomes two
+    loops. ``right``: reverse one branch: a figure-eight becomes one simple loop.
+    ``auto``: per crossing, the reconnection that agrees best with the neighbouring slices
+    of a stack; on a lone slice, the one with the smaller turning angle (the branches
+    "bounce" off each other, which keeps nearly touching curves apart).
+    """
+
+    AUTO = "auto"
+    LEFT = "left"
+    RIGHT = "right"
+
+
+class LoftMethod(_ChoiceEnum):
+    """Surface construction between slices: contour tiling or shape-based interpolation."""
+
+    TILE = "tile"
+    SDF = "sdf"
+
+
+class CapMode(_ChoiceEnum):
+    """End caps: ``flat`` at the last slice, ``dome`` half a slice spacing beyond it."""
+
+    DOME = "dome"
+    FLAT = "flat"
+
+
+class NoiseModel(_ChoiceEnum):
+    """Synthetic noise: see :func:`ellipca_cli.synth.sample_contours`."""
+
+    GAUSSIAN = "gaussian"
+    UNIFORM = "uniform"
+
+
+def _check_positive(obj: Any, *names: str, allow_none: bool = True) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        if v is None and allow_none:
+            continue
+        if not (isinstance(v, int | float) and v > 0):
+            raise InputError(f"{n} must be a positive number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class TraceParams:
+    """Parameters of the ellipse-PCA tracer (Algorithm 1). ``None`` means estimated.
+
+    Attributes
+    ----------
+    delta : float or None
+        Effective sampling interval δ along the curve (input units). Default: estimated
+        from nearest-neighbour spacing and local point counts.
+    noise : float or None
+        Noise half-width (input units). Default: estimated from local PCA thickness.
+    radius : float or None
+        Support radius R (disk radius, and semi-major axis α of the ellipse). Default
+        ``max(5 δ, 3.5 noise)``: the paper's α = 5δ, widened so the support stays several
+        times thicker than the noise band (with the paper's r = noise + δ the disk is
+        as wide as the band and ρ carries no information at 3δn and above).
+    step : float
+        Step λ along the tangent, as a fraction of R (default 0.5).
+    lower_bound : float or None
+        Lower_Bound on ρ for a clear tangent. Default: ``1 − 2.5 (1 − ρ̃)`` clipped to
+        [0.3, 0.97], where ρ̃ is the median ρ of disks on the sample (ρ of a clean stretch).
+    max_trials : int
+        Max_Trials: at most this many support regions per step (1 disk + flattenings), ≤ 10.
+    max_turn_deg : float
+        A new tangent turning more than this from the last reliable one is not clear.
+    adaptive : bool
+        Adapt R along the curve to the local density and thickness (clamped to [0.5, 2]×).
+    """
+
+    delta: float | None = None
+    noise: float | None = None
+    radius: float | None = None
+    step: float = 0.5
+    lower_bound: float | None = None
+    max_trials: int = 10
+    max_turn_deg: float = 60.0
+    adaptive: bool = True
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "delta", "radius", "step")
+        if self.noise is not None and not (isinstance(self.noise, int | float) and self.noise >= 0):
+            raise InputError(f"noise must be a number ≥ 0, got {self.noise!r}")
+        if not (isinstance(self.max_trials, int) and 1 <= self.max_trials <= 10):
+            raise InputError(f"max_trials must be an integer in 1..10, got {self.max_trials!r}")
+        if self.lower_bound is not None and not (0 < self.lower_bound < 1):
+            raise InputError(f"lower_bound must be in (0, 1), got {self.lower_bound!r}")
+        if not (0 < self.step <= 1):
+            raise InputError(f"step must be in (0, 1] (fraction of the radius), got {self.step}")
+
+
+@dataclass(frozen=True)
+class TopologyParams:
+    """Parameters of fragment integration (join, split crossings, clean, orient, nest).
+
+    Attributes
+    ----------
+    split : SplitMode
+        Crossing reconnection rule (default ``auto``).
+    join_distance : float
+        δ_s: fragment ends closer than this (in units of R) may be joined (default 2.0).
+    join_angle_deg : float
+        Largest angle between the tangents of two ends that may be joined (default 60°).
+    min_open_length : float
+        Open curves shorter than this (units of R) are dropped as noise (default 3.0).
+    min_closed_length : float
+        Closed curves with a perimeter below this (units of R) are dropped (default 2.0).
+    """
+
+    split: SplitMode = SplitMode.AUTO
+    join_distance: float = 2.0
+    join_angle_deg: float = 60.0
+    min_open_length: float = 3.0
+    min_closed_length: float = 2.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "split", SplitMode.parse(self.split, name="split"))
+        _check_positive(self, "join_distance", "join_angle_deg", allow_none=False)
+        for n in ("min_open_length", "min_closed_length"):
+            if getattr(self, n) < 0:
+                raise InputError(f"{n} must be ≥ 0, got {getattr(self, n)!r}")
+
+
+@dataclass(frozen=True)
+class LoftParams:
+    """Parameters of lofting.
+
+    Attributes
+    ----------
+    method : LoftMethod
+        ``tile`` (default) or ``sdf``.
+    caps : CapMode
+        ``dome`` (default) or ``flat``.
+    proximity : bool
+        Also match contours of adjacent slices that do not overlap but are close.
+    overlap_tolerance : float
+        Regions are grown by this fraction of the slice spacing before overlap tests.
+    sdf_resolution : int
+        Grid cells along the longest in-plane side for ``sdf`` (default 192).
+    """
+
+    method: LoftMethod = LoftMethod.TILE
+    caps: CapMode = CapMode.DOME
+    proximity: bool = False
+    overlap_tolerance: float = 0.0
+    sdf_resolution: int = 192
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "method", LoftMethod.parse(self.method, name="method"))
+        object.__setattr__(self, "caps", CapMode.parse(self.caps, name="caps"))
+        if self.overlap_tolerance < 0:
+            raise InputError(f"overlap_tolerance must be ≥ 0, got {self.overlap_tolerance}")
+        if not (isinstance(self.sdf_resolution, int) and self.sdf_resolution >= 16):
+            raise InputError(f"sdf_resolution must be an integer ≥ 16, got {self.sdf_resolution}")
+
+
+def split_kwargs(kwargs: dict[str, Any]) -> tuple[TraceParams, TopologyParams]:
+    """Split flat keyword arguments into tracer and topology parameters.
+
+    Parameters
+    ----------
+    kwargs : dict
+        Any field names of :class:`TraceParams` and :class:`TopologyParams`.
+
+    Returns
+    -------
+    (TraceParams, TopologyParams)
+
+    Raises
+    ------
+    InputError
+        On an unknown name; the message lists the valid ones.
+
+    Examples
+    --------
+    >>> tp, gp = split_kwargs({"radius": 2.0, "split": "left"})
+    >>> tp.radius, gp.split.value
+    (2.0, 'left')
+    """
+    tnames = {f.name for f in fields(TraceParams)}
+    gnames = {f.name for f in fields(TopologyParams)}
+    unknown = sorted(set(kwargs) - tnames - gnames)
+    if unknown:
+        valid = ", ".join(sorted(tnames | gnames))
+        raise InputError(f"unknown parameter(s) {', '.join(unknown)}; valid: {valid}")
+    t = replace(TraceParams(), **{k: v for k, v in kwargs.items() if k in tnames})
+    g = replace(TopologyParams(), **{k: v for k, v in kwargs.items() if k in gnames})
+    return t, g

@@ -1,0 +1,252 @@
+"""Local PCA, the slope-free correlation ρ, and scale/noise estimation.
+
+The paper (Sect. 3.1) grades a local linear fit by the regression correlation coefficient
+after rotating the local point set to a 45° trend, so that ρ does not depend on the slope.
+For a 2D covariance with eigenvalues λ1 ≥ λ2 that rotated coefficient has the closed form
+ρ = (λ1 − λ2) / (λ1 + λ2): at 45° the rotated covariance has equal variances
+(λ1 + λ2)/2 and covariance (λ1 − λ2)/2. :func:`rho_rotate_regress` implements the
+paper's recipe literally; the tests check the identity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["Scale", "estimate_scale", "pca", "pca_batch", "rho_rotate_regress"]
+
+
+def pca(points: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """PCA of a planar point set: ``[ρ, p, v] = pca(S)`` of Algorithm 1.
+
+    Parameters
+    ----------
+    points : ndarray of shape (K, 2)
+
+    Returns
+    -------
+    rho : float
+        (λ1 − λ2)/(λ1 + λ2) in [0, 1]; 0 for fewer than 2 distinct points.
+    centroid : ndarray of shape (2,)
+    direction : ndarray of shape (2,)
+        Unit principal direction (sign arbitrary).
+
+    Examples
+    --------
+    >>> rho, c, v = pca(np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]))
+    >>> round(rho, 6), c.tolist(), np.round(np.abs(v), 4).tolist()
+    (1.0, [1.0, 1.0], [0.7071, 0.7071])
+    """
+    p = np.asarray(points, dtype=np.float64)
+    c = p.mean(axis=0)
+    d = p - c
+    sxx = float(d[:, 0] @ d[:, 0])
+    syy = float(d[:, 1] @ d[:, 1])
+    sxy = float(d[:, 0] @ d[:, 1])
+    tr = sxx + syy
+    if tr <= 0.0:
+        return 0.0, c, np.array([1.0, 0.0])
+    diff = sxx - syy
+    root = np.hypot(diff, 2.0 * sxy)
+    th = 0.5 * np.arctan2(2.0 * sxy, diff)
+    return float(root / tr), c, np.array([np.cos(th), np.sin(th)])
+
+
+def pca_batch(sums: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Vectorised PCA from raw moment sums of many point sets.
+
+    Parameters
+    ----------
+    sums : ndarray of shape (M, 6)
+        Per set: count, Σx, Σy, Σx², Σxy, Σy².
+
+    Returns
+    -------
+    rho : ndarray of shape (M,)
+    centroid : ndarray of shape (M, 2)
+    direction : ndarray of shape (M, 2)
+    lam2 : ndarray of shape (M,)
+        Smaller eigenvalue of the covariance (variance across the trend).
+
+    Examples
+    --------
+    >>> s = np.array([[3, 3.0, 3.0, 5.0, 5.0, 5.0]])  # (0,0), (1,1), (2,2)
+    >>> rho, c, v, l2 = pca_batch(s)
+    >>> round(float(rho[0]), 6), c[0].tolist(), round(float(l2[0]), 9)
+    (1.0, [1.0, 1.0], 0.0)
+    """
+    n = np.maximum(sums[:, 0], 1.0)
+    mx, my = sums[:, 1] / n, sums[:, 2] / n
+    sxx = sums[:, 3] / n - mx * mx
+    syy = sums[:, 5] / n - my * my
+    sxy = sums[:, 4] / n - mx * my
+    tr = sxx + syy
+    root = np.hypot(sxx - syy, 2.0 * sxy)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = np.where(tr > 0, root / np.where(tr > 0, tr, 1.0), 0.0)
+    th = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    lam2 = np.maximum(0.5 * (tr - root), 0.0)
+    return np.clip(rho, 0.0, 1.0), np.column_stack([mx, my]), np.column_stack(
+        [np.cos(th), np.sin(th)]
+    ), lam2
+
+
+def rho_rotate_regress(points: np.ndarray, *, iterations: int = 3) -> float:
+    """The paper's recipe (Sect. 3.1): rotate the set to a 45° trend, regress, take ρ.
+
+    (a) fit y = m0 x + b0, (b) rotate so the trend has slope 1, (c) compute the standard
+    regression correlation; repeated a few times as the tentative trend improves. Used to
+    validate the closed form in :func:`pca`; not used by the tracer.
+
+    Parameters
+    ----------
+    points : ndarray of shape (K, 2)
+    iterations : int
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> p = rng.normal(size=(200, 2)) * [3.0, 0.5]
+    >>> abs(rho_rotate_regress(p) - pca(p)[0]) < 1e-9
+    True
+    """
+    p = np.asarray(points, dtype=np.float64)
+    p = p - p.mean(axis=0)
+    # (a) tentative trend: the orthogonal (total least squares) regression line, whose
+    # angle is 0.5 atan2(2 Sxy, Sxx - Syy); an ordinary y-on-x fit is biased towards
+    # slope 0 and undefined for vertical sets, which is why the paper iterates.
+    ang = 0.0
+    for _ in range(iterations):
+        c, s = np.cos(-ang), np.sin(-ang)
+        q = p @ np.array([[c, -s], [s, c]]).T
+        sxx, syy, sxy = q[:, 0] @ q[:, 0], q[:, 1] @ q[:, 1], q[:, 0] @ q[:, 1]
+        ang += 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    # (b) rotate the set so that the trend has slope 1
+    rot = np.pi / 4 - ang
+    c, s = np.cos(rot), np.sin(rot)
+    q = p @ np.array([[c, -s], [s, c]]).T
+    # (c) the standard regression correlation coefficient of the rotated set
+    sx, sy = np.sqrt(q[:, 0] @ q[:, 0]), np.sqrt(q[:, 1] @ q[:, 1])
+    if sx == 0 or sy == 0:
+        return 0.0
+    return float(abs(q[:, 0] @ q[:, 1]) / (sx * sy))
+
+
+@dataclass(frozen=True)
+class Scale:
+    """Estimated scale of one slice sample (input units).
+
+    Attributes
+    ----------
+    delta : float
+        Effective sampling interval δ along the curve.
+    noise : float
+        Noise half-width w (half-thickness of the sampled band, uniform-equivalent).
+    radius : float
+        Support radius R = max(5 δ, 3.5 w).
+    rho_typical : float
+        Median ρ of disks of radius R on the sample: ρ of a clean stretch.
+    nn : float
+        Median nearest-neighbour distance.
+    """
+
+    delta: float
+    noise: float
+    radius: float
+    rho_typical: float
+    nn: float
+
+
+def _moment_sums(pts: np.ndarray, lists: list[list[int]]) -> np.ndarray:
+    counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+    flat = np.fromiter((i for x in lists for i in x), dtype=np.int64, count=int(counts.sum()))
+    owner = np.repeat(np.arange(len(lists)), counts)
+    q = pts[flat]
+    out = np.zeros((len(lists), 6))
+    out[:, 0] = counts
+    for k, col in enumerate((q[:, 0], q[:, 1], q[:, 0] ** 2, q[:, 0] * q[:, 1], q[:, 1] ** 2)):
+        out[:, k + 1] = np.bincount(owner, weights=col, minlength=len(lists))
+    return out
+
+
+def estimate_scale(
+    points: np.ndarray,
+    *,
+    tree: cKDTree | None = None,
+    delta: float | None = None,
+    noise: float | None = None,
+    radius: float | None = None,
+    max_samples: int = 2000,
+) -> Scale:
+    """Estimate δ, the noise half-width and the support radius of a noisy curve sample.
+
+    δ is the spacing of points along the curve: the number of points n in a disk of radius
+    R centred on the band gives δ ≈ 2R/n. The noise half-width is √(3 λ2) of those disks
+    (exact for a uniform band). R starts at 5× the median nearest-neighbour distance and
+    is iterated to R = max(5 δ, 3.5 w), so the disk always spans several band widths.
+    The estimate uses an evenly spaced subsample in lexicographic order, so it does not
+    depend on the input order.
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 2)
+        Distinct points.
+    tree : cKDTree, optional
+        Index over ``points`` (built when missing).
+    delta, noise, radius : float, optional
+        Known values; each given value is used instead of its estimate.
+    max_samples : int
+        Size of the subsample the medians are taken over.
+
+    Returns
+    -------
+    Scale
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    >>> s = estimate_scale(np.column_stack([np.cos(t), np.sin(t)]) * 100)
+    >>> round(s.delta / (2 * np.pi * 100 / 400), 1)
+    1.0
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    n = len(pts)
+    if tree is None:
+        tree = cKDTree(pts)
+    if n < 2:
+        d = delta or 1.0
+        return Scale(d, noise or 0.0, radius or 5 * d, 0.0, d)
+    dd, _ = tree.query(pts, k=2)
+    nn = float(np.median(dd[:, 1]))
+    if nn <= 0:
+        nn = float(np.mean(dd[:, 1])) or 1.0
+    order = np.lexsort((pts[:, 1], pts[:, 0]))
+    sample = order[np.linspace(0, n - 1, min(n, max_samples)).astype(np.int64)]
+    sp = pts[sample]
+    r = radius if radius is not None else 5.0 * (delta if delta is not None else nn)
+    d_est, w_est, rho_med = delta or nn, noise or 0.0, 0.0
+    for _ in range(1 if radius is not None else 4):
+        lists = tree.query_ball_point(sp, r)
+        sums = _moment_sums(pts, lists)
+        rho, _, _, lam2 = pca_batch(sums)
+        cnt = sums[:, 0]
+        ok = cnt >= 3
+        if not ok.any():
+            break
+        d_est = delta if delta is not None else float(np.median(2.0 * r / cnt[ok]))
+        w_est = noise if noise is not None else float(np.median(np.sqrt(3.0 * lam2[ok])))
+        rho_med = float(np.median(rho[ok]))
+        if radius is not None:
+            break
+        r_new = max(5.0 * d_est, 3.5 * w_est)
+        if abs(r_new - r) < 0.02 * r:
+            r = r_new
+            break
+        r = r_new
+    return Scale(float(d_est), float(w_est), float(r), rho_med, nn)

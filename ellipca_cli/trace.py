@@ -1,0 +1,428 @@
+"""Algorithm 1 of the paper: tracing a noisy planar sample with disk → ellipse supports.
+
+Overview (paper Sect. 3.3–3.4, with what the paper leaves open made explicit):
+
+* The sample is centred and divided by the estimated sampling interval δ, so every
+  length below is in units of δ and the result is scale-invariant by construction.
+* A seed is an unused point whose disk B(p, R) is clearly linear (ρ high, few used
+  points). Seeds are visited in lexicographic (x, y) order, so a shuffled input gives the
+  same seeds. Each seed is traced in both directions ``+v`` and ``-v`` (queue Q).
+* One step: ``p_t = p + λ v``; PCA of S ∩ B(p_t, R). When ρ < Lower_Bound or the new
+  tangent turns too far from ``v``, the support flattens into the ellipse E(f1, f2, R)
+  with foci ``p_t ± (d/2) v`` along the last reliable tangent, ``d = 2R(1 − ρ²)``
+  (Sect. 3.3, Fig. 7), at most Max_Trials supports in all. Our one change to the
+  schedule: d never decreases between trials (``d_k ≥ d_{k−1} + 2R/Max_Trials``), so the
+  trials sweep from disk to a thin ellipse instead of oscillating.
+* Accepted step: the new vertex is ``p_t`` moved across the trend onto the support's
+  centroid (re-centring), and ``v`` becomes the new tangent.
+* Decimation: points of an accepted support within the noise band of the trend line are
+  marked used, with the fragment, arc position and tangent that used them; they leave the
+  seed search space (paper Sect. 4.4).
+* A fragment direction ends at: a dead end (fewer than a quarter of the support ahead;
+  the end vertex is the support's farthest point along the tangent), no clear tangent
+  after Max_Trials, running onto a stretch already traced in parallel for two steps
+  (retrace, or loop closure when it is the fragment's own start), or the step budget.
+  Crossing an already traced branch transversally does not stop the tracer.
+
+Every neighbourhood query goes through a cKDTree, so a step costs O(log N + k) and a
+slice O(N log N) overall. Point accesses are counted as in the paper's Fig. 18.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import InputError
+from .params import TraceParams
+from .pca import Scale, estimate_scale
+
+__all__ = ["Fragment", "TraceResult", "trace", "validate_points"]
+
+
+@dataclass(frozen=True, eq=False)
+class Fragment:
+    """One traced polyline fragment (input units).
+
+    Attributes
+    ----------
+    points : ndarray of shape (M, 2)
+        Ordered vertices.
+    rho : ndarray of shape (M,)
+        ρ of the support that produced each vertex.
+    focal : ndarray of shape (M,)
+        Focal distance d of that support (0 for a disk).
+    radius : ndarray of shape (M,)
+        Its radius / semi-major axis α.
+    center : ndarray of shape (M, 2)
+        Its centre p_t.
+    axis : ndarray of shape (M, 2)
+        Its major-axis direction (the last reliable tangent).
+    ends : tuple of str
+        Why the start and the end of the fragment stopped: ``dead_end``, ``unclear``,
+        ``retrace``, ``loop`` or ``budget``.
+    """
+
+    points: np.ndarray
+    rho: np.ndarray
+    focal: np.ndarray
+    radius: np.ndarray
+    center: np.ndarray
+    axis: np.ndarray
+    ends: tuple[str, str]
+
+
+@dataclass(frozen=True, eq=False)
+class TraceResult:
+    """Fragments of one slice and the tracer's statistics.
+
+    Attributes
+    ----------
+    fragments : list of Fragment
+    scale : Scale
+        Estimated (or given) δ, noise and radius, input units.
+    lower_bound : float
+        Lower_Bound on ρ that was used.
+    stats : dict
+        ``point_accesses_inclusion``, ``point_accesses_decimation``, ``seeds``,
+        ``steps``, ``trials_histogram`` (steps by number of supports tried),
+        ``ellipse_steps``, ``points_used``, ``points_unexplained``, ``end_reasons``.
+    """
+
+    fragments: list[Fragment]
+    scale: Scale
+    lower_bound: float
+    stats: dict = field(default_factory=dict)
+
+
+def validate_points(points: object, *, name: str = "points") -> np.ndarray:
+    """Check and copy a point array: (N, 2), finite, float64 C-contiguous.
+
+    Parameters
+    ----------
+    points : array-like
+    name : str
+        Name used in the error message.
+
+    Returns
+    -------
+    ndarray of shape (N, 2)
+
+    Raises
+    ------
+    InputError
+
+    Examples
+    --------
+    >>> validate_points([[0, 0], [1, 2]]).dtype
+    dtype('float64')
+    """
+    try:
+        p = np.array(points, dtype=np.float64, copy=True)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"{name} must be a numeric array of shape (N, 2): {err}") from err
+    if p.ndim != 2:
+        raise InputError(f"{name} must be 2-dimensional (N, 2), got ndim={p.ndim}")
+    if p.shape[1] != 2 and len(p):
+        raise InputError(f"{name} must have shape (N, 2), got {p.shape}")
+    if len(p) == 0:
+        return np.zeros((0, 2))
+    if not np.isfinite(p).all():
+        raise InputError(f"{name} contains NaN or infinite values")
+    return np.ascontiguousarray(p)
+
+
+_DEAD, _UNCLEAR, _RETRACE, _LOOP, _BUDGET = "dead_end", "unclear", "retrace", "loop", "budget"
+
+
+class _Tracer:
+    """State of one run of Algorithm 1 in normalised units (δ = 1)."""
+
+    def __init__(self, P: np.ndarray, tree: cKDTree, R: float, w: float, lb: float,
+                 prm: TraceParams) -> None:
+        self.P = P
+        self.tree = tree
+        self.R0 = R
+        self.lb = lb
+        self.prm = prm
+        n = len(P)
+        self.used = np.zeros(n, dtype=bool)
+        self.used_frag = np.full(n, -1, dtype=np.int64)
+        self.used_pos = np.zeros(n)
+        self.used_dir = np.zeros((n, 2))
+        self.band = max(2.0 * w, 1.0)
+        self.cos_turn = math.cos(math.radians(prm.max_turn_deg))
+        self.cos_par = math.cos(math.radians(25.0))
+        self.min_pts = 3
+        self.acc_incl = 0
+        self.acc_dec = 0
+        self.steps = 0
+        self.budget = 20 * n + 1000
+        self.trials_hist = np.zeros(prm.max_trials + 1, dtype=np.int64)
+        self.ellipse_steps = 0
+
+    # -- PCA of a small index set, in Python floats (numpy call overhead dominates here)
+    def _pca(self, Q: np.ndarray) -> tuple[float, float, float, float, float, float]:
+        k = len(Q)
+        mx, my = Q.sum(axis=0) / k
+        D = Q - (mx, my)
+        c = D.T @ D
+        sxx, sxy, syy = c[0, 0], c[0, 1], c[1, 1]
+        tr = sxx + syy
+        if tr <= 0.0:
+            return 0.0, mx, my, 1.0, 0.0, 0.0
+        diff = sxx - syy
+        root = math.hypot(diff, 2.0 * sxy)
+        th = 0.5 * math.atan2(2.0 * sxy, diff)
+        return root / tr, mx, my, math.cos(th), math.sin(th), max(0.5 * (tr - root), 0.0) / k
+
+    def _mark(self, idx: np.ndarray, Q: np.ndarray, cx: float, cy: float, ux: float,
+              uy: float, frag: int, pos: float) -> None:
+        off = np.abs((Q[:, 0] - cx) * -uy + (Q[:, 1] - cy) * ux)
+        # first marking wins: a point keeps the arc position of its first visit, so a
+        # fragment coming back to its own start sees "far" positions (loop closure)
+        sel = idx[(off <= self.band) & ~self.used[idx]]
+        self.acc_dec += len(sel)
+        self.used[sel] = True
+        self.used_frag[sel] = frag
+        self.used_pos[sel] = pos
+        self.used_dir[sel] = (ux, uy)
+
+    def run_direction(self, px: float, py: float, vx: float, vy: float, frag: int,
+                      sign: float) -> tuple[list[tuple], str]:
+        """Trace from (p, v) until the fragment ends; returns vertex records and the reason."""
+        prm, P, tree = self.prm, self.P, self.tree
+        R = self.R0
+        out: list[tuple] = []
+        pos = 0.0
+        parallel_run = 0
+        jumped = False
+        reason = _BUDGET
+        max_trials = prm.max_trials
+        while self.steps < self.budget:
+            self.steps += 1
+            lam = prm.step * R
+            tx, ty = px + lam * vx, py + lam * vy
+            idx = np.asarray(tree.query_ball_point((tx, ty), R), dtype=np.int64)
+            self.acc_incl += len(idx)
+            if len(idx) < self.min_pts or not jumped and _empty_ahead(P[idx], tx, ty, vx, vy, R):
+                # a sampling gap or the end of an open curve: look one radius further once
+                # before declaring a dead end (Poisson-like samples have gaps of several δ)
+                jx, jy = tx + R * vx, ty + R * vy
+                jdx = np.asarray(tree.query_ball_point((jx, jy), R), dtype=np.int64)
+                self.acc_incl += len(jdx)
+                if len(jdx) >= self.min_pts and not _empty_ahead(P[jdx], jx, jy, vx, vy, R):
+                    lam += R
+                    tx, ty, idx = jx, jy, jdx
+                    jumped = True
+                elif len(idx) < self.min_pts:
+                    reason = _DEAD
+                    break
+            else:
+                jumped = False
+            Q = P[idx]
+            rho, cx, cy, ux, uy, lam2 = self._pca(Q)
+            trials = 1
+            focal = 0.0
+            Qs, ids = Q, idx
+            clear = rho >= self.lb and abs(ux * vx + uy * vy) >= self.cos_turn
+            if not clear:
+                d_prev = 0.0
+                while trials < max_trials and not clear:
+                    d = max(2.0 * R * (1.0 - rho * rho), d_prev + 2.0 * R / max_trials)
+                    d = min(d, 1.96 * R)
+                    d_prev = d
+                    h = 0.5 * d
+                    f1x, f1y, f2x, f2y = tx + h * vx, ty + h * vy, tx - h * vx, ty - h * vy
+                    self.acc_incl += len(Q)
+                    inside = (np.hypot(Q[:, 0] - f1x, Q[:, 1] - f1y)
+                              + np.hypot(Q[:, 0] - f2x, Q[:, 1] - f2y)) <= 2.0 * R
+                    trials += 1
+                    if inside.sum() < self.min_pts:
+                        rho = 0.0
+                        continue
+                    Qs, ids = Q[inside], idx[inside]
+                    rho, cx, cy, ux, uy, lam2 = self._pca(Qs)
+                    focal = d
+                    clear = rho >= self.lb and abs(ux * vx + uy * vy) >= self.cos_turn
+                if not clear:
+                    self.trials_hist[min(trials, max_trials)] += 1
+                    reason = _UNCLEAR
+                    break
+                self.ellipse_steps += 1
+            self.trials_hist[trials] += 1
+            if ux * vx + uy * vy < 0.0:
+                ux, uy = -ux, -uy
+            # dead end: the support lies mostly behind p_t
+            proj = (Qs[:, 0] - tx) * vx + (Qs[:, 1] - ty) * vy
+            ahead_frac = float(np.count_nonzero(proj > 0.0)) / len(proj)
+            if float(proj.max()) < 0.3 * R:
+                t = (Qs[:, 0] - cx) * ux + (Qs[:, 1] - cy) * uy
+                tmax = float(t.max())
+                if tmax > 0:
+                    out.append((cx + tmax * ux, cy + tmax * uy, rho, focal, R, tx, ty, vx, vy))
+                reason = _DEAD
+                break
+            # running onto an already traced stretch in parallel (not a transversal crossing)
+            u_mask = self.used[ids]
+            if u_mask.any():
+                uid = ids[u_mask]
+                fr = self.used_frag[uid]
+                far = (fr != frag) | (np.abs(self.used_pos[uid] - sign * pos) > 4.0 * self.R0)
+                par = np.abs(self.used_dir[uid] @ (ux, uy)) >= self.cos_par
+                hit = far & par
+                if hit.sum() > 0.6 * len(ids):
+                    parallel_run += 1
+                    if parallel_run >= 2:
+                        own = np.count_nonzero(fr[hit] == frag) * 2 > hit.sum()
+                        reason = _LOOP if own else _RETRACE
+                        break
+                else:
+                    parallel_run = 0
+            else:
+                parallel_run = 0
+            # re-centre across the trend: keep the progress along v, snap onto the centroid
+            nx, ny = -uy, ux
+            o = (cx - tx) * nx + (cy - ty) * ny
+            px, py = tx + o * nx, ty + o * ny
+            vx, vy = ux, uy
+            pos += lam
+            self._mark(ids, Qs, cx, cy, ux, uy, frag, sign * pos)
+            out.append((px, py, rho, focal, R, tx, ty, vx, vy))
+            if prm.adaptive and trials == 1 and 0.35 <= ahead_frac <= 0.65:
+                k = len(Qs)
+                r_t = max(5.0 * 2.0 * R / k, 3.5 * math.sqrt(3.0 * lam2), 2.5)
+                r_t = min(max(r_t, 0.5 * self.R0), 2.0 * self.R0)
+                R = 0.7 * R + 0.3 * r_t
+        return out, reason
+
+    def seed(self, i: int) -> tuple[float, float, float, float] | None:
+        """Disk PCA at point i; a seed (p, v) when clearly linear and mostly unused."""
+        P, tree, R = self.P, self.tree, self.R0
+        px, py = P[i]
+        for _ in range(2):
+            idx = np.asarray(tree.query_ball_point((px, py), R), dtype=np.int64)
+            self.acc_incl += len(idx)
+            if len(idx) < max(self.min_pts, 0.4 * R):
+                return None
+            if np.count_nonzero(self.used[idx]) > 0.3 * len(idx):
+                return None
+            rho, px, py, ux, uy, _ = self._pca(P[idx])
+        if rho < self.seed_lb:
+            return None
+        return px, py, ux, uy
+
+
+def _empty_ahead(Q: np.ndarray, tx: float, ty: float, vx: float, vy: float, R: float) -> bool:
+    """No sample point lies more than 0.3 R ahead of the support centre."""
+    return bool(((Q[:, 0] - tx) * vx + (Q[:, 1] - ty) * vy).max() < 0.3 * R)
+
+
+def _lower_bound(scale_rho: float, prm: TraceParams) -> float:
+    if prm.lower_bound is not None:
+        return prm.lower_bound
+    return float(np.clip(1.0 - 2.5 * (1.0 - scale_rho), 0.3, 0.97))
+
+
+def trace(points: np.ndarray, *, params: TraceParams | None = None, **kwargs: object) -> TraceResult:
+    """Trace ordered polyline fragments through a noisy planar point sample (Algorithm 1).
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 2)
+        Unorganised noisy sample of one slice (any order; duplicates allowed).
+    params : TraceParams, optional
+        Parameters; alternatively give their fields as keyword arguments.
+    **kwargs
+        Fields of :class:`~ellipca_cli.params.TraceParams` (``delta``, ``noise``,
+        ``radius``, ``step``, ``lower_bound``, ``max_trials``, ...).
+
+    Returns
+    -------
+    TraceResult
+
+    Raises
+    ------
+    InputError
+        For a malformed array or an invalid parameter.
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    >>> res = trace(np.column_stack([np.cos(t), np.sin(t)]) * 50)
+    >>> len(res.fragments) >= 1, res.stats["points_unexplained"] < 15
+    (True, True)
+    """
+    if params is None:
+        params = TraceParams(**kwargs)  # type: ignore[arg-type]
+    elif kwargs:
+        raise InputError("give either params or keyword parameters, not both")
+    pts = validate_points(points)
+    pts = np.unique(pts, axis=0) if len(pts) else pts  # lexicographic order, no duplicates
+    n = len(pts)
+    empty_stats = {
+        "point_accesses_inclusion": 0, "point_accesses_decimation": 0, "seeds": 0,
+        "steps": 0, "trials_histogram": [0] * (params.max_trials + 1), "ellipse_steps": 0,
+        "points_used": 0, "points_unexplained": n, "end_reasons": {}, "n_points": n,
+    }
+    if n < 3:
+        return TraceResult([], Scale(1.0, 0.0, 5.0, 0.0, 1.0), 0.0, empty_stats)
+    centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    tree0 = cKDTree(pts - centre)
+    sc = estimate_scale(pts - centre, tree=tree0, delta=params.delta, noise=params.noise,
+                        radius=params.radius)
+    if not (sc.delta > 0 and np.isfinite(sc.delta)):
+        return TraceResult([], sc, 0.0, empty_stats)
+    unit = sc.delta
+    P = np.ascontiguousarray((pts - centre) / unit)
+    tree = cKDTree(P)
+    R = max(sc.radius / unit, 1.5)
+    lb = _lower_bound(sc.rho_typical, params)
+    tr = _Tracer(P, tree, R, sc.noise / unit, lb, params)
+    tr.seed_lb = min(0.99, max(lb, 1.0 - 1.5 * (1.0 - sc.rho_typical)))
+    considered = np.zeros(n, dtype=bool)
+    fragments: list[Fragment] = []
+    reasons: dict[str, int] = {}
+    nseeds = 0
+    for i in range(n):  # pts is lexicographically sorted: shuffle-invariant seed order
+        if tr.used[i] or considered[i] or tr.steps >= tr.budget:
+            continue
+        considered[i] = True
+        s = tr.seed(i)
+        if s is None:
+            continue
+        nseeds += 1
+        px, py, ux, uy = s
+        fid = len(fragments)
+        tr._mark(np.asarray(tree.query_ball_point((px, py), R), dtype=np.int64),
+                 P[tree.query_ball_point((px, py), R)], px, py, ux, uy, fid, 0.0)
+        fwd, r1 = tr.run_direction(px, py, ux, uy, fid, 1.0)
+        bwd, r2 = tr.run_direction(px, py, -ux, -uy, fid, -1.0)
+        rec0 = (px, py, 1.0, 0.0, R, px, py, ux, uy)
+        recs = [*bwd[::-1], rec0, *fwd]
+        if len(recs) < 2:
+            continue
+        a = np.asarray(recs, dtype=np.float64)
+        for r in (r1, r2):
+            reasons[r] = reasons.get(r, 0) + 1
+        fragments.append(Fragment(
+            points=a[:, 0:2] * unit + centre, rho=a[:, 2].copy(), focal=a[:, 3] * unit,
+            radius=a[:, 4] * unit, center=a[:, 5:7] * unit + centre,
+            axis=np.ascontiguousarray(a[:, 7:9]), ends=(r2, r1)))
+    used = int(tr.used.sum())
+    stats = {
+        "n_points": n,
+        "point_accesses_inclusion": int(tr.acc_incl),
+        "point_accesses_decimation": int(tr.acc_dec),
+        "seeds": nseeds,
+        "steps": int(tr.steps),
+        "trials_histogram": tr.trials_hist.tolist(),
+        "ellipse_steps": int(tr.ellipse_steps),
+        "points_used": used,
+        "points_unexplained": n - used,
+        "end_reasons": reasons,
+    }
+    return TraceResult(fragments, sc, lb, stats)
