@@ -140,7 +140,10 @@ def join_fragments(frags: list[np.ndarray], R: float, prm: TopologyParams) -> li
         dist = float(np.hypot(*g))
         if tang[e] @ tang[f] > -cos_ok:
             continue
-        if dist > 0.25 * R and (g @ tang[e] < dist * cos_ok * 0.5 or -g @ tang[f] < dist * cos_ok * 0.5):
+        # the ends may leave a gap or overlap (the same stretch traced by both); either
+        # way the other end must lie near the line of this end's tangent
+        lateral = abs(g[0] * tang[e][1] - g[1] * tang[e][0])
+        if dist > 0.25 * R and lateral > max(0.75 * R, dist * math.sin(math.acos(cos_ok))):
             continue
         cand.append((dist, e, f))
     cand.sort()
