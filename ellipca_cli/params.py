@@ -187,7 +187,7 @@ class TopologyParams:
     split : SplitMode
         Crossing reconnection rule (default ``auto``).
     join_distance : float
-        δ_s: fragment ends closer than this (in units of R) may be joined (default 2.0).
+        δ_s: fragment ends closer than this (in units of R) may be joined (default 2.5).
     join_angle_deg : float
         Largest angle between the tangents of two ends that may be joined (default 60°).
     min_open_length : float
@@ -197,7 +197,7 @@ class TopologyParams:
     """
 
     split: SplitMode = SplitMode.AUTO
-    join_distance: float = 2.0
+    join_distance: float = 2.5
     join_angle_deg: float = 60.0
     min_open_length: float = 3.0
     min_closed_length: float = 2.0

@@ -244,10 +244,11 @@ def _round_box(x, y, z, c, half, r):
 
 
 def _hand(x, y, z):
-    d = _round_box(x, y, z, (0, 0, 20), (42, 14, 22), 9)
-    for k, xk in enumerate((-34, -17, 0, 17, 34)):
-        top = 88 - 8 * abs(k - 2)
-        d = _smin(d, _capsule(x, y, z, (xk, 0, 34), (xk, 0, top), 7.0), 3.0)
+    # palm and five fingers 29 wide on a 32 pitch: neighbouring fingers 3 δn apart
+    d = _round_box(x, y, z, (0, 0, 40), (84, 27, 42), 16)
+    for k, xk in enumerate((-64, -32, 0, 32, 64)):
+        top = 172 - 14 * abs(k - 2)
+        d = _smin(d, _capsule(x, y, z, (xk, 0, 66), (xk, 0, top), 14.5), 5.0)
     return d
 
 
@@ -290,7 +291,7 @@ class Model:
 
 
 MODELS: dict[str, Model] = {
-    "hand": Model("hand", _hand, ((-55, 55), (-25, 25), (-5, 100)), (3.0, 86.0), 24),
+    "hand": Model("hand", _hand, ((-105, 105), (-45, 45), (-8, 195)), (6.0, 176.0), 24),
     "pelvis": Model("pelvis", _pelvis, ((-75, 75), (-50, 50), (-14, 14)), (-9.0, 9.0), 16),
     "skull": Model("skull", _skull, ((-80, 80), (-95, 110), (-68, 68)), (-54.0, 54.0), 24),
 }
@@ -337,19 +338,19 @@ def model_slices(name: str, z: np.ndarray, *, resolution: float = 0.25) -> list[
                 continue
             p = np.column_stack([x0 + c[:-1, 0] * resolution, y0 + c[:-1, 1] * resolution])
             if polyline_length(p, closed=True) > 4 * resolution:
-                polys.append(p)
+                polys.append(resample(p, 2 * resolution, closed=True))
         out.append(nest(polys))
     return out
 
 
-def true_mesh(name: str, *, spacing: float = 0.75):
+def true_mesh(name: str, *, spacing: float | None = None):
     """Marching-cubes mesh of a model's SDF (watertight: the grid is padded outside).
 
     Parameters
     ----------
     name : {"hand", "pelvis", "skull"}
-    spacing : float
-        Grid step.
+    spacing : float, optional
+        Grid step (default: 1/100 of the longest side of the bounding box, at least 1).
 
     Returns
     -------
@@ -359,6 +360,8 @@ def true_mesh(name: str, *, spacing: float = 0.75):
     from skimage.measure import marching_cubes
 
     m = _model(name)
+    if spacing is None:
+        spacing = max(1.0, max(hi - lo for lo, hi in m.bounds) / 100.0)
     axes = [np.arange(lo - 2 * spacing, hi + 2 * spacing, spacing) for lo, hi in m.bounds]
     X, Y, Z = np.meshgrid(*axes, indexing="ij")
     F = m.sdf(X, Y, Z)
@@ -389,7 +392,7 @@ def write_synthetic_stack(
     """Write a synthetic noisy slice stack with its ground truth into folder ``out``.
 
     Layout: ``out/<name>_NNN.xyz`` (x y z per point), ``out/truth/<name>_NNN.csv``
-    (true contours), ``out/truth/mesh.stl`` (marching cubes of the SDF) and
+    (true contours), ``out/truth/mesh.ply`` (marching cubes of the SDF) and
     ``out/manifest.json``. The folder is written to a temporary name and renamed when
     complete; it must not exist yet (the CLI's ``--force`` replaces it).
 
@@ -445,13 +448,15 @@ def write_synthetic_stack(
             manifest["files"].append(f"{stem}.xyz")
         if with_mesh:
             mesh = true_mesh(name)
-            write_mesh(tmp / "truth" / "mesh.stl", mesh)
-            bodies = mesh.split(only_watertight=False)
+            write_mesh(tmp / "truth" / "mesh.ply", mesh)
+            parts = mesh.split(only_watertight=False)
             manifest["mesh"] = {
+                "path": "truth/mesh.ply",
                 "watertight": bool(mesh.is_watertight),
-                "bodies": len(bodies),
+                "components": len(parts),
+                "bodies": sum(1 for p in parts if p.volume > 0),
                 "euler_number": int(mesh.euler_number),
-                "genus": [int(round((2 - b.euler_number) / 2)) for b in bodies],
+                "genus": [int(round((2 - p.euler_number) / 2)) for p in parts],
                 "volume": float(mesh.volume),
             }
         write_json(tmp / "manifest.json", manifest)

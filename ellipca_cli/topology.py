@@ -91,10 +91,19 @@ def _end_tangent(p: np.ndarray, at_start: bool, R: float) -> np.ndarray:
 
 
 def _trim_overlap(p: np.ndarray, anchor: np.ndarray, t: np.ndarray, R: float) -> np.ndarray:
-    """Drop leading vertices of ``p`` lying behind ``anchor`` along ``t`` (doubled back)."""
-    k = 0
-    while k < len(p) - 2 and (p[k] - anchor) @ t <= 0.0 and np.hypot(*(p[k] - anchor)) < 2 * R:
-        k += 1
+    """Drop the head of ``p`` that lies behind ``anchor`` along ``t`` (a doubled stretch).
+
+    Only the first 3R of arc length of ``p`` is examined; the last vertex behind the
+    anchor in that window and everything before it go.
+    """
+    if len(p) < 3:
+        return p
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
+    win = np.flatnonzero(arc <= 3.0 * R)
+    behind = win[(p[win] - anchor) @ t <= 0.0]
+    if len(behind) == 0:
+        return p
+    k = min(int(behind.max()) + 1, len(p) - 2)
     return p[k:]
 
 
@@ -179,7 +188,7 @@ def join_fragments(frags: list[np.ndarray], R: float, prm: TopologyParams) -> li
             e = nxt
         pts = np.vstack(pieces)
         if closed:
-            pts = _trim_overlap(pts[::-1], pts[0], _unit(pts[0] - pts[1]), R)[::-1]
+            pts = _trim_overlap(pts, pts[-1], _unit(pts[-1] - pts[-3 if len(pts) > 2 else -2]), R)
             pts = _drop_close_duplicates(pts, closed=True)
         return pts, closed
 

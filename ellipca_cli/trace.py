@@ -279,6 +279,8 @@ class _Tracer:
                     if parallel_run >= 2:
                         own = np.count_nonzero(fr[hit] == frag) * 2 > hit.sum()
                         reason = _LOOP if own else _RETRACE
+                        if out:
+                            out.pop()  # the first parallel step already doubled the stretch
                         break
                 else:
                     parallel_run = 0

@@ -1,0 +1,429 @@
+"""Lofting: contours of adjacent slices into one watertight mesh (``method=tile``).
+
+* **Correspondence** between slices i and i+1 by overlap of the contours' regions
+  (shapely, STRtree-indexed), only between contours of equal nesting parity (outer
+  boundaries with outer boundaries, holes with holes); never by input order. With
+  ``proximity``, a contour left without a partner is matched to the nearest unmatched
+  contour of the same parity on the other slice when they are closer than the smaller
+  one's equivalent radius (a thin oblique tube whose sections do not overlap).
+* **Components** of the correspondence graph are tiled as one band each:
+  a 1:1 pair directly; a 1:n, n:1 or n:m component by first merging each side into one
+  *composite* contour — the side's contours joined along bridges between their closest
+  vertices (Christiansen–Sederberg / Meyers et al.), the bridge traversed once in each
+  direction so that its edge ends up shared by two triangles of opposite winding. The
+  branching saddle thus lies on the slice plane, at the bridge.
+* **Tiling** of two loops: vertices are matched by normalised arc length from a common
+  start (the closest vertex pair), advancing on whichever loop is behind; O(m + n) and
+  every triangle uses contour vertices only, so cutting the mesh at a slice returns the
+  slice's contours exactly.
+* **Caps** close every contour that has no partner on one side (appearing/vanishing
+  contours, first and last slices): ``flat`` triangulates it (earcut) in its plane;
+  ``dome`` refines that triangulation and lifts interior vertices up to half a slice
+  spacing beyond the slice, with a circular profile in the distance to the contour.
+
+Triangles are wound counter-clockwise seen from outside: outer contours run
+counter-clockwise and holes clockwise (the integration's convention), and each band
+triangle ``(a_i, a_i+1, b_j)`` / ``(a_i, b_j+1, b_j)`` then faces away from material.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .contour import Contour, nest, signed_area
+from .errors import InputError, InvariantError
+from .params import CapMode, LoftMethod, LoftParams, is_strict
+
+__all__ = ["LoftResult", "loft", "mesh_summary"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class LoftResult:
+    """A lofted mesh with per-slab information.
+
+    Attributes
+    ----------
+    mesh : trimesh.Trimesh
+    slabs : list of dict
+        Per slab (i, i+1): method used, pairs, branchings, caps.
+    """
+
+    mesh: object
+    slabs: list[dict] = field(default_factory=list)
+
+
+def mesh_summary(mesh: object) -> dict:
+    """Vertices, faces, watertightness, bodies, Euler number and volume of a mesh.
+
+    ``components`` counts connected surface pieces; ``bodies`` counts those enclosing
+    material (positive volume), so a hollow shell is one body with two components.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+
+    Returns
+    -------
+    dict
+    """
+    parts = mesh.split(only_watertight=False) if len(mesh.faces) else []
+    vols = [float(p.volume) for p in parts]
+    return {
+        "vertices": len(mesh.vertices),
+        "faces": len(mesh.faces),
+        "watertight": bool(mesh.is_watertight),
+        "winding_consistent": bool(mesh.is_winding_consistent),
+        "components": len(parts),
+        "bodies": sum(1 for v in vols if v > 0),
+        "euler_number": int(mesh.euler_number),
+        "volume": float(mesh.volume) if len(mesh.faces) else 0.0,
+    }
+
+
+# ---------------------------------------------------------------- correspondence
+
+
+def _closed_nested(cs: list[Contour]) -> list[Contour]:
+    closed = [c.points for c in cs if c.closed and len(c.points) >= 3]
+    return nest(closed)
+
+
+def _match(lo: list[Contour], hi: list[Contour], prm: LoftParams, dz: float) -> list[tuple[int, int]]:
+    import shapely
+
+    if not lo or not hi:
+        return []
+    pa = [shapely.Polygon(c.points) for c in lo]
+    pb = [shapely.Polygon(c.points) for c in hi]
+    pa = [p if p.is_valid else shapely.make_valid(p) for p in pa]
+    pb = [p if p.is_valid else shapely.make_valid(p) for p in pb]
+    tol = prm.overlap_tolerance * dz
+    tree = shapely.STRtree(pb)
+    geoms = [p.buffer(tol) if tol > 0 else p for p in pa]
+    ia, ib = tree.query(geoms, predicate="intersects")
+    pairs = []
+    for i, j in zip(ia.tolist(), ib.tolist(), strict=True):
+        if lo[i].depth % 2 != hi[j].depth % 2:
+            continue
+        if tol > 0 or geoms[i].intersection(pb[j]).area > 0:
+            pairs.append((i, j))
+    if prm.proximity:
+        ma = {i for i, _ in pairs}
+        mb = {j for _, j in pairs}
+        for i in range(len(lo)):
+            if i in ma:
+                continue
+            best = None
+            for j in range(len(hi)):
+                if j in mb or lo[i].depth % 2 != hi[j].depth % 2:
+                    continue
+                d = pa[i].distance(pb[j])
+                r = np.sqrt(min(pa[i].area, pb[j].area) / np.pi)
+                if d < r and (best is None or d < best[0]):
+                    best = (d, j)
+            if best is not None:
+                pairs.append((i, best[1]))
+                mb.add(best[1])
+    return sorted(set(pairs))
+
+
+def _components(n_lo: int, n_hi: int, pairs: list[tuple[int, int]]) -> list[tuple[list[int], list[int]]]:
+    parent = list(range(n_lo + n_hi))
+
+    def find(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for i, j in pairs:
+        ra, rb = find(i), find(n_lo + j)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    groups: dict[int, tuple[list[int], list[int]]] = {}
+    for k in range(n_lo + n_hi):
+        g = groups.setdefault(find(k), ([], []))
+        (g[0] if k < n_lo else g[1]).append(k if k < n_lo else k - n_lo)
+    return [g for g in groups.values()]
+
+
+# ---------------------------------------------------------------- tiling
+
+
+def _composite(loops: list[np.ndarray], V: np.ndarray, z_bridge: float) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertex-index loops into one loop along bridges between closest vertices.
+
+    Each bridge b1 → m → b2 runs through a new vertex m at the bridge's midpoint, lifted
+    to ``z_bridge`` (mid-slab), and is traversed once in each direction; its edges belong
+    to this slab only, so a contour that branches on both sides stays manifold.
+
+    Returns the composite loop and the vertex array with the bridge vertices appended.
+    """
+    xy = V[:, :2]
+    order = sorted(range(len(loops)), key=lambda k: -abs(signed_area(xy[loops[k]])))
+    comp = list(loops[order[0]])
+    rest = [loops[k] for k in order[1:]]
+    new: list[np.ndarray] = []
+    while rest:
+        ctree = cKDTree(xy[comp])
+        best = None
+        for r_i, lp in enumerate(rest):
+            d, j = ctree.query(xy[lp])
+            k = int(np.argmin(d))
+            if best is None or d[k] < best[0]:
+                best = (float(d[k]), r_i, k, int(j[k]))
+        _, r_i, k, pos = best
+        lp = rest.pop(r_i)
+        rot = list(np.roll(lp, -k))
+        m = len(V) + len(new)
+        new.append(np.array([*(0.5 * (xy[comp[pos]] + xy[rot[0]])), z_bridge]))
+        # ... comp[pos], m, rot[0], rot[1], ..., rot[-1], rot[0], m, comp[pos], ...
+        comp = [*comp[: pos + 1], m, *rot, rot[0], m, *comp[pos:]]
+        V = np.vstack([V, new.pop()[None, :]])
+        xy = V[:, :2]
+    return np.asarray(comp, dtype=np.int64), V
+
+
+def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Triangles between loop la (lower slice) and loop lb (upper), both like-oriented."""
+    A, B = V[la, :2], V[lb, :2]
+    # start at the closest pair of vertices
+    d, j = cKDTree(B).query(A)
+    i0 = int(np.argmin(d))
+    j0 = int(j[i0])
+    la = np.roll(la, -i0)
+    lb = np.roll(lb, -j0)
+    A, B = V[la, :2], V[lb, :2]
+    m, n = len(la), len(lb)
+
+    def cum(P):
+        q = np.vstack([P, P[:1]])
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(q, axis=0).T))])
+        return s / s[-1] if s[-1] > 0 else np.linspace(0, 1, len(q))
+
+    sa, sb = cum(A), cum(B)
+    ia = np.arange(m + 1) % m
+    ib = np.arange(n + 1) % n
+    # merge the two parameter sequences: advance on whichever loop's next vertex comes first
+    adv_a = np.zeros(m + n, dtype=bool)
+    i = jj = 0
+    for k in range(m + n):
+        if i < m and (jj >= n or sa[i + 1] <= sb[jj + 1]):
+            adv_a[k] = True
+            i += 1
+        else:
+            jj += 1
+    ca = np.concatenate([[0], np.cumsum(adv_a)])[:-1]
+    cb = np.concatenate([[0], np.cumsum(~adv_a)])[:-1]
+    ai, ai1 = la[ia[ca]], la[ia[np.minimum(ca + 1, m)]]
+    bj, bj1 = lb[ib[cb]], lb[ib[np.minimum(cb + 1, n)]]
+    tri_a = np.column_stack([ai, ai1, bj])
+    tri_b = np.column_stack([ai, bj1, bj])
+    return np.where(adv_a[:, None], tri_a, tri_b)
+
+
+# ---------------------------------------------------------------- caps
+
+
+def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool, mode: CapMode, dz: float,
+         extra: list[np.ndarray]) -> np.ndarray:
+    """Faces closing a region (outer ring, then hole rings); dome vertices go to ``extra``."""
+    import mapbox_earcut as earcut
+
+    loop = np.concatenate(rings)
+    P = V[loop, :2]
+    ends = np.cumsum([len(r) for r in rings]).astype(np.uint32)
+    tri = earcut.triangulate_float64(P, ends).reshape(-1, 3)
+    if len(tri) == 0:
+        raise InvariantError("earcut could not triangulate a cap")
+    # wind like the outer ring for a top cap (facing +z around material), else reversed
+    a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
+    ccw = ((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]) > 0
+    outer_ccw = signed_area(V[rings[0], :2]) > 0
+    want = outer_ccw if top else not outer_ccw
+    tri = np.where((ccw == want)[:, None], tri, tri[:, ::-1])
+    faces = loop[tri]
+    if mode is CapMode.FLAT:
+        return faces
+    return _dome(faces, rings, V, top=top, dz=dz, extra=extra)
+
+
+def _cap_regions(cs: list[Contour], capped: set[int]) -> list[list[int]]:
+    """Group capped contours into regions: a contour with its capped direct children."""
+    regions: dict[int, list[int]] = {}
+    for i in sorted(capped):
+        p = cs[i].parent
+        if p is not None and p in capped and cs[p].depth + 1 == cs[i].depth:
+            continue
+        regions[i] = [i]
+    for i in sorted(capped):
+        p = cs[i].parent
+        if p is not None and p in regions and i not in regions:
+            regions[p].append(i)
+    return list(regions.values())
+
+
+def _dome(faces: np.ndarray, rings: list[np.ndarray], V: np.ndarray, *, top: bool, dz: float,
+          extra: list[np.ndarray]) -> np.ndarray:
+    """One red-green refinement of the cap, interior edge midpoints lifted by ≤ dz/2."""
+    z0 = V[rings[0][0], 2]
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    uniq, inv, cnt = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    interior = cnt == 2  # boundary (contour) edges must not be split: the band uses them
+    if not interior.any():
+        return faces
+    mids = 0.5 * (V[uniq[interior, 0], :2] + V[uniq[interior, 1], :2])
+    from .metrics import densify
+
+    bnd = np.vstack([densify(V[r, :2], closed=True, step=max(dz, 1e-12) / 8) for r in rings])
+    dist, _ = cKDTree(bnd).query(mids)
+    dmax = max(float(dist.max()), 1e-300)
+    u = dist / dmax
+    h = 0.5 * dz * np.sqrt(np.clip(1.0 - (1.0 - u) ** 2, 0.0, 1.0))
+    zz = z0 + (h if top else -h)
+    base = len(V) + sum(len(e) for e in extra)
+    extra.append(np.column_stack([mids, zz]))
+    mid_id = np.full(len(uniq), -1, dtype=np.int64)
+    mid_id[np.flatnonzero(interior)] = base + np.arange(int(interior.sum()))
+    m = mid_id[inv].reshape(3, -1).T  # midpoint of edges (0,1), (1,2), (2,0) per face
+    out = []
+    for f, (m01, m12, m20) in zip(faces, m, strict=True):
+        a, b, c = f
+        ms = (m01 >= 0) + (m12 >= 0) + (m20 >= 0)
+        if ms == 0:
+            out.append((a, b, c))
+        elif ms == 3:
+            out += [(a, m01, m20), (m01, b, m12), (m20, m12, c), (m01, m12, m20)]
+        else:  # split towards each midpoint present (green refinement, fan from a corner)
+            poly = [a]
+            if m01 >= 0:
+                poly.append(m01)
+            poly.append(b)
+            if m12 >= 0:
+                poly.append(m12)
+            poly.append(c)
+            if m20 >= 0:
+                poly.append(m20)
+            # fan from a midpoint so no triangle is degenerate
+            k0 = next(k for k, v in enumerate(poly) if v in (m01, m12, m20) and v >= 0)
+            poly = poly[k0:] + poly[:k0]
+            out += [(poly[0], poly[k], poly[k + 1]) for k in range(1, len(poly) - 1)]
+    return np.asarray(out, dtype=np.int64)
+
+
+# ---------------------------------------------------------------- the whole loft
+
+
+def loft(
+    contours: list[list[Contour]],
+    z: np.ndarray,
+    *,
+    params: LoftParams | None = None,
+    **kwargs: object,
+) -> LoftResult:
+    """Loft per-slice closed contours into a watertight, outward-wound mesh.
+
+    Parameters
+    ----------
+    contours : list (S) of list of Contour
+        Closed contours per slice (open ones are ignored); nesting is recomputed.
+    z : ndarray of shape (S,)
+        Strictly increasing slice levels.
+    params : LoftParams, optional
+    **kwargs
+        Fields of :class:`~ellipca_cli.params.LoftParams` instead of ``params``.
+
+    Returns
+    -------
+    LoftResult
+
+    Raises
+    ------
+    InputError
+        For mismatched lengths, non-increasing z or a stack without any closed contour.
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    >>> ring = np.column_stack([np.cos(t), np.sin(t)]) * 10
+    >>> res = loft([[Contour(ring, closed=True)]] * 3, np.array([0.0, 1.0, 2.0]))
+    >>> s = mesh_summary(res.mesh); s["watertight"], s["bodies"], s["euler_number"]
+    (True, 1, 2)
+    """
+    import trimesh
+
+    prm = params if params is not None else LoftParams(**kwargs)  # type: ignore[arg-type]
+    z = np.asarray(z, dtype=np.float64)
+    if z.ndim != 1 or len(z) != len(contours):
+        raise InputError(f"z must have shape ({len(contours)},), got {z.shape}")
+    if len(z) > 1 and not np.all(np.diff(z) > 0):
+        raise InputError("z must be strictly increasing")
+    if prm.method is LoftMethod.SDF:
+        from .sdf import loft_sdf
+
+        return loft_sdf(contours, z, params=prm)
+    slices = [_closed_nested(cs) for cs in contours]
+    if not any(slices):
+        raise InputError("no closed contour in any slice: nothing to loft")
+    # global vertex array: every contour vertex once
+    verts, loops = [], []
+    base = 0
+    for k, cs in enumerate(slices):
+        lk = []
+        for c in cs:
+            verts.append(np.column_stack([c.points, np.full(len(c.points), z[k])]))
+            lk.append(np.arange(base, base + len(c.points)))
+            base += len(c.points)
+        loops.append(lk)
+    V = np.vstack(verts)
+    faces: list[np.ndarray] = []
+    extra: list[np.ndarray] = []
+    dz_all = np.diff(z)
+    dz_typ = float(np.median(dz_all)) if len(dz_all) else 1.0
+    slabs = []
+    matched_lo: list[set[int]] = [set() for _ in slices]  # contours with a partner above
+    matched_hi: list[set[int]] = [set() for _ in slices]  # contours with a partner below
+    for k in range(len(slices) - 1):
+        lo, hi = slices[k], slices[k + 1]
+        pairs = _match(lo, hi, prm, float(dz_all[k]))
+        info = {"slab": k, "method": "tile", "pairs": len(pairs), "branchings": 0}
+        for ga, gb in _components(len(lo), len(hi), pairs):
+            if not ga or not gb:
+                continue
+            if len(ga) > 1 or len(gb) > 1:
+                info["branchings"] += 1
+            zm = 0.5 * (z[k] + z[k + 1])
+            if len(ga) == 1:
+                la = loops[k][ga[0]]
+            else:
+                la, V = _composite([loops[k][i] for i in ga], V, zm)
+            if len(gb) == 1:
+                lb = loops[k + 1][gb[0]]
+            else:
+                lb, V = _composite([loops[k + 1][j] for j in gb], V, zm)
+            faces.append(_tile(la, lb, V))
+            matched_lo[k].update(ga)
+            matched_hi[k + 1].update(gb)
+        slabs.append(info)
+    for k, cs in enumerate(slices):
+        dz_up = float(dz_all[k]) if k < len(dz_all) else dz_typ
+        dz_dn = float(dz_all[k - 1]) if k > 0 else dz_typ
+        for top, matched, dz in ((True, matched_lo[k], dz_up), (False, matched_hi[k], dz_dn)):
+            capped = {i for i in range(len(cs)) if i not in matched}
+            for region in _cap_regions(cs, capped):
+                rings = [loops[k][i] for i in region]
+                faces.append(_cap(rings, V, top=top, mode=prm.caps, dz=dz, extra=extra))
+    allv = np.vstack([V, *extra]) if extra else V
+    F = np.vstack(faces)
+    mesh = trimesh.Trimesh(allv, F, process=False)
+    if is_strict():
+        s = mesh_summary(mesh)
+        if not s["watertight"] or s["volume"] <= 0:
+            raise InvariantError(f"lofted mesh is not watertight with positive volume: {s}")
+    return LoftResult(mesh, slabs)

@@ -1,0 +1,387 @@
+"""A stack end to end: read, reconstruct slices in parallel, loft, write, report.
+
+Per-slice reconstruction runs in a process pool (or on a Dask cluster) and comes back in
+slice order, so the output does not depend on the worker count. ``split=auto`` then
+re-integrates, in the parent, every slice that had crossings, with its neighbours'
+material as the reference (integration only: fragments are reused). A slice that fails
+is reported and skipped; its neighbours are lofted across the gap.
+
+Exit status (:class:`RunOutcome.exit_code`): 0 all slices succeeded; 3 some slices failed
+but a mesh was written (or ``strict`` stopped at the first failure); 2 bad input or usage
+(raised as :class:`~ellipca_cli.errors.InputError`); 1 internal error.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._version import __version__
+from .contour import Contour
+from .errors import EllipcaError, InputError, ReconstructionError
+from .io import Slice, Stack, atomic_dir, read_stack, write_contours_csv, write_json, write_mesh
+from .params import LoftParams, SplitMode, TopologyParams, TraceParams
+
+__all__ = ["RunOutcome", "fill_missing", "reconstruct_stack", "run_stack"]
+
+log = logging.getLogger(__name__)
+
+# errors a single slice may raise without taking down the stack (the job boundary);
+# anything else is a bug and propagates (exit 1)
+_SLICE_ERRORS: tuple[type[BaseException], ...] = (
+    EllipcaError, ValueError, ArithmeticError, IndexError, np.linalg.LinAlgError,
+)
+
+
+@dataclass
+class RunOutcome:
+    """What a run produced: the report (as written to report.json) and the exit code."""
+
+    report: dict
+    exit_code: int
+    contours: list[list[Contour]] = field(default_factory=list)
+    z: np.ndarray | None = None
+
+
+def _progress(iterable: Iterable, *, total: int, desc: str, enabled: bool) -> Iterable:
+    from tqdm import tqdm
+
+    return tqdm(iterable, total=total, desc=desc, disable=not enabled, file=sys.stderr,
+                leave=False, unit="slice")
+
+
+def _slice_job(args: tuple) -> dict:
+    """Reconstruct one slice (runs in a worker): never raises for a bad slice."""
+    from .topology import reconstruct_slice
+
+    points, tp, gp, keep_trace = args
+    t0 = time.perf_counter()
+    try:
+        res = reconstruct_slice(points, trace_params=tp, topology_params=gp)
+    except _SLICE_ERRORS as err:
+        return {"ok": False, "error": f"{type(err).__name__}: {err}",
+                "seconds": time.perf_counter() - t0}
+    return {"ok": True, "contours": res.contours, "stats": res.stats,
+            "crossings": res.integration.crossings,
+            "trace": res.trace if keep_trace else None,
+            "trace_for_auto": res.trace if res.integration.stats["crossings_split"] else None,
+            "seconds": time.perf_counter() - t0}
+
+
+def _map_pool(fn: Callable, jobs: list, workers: int, progress: bool, desc: str) -> list:
+    if workers <= 1 or len(jobs) <= 1:
+        return [fn(j) for j in _progress(jobs, total=len(jobs), desc=desc, enabled=progress)]
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    ctx = mp.get_context("forkserver" if sys.platform != "win32" else "spawn")
+    ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    try:
+        out = list(_progress(ex.map(fn, jobs, chunksize=max(1, len(jobs) // (8 * workers))),
+                             total=len(jobs), desc=desc, enabled=progress))
+    except BaseException:
+        ex.shutdown(wait=False, cancel_futures=True)
+        raise
+    ex.shutdown(wait=True)
+    return out
+
+
+def _map_dask(fn: Callable, jobs: list, scheduler: str, progress: bool, desc: str) -> list:
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as err:
+        raise InputError(
+            "--scheduler needs Dask distributed: pip install 'ellipca-cli[dask]'") from err
+    cluster = None
+    if scheduler == "local":
+        cluster = LocalCluster(n_workers=min(2, os.cpu_count() or 1), threads_per_worker=1,
+                               processes=True, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except OSError as err:
+            raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from err
+    try:
+        futs = client.map(fn, jobs, pure=False)
+        out = []
+        for f in _progress(futs, total=len(futs), desc=desc, enabled=progress):
+            out.append(f.result())
+        return out
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def fill_missing(stack: Stack) -> Stack:
+    """Insert a slice where the z spacing shows a gap of exactly one slice.
+
+    The new slice's points are the points of slices i−1 and i+1 projected onto its plane
+    (the paper's Hand experiment, Sect. 4.1): a doubly noisy sample.
+
+    Parameters
+    ----------
+    stack : Stack
+
+    Returns
+    -------
+    Stack
+        With the filled slices marked ``filled=True``.
+    """
+    z = stack.z
+    if len(z) < 3:
+        return stack
+    h = float(np.median(np.diff(z)))
+    out = [stack.slices[0]]
+    for a, b in zip(stack.slices, stack.slices[1:], strict=False):
+        gap = b.z - a.z
+        if abs(gap - 2 * h) <= 0.25 * h:
+            pts = np.unique(np.vstack([a.points, b.points]), axis=0)
+            zm = 0.5 * (a.z + b.z)
+            out.append(Slice(pts, zm, f"filled from {a.stem} and {b.stem}",
+                             f"filled_{a.stem}_{b.stem}", len(pts), 0, filled=True))
+        out.append(b)
+    return Stack(out, np.array([s.z for s in out]), stack.errors)
+
+
+def _material(contours: list[Contour]):
+    import shapely
+
+    polys = [shapely.Polygon(c.points) for c in contours if c.closed and len(c.points) >= 3]
+    if not polys:
+        return None
+    geom = None
+    for p in polys:  # even-odd: symmetric difference of the regions
+        p = p if p.is_valid else shapely.make_valid(p)
+        geom = p if geom is None else shapely.symmetric_difference(geom, p)
+    return geom
+
+
+def reconstruct_stack(
+    slices: list[Slice],
+    *,
+    trace_params: TraceParams,
+    topology_params: TopologyParams,
+    workers: int = 1,
+    scheduler: str | None = None,
+    progress: bool = False,
+    keep_traces: bool = False,
+) -> list[dict]:
+    """Reconstruct every slice; results in slice order (see :func:`_slice_job`)."""
+    jobs = [(s.points, trace_params, topology_params, keep_traces) for s in slices]
+    if scheduler:
+        results = _map_dask(_slice_job, jobs, scheduler, progress, "reconstruction")
+    else:
+        results = _map_pool(_slice_job, jobs, workers, progress, "reconstruction")
+    if topology_params.split is SplitMode.AUTO:
+        from .topology import reconstruct_slice
+
+        todo = [k for k, r in enumerate(results) if r["ok"] and r.get("trace_for_auto")]
+        for k in _progress(todo, total=len(todo), desc="integration", enabled=progress):
+            nb = [results[j]["contours"] for j in (k - 1, k + 1)
+                  if 0 <= j < len(results) and results[j]["ok"]]
+            ref = None
+            for cs in nb:
+                m = _material(cs)
+                if m is not None:
+                    ref = m if ref is None else ref.union(m)
+            if ref is None:
+                continue
+            res = reconstruct_slice(slices[k].points, reference=ref,
+                                    topology_params=topology_params,
+                                    trace_result=results[k]["trace_for_auto"])
+            results[k].update(contours=res.contours, stats=res.stats,
+                              crossings=res.integration.crossings)
+    for r in results:
+        r.pop("trace_for_auto", None)
+    return results
+
+
+def _machine() -> dict:
+    return {"python": platform.python_version(), "platform": platform.platform(),
+            "cpus": os.cpu_count()}
+
+
+def run_stack(
+    source: str | os.PathLike,
+    outdir: str | os.PathLike,
+    *,
+    trace_params: TraceParams | None = None,
+    topology_params: TopologyParams | None = None,
+    loft_params: LoftParams | None = None,
+    mesh_format: str = "stl",
+    workers: int | None = None,
+    scheduler: str | None = None,
+    plots: bool = False,
+    fill: bool = False,
+    strict: bool = False,
+    force: bool = False,
+    progress: bool = False,
+    z_spacing: float = 1.0,
+    z0: float = 0.0,
+    z_tolerance: float | None = None,
+) -> RunOutcome:
+    """Run the whole pipeline on a stack and write OUTDIR atomically.
+
+    Parameters
+    ----------
+    source : path-like or glob
+        Folder, glob or single stacked file (:func:`ellipca_cli.io.read_stack`).
+    outdir : path-like
+        Output folder: ``contours/*.csv``, ``mesh.<fmt>``, ``report.json``, ``plots/``.
+    trace_params, topology_params, loft_params : optional
+    mesh_format : {"stl", "ply", "obj", "off", "glb"}
+    workers : int, optional
+        Process-pool size (default: CPU count).
+    scheduler : str, optional
+        Dask scheduler address, or ``"local"`` for a LocalCluster.
+    plots : bool
+    fill : bool
+        Fill one-slice gaps by projecting the neighbours (:func:`fill_missing`).
+    strict : bool
+        Stop at the first failed slice (exit 3, nothing written).
+    force : bool
+        Replace an existing OUTDIR.
+    progress : bool
+        tqdm progress bars on stderr.
+    z_spacing, z0, z_tolerance : float
+        See :func:`ellipca_cli.io.read_stack`.
+
+    Returns
+    -------
+    RunOutcome
+
+    Raises
+    ------
+    InputError
+        Bad input or usage (exit 2).
+    """
+    tp = trace_params or TraceParams()
+    gp = topology_params or TopologyParams()
+    lp = loft_params or LoftParams()
+    fmt = mesh_format.lower().lstrip(".")
+    if fmt not in ("stl", "ply", "obj", "off", "glb"):
+        raise InputError(f"mesh format must be one of stl, ply, obj, off, glb; got {mesh_format!r}")
+    out = Path(outdir)
+    if out.exists() and not force:
+        raise InputError(f"{out}: output folder exists; use --force to replace it")
+    t_start = time.perf_counter()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    stack = read_stack(source, z_spacing=z_spacing, z0=z0, z_tolerance=z_tolerance,
+                       on_error="raise" if strict else "collect")
+    if fill:
+        stack = fill_missing(stack)
+    timings["reading"] = time.perf_counter() - t0
+    if not stack.slices:
+        raise InputError(f"{source}: no readable slice")
+    t0 = time.perf_counter()
+    nw = workers if workers is not None else (os.cpu_count() or 1)
+    results = reconstruct_stack(stack.slices, trace_params=tp, topology_params=gp,
+                                workers=nw, scheduler=scheduler, progress=progress,
+                                keep_traces=plots)
+    timings["reconstruction"] = time.perf_counter() - t0
+    per_slice: list[dict] = []
+    for stem, z, err in stack.errors:
+        per_slice.append({"file": err.path, "stem": stem, "z": z, "status": "failed",
+                          "error": str(err)})
+    good: list[int] = []
+    for k, (s, r) in enumerate(zip(stack.slices, results, strict=True)):
+        entry: dict[str, Any] = {"file": s.source, "stem": s.stem, "z": s.z,
+                                 "points_read": s.n_read, "duplicates_dropped": s.n_duplicates,
+                                 "filled": s.filled, "seconds": round(r["seconds"], 4)}
+        if r["ok"] and not any(c.closed for c in r["contours"]):
+            r = {**r, "ok": False, "error": "ReconstructionError: no closed contour"}
+            results[k] = r
+        if r["ok"]:
+            st = r["stats"]
+            entry.update(status="ok", delta=st["delta"], noise=st["noise"], radius=st["radius"],
+                         fragments=st["fragments"], crossings_split=st["crossings_split"],
+                         contours_closed=st["contours_closed"], contours_open=st["contours_open"],
+                         points_unexplained=st["points_unexplained"],
+                         point_accesses={"inclusion": st["point_accesses_inclusion"],
+                                         "decimation": st["point_accesses_decimation"]},
+                         seeds=st["seeds"], trials_histogram=st["trials_histogram"])
+            good.append(k)
+        else:
+            entry.update(status="failed", error=r["error"])
+            log.warning("slice %s failed: %s", s.source, r["error"])
+            if strict:
+                raise ReconstructionError(f"{s.source}: {r['error']}")
+        per_slice.append(entry)
+    per_slice.sort(key=lambda e: (e["z"] is None, e["z"] if e["z"] is not None else 0))
+    n_failed = sum(1 for e in per_slice if e["status"] == "failed")
+    if strict and n_failed:
+        raise ReconstructionError(f"{n_failed} slice(s) failed")
+    contours = [results[k]["contours"] for k in good]
+    zz = np.array([stack.slices[k].z for k in good])
+    report: dict[str, Any] = {
+        "tool": "ellipca_cli", "version": __version__, "input": str(source),
+        "parameters": {"trace": asdict(tp), "topology": asdict(gp), "loft": asdict(lp),
+                       "mesh_format": fmt, "workers": nw, "scheduler": scheduler,
+                       "fill_missing": fill, "z_spacing": z_spacing, "z0": z0,
+                       "z_tolerance": z_tolerance},
+        "machine": _machine(),
+        "slices": per_slice,
+        "summary": {"slices": len(per_slice), "ok": len(good), "failed": n_failed},
+    }
+    with atomic_dir(out, force=force) as tmp:
+        (tmp / "contours").mkdir()
+        t0 = time.perf_counter()
+        for k in _progress(good, total=len(good), desc="writing", enabled=progress):
+            s = stack.slices[k]
+            write_contours_csv(tmp / "contours" / f"{s.stem}.csv", results[k]["contours"], s.z)
+        timings["writing"] = time.perf_counter() - t0
+        mesh = None
+        if len(good) >= 1:
+            from .loft import loft, mesh_summary
+
+            t0 = time.perf_counter()
+            try:
+                res = loft(contours, zz, params=lp)
+            except EllipcaError as err:
+                report["mesh"] = {"error": str(err)}
+                log.warning("lofting failed: %s", err)
+            else:
+                mesh = res.mesh
+                mpath = tmp / f"mesh.{fmt}"
+                write_mesh(mpath, mesh)
+                report["mesh"] = {"path": f"mesh.{fmt}", **mesh_summary(mesh),
+                                  "method_per_slab": [s["method"] for s in res.slabs],
+                                  "branching_slabs": [s["slab"] for s in res.slabs
+                                                      if s.get("branchings")]}
+            timings["lofting"] = time.perf_counter() - t0
+        if plots:
+            from . import plot
+
+            t0 = time.perf_counter()
+            (tmp / "plots").mkdir()
+            for k in _progress(good, total=len(good), desc="plots", enabled=progress):
+                s = stack.slices[k]
+                r = results[k]
+                plot.plot_slice(tmp / "plots" / f"{s.stem}.png", s.points, r["contours"],
+                                fragments=r["trace"].fragments if r.get("trace") else None,
+                                crossings=r["crossings"],
+                                title=f"{s.stem} (z = {s.z:g}): {len(r['contours'])} contours")
+            if contours:
+                plot.plot_stack(tmp / "plots" / "stack.png", contours, zz)
+            if mesh is not None:
+                report["mesh"]["render"] = plot.plot_mesh(tmp / "plots" / "mesh.png", mesh)
+            timings["plots"] = time.perf_counter() - t0
+        timings["total"] = time.perf_counter() - t_start
+        report["seconds"] = {k: round(v, 4) for k, v in timings.items()}
+        write_json(tmp / "report.json", report)
+    code = 0 if n_failed == 0 and mesh is not None else 3
+    if mesh is None and not good:
+        code = 3
+    return RunOutcome(report, code, contours, zz)
