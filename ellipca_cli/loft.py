@@ -193,7 +193,10 @@ def _composite(loops: list[np.ndarray], V: np.ndarray, z_bridge: float) -> tuple
 def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
     """Triangles between loop la (lower slice) and loop lb (upper), both like-oriented."""
     A, B = V[la, :2], V[lb, :2]
-    # start at the closest pair of vertices
+    # start at the closest pair of vertices once both loops are centred on their centroids
+    # (an oblique tube's sections do not overlap; the raw closest pair would twist it)
+    A = A - A.mean(axis=0)
+    B = B - B.mean(axis=0)
     d, j = cKDTree(B).query(A)
     i0 = int(np.argmin(d))
     j0 = int(j[i0])

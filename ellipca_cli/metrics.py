@@ -58,8 +58,8 @@ def curve_hausdorff(a: list[Contour] | list[tuple[np.ndarray, bool]],
     Examples
     --------
     >>> sq = np.array([[0.0, 0], [1, 0], [1, 1], [0, 1]])
-    >>> curve_hausdorff([(sq, True)], [(sq + [0.1, 0], True)], step=0.01) == 0.1
-    True
+    >>> round(curve_hausdorff([(sq, True)], [(sq + [0.1, 0], True)], step=0.01), 6)
+    0.1
     """
     def pts(cs):
         out = []

@@ -147,8 +147,9 @@ class TraceParams:
     step : float
         Step λ along the tangent, as a fraction of R (default 0.5).
     lower_bound : float or None
-        Lower_Bound on ρ for a clear tangent. Default: ``1 − 2.5 (1 − ρ̃)`` clipped to
-        [0.3, 0.97], where ρ̃ is the median ρ of disks on the sample (ρ of a clean stretch).
+        Lower_Bound on ρ for a clear tangent. Default: the ρ of a support twice as thick
+        (relative to its length) as a typical clean disk of the sample, clipped to
+        [0.3, 0.97] (see :func:`ellipca_cli.trace._lower_bound`).
     max_trials : int
         Max_Trials: at most this many support regions per step (1 disk + flattenings), ≤ 10.
     max_turn_deg : float

@@ -152,6 +152,8 @@ class Scale:
         Support radius R = max(5 δ, 3.5 w).
     rho_typical : float
         Median ρ of disks of radius R on the sample: ρ of a clean stretch.
+    rho_spread : float
+        Robust standard deviation (1.4826 MAD) of those ρ.
     nn : float
         Median nearest-neighbour distance.
     """
@@ -161,6 +163,7 @@ class Scale:
     radius: float
     rho_typical: float
     nn: float
+    rho_spread: float = 0.0
 
 
 def _moment_sums(pts: np.ndarray, lists: list[list[int]]) -> np.ndarray:
@@ -221,7 +224,7 @@ def estimate_scale(
         tree = cKDTree(pts)
     if n < 2:
         d = delta or 1.0
-        return Scale(d, noise or 0.0, radius or 5 * d, 0.0, d)
+        return Scale(d, noise or 0.0, radius or 5 * d, 0.0, d, 0.0)
     dd, _ = tree.query(pts, k=2)
     nn = float(np.median(dd[:, 1]))
     if nn <= 0:
@@ -230,7 +233,7 @@ def estimate_scale(
     sample = order[np.linspace(0, n - 1, min(n, max_samples)).astype(np.int64)]
     sp = pts[sample]
     r = radius if radius is not None else 5.0 * (delta if delta is not None else nn)
-    d_est, w_est, rho_med = delta or nn, noise or 0.0, 0.0
+    d_est, w_est, rho_med, rho_mad = delta or nn, noise or 0.0, 0.0, 0.0
     for _ in range(1 if radius is not None else 4):
         lists = tree.query_ball_point(sp, r)
         sums = _moment_sums(pts, lists)
@@ -242,6 +245,7 @@ def estimate_scale(
         d_est = delta if delta is not None else float(np.median(2.0 * r / cnt[ok]))
         w_est = noise if noise is not None else float(np.median(np.sqrt(3.0 * lam2[ok])))
         rho_med = float(np.median(rho[ok]))
+        rho_mad = 1.4826 * float(np.median(np.abs(rho[ok] - rho_med)))
         if radius is not None:
             break
         r_new = max(5.0 * d_est, 3.5 * w_est)
@@ -249,4 +253,4 @@ def estimate_scale(
             r = r_new
             break
         r = r_new
-    return Scale(float(d_est), float(w_est), float(r), rho_med, nn)
+    return Scale(float(d_est), float(w_est), float(r), rho_med, nn, rho_mad)

@@ -279,7 +279,9 @@ def run_stack(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     stack = read_stack(source, z_spacing=z_spacing, z0=z0, z_tolerance=z_tolerance,
-                       on_error="raise" if strict else "collect")
+                       on_error="collect")
+    if strict and stack.errors:
+        raise ReconstructionError(f"slice failed: {stack.errors[0][2]}")
     if fill:
         stack = fill_missing(stack)
     timings["reading"] = time.perf_counter() - t0

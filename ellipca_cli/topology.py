@@ -219,28 +219,30 @@ def _drop_close_duplicates(p: np.ndarray, *, closed: bool) -> np.ndarray:
 
 
 def drop_redundant(curves: list[Curve], band: float) -> tuple[list[Curve], int]:
-    """Drop open curves lying entirely within ``band`` of another, longer curve."""
+    """Drop open curves lying entirely within ``band`` of another, longer kept curve.
+
+    Counting queries only (``return_length``), so memory stays linear however dense the
+    curves are.
+    """
     if len(curves) < 2:
         return curves, 0
     lens = [polyline_length(p, closed=c) for p, c in curves]
     order = np.argsort(lens, kind="stable")
-    keep = [True] * len(curves)
     dense = [_densify(p, c, band * 0.5) for p, c in curves]
-    owner = np.concatenate([np.full(len(d), k) for k, d in enumerate(dense)])
-    tree = cKDTree(np.vstack(dense))
+    keep = [True] * len(curves)
+
+    def all_tree():
+        return cKDTree(np.vstack([d for d, k in zip(dense, keep, strict=True) if k]))
+
+    tree = all_tree()
     for k in order:
-        p, c = curves[k]
-        if c:
+        if curves[k][1]:
             continue
-        nb = tree.query_ball_point(dense[k], band)
-        ok = True
-        for lst in nb:
-            o = owner[lst]
-            if not np.any((o != k) & np.isin(o, [j for j in range(len(curves)) if keep[j]])):
-                ok = False
-                break
-        if ok:
+        own = cKDTree(dense[k]).query_ball_point(dense[k], band, return_length=True)
+        tot = tree.query_ball_point(dense[k], band, return_length=True)
+        if np.all(tot > own):
             keep[k] = False
+            tree = all_tree()
     return [cv for cv, kp in zip(curves, keep, strict=True) if kp], keep.count(False)
 
 
@@ -295,18 +297,17 @@ def find_crossings(curves: list[Curve]) -> np.ndarray:
         return np.zeros((0, 6))
     A, B = np.vstack(starts), np.vstack(ends)
     C, S = np.concatenate(cid), np.concatenate(sid)
-    mid = 0.5 * (A + B)
-    half = 0.5 * np.hypot(*(B - A).T)
-    # two segments can only cross if their midpoints are within the sum of half-lengths;
-    # query with the largest half-length, then filter exactly
-    r = 2.0 * float(half.max()) * (1 + 1e-9)
-    pairs = cKDTree(mid).query_pairs(r, output_type="ndarray")
-    if len(pairs) == 0:
-        return np.zeros((0, 6))
-    i, j = pairs[:, 0], pairs[:, 1]
-    dm = np.hypot(*(mid[i] - mid[j]).T)
-    keep = dm <= (half[i] + half[j]) * (1 + 1e-9)
+    # candidate pairs: segments whose bounding boxes meet (GEOS STRtree; robust to a
+    # mix of short and long segments, unlike a fixed-radius query)
+    import shapely
+
+    segs = shapely.linestrings(np.stack([A, B], axis=1))
+    tree = shapely.STRtree(segs)
+    i, j = tree.query(segs)
+    keep = i < j
     i, j = i[keep], j[keep]
+    if len(i) == 0:
+        return np.zeros((0, 6))
     # adjacent segments of one curve share a vertex: not a crossing
     same = C[i] == C[j]
     n_of = np.asarray(nseg)[C[i]]
@@ -320,6 +321,11 @@ def find_crossings(curves: list[Curve]) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (qp[:, 0] * ss[:, 1] - qp[:, 1] * ss[:, 0]) / den
         u = (qp[:, 0] * rr[:, 1] - qp[:, 1] * rr[:, 0]) / den
+    # half-open parameter ranges [0, 1), with parameters within 1e-9 of an end snapped to
+    # it, so a crossing through a shared vertex is counted once
+    eps = 1e-9
+    t = np.where(np.abs(t) < eps, 0.0, np.where(np.abs(t - 1) < eps, 1.0, t))
+    u = np.where(np.abs(u) < eps, 0.0, np.where(np.abs(u - 1) < eps, 1.0, u))
     ok = (den != 0) & (t >= 0) & (t < 1) & (u >= 0) & (u < 1)
     out = np.column_stack([C[i], S[i], t, C[j], S[j], u])[ok]
     return out[np.lexsort((out[:, 2], out[:, 1], out[:, 0]))] if len(out) else out
@@ -528,8 +534,12 @@ def _choose(split: SplitMode, ta: np.ndarray, tb: np.ndarray, d: dict, x: np.nda
             probes.append(x + 0.75 * R * b)
             secs.append((h1, h2))
         inside = shapely.contains_xy(reference, *np.asarray(probes).T)
-        # a pairing joins the two sectors between its passes: prefer joining equal labels
-        # "left" pairs (ai, bo), (bi, ao): its passes occupy the sectors bounded by them
+        centre = bool(shapely.contains_xy(reference, x[0], x[1]))
+
+        # a pairing's two passes each bound one sector; the other two sectors become
+        # connected through the node. Material (or empty space) flows through the node
+        # in the neighbours exactly when the node itself is inside (outside) their
+        # material: pick the pairing that connects two sectors labelled like the node.
         def joined(pairs):
             occupied = [i for i, (h1, h2) in enumerate(secs) if {h1, h2} in pairs]
             free = [i for i in range(4) if i not in occupied]
@@ -537,8 +547,8 @@ def _choose(split: SplitMode, ta: np.ndarray, tb: np.ndarray, d: dict, x: np.nda
 
         fl = joined([{"ai", "bo"}, {"bi", "ao"}])
         fr = joined([{"ai", "bi"}, {"ao", "bo"}])
-        ok_l = len(fl) == 2 and inside[fl[0]] == inside[fl[1]]
-        ok_r = len(fr) == 2 and inside[fr[0]] == inside[fr[1]]
+        ok_l = len(fl) == 2 and inside[fl[0]] == inside[fl[1]] == centre
+        ok_r = len(fr) == 2 and inside[fr[0]] == inside[fr[1]] == centre
         if ok_l != ok_r:
             return ("left" if ok_l else "right"), "neighbours"
     return ("left" if float(ta @ tb) >= 0.0 else "right"), "smaller_turn"

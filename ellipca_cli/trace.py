@@ -153,9 +153,11 @@ class _Tracer:
         self.used_frag = np.full(n, -1, dtype=np.int64)
         self.used_pos = np.zeros(n)
         self.used_dir = np.zeros((n, 2))
+        self.used_anchor = np.zeros((n, 2))  # trace position that marked the point
         self.band = max(2.0 * w, 1.0)
         self.cos_turn = math.cos(math.radians(prm.max_turn_deg))
         self.cos_par = math.cos(math.radians(25.0))
+        self.retrace_steps = math.ceil(6.0 / prm.step)
         self.min_pts = 3
         self.acc_incl = 0
         self.acc_dec = 0
@@ -163,6 +165,11 @@ class _Tracer:
         self.budget = 20 * n + 1000
         self.trials_hist = np.zeros(prm.max_trials + 1, dtype=np.int64)
         self.ellipse_steps = 0
+
+    def d_max(self, R: float) -> float:
+        """Largest focal distance: the minor semi-axis stays at least the noise band."""
+        beta = min(self.band, 0.5 * R)
+        return 2.0 * math.sqrt(R * R - beta * beta)
 
     # -- PCA of a small index set, in Python floats (numpy call overhead dominates here)
     def _pca(self, Q: np.ndarray) -> tuple[float, float, float, float, float, float]:
@@ -190,6 +197,7 @@ class _Tracer:
         self.used_frag[sel] = frag
         self.used_pos[sel] = pos
         self.used_dir[sel] = (ux, uy)
+        self.used_anchor[sel] = (cx, cy)
 
     def run_direction(self, px: float, py: float, vx: float, vy: float, frag: int,
                       sign: float) -> tuple[list[tuple], str]:
@@ -202,7 +210,9 @@ class _Tracer:
         jumped = False
         reason = _BUDGET
         max_trials = prm.max_trials
-        while self.steps < self.budget:
+        # a direction never runs longer than twice the length the whole sample can cover
+        cap = self.steps + int(math.ceil(2.0 * len(P) / (prm.step * self.R0))) + 10
+        while self.steps < min(self.budget, cap):
             self.steps += 1
             lam = prm.step * R
             tx, ty = px + lam * vx, py + lam * vy
@@ -233,7 +243,7 @@ class _Tracer:
                 d_prev = 0.0
                 while trials < max_trials and not clear:
                     d = max(2.0 * R * (1.0 - rho * rho), d_prev + 2.0 * R / max_trials)
-                    d = min(d, 1.96 * R)
+                    d = min(d, self.d_max(R))
                     d_prev = d
                     h = 0.5 * d
                     f1x, f1y, f2x, f2y = tx + h * vx, ty + h * vy, tx - h * vx, ty - h * vy
@@ -241,7 +251,7 @@ class _Tracer:
                     inside = (np.hypot(Q[:, 0] - f1x, Q[:, 1] - f1y)
                               + np.hypot(Q[:, 0] - f2x, Q[:, 1] - f2y)) <= 2.0 * R
                     trials += 1
-                    if inside.sum() < self.min_pts:
+                    if inside.sum() < max(self.min_pts, 0.25 * R):
                         rho = 0.0
                         continue
                     Qs, ids = Q[inside], idx[inside]
@@ -257,7 +267,9 @@ class _Tracer:
             if ux * vx + uy * vy < 0.0:
                 ux, uy = -ux, -uy
             # dead end: the support lies mostly behind p_t
-            proj = (Qs[:, 0] - tx) * vx + (Qs[:, 1] - ty) * vy
+            # dead end: nothing of the disk lies ahead (tested on the disk, not on a thin
+            # ellipse, which a small lateral offset can make miss the curve ahead)
+            proj = (Q[:, 0] - tx) * vx + (Q[:, 1] - ty) * vy
             ahead_frac = float(np.count_nonzero(proj > 0.0)) / len(proj)
             if float(proj.max()) < 0.3 * R:
                 t = (Qs[:, 0] - cx) * ux + (Qs[:, 1] - cy) * uy
@@ -275,24 +287,42 @@ class _Tracer:
                 par = np.abs(self.used_dir[uid] @ (ux, uy)) >= self.cos_par
                 hit = far & par
                 if hit.sum() > 0.6 * len(ids):
+                    # a retrace runs ON the earlier trace; a branch alongside (two curves
+                    # nearly touching) has its trace offset by about the gap
+                    other = hit & (fr != frag)
+                    if other.sum() > 0.5 * hit.sum():
+                        anc = self.used_anchor[uid[other]]
+                        lat = np.abs((anc[:, 0] - tx) * -uy + (anc[:, 1] - ty) * ux)
+                        if float(np.median(lat)) > 0.5 * self.band:
+                            hit = hit & (fr == frag)
+                if hit.sum() > 0.6 * len(ids):
                     parallel_run += 1
-                    if parallel_run >= 2:
-                        own = np.count_nonzero(fr[hit] == frag) * 2 > hit.sum()
+                    own = np.count_nonzero(fr[hit] == frag) * 2 > hit.sum()
+                    # closing onto the own start is unambiguous after two steps; onto
+                    # another fragment allow a run of 6 R, more than the overlap of two
+                    # curves that nearly touch, before calling it a retrace
+                    if parallel_run >= (2 if own else self.retrace_steps):
                         reason = _LOOP if own else _RETRACE
-                        if out:
-                            out.pop()  # the first parallel step already doubled the stretch
+                        del out[max(0, len(out) - (parallel_run - 1)):]  # the doubled run
                         break
                 else:
                     parallel_run = 0
             else:
                 parallel_run = 0
             # re-centre across the trend: keep the progress along v, snap onto the centroid
+            # the median offset, not the centroid's: points of another branch entering the
+            # support near a crossing must not drag the tracer off its own branch
             nx, ny = -uy, ux
-            o = (cx - tx) * nx + (cy - ty) * ny
+            off = (Qs[:, 0] - tx) * nx + (Qs[:, 1] - ty) * ny
+            near = np.abs(off) <= self.band
+            # re-centre on the points within the noise band of the predicted position:
+            # a second branch alongside (a near self-intersection) must not drag the
+            # tracer into the gap
+            o = float(off[near].mean()) if np.count_nonzero(near) >= 3 else float(off.mean())
             px, py = tx + o * nx, ty + o * ny
             vx, vy = ux, uy
             pos += lam
-            self._mark(ids, Qs, cx, cy, ux, uy, frag, sign * pos)
+            self._mark(ids, Qs, px, py, ux, uy, frag, sign * pos)
             out.append((px, py, rho, focal, R, tx, ty, vx, vy))
             if prm.adaptive and trials == 1 and 0.35 <= ahead_frac <= 0.65:
                 k = len(Qs)
@@ -323,10 +353,21 @@ def _empty_ahead(Q: np.ndarray, tx: float, ty: float, vx: float, vy: float, R: f
     return bool(((Q[:, 0] - tx) * vx + (Q[:, 1] - ty) * vy).max() < 0.3 * R)
 
 
-def _lower_bound(scale_rho: float, prm: TraceParams) -> float:
+def _lower_bound(sc: Scale, prm: TraceParams) -> float:
+    """Lower_Bound: ρ of a support twice as thick (relative to its length) as a clean one.
+
+    With κ = λ2/λ1 = (1 − ρ)/(1 + ρ), the squared aspect ratio of the support's point set,
+    a clean stretch has the sample's typical κ̃ (from the median ρ of disks); the bound
+    accepts κ ≤ 4 κ̃, i.e. twice the typical thickness. Working on κ rather than on ρ keeps
+    the bound meaningful near ρ = 1 (noise-free samples), where a 30° crossing lowers ρ by
+    only a few hundredths. Clipped to [0.3, 0.97].
+    """
     if prm.lower_bound is not None:
         return prm.lower_bound
-    return float(np.clip(1.0 - 2.5 * (1.0 - scale_rho), 0.3, 0.97))
+    rho = min(max(sc.rho_typical, 0.0), 0.9999)
+    kappa = (1.0 - rho) / (1.0 + rho)
+    k_max = 4.0 * kappa + 0.005
+    return float(np.clip((1.0 - k_max) / (1.0 + k_max), 0.3, 0.97))
 
 
 def trace(points: np.ndarray, *, params: TraceParams | None = None, **kwargs: object) -> TraceResult:
@@ -371,7 +412,7 @@ def trace(points: np.ndarray, *, params: TraceParams | None = None, **kwargs: ob
         "points_used": 0, "points_unexplained": n, "end_reasons": {}, "n_points": n,
     }
     if n < 3:
-        return TraceResult([], Scale(1.0, 0.0, 5.0, 0.0, 1.0), 0.0, empty_stats)
+        return TraceResult([], Scale(1.0, 0.0, 5.0, 0.0, 1.0, 0.0), 0.0, empty_stats)
     centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
     tree0 = cKDTree(pts - centre)
     sc = estimate_scale(pts - centre, tree=tree0, delta=params.delta, noise=params.noise,
@@ -382,7 +423,7 @@ def trace(points: np.ndarray, *, params: TraceParams | None = None, **kwargs: ob
     P = np.ascontiguousarray((pts - centre) / unit)
     tree = cKDTree(P)
     R = max(sc.radius / unit, 1.5)
-    lb = _lower_bound(sc.rho_typical, params)
+    lb = _lower_bound(sc, params)
     tr = _Tracer(P, tree, R, sc.noise / unit, lb, params)
     tr.seed_lb = min(0.99, max(lb, 1.0 - 1.5 * (1.0 - sc.rho_typical)))
     considered = np.zeros(n, dtype=bool)

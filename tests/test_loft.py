@@ -1,0 +1,156 @@
+import numpy as np
+import pytest
+import shapely
+
+from ellipca_cli.contour import Contour
+from ellipca_cli.errors import InputError
+from ellipca_cli.loft import loft, mesh_summary
+from ellipca_cli.meshcheck import self_intersections
+from ellipca_cli.metrics import curve_hausdorff
+
+from .conftest import ring
+
+
+def torus_stack(n_slices, n=500, R=30.0, r=10.0):
+    z = np.linspace(-r, r, n_slices + 2)[1:-1]
+    cs = []
+    for zk in z:
+        w = np.sqrt(r * r - zk * zk)
+        cs.append([Contour(ring(0, 0, R + w, n), closed=True),
+                   Contour(ring(0, 0, R - w, n, ccw=False), closed=True)])
+    return cs, z
+
+
+def union_stack(centres, radius, z, n=300):
+    out = []
+    for zk in z:
+        w = np.sqrt(max(radius * radius - zk * zk, 0.0))
+        u = shapely.union_all([shapely.Point(c).buffer(w, n // 4) for c in centres])
+        polys = [u] if u.geom_type == "Polygon" else list(u.geoms)
+        out.append([Contour(np.asarray(p.exterior.coords)[:-1], closed=True) for p in polys])
+    return out
+
+
+def check_mesh(mesh, *, bodies, euler, self_check=True):
+    s = mesh_summary(mesh)
+    assert s["watertight"] and s["winding_consistent"]
+    assert s["volume"] > 0
+    assert s["bodies"] == bodies and s["euler_number"] == euler
+    assert mesh.area_faces.min() > 0  # no degenerate faces
+    edges = np.sort(mesh.edges, axis=1)
+    _, cnt = np.unique(edges, axis=0, return_counts=True)
+    assert (cnt == 2).all()  # every edge shared by exactly two faces: no non-manifold edge
+    if self_check:
+        assert len(self_intersections(mesh)) == 0
+    return s
+
+
+def slice_mesh(mesh, z):
+    sec = mesh.section(plane_origin=[0, 0, z], plane_normal=[0, 0, 1])
+    return [(d[:, :2], False) for d in sec.discrete] if sec is not None else []
+
+
+@pytest.mark.parametrize("caps", ["dome", "flat"])
+def test_torus_genus_one(caps):
+    cs, z = torus_stack(20, n=120)
+    s = check_mesh(loft(cs, z, caps=caps).mesh, bodies=1, euler=0)
+    assert s["volume"] == pytest.approx(2 * np.pi**2 * 30 * 100, rel=0.05)
+
+
+def test_dome_caps_reduce_volume_error():
+    cs, z = torus_stack(10, n=120)
+    true = 2 * np.pi**2 * 30 * 100
+    flat = loft(cs, z, caps="flat").mesh.volume
+    dome = loft(cs, z, caps="dome").mesh.volume
+    assert abs(dome - true) < abs(flat - true)
+
+
+def test_cutting_at_slices_gives_back_the_contours():
+    cs, z = torus_stack(8, n=90)
+    mesh = loft(cs, z).mesh
+    ext = float(np.ptp(mesh.bounds, axis=0).max())
+    for k in (1, 4, 6):
+        got = slice_mesh(mesh, z[k])
+        truth = [(c.points, True) for c in cs[k]]
+        assert curve_hausdorff(got, truth, step=0.05) <= 1e-6 * ext + 0.05
+
+
+def test_two_spheres_one_contour_splitting_into_two():
+    z = np.linspace(-10, 10, 22)[1:-1]
+    cs = union_stack([(-8, 0), (8, 0)], 10.0, z)
+    counts = [len(c) for c in cs]
+    assert 1 in counts and 2 in counts
+    res = loft(cs, z)
+    check_mesh(res.mesh, bodies=1, euler=2)
+    assert sum(s["branchings"] for s in res.slabs) >= 2
+
+
+def test_hollow_sphere_nested():
+    z = np.linspace(-20, 20, 22)[1:-1]
+    cs = []
+    for zk in z:
+        cur = [Contour(ring(0, 0, np.sqrt(400 - zk * zk), 120), closed=True)]
+        if abs(zk) < 10:
+            cur.append(Contour(ring(0, 0, np.sqrt(100 - zk * zk), 120, ccw=False), closed=True))
+        cs.append(cur)
+    s = check_mesh(loft(cs, z).mesh, bodies=1, euler=4)
+    assert s["components"] == 2
+
+
+def test_one_three_one_branching():
+    z = np.arange(7, dtype=float)
+    big = [Contour(ring(0, 0, 30, 150), closed=True)]
+    three = [Contour(ring(x, 0, 8, 60), closed=True) for x in (-18, 0, 18)]
+    cs = [big, big, three, three, three, big, big]
+    res = loft(cs, z)
+    check_mesh(res.mesh, bodies=1, euler=-2)  # genus 2: two tunnels between three legs
+
+
+def test_appearing_and_vanishing_contours_are_capped():
+    z = np.arange(5, dtype=float)
+    a = Contour(ring(0, 0, 10, 80), closed=True)
+    b = Contour(ring(40, 0, 5, 60), closed=True)
+    cs = [[a], [a, b], [a, b], [a], [a]]
+    check_mesh(loft(cs, z).mesh, bodies=2, euler=4)
+
+
+def test_oblique_tube_needs_proximity():
+    z = np.arange(6, dtype=float)
+    cs = [[Contour(ring(12.0 * k, 0, 5, 60), closed=True)] for k in range(6)]
+    apart = mesh_summary(loft(cs, z).mesh)
+    assert apart["bodies"] == 6  # sections do not overlap: every peer breaks the tube
+    check_mesh(loft(cs, z, proximity=True).mesh, bodies=1, euler=2)
+
+
+def test_synthetic_truth_stacks():
+    from ellipca_cli.io import read_contours_dir
+
+    expect = {"hand": (1, 2), "pelvis": (1, -2), "skull": (1, 4)}
+    for name, (bodies, euler) in expect.items():
+        cs, z, _ = read_contours_dir(f"sample_data/{name}/truth")
+        check_mesh(loft(cs, z).mesh, bodies=bodies, euler=euler, self_check=False)
+
+
+def test_sdf_method_same_topology():
+    cs, z = torus_stack(12, n=120)
+    check_mesh(loft(cs, z, method="sdf", sdf_resolution=96).mesh, bodies=1, euler=0,
+               self_check=False)
+    zz = np.linspace(-10, 10, 22)[1:-1]
+    check_mesh(loft(union_stack([(-8, 0), (8, 0)], 10.0, zz), zz, method="sdf",
+                    sdf_resolution=96).mesh, bodies=1, euler=2, self_check=False)
+
+
+def test_mesh_size_within_twice_the_contour_vertices():
+    cs, z = torus_stack(20, n=200)
+    nv = sum(len(c.points) for s in cs for c in s)
+    mesh = loft(cs, z).mesh
+    assert len(mesh.vertices) <= 2 * nv
+
+
+def test_errors():
+    with pytest.raises(InputError, match="strictly increasing"):
+        loft([[Contour(ring(), closed=True)]] * 2, np.array([1.0, 1.0]))
+    with pytest.raises(InputError, match="no closed contour"):
+        loft([[]], np.array([0.0]))
+    with pytest.raises(InputError, match="method must be one of 'tile', 'sdf'"):
+        loft([[Contour(ring(), closed=True)]], np.array([0.0]), method="voxel")

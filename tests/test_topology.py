@@ -1,0 +1,182 @@
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from ellipca_cli.contour import Contour
+from ellipca_cli.errors import InputError
+from ellipca_cli.metrics import curve_hausdorff, topology_counts
+from ellipca_cli.params import SplitMode, TopologyParams
+from ellipca_cli.synth import CURVES, sample_contours
+from ellipca_cli.topology import (
+    check_manifold,
+    find_crossings,
+    integrate,
+    join_fragments,
+    reconstruct,
+    resolve_crossings,
+)
+
+from .conftest import ring
+
+
+def sample(name, noise=1.0, seed=0, model="uniform"):
+    cv = CURVES[name]
+    rng = np.random.default_rng(seed)
+    p = sample_contours(cv.curves, spacing=1.0, noise=noise, noise_model=model, rng=rng)
+    return p[rng.permutation(len(p))], cv
+
+
+def test_join_closes_a_ring_split_in_pieces():
+    r = ring(r=30, n=120)
+    res = integrate([r[:50], r[49:100], r[99:]], radius=2.0, band=0.5)
+    assert topology_counts(res.contours) == (1, 0)
+    assert res.stats["joined_curves"] == 1
+
+
+def test_join_merges_overlapping_ends_without_doubling():
+    r = ring(r=30, n=120)
+    # the same stretch (vertices 40..60) traced by both fragments
+    curves = join_fragments([r[:44], r[40:]], 2.0, TopologyParams())  # 40..43 twice
+    assert len(curves) == 1 and curves[0][1]
+    assert len(curves[0][0]) <= 125  # ~ one copy of each vertex
+    assert not check_manifold([Contour(curves[0][0], closed=True)])
+
+
+def test_crossings_are_found_within_and_between_curves():
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False) + 0.003  # no vertex on the node
+    eight = np.column_stack([np.sin(t), np.sin(t) * np.cos(t)]) * 50
+    assert len(find_crossings([(eight, True)])) == 1
+    a, b = ring(-20, 0, 30), ring(20, 0, 30)
+    assert len(find_crossings([(a, True), (b, True)])) == 2
+
+
+@pytest.mark.parametrize(("split", "expected"), [("left", (2, 0)), ("right", (1, 0))])
+def test_figure_eight_split_setting(split, expected):
+    p, _ = sample("figure_eight", noise=1.0)
+    cs = reconstruct(p, split=split)
+    assert topology_counts(cs) == expected
+    assert not check_manifold(cs)
+
+
+def test_figure_eight_exact_split_counts():
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False) + 0.003
+    eight = np.column_stack([100 * np.sin(t), 60 * np.sin(t) * np.cos(t)])
+    for split, n in (("left", 2), ("right", 1)):
+        out, xs = resolve_crossings([(eight, True)], split=SplitMode(split), R=2.0)
+        assert len(xs) == 1 and xs[0].rule == split
+        assert len(out) == n
+        cs = [Contour(q, closed=c) for q, c in out]
+        assert not check_manifold(cs)
+
+
+def test_limacon_with_inner_loop():
+    p, cv = sample("limacon", noise=1.0)
+    cs = reconstruct(p)
+    assert topology_counts(cs) in cv.accept
+    assert not check_manifold(cs)
+    assert curve_hausdorff(cs, cv.curves, step=0.25) < 1.0 + 2.0
+
+
+def test_two_circles_crossing_twice():
+    p, cv = sample("two_circles_crossing", noise=1.0)
+    cs = reconstruct(p)
+    assert topology_counts(cs) in cv.accept
+    assert not check_manifold(cs)
+
+
+def test_nearly_touching_circles_stay_two():
+    p, cv = sample("two_circles_touching", noise=1.0, seed=1)
+    cs = reconstruct(p)
+    assert topology_counts(cs) == (2, 0)
+    assert [c.depth for c in cs] == [0, 0]
+
+
+def test_nested_circles_depth_and_orientation():
+    p, _ = sample("nested_circles", noise=1.0)
+    cs = reconstruct(p)
+    assert topology_counts(cs) == (2, 0)
+    outer, inner = cs
+    assert (outer.depth, inner.depth) == (0, 1)
+    assert inner.parent == 0 and outer.parent is None
+    assert outer.area > 0 > inner.area  # counter-clockwise material, clockwise hole
+
+
+def test_open_curve_crossing_itself():
+    p, cv = sample("open_self_crossing", noise=1.0)
+    cs = reconstruct(p)
+    assert topology_counts(cs) in cv.accept
+    assert not check_manifold(cs)
+    assert any(not c.closed for c in cs)
+
+
+def test_integration_does_not_trust_input_winding():
+    # a clockwise outer ring must come out counter-clockwise
+    cs = integrate([ring(r=30, n=150, ccw=False)], radius=2.0, band=0.5).contours
+    assert cs[0].area > 0
+
+
+def test_check_manifold_reports_crossing_contours():
+    a = Contour(ring(-5, 0, 10), closed=True)
+    b = Contour(ring(5, 0, 10), closed=True)
+    assert check_manifold([a, b]) == ["contours 0 and 1 intersect"]
+
+
+def test_unknown_parameter_lists_valid_ones():
+    with pytest.raises(InputError, match="unknown parameter.*valid: .*radius"):
+        reconstruct(np.zeros((5, 2)), radiu=3)
+    with pytest.raises(InputError, match="split must be one of 'auto', 'left', 'right'"):
+        reconstruct(np.zeros((5, 2)), split="up")
+
+
+def test_reference_region_picks_the_split():
+    import shapely
+
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False) + 0.003
+    eight = np.column_stack([100 * np.sin(t), 60 * np.sin(t) * np.cos(t)])
+    # neighbours say: one peanut whose waist spans the node -> one loop
+    left = shapely.Polygon(np.vstack([[0, 0], eight[eight[:, 0] < 0]]))
+    right = shapely.Polygon(np.vstack([[0, 0], eight[eight[:, 0] > 0]]))
+    lobes = shapely.union(left.buffer(-0.5), right.buffer(-0.5))
+    blob = shapely.union(lobes, shapely.box(-60, -1, 60, 1))
+    out, xs = resolve_crossings([(eight, True)], split=SplitMode.AUTO, R=5.0, reference=blob)
+    assert xs[0].reason == "neighbours" and len(out) == 1
+    # neighbours say: two separate lobes -> two loops
+    out2, xs2 = resolve_crossings([(eight, True)], split=SplitMode.AUTO, R=5.0, reference=lobes)
+    assert xs2[0].reason == "neighbours" and len(out2) == 2
+
+
+finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(arrays(np.float64, st.tuples(st.integers(0, 300), st.just(2)), elements=finite),
+       st.sampled_from([1e-6, 1.0, 1e5]))
+def test_any_input_gives_a_manifold(points, scale):
+    cs = reconstruct(points * scale)
+    assert not check_manifold(cs)
+    for c in cs:
+        assert not c.closed or len(c.points) >= 3
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31 - 1), st.sampled_from(["circle", "nested_circles", "sine_arc"]))
+def test_same_input_same_output_shuffle_same_topology(seed, name):
+    p, _ = sample(name, noise=1.5, seed=seed % 1000)
+    a, b = reconstruct(p), reconstruct(p)
+    assert len(a) == len(b)
+    for ca, cb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(ca.points, cb.points)
+    perm = np.random.default_rng(seed).permutation(len(p))
+    c = reconstruct(p[perm])
+    assert topology_counts(c) == topology_counts(a)
+
+
+def test_clusters_duplicates_and_collinear_points():
+    rng = np.random.default_rng(3)
+    clusters = np.vstack([rng.normal(c, 0.1, (40, 2)) for c in ((0, 0), (50, 0), (0, 50))])
+    for pts in (clusters, np.repeat(ring(r=20, n=100), 3, axis=0),
+                np.column_stack([np.arange(50.0), np.arange(50.0)])):
+        cs = reconstruct(pts)
+        assert not check_manifold(cs)

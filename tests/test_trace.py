@@ -1,0 +1,121 @@
+import numpy as np
+import pytest
+
+from ellipca_cli.errors import InputError
+from ellipca_cli.params import TraceParams
+from ellipca_cli.trace import trace
+
+from .conftest import noisy_ring
+
+
+def total_vertices(res):
+    return sum(len(f.points) for f in res.fragments)
+
+
+def test_fragments_follow_a_noisy_circle(rng):
+    p = noisy_ring(rng, r=60, noise=2.0)
+    res = trace(p)
+    assert res.fragments
+    allv = np.vstack([f.points for f in res.fragments])
+    assert np.abs(np.hypot(*allv.T) - 60).max() < 2.0 + 1.0
+    assert res.stats["points_unexplained"] < 0.05 * len(p)
+    for f in res.fragments:
+        assert f.rho.shape == (len(f.points),) and f.center.shape == f.points.shape
+
+
+def test_stats_are_counted(rng):
+    res = trace(noisy_ring(rng, noise=1.0))
+    st = res.stats
+    assert st["point_accesses_inclusion"] > st["n_points"]
+    assert 0 < st["point_accesses_decimation"] <= st["point_accesses_inclusion"]
+    assert sum(st["trials_histogram"]) >= st["steps"] - 2 * st["seeds"] * 2
+    assert st["seeds"] >= 1
+    assert res.scale.delta > 0 and res.scale.noise > 0
+
+
+def test_ellipse_supports_used_at_a_crossing(rng):
+    # two long lines crossing at 90 degrees: the disk at the crossing is isotropic
+    t = np.arange(-100, 100, 1.0)
+    a = np.column_stack([t, np.zeros_like(t)])
+    b = np.column_stack([np.zeros_like(t), t])
+    p = np.vstack([a, b]) + rng.uniform(-0.5, 0.5, (2 * len(t), 2))
+    res = trace(p)
+    assert res.stats["ellipse_steps"] > 0
+    foc = np.concatenate([f.focal for f in res.fragments])
+    ctr = np.vstack([f.center for f in res.fragments])
+    assert (np.hypot(*ctr[foc > 0].T) < 15).all()  # ellipses only near the crossing
+    # the tracer went straight through: some fragment spans both sides of the crossing
+    spans = [np.ptp(f.points, axis=0).max() for f in res.fragments]
+    assert max(spans) > 150
+
+
+def test_disk_mutates_into_flatter_ellipses():
+    # a star of three lines: no direction is clear in a disk at the centre
+    t = np.arange(-60, 60, 0.8)
+    lines = [np.column_stack([t * np.cos(a), t * np.sin(a)]) for a in (0, np.pi / 3, 2 * np.pi / 3)]
+    res = trace(np.vstack(lines))
+    foc = np.concatenate([f.focal for f in res.fragments])
+    rad = np.concatenate([f.radius for f in res.fragments])
+    assert (foc <= 2 * rad).all()
+    assert foc.max() > 0.5 * rad[np.argmax(foc)]
+
+
+def test_scale_invariance(rng):
+    p = noisy_ring(rng, r=50, noise=1.5)
+    a = trace(p)
+    for s in (1e-3, 4.0, 1e4):
+        b = trace(p * s)
+        assert len(a.fragments) == len(b.fragments)
+        for fa, fb in zip(a.fragments, b.fragments, strict=True):
+            assert len(fa.points) == len(fb.points)
+            np.testing.assert_allclose(fb.points, fa.points * s, rtol=1e-6, atol=1e-9 * s)
+
+
+def test_deterministic_and_shuffle_invariant_topology(rng):
+    p = noisy_ring(rng, noise=2.0)
+    a, b = trace(p), trace(p)
+    assert [len(f.points) for f in a.fragments] == [len(f.points) for f in b.fragments]
+    for fa, fb in zip(a.fragments, b.fragments, strict=True):
+        np.testing.assert_array_equal(fa.points, fb.points)
+    c = trace(p[rng.permutation(len(p))])
+    assert [len(f.points) for f in c.fragments] == [len(f.points) for f in a.fragments]
+
+
+@pytest.mark.parametrize(
+    "points",
+    [
+        np.zeros((0, 2)),
+        np.array([[0.0, 0.0], [1.0, 1.0]]),
+        np.ones((50, 2)),
+        np.column_stack([np.arange(100.0), np.zeros(100)]),
+        np.random.default_rng(0).normal(size=(300, 2)) * 1e-3,
+        np.random.default_rng(1).uniform(-50, 50, (2000, 2)),
+    ],
+    ids=["empty", "two", "identical", "collinear", "cluster", "uniform_noise"],
+)
+def test_terminates_on_degenerate_input(points):
+    res = trace(points)
+    assert res.stats["steps"] <= 20 * len(points) + 1000
+    for f in res.fragments:
+        assert np.isfinite(f.points).all()
+
+
+def test_open_curve_ends_found(rng):
+    x = np.arange(-100.0, 100.0 + 1e-9, 1.0) + rng.uniform(-0.25, 0.25, 201)
+    y = 20 * np.sin(x / 25.0)
+    res = trace(np.column_stack([x, y + rng.uniform(-1, 1, len(x))]))
+    allv = np.vstack([f.points for f in res.fragments])
+    d = res.scale.delta
+    assert allv[:, 0].min() == pytest.approx(-100.0, abs=2 * d)
+    assert allv[:, 0].max() == pytest.approx(100.0, abs=2 * d)
+
+
+def test_parameters_validated():
+    with pytest.raises(InputError, match="max_trials must be an integer in 1..10"):
+        TraceParams(max_trials=11)
+    with pytest.raises(InputError, match="radius must be a positive number"):
+        trace(np.zeros((5, 2)), radius=-1.0)
+    with pytest.raises(InputError, match=r"shape \(N, 2\)"):
+        trace(np.zeros((5, 3)))
+    with pytest.raises(InputError, match="NaN or infinite"):
+        trace(np.array([[0.0, np.nan], [1, 1], [2, 2]]))
