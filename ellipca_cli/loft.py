@@ -107,12 +107,31 @@ def _match(lo: list[Contour], hi: list[Contour], prm: LoftParams, dz: float) -> 
     tree = shapely.STRtree(pb)
     geoms = [p.buffer(tol) if tol > 0 else p for p in pa]
     ia, ib = tree.query(geoms, predicate="intersects")
+    # a pair needs an overlap of at least 2 % of the smaller region: two neighbouring
+    # sections (fingers a few δ apart) whose noisy contours graze each other across
+    # slices must not be joined into a handle; a contour left without any such partner
+    # still takes its best positive overlap
     pairs = []
+    best: dict[int, tuple[float, int]] = {}
     for i, j in zip(ia.tolist(), ib.tolist(), strict=True):
         if lo[i].depth % 2 != hi[j].depth % 2:
             continue
-        if tol > 0 or geoms[i].intersection(pb[j]).area > 0:
+        inter = geoms[i].intersection(pb[j]).area
+        if inter <= 0 and tol == 0:
+            continue
+        small = max(min(pa[i].area, pb[j].area), 1e-300)
+        if inter >= 0.02 * small or tol > 0:
             pairs.append((i, j))
+        for key, val in ((("lo", i), (inter / small, j)), (("hi", j), (inter / small, i))):
+            if key not in best or val[0] > best[key][0]:
+                best[key] = val
+    got_lo = {i for i, _ in pairs}
+    got_hi = {j for _, j in pairs}
+    for (side, k), (_, other) in sorted(best.items()):
+        if side == "lo" and k not in got_lo:
+            pairs.append((k, other))
+        elif side == "hi" and k not in got_hi:
+            pairs.append((other, k))
     if prm.proximity:
         ma = {i for i, _ in pairs}
         mb = {j for _, j in pairs}
@@ -156,20 +175,31 @@ def _components(n_lo: int, n_hi: int, pairs: list[tuple[int, int]]) -> list[tupl
 # ---------------------------------------------------------------- tiling
 
 
-def _composite(loops: list[np.ndarray], V: np.ndarray, z_bridge: float) -> tuple[np.ndarray, np.ndarray]:
-    """Merge vertex-index loops into one loop along bridges between closest vertices.
+def _seg_cross(p1, p2, q1, q2) -> bool:
+    def orient(a, b, c):
+        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
 
-    Each bridge b1 → m → b2 runs through a new vertex m at the bridge's midpoint, lifted
-    to ``z_bridge`` (mid-slab), and is traversed once in each direction; its edges belong
-    to this slab only, so a contour that branches on both sides stays manifold.
+    d1, d2 = orient(q1, q2, p1), orient(q1, q2, p2)
+    d3, d4 = orient(p1, p2, q1), orient(p1, p2, q2)
+    return (d1 * d2 < 0) and (d3 * d4 < 0)
 
-    Returns the composite loop and the vertex array with the bridge vertices appended.
+
+def _composite(loops: list[np.ndarray], V: np.ndarray, *, top: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertex-index loops of one slice into one simple composite loop.
+
+    Two loops are joined by a pair of bridges between their closest vertices, a_k → b_l
+    and b_l−1 → a_k+1: the composite is A ∪ B ∪ a thin corridor, with no vertex
+    repeated. The corridor (two triangles in the slice plane) closes the crotch of the
+    branching; it faces up for the upper side of a slab (``top``) and down for the lower.
+
+    Returns the composite loop and the corridor faces.
     """
     xy = V[:, :2]
     order = sorted(range(len(loops)), key=lambda k: -abs(signed_area(xy[loops[k]])))
     comp = list(loops[order[0]])
     rest = [loops[k] for k in order[1:]]
-    new: list[np.ndarray] = []
+    faces = []
+    sign = 1.0 if signed_area(xy[comp]) > 0 else -1.0
     while rest:
         ctree = cKDTree(xy[comp])
         best = None
@@ -178,16 +208,36 @@ def _composite(loops: list[np.ndarray], V: np.ndarray, z_bridge: float) -> tuple
             k = int(np.argmin(d))
             if best is None or d[k] < best[0]:
                 best = (float(d[k]), r_i, k, int(j[k]))
-        _, r_i, k, pos = best
-        lp = rest.pop(r_i)
-        rot = list(np.roll(lp, -k))
-        m = len(V) + len(new)
-        new.append(np.array([*(0.5 * (xy[comp[pos]] + xy[rot[0]])), z_bridge]))
-        # ... comp[pos], m, rot[0], rot[1], ..., rot[-1], rot[0], m, comp[pos], ...
-        comp = [*comp[: pos + 1], m, *rot, rot[0], m, *comp[pos:]]
-        V = np.vstack([V, new.pop()[None, :]])
-        xy = V[:, :2]
-    return np.asarray(comp, dtype=np.int64), V
+        _, r_i, lk, pos = best
+        lp = list(rest.pop(r_i))
+        n, m = len(comp), len(lp)
+        a0, b0 = comp[pos], lp[lk]
+        # second bridge from b0's predecessor to a0's successor, or mirrored: the one
+        # whose bridges do not cross
+        cands = []
+        for da in (1, -1):
+            a1, b1 = comp[(pos + da) % n], lp[(lk - da) % m]
+            ok = not _seg_cross(xy[a0], xy[b0], xy[b1], xy[a1])
+            cands.append((not ok, np.hypot(*(xy[a1] - xy[b1])), da))
+        _, _, da = min(cands)
+        if da == 1:
+            rot = [lp[(lk + t) % m] for t in range(m)]  # b0 ... b_{l-1}
+            new = comp[: pos + 1] + rot + comp[pos + 1 :]
+            quad = (a0, b0, rot[-1], comp[(pos + 1) % n])
+        else:
+            rot = [lp[(lk + 1 + t) % m] for t in range(m)]  # b_{l+1} ... b0
+            new = comp[:pos] + rot + comp[pos:]
+            quad = (comp[(pos - 1) % n], rot[0], b0, a0)
+        p, q, r, t = quad
+        for tri in ((p, q, r), (p, r, t)):
+            a, b, c = xy[list(tri)]
+            ar = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+            if ar == 0:
+                continue
+            want = sign if top else -sign
+            faces.append(tri if ar * want > 0 else tri[::-1])
+        comp = new
+    return np.asarray(comp, dtype=np.int64), np.asarray(faces, dtype=np.int64).reshape(-1, 3)
 
 
 def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
@@ -320,6 +370,19 @@ def _dome(faces: np.ndarray, rings: list[np.ndarray], V: np.ndarray, *, top: boo
     return np.asarray(out, dtype=np.int64)
 
 
+def _drop_cancelling(F: np.ndarray) -> np.ndarray:
+    """Remove pairs of identical faces of opposite winding.
+
+    A slice whose contours branch on both sides gets the same crotch corridor from the
+    slab below (facing up) and the slab above (facing down); material passes through
+    it, so neither face belongs to the surface.
+    """
+    key = np.sort(F, axis=1)
+    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    dup = cnt[inv] == 2
+    return F[~dup]
+
+
 # ---------------------------------------------------------------- the whole loft
 
 
@@ -401,15 +464,16 @@ def loft(
                 continue
             if len(ga) > 1 or len(gb) > 1:
                 info["branchings"] += 1
-            zm = 0.5 * (z[k] + z[k + 1])
             if len(ga) == 1:
                 la = loops[k][ga[0]]
             else:
-                la, V = _composite([loops[k][i] for i in ga], V, zm)
+                la, corridor = _composite([loops[k][i] for i in ga], V, top=False)
+                faces.append(corridor)
             if len(gb) == 1:
                 lb = loops[k + 1][gb[0]]
             else:
-                lb, V = _composite([loops[k + 1][j] for j in gb], V, zm)
+                lb, corridor = _composite([loops[k + 1][j] for j in gb], V, top=True)
+                faces.append(corridor)
             faces.append(_tile(la, lb, V))
             matched_lo[k].update(ga)
             matched_hi[k + 1].update(gb)
@@ -423,7 +487,7 @@ def loft(
                 rings = [loops[k][i] for i in region]
                 faces.append(_cap(rings, V, top=top, mode=prm.caps, dz=dz, extra=extra))
     allv = np.vstack([V, *extra]) if extra else V
-    F = np.vstack(faces)
+    F = _drop_cancelling(np.vstack(faces))
     mesh = trimesh.Trimesh(allv, F, process=False)
     if is_strict():
         s = mesh_summary(mesh)

@@ -190,12 +190,8 @@ def reconstruct_stack(
         for k in _progress(todo, total=len(todo), desc="integration", enabled=progress):
             nb = [results[j]["contours"] for j in (k - 1, k + 1)
                   if 0 <= j < len(results) and results[j]["ok"]]
-            ref = None
-            for cs in nb:
-                m = _material(cs)
-                if m is not None:
-                    ref = m if ref is None else ref.union(m)
-            if ref is None:
+            ref = [m for m in (_material(cs) for cs in nb) if m is not None]
+            if not ref:
                 continue
             res = reconstruct_slice(slices[k].points, reference=ref,
                                     topology_params=topology_params,

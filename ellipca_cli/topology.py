@@ -521,36 +521,50 @@ def _choose(split: SplitMode, ta: np.ndarray, tb: np.ndarray, d: dict, x: np.nda
         return "left", "requested"
     if split is SplitMode.RIGHT:
         return "right", "requested"
-    if reference is not None:
+    # a shallow crossing (branches within 30° of parallel) is two curves nearly touching,
+    # which the tracer's noise made cross: they bounce, whatever the neighbours say
+    shallow = abs(float(ta @ tb)) >= math.cos(math.radians(30.0))
+    if reference is not None and not shallow:
         import shapely
 
-        # label the four sectors around the crossing with the neighbours' material
-        hs = ["ao", "bo", "ai", "bi"]
-        order = sorted(hs, key=lambda h: _ang(d[h]))
+        # sector probes around the node, in angular order
+        hs = sorted(["ao", "bo", "ai", "bi"], key=lambda h: _ang(d[h]))
         probes, secs = [], []
         for m in range(4):
-            h1, h2 = order[m], order[(m + 1) % 4]
+            h1, h2 = hs[m], hs[(m + 1) % 4]
             b = _sector_bisector(d[h1], d[h2], [d[h] for h in hs if h not in (h1, h2)])
-            probes.append(x + 0.75 * R * b)
-            secs.append((h1, h2))
-        inside = shapely.contains_xy(reference, *np.asarray(probes).T)
-        centre = bool(shapely.contains_xy(reference, x[0], x[1]))
+            probes.append(shapely.Point(x + 0.75 * R * b))
+            secs.append({h1, h2})
+        disk = shapely.Point(x).buffer(1.5 * R, 16)
+        refs = reference if isinstance(reference, list | tuple) else [reference]
 
-        # a pairing's two passes each bound one sector; the other two sectors become
-        # connected through the node. Material (or empty space) flows through the node
-        # in the neighbours exactly when the node itself is inside (outside) their
-        # material: pick the pairing that connects two sectors labelled like the node.
-        def joined(pairs):
-            occupied = [i for i, (h1, h2) in enumerate(secs) if {h1, h2} in pairs]
-            free = [i for i in range(4) if i not in occupied]
-            return free
+        def same_part(g, p, q) -> bool:
+            parts = list(getattr(g, "geoms", [g]))
+            return any(pt.covers(p) and pt.covers(q) for pt in parts if not pt.is_empty)
 
-        fl = joined([{"ai", "bo"}, {"bi", "ao"}])
-        fr = joined([{"ai", "bi"}, {"ao", "bo"}])
-        ok_l = len(fl) == 2 and inside[fl[0]] == inside[fl[1]] == centre
-        ok_r = len(fr) == 2 and inside[fr[0]] == inside[fr[1]] == centre
+        def connects(ref, i: int, j: int) -> bool:
+            """Sectors i and j lie in one piece of ref's material (or of its empty space)."""
+            inner = shapely.intersection(ref, disk)
+            pi, pj = probes[i], probes[j]
+            ii, ij = inner.covers(pi), inner.covers(pj)
+            if ii != ij:
+                return False
+            return same_part(inner if ii else shapely.difference(disk, ref), pi, pj)
+
+        # a pairing's passes each bound one sector; the two other (opposite) sectors
+        # become connected through the node. It is chosen when every neighbouring slice
+        # connects those sectors, and none connects the other pair.
+        def free(pairs):
+            return [i for i, sc in enumerate(secs) if sc not in pairs]
+
+        fl = free([{"ai", "bo"}, {"bi", "ao"}])
+        fr = free([{"ai", "bi"}, {"ao", "bo"}])
+        ok_l = len(fl) == 2 and all(connects(r, *fl) for r in refs)
+        ok_r = len(fr) == 2 and all(connects(r, *fr) for r in refs)
         if ok_l != ok_r:
             return ("left" if ok_l else "right"), "neighbours"
+    if shallow:
+        return ("left" if float(ta @ tb) >= 0.0 else "right"), "bounce"
     return ("left" if float(ta @ tb) >= 0.0 else "right"), "smaller_turn"
 
 

@@ -153,7 +153,6 @@ class _Tracer:
         self.used_frag = np.full(n, -1, dtype=np.int64)
         self.used_pos = np.zeros(n)
         self.used_dir = np.zeros((n, 2))
-        self.used_anchor = np.zeros((n, 2))  # trace position that marked the point
         self.band = max(2.0 * w, 1.0)
         self.cos_turn = math.cos(math.radians(prm.max_turn_deg))
         self.cos_par = math.cos(math.radians(25.0))
@@ -197,7 +196,6 @@ class _Tracer:
         self.used_frag[sel] = frag
         self.used_pos[sel] = pos
         self.used_dir[sel] = (ux, uy)
-        self.used_anchor[sel] = (cx, cy)
 
     def run_direction(self, px: float, py: float, vx: float, vy: float, frag: int,
                       sign: float) -> tuple[list[tuple], str]:
@@ -286,15 +284,6 @@ class _Tracer:
                 far = (fr != frag) | (np.abs(self.used_pos[uid] - sign * pos) > 4.0 * self.R0)
                 par = np.abs(self.used_dir[uid] @ (ux, uy)) >= self.cos_par
                 hit = far & par
-                if hit.sum() > 0.6 * len(ids):
-                    # a retrace runs ON the earlier trace; a branch alongside (two curves
-                    # nearly touching) has its trace offset by about the gap
-                    other = hit & (fr != frag)
-                    if other.sum() > 0.5 * hit.sum():
-                        anc = self.used_anchor[uid[other]]
-                        lat = np.abs((anc[:, 0] - tx) * -uy + (anc[:, 1] - ty) * ux)
-                        if float(np.median(lat)) > 0.5 * self.band:
-                            hit = hit & (fr == frag)
                 if hit.sum() > 0.6 * len(ids):
                     parallel_run += 1
                     own = np.count_nonzero(fr[hit] == frag) * 2 > hit.sum()
