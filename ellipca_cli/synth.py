@@ -461,3 +461,89 @@ def write_synthetic_stack(
             }
         write_json(tmp / "manifest.json", manifest)
     return manifest
+
+
+# ---------------------------------------------------------------- analytic contour stacks
+
+
+def _ring(cx: float, cy: float, r: float, n: int, *, ccw: bool = True) -> np.ndarray:
+    t = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    p = np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
+    return p if ccw else p[::-1].copy()
+
+
+def torus_stack(slices: int, *, n: int = 500, R: float = 30.0, r: float = 10.0
+                ) -> tuple[list[list[Contour]], np.ndarray]:
+    """Exact contours of a torus (axis z) on ``slices`` levels strictly inside ±r.
+
+    Parameters
+    ----------
+    slices : int
+    n : int
+        Vertices per contour.
+    R, r : float
+        Major and minor radius.
+
+    Returns
+    -------
+    contours : list (S) of [outer, hole]
+    z : ndarray of shape (S,)
+
+    Examples
+    --------
+    >>> cs, z = torus_stack(4, n=16)
+    >>> len(cs), [c.depth for c in cs[0]]
+    (4, [0, 1])
+    """
+    z = np.linspace(-r, r, slices + 2)[1:-1]
+    out = []
+    for zk in z:
+        w = np.sqrt(r * r - zk * zk)
+        out.append([Contour(_ring(0, 0, R + w, n), closed=True),
+                    Contour(_ring(0, 0, R - w, n, ccw=False), closed=True, depth=1, parent=0)])
+    return out, z
+
+
+def spheres_stack(slices: int, *, n: int = 500, radius: float = 10.0, separation: float = 16.0
+                  ) -> tuple[list[list[Contour]], np.ndarray]:
+    """Exact contours of two overlapping spheres: one contour splitting into two.
+
+    Parameters
+    ----------
+    slices : int
+    n : int
+        Vertices per contour (approximately, for the merged ones).
+    radius, separation : float
+
+    Returns
+    -------
+    contours : list (S) of list of Contour
+    z : ndarray of shape (S,)
+    """
+    import shapely
+
+    z = np.linspace(-radius, radius, slices + 2)[1:-1]
+    h = separation / 2
+    out = []
+    for zk in z:
+        w = np.sqrt(radius * radius - zk * zk)
+        u = shapely.union(shapely.Point(-h, 0).buffer(w, max(n // 4, 4)),
+                          shapely.Point(h, 0).buffer(w, max(n // 4, 4)))
+        polys = [u] if u.geom_type == "Polygon" else list(u.geoms)
+        out.append([Contour(np.asarray(shapely.orient_polygons(p).exterior.coords)[:-1],
+                            closed=True) for p in polys])
+    return out, z
+
+
+def torus_distance(v: np.ndarray, *, R: float = 30.0, r: float = 10.0) -> np.ndarray:
+    """Unsigned distance of points (K, 3) to the torus surface."""
+    return np.abs(np.hypot(np.hypot(v[:, 0], v[:, 1]) - R, v[:, 2]) - r)
+
+
+def spheres_distance(v: np.ndarray, *, radius: float = 10.0, separation: float = 16.0
+                     ) -> np.ndarray:
+    """Unsigned distance of points (K, 3) to the surface of the union of two spheres."""
+    h = separation / 2
+    d1 = np.linalg.norm(v - [-h, 0, 0], axis=1) - radius
+    d2 = np.linalg.norm(v - [h, 0, 0], axis=1) - radius
+    return np.abs(np.minimum(d1, d2))

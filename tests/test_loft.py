@@ -7,28 +7,9 @@ from ellipca_cli.errors import InputError
 from ellipca_cli.loft import loft, mesh_summary
 from ellipca_cli.meshcheck import self_intersections
 from ellipca_cli.metrics import curve_hausdorff
+from ellipca_cli.synth import spheres_stack, torus_stack
 
 from .conftest import ring
-
-
-def torus_stack(n_slices, n=500, R=30.0, r=10.0):
-    z = np.linspace(-r, r, n_slices + 2)[1:-1]
-    cs = []
-    for zk in z:
-        w = np.sqrt(r * r - zk * zk)
-        cs.append([Contour(ring(0, 0, R + w, n), closed=True),
-                   Contour(ring(0, 0, R - w, n, ccw=False), closed=True)])
-    return cs, z
-
-
-def union_stack(centres, radius, z, n=300):
-    out = []
-    for zk in z:
-        w = np.sqrt(max(radius * radius - zk * zk, 0.0))
-        u = shapely.union_all([shapely.Point(c).buffer(w, n // 4) for c in centres])
-        polys = [u] if u.geom_type == "Polygon" else list(u.geoms)
-        out.append([Contour(np.asarray(p.exterior.coords)[:-1], closed=True) for p in polys])
-    return out
 
 
 def check_mesh(mesh, *, bodies, euler, self_check=True):
@@ -76,11 +57,10 @@ def test_cutting_at_slices_gives_back_the_contours():
 
 
 def test_two_spheres_one_contour_splitting_into_two():
-    z = np.linspace(-10, 10, 22)[1:-1]
-    cs = union_stack([(-8, 0), (8, 0)], 10.0, z)
+    cs, _z = spheres_stack(20, n=300)
     counts = [len(c) for c in cs]
     assert 1 in counts and 2 in counts
-    res = loft(cs, z)
+    res = loft(cs, _z)
     check_mesh(res.mesh, bodies=1, euler=2)
     assert sum(s["branchings"] for s in res.slabs) >= 2
 
@@ -135,9 +115,9 @@ def test_sdf_method_same_topology():
     cs, z = torus_stack(12, n=120)
     check_mesh(loft(cs, z, method="sdf", sdf_resolution=96).mesh, bodies=1, euler=0,
                self_check=False)
-    zz = np.linspace(-10, 10, 22)[1:-1]
-    check_mesh(loft(union_stack([(-8, 0), (8, 0)], 10.0, zz), zz, method="sdf",
-                    sdf_resolution=96).mesh, bodies=1, euler=2, self_check=False)
+    cs2, zz = spheres_stack(20, n=200)
+    check_mesh(loft(cs2, zz, method="sdf", sdf_resolution=96).mesh, bodies=1, euler=2,
+               self_check=False)
 
 
 def test_mesh_size_within_twice_the_contour_vertices():

@@ -1,0 +1,94 @@
+"""Shared helpers of the benchmark scripts: machine header, timing, surface errors."""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    import numpy
+    import scipy
+    import shapely
+    import trimesh
+
+    try:
+        import vtk
+
+        vv = vtk.vtkVersion.GetVTKVersion()
+    except ImportError:
+        vv = "n/a"
+    return (f"{cpu}, {os.cpu_count()} cores; Python {platform.python_version()}, numpy "
+            f"{numpy.__version__}, scipy {scipy.__version__}, shapely {shapely.__version__}, "
+            f"trimesh {trimesh.__version__}, VTK {vv}")
+
+
+def timed(fn, *, repeat=3):
+    """Median wall time of ``repeat`` calls and the last result."""
+    ts, out = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), out
+
+
+def surface_errors(mesh, dist_fn, true_samples, *, n=40000, seed=0):
+    """(mean, Hausdorff) of a mesh against an analytic surface.
+
+    mean: area-weighted mean distance of the mesh surface to the truth (``dist_fn``);
+    Hausdorff: the larger of that max and the max distance of ``true_samples`` to the mesh
+    (exact point-to-mesh distance with VTK's vtkImplicitPolyDataDistance).
+    """
+    import pyvista as pv
+    import trimesh
+
+    pts, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
+    d1 = dist_fn(np.asarray(pts))
+    faces = np.column_stack([np.full(len(mesh.faces), 3), mesh.faces]).ravel()
+    pm = pv.PolyData(np.asarray(mesh.vertices), faces)
+    probe = pv.PolyData(np.asarray(true_samples)).compute_implicit_distance(pm)
+    d2 = np.abs(probe["implicit_distance"])
+    return float(d1.mean()), float(max(d1.max(), d2.max()))
+
+
+def peak_rss_of(code: str) -> float:
+    """Peak resident memory (MB) of a fresh Python running ``code``."""
+    out = subprocess.run([sys.executable, "-c", code + "\nimport resource,sys;"
+                          "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"],
+                         capture_output=True, text=True, check=True)
+    return int(out.stdout.strip().splitlines()[-1]) / 1024.0
+
+
+def torus_samples(n=20000, R=30.0, r=10.0, seed=0):
+    rng = np.random.default_rng(seed)
+    u, v = rng.uniform(0, 2 * np.pi, (2, n))
+    return np.column_stack([(R + r * np.cos(v)) * np.cos(u), (R + r * np.cos(v)) * np.sin(u),
+                            r * np.sin(v)])
+
+
+def spheres_samples(n=20000, radius=10.0, separation=16.0, seed=0):
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(2 * n, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    h = separation / 2
+    a = p[:n] * radius + [-h, 0, 0]
+    b = p[n:] * radius + [h, 0, 0]
+    a = a[np.linalg.norm(a - [h, 0, 0], axis=1) >= radius]
+    b = b[np.linalg.norm(b - [-h, 0, 0], axis=1) >= radius]
+    return np.vstack([a, b])
