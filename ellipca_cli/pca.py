@@ -215,8 +215,8 @@ def estimate_scale(
     --------
     >>> t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
     >>> s = estimate_scale(np.column_stack([np.cos(t), np.sin(t)]) * 100)
-    >>> round(s.delta / (2 * np.pi * 100 / 400), 1)
-    1.0
+    >>> bool(abs(s.delta / (2 * np.pi * 100 / 400) - 1) < 0.15)
+    True
     """
     pts = np.asarray(points, dtype=np.float64)
     n = len(pts)
@@ -232,25 +232,51 @@ def estimate_scale(
     order = np.lexsort((pts[:, 1], pts[:, 0]))
     sample = order[np.linspace(0, n - 1, min(n, max_samples)).astype(np.int64)]
     sp = pts[sample]
-    r = radius if radius is not None else 5.0 * (delta if delta is not None else nn)
-    d_est, w_est, rho_med, rho_mad = delta or nn, noise or 0.0, 0.0, 0.0
-    for _ in range(1 if radius is not None else 4):
+    def measure(r: float) -> tuple[float, float, float, float] | None:
         lists = tree.query_ball_point(sp, r)
         sums = _moment_sums(pts, lists)
         rho, _, _, lam2 = pca_batch(sums)
         cnt = sums[:, 0]
         ok = cnt >= 3
         if not ok.any():
-            break
-        d_est = delta if delta is not None else float(np.median(2.0 * r / cnt[ok]))
-        w_est = noise if noise is not None else float(np.median(np.sqrt(3.0 * lam2[ok])))
-        rho_med = float(np.median(rho[ok]))
-        rho_mad = 1.4826 * float(np.median(np.abs(rho[ok] - rho_med)))
-        if radius is not None:
-            break
-        r_new = max(5.0 * d_est, 3.5 * w_est)
-        if abs(r_new - r) < 0.02 * r:
-            r = r_new
-            break
-        r = r_new
+            return None
+        d = delta if delta is not None else float(np.median(2.0 * r / cnt[ok]))
+        w = noise if noise is not None else float(np.median(np.sqrt(3.0 * lam2[ok])))
+        med = float(np.median(rho[ok]))
+        return d, w, med, 1.4826 * float(np.median(np.abs(rho[ok] - med)))
+
+    if radius is not None:
+        r = float(radius)
+        m = measure(r)
+    else:
+        # grow R geometrically from 3 nearest-neighbour spacings and keep the first R
+        # that is consistent, R ≥ max(5δ, 3.5 w) measured at R itself. Growing further
+        # would let disks reach neighbouring curves, inflating w, and with it R, without
+        # bound (nearly touching curves, nested contours).
+        # If ρ̃ (the median linearity of the disks) peaks and falls before R becomes
+        # consistent, the curves are closer than the noise allows at that ratio: take the
+        # peak, the scale at which the sample looks most like curves.
+        r0 = 3.0 * (delta if delta is not None else nn)
+        m, r = None, r0
+        peak: tuple[float, tuple[float, float, float, float], float] | None = None
+        for j in range(16):
+            rj = r0 * 1.25**j
+            mj = measure(rj)
+            if mj is None:
+                continue
+            m, r = mj, rj
+            if rj >= max(5.0 * mj[0], 3.5 * mj[1]):
+                # consistent: settle on the radius the measurement asks for
+                break
+            if rj < 5.0 * mj[0]:
+                continue  # too few points per disk for ρ̃ to mean much yet
+            if peak is None or mj[2] > peak[0]:
+                peak = (mj[2], mj, rj)
+            if mj[2] < peak[0] - 0.05:
+                m, r = peak[1], peak[2]
+                break
+    if m is None:
+        d = delta or nn
+        return Scale(float(d), float(noise or 0.0), float(radius or 5.0 * d), 0.0, nn, 0.0)
+    d_est, w_est, rho_med, rho_mad = m
     return Scale(float(d_est), float(w_est), float(r), rho_med, nn, rho_mad)

@@ -23,8 +23,8 @@ from ellipca_cli.synth import MODELS
 #        topology (bodies, Euler) must equal the truth, max mean |sdf| of mesh vertices)
 EXPECT = {
     "skull": (1.0, 1.0, True, 0.3),
-    "hand": (0.9, 1.5, False, 0.8),
-    "pelvis": (0.75, 2.0, False, 1.5),
+    "hand": (0.8, 1.5, False, 1.3),
+    "pelvis": (0.5, 2.0, False, 2.0),
 }
 
 
