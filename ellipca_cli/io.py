@@ -126,7 +126,55 @@ _FLOAT_RE = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
 
 
 def _parse_text(path: Path, text: str, sep: str | None) -> tuple[np.ndarray, list[int]]:
-    """Parse rows of floats, reporting the first bad line. Returns (values, line numbers)."""
+    """Parse rows of floats, reporting the first bad line. Returns (values, line numbers).
+
+    A well-formed file takes numpy's fast path; any problem sends it through the
+    line-by-line parser, which finds the first bad line for the message.
+    """
+    fast = _parse_fast(text, sep)
+    if fast is not None:
+        return fast
+    return _parse_slow(path, text, sep)
+
+
+def _parse_fast(text: str, sep: str | None) -> tuple[np.ndarray, list[int]] | None:
+    import io as _io
+    import warnings
+
+    lines = text.splitlines()
+    data_lines = [i for i, ln in enumerate(lines, start=1)
+                  if ln.split("#", 1)[0].strip()]
+    if not data_lines:
+        return None
+    skip = 0
+    order = None
+    if sep == ",":
+        first = lines[data_lines[0] - 1].split("#", 1)[0]
+        names = [f.strip().lower() for f in first.split(",")]
+        if not all(_is_float(f) for f in names):
+            if sorted(names) not in (["x", "y"], ["x", "y", "z"]):
+                return None
+            order = [names.index(c) for c in ("x", "y", "z")[: len(names)]]
+            data_lines = data_lines[1:]
+            skip = 1
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            body = "\n".join(lines[i - 1] for i in data_lines) if skip else text
+            arr = np.loadtxt(_io.StringIO(body), comments="#", delimiter=sep, ndmin=2,
+                             dtype=np.float64)
+    except (ValueError, UserWarning):
+        return None
+    if arr.shape[0] != len(data_lines) or arr.shape[1] not in (2, 3):
+        return None
+    if not np.isfinite(arr).all():
+        return None
+    if order is not None:
+        arr = arr[:, order]
+    return arr, data_lines
+
+
+def _parse_slow(path: Path, text: str, sep: str | None) -> tuple[np.ndarray, list[int]]:
     rows: list[list[float]] = []
     linenos: list[int] = []
     ncols: int | None = None
