@@ -284,9 +284,8 @@ def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------- caps
 
 
-def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool, mode: CapMode, dz: float,
-         extra: list[np.ndarray]) -> np.ndarray:
-    """Faces closing a region (outer ring, then hole rings); dome vertices go to ``extra``."""
+def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool) -> np.ndarray:
+    """Flat faces closing a region (outer ring, then hole rings) in its slice plane."""
     import mapbox_earcut as earcut
 
     loop = np.concatenate(rings)
@@ -301,10 +300,134 @@ def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool, mode: CapMode, dz
     outer_ccw = signed_area(V[rings[0], :2]) > 0
     want = outer_ccw if top else not outer_ccw
     tri = np.where((ccw == want)[:, None], tri, tri[:, ::-1])
-    faces = loop[tri]
-    if mode is CapMode.FLAT:
-        return faces
-    return _dome(faces, rings, V, top=top, dz=dz, extra=extra)
+    return loop[tri]
+
+
+def _band(lo: list[Contour], lo_loops: list[np.ndarray], hi: list[Contour],
+          hi_loops: list[np.ndarray], V: np.ndarray, prm: LoftParams, dz: float
+          ) -> tuple[list[np.ndarray], set[int], set[int], dict]:
+    """Faces between two levels of contours (lower ``lo``, upper ``hi``).
+
+    Returns the faces, the indices of the contours of each level that got a partner, and
+    counts for the report.
+    """
+    faces: list[np.ndarray] = []
+    pairs = _match(lo, hi, prm, dz)
+    info = {"pairs": len(pairs), "branchings": 0}
+    ma: set[int] = set()
+    mb: set[int] = set()
+    for ga, gb in _components(len(lo), len(hi), pairs):
+        if not ga or not gb:
+            continue
+        if len(ga) > 1 or len(gb) > 1:
+            info["branchings"] += 1
+        if len(ga) == 1:
+            la = lo_loops[ga[0]]
+        else:
+            la, corridor = _composite([lo_loops[i] for i in ga], V, top=False)
+            faces.append(corridor)
+        if len(gb) == 1:
+            lb = hi_loops[gb[0]]
+        else:
+            lb, corridor = _composite([hi_loops[j] for j in gb], V, top=True)
+            faces.append(corridor)
+        faces.append(_tile(la, lb, V))
+        ma.update(ga)
+        mb.update(gb)
+    return faces, ma, mb, info
+
+
+def _dome(region: list[Contour], rings: list[np.ndarray], V: np.ndarray, *, top: bool,
+          dz: float, prm: LoftParams, levels: int = 4) -> tuple[list[np.ndarray], np.ndarray]:
+    """Close a region with a dome reaching half a slice spacing beyond its slice.
+
+    The dome is lofted like the stack itself: inward offsets of the region (shapely
+    buffers, so a region may split or lose a hole on the way) at heights following a
+    circular profile, h(o) = (dz/2)·√(1 − (1 − o/o_max)²) for offset o up to the region's
+    inradius o_max, tiled level to level with the same correspondence, composite and
+    tiling code; the last level is closed flat.
+    """
+    import shapely
+
+    z0 = float(V[rings[0][0], 2])
+    outer, holes = V[rings[0], :2], [V[r, :2] for r in rings[1:]]
+    poly = shapely.Polygon(outer, holes)
+    if not poly.is_valid:
+        poly = shapely.make_valid(poly)
+    try:
+        rmax = float(shapely.maximum_inscribed_circle(poly).length)
+    except shapely.errors.GEOSException:
+        rmax = 0.0
+    seg = float(np.median(np.hypot(*np.diff(np.vstack([outer, outer[:1]]), axis=0).T)))
+    if rmax <= 0 or not np.isfinite(rmax):
+        return [_cap(rings, V, top=top)], V
+    parity = region[0].depth % 2
+    sgn = 1.0 if top else -1.0
+    faces: list[np.ndarray] = []
+    cur_cs, cur_loops = list(region), list(rings)
+    for k in range(1, levels + 1):
+        off = rmax * k / (levels + 0.5)
+        h = 0.5 * dz * np.sqrt(max(1.0 - (1.0 - off / rmax) ** 2, 0.0))
+        level = shapely.buffer(poly, -off, quad_segs=8)
+        polys = [g for g in getattr(level, "geoms", [level]) if g.geom_type == "Polygon"
+                 and not g.is_empty and g.area > 0]
+        # stop where the offset would change the region's topology (split, lose a hole):
+        # the dome then closes flat at the last level that still has it
+        if len(polys) != 1 or len(polys[0].interiors) != len(rings) - 1:
+            break
+        new_cs, new_loops, new_v = [], [], []
+        base = len(V)
+        for g in polys:
+            g = shapely.orient_polygons(g)
+            for ring, is_hole in [(g.exterior, False)] + [(r, True) for r in g.interiors]:
+                from .synth import resample
+
+                p = resample(np.asarray(ring.coords)[:-1], max(seg, 1e-12), closed=True)
+                if len(p) < 3:
+                    continue
+                ccw_wanted = (parity == 0) != is_hole
+                if (signed_area(p) > 0) != ccw_wanted:
+                    p = p[::-1].copy()
+                new_cs.append(Contour(p, closed=True, depth=parity + int(is_hole)))
+                new_loops.append(np.arange(base, base + len(p)))
+                new_v.append(np.column_stack([p, np.full(len(p), z0 + sgn * h)]))
+                base += len(p)
+        if not new_cs:
+            break
+        V = np.vstack([V, *new_v])
+        if top:
+            f, ma, mb, _ = _band(cur_cs, cur_loops, new_cs, new_loops, V, prm, dz)
+        else:
+            f, mb, ma, _ = _band(new_cs, new_loops, cur_cs, cur_loops, V, prm, dz)
+        faces += f
+        # contours of the current level that found no partner close flat where they are;
+        # so do new ones without a predecessor, facing the other way
+        for cs_, loops_, matched, t in ((cur_cs, cur_loops, ma, top),
+                                        (new_cs, new_loops, mb, not top)):
+            left = {i for i in range(len(cs_)) if i not in matched}
+            for reg in _cap_regions(_with_parents(cs_), left):
+                faces.append(_cap([loops_[i] for i in reg], V, top=t))
+        cur_cs, cur_loops = new_cs, new_loops
+    for reg in _cap_regions(_with_parents(cur_cs), set(range(len(cur_cs)))):
+        faces.append(_cap([cur_loops[i] for i in reg], V, top=top))
+    return faces, V
+
+
+def _with_parents(cs: list[Contour]) -> list[Contour]:
+    """Set each contour's parent: the smallest enclosing contour of the depth just above.
+
+    The few rings of one dome level are compared pairwise with shapely.
+    """
+    import shapely
+
+    polys = [shapely.Polygon(c.points) for c in cs]
+    out = []
+    for i, c in enumerate(cs):
+        enclosing = [j for j in range(len(cs)) if j != i and cs[j].depth == c.depth - 1
+                     and polys[j].contains(shapely.Point(c.points[0]))]
+        parent = min(enclosing, key=lambda j: polys[j].area) if enclosing else None
+        out.append(Contour(c.points, closed=True, depth=c.depth, parent=parent))
+    return out
 
 
 def _cap_regions(cs: list[Contour], capped: set[int]) -> list[list[int]]:
@@ -320,54 +443,6 @@ def _cap_regions(cs: list[Contour], capped: set[int]) -> list[list[int]]:
         if p is not None and p in regions and i not in regions:
             regions[p].append(i)
     return list(regions.values())
-
-
-def _dome(faces: np.ndarray, rings: list[np.ndarray], V: np.ndarray, *, top: bool, dz: float,
-          extra: list[np.ndarray]) -> np.ndarray:
-    """One red-green refinement of the cap, interior edge midpoints lifted by ≤ dz/2."""
-    z0 = V[rings[0][0], 2]
-    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    uniq, inv, cnt = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
-    interior = cnt == 2  # boundary (contour) edges must not be split: the band uses them
-    if not interior.any():
-        return faces
-    mids = 0.5 * (V[uniq[interior, 0], :2] + V[uniq[interior, 1], :2])
-    from .metrics import densify
-
-    bnd = np.vstack([densify(V[r, :2], closed=True, step=max(dz, 1e-12) / 8) for r in rings])
-    dist, _ = cKDTree(bnd).query(mids)
-    dmax = max(float(dist.max()), 1e-300)
-    u = dist / dmax
-    h = 0.5 * dz * np.sqrt(np.clip(1.0 - (1.0 - u) ** 2, 0.0, 1.0))
-    zz = z0 + (h if top else -h)
-    base = len(V) + sum(len(e) for e in extra)
-    extra.append(np.column_stack([mids, zz]))
-    mid_id = np.full(len(uniq), -1, dtype=np.int64)
-    mid_id[np.flatnonzero(interior)] = base + np.arange(int(interior.sum()))
-    m = mid_id[inv].reshape(3, -1).T  # midpoint of edges (0,1), (1,2), (2,0) per face
-    out = []
-    for f, (m01, m12, m20) in zip(faces, m, strict=True):
-        a, b, c = f
-        ms = (m01 >= 0) + (m12 >= 0) + (m20 >= 0)
-        if ms == 0:
-            out.append((a, b, c))
-        elif ms == 3:
-            out += [(a, m01, m20), (m01, b, m12), (m20, m12, c), (m01, m12, m20)]
-        else:  # split towards each midpoint present (green refinement, fan from a corner)
-            poly = [a]
-            if m01 >= 0:
-                poly.append(m01)
-            poly.append(b)
-            if m12 >= 0:
-                poly.append(m12)
-            poly.append(c)
-            if m20 >= 0:
-                poly.append(m20)
-            # fan from a midpoint so no triangle is degenerate
-            k0 = next(k for k, v in enumerate(poly) if v in (m01, m12, m20) and v >= 0)
-            poly = poly[k0:] + poly[:k0]
-            out += [(poly[0], poly[k], poly[k + 1]) for k in range(1, len(poly) - 1)]
-    return np.asarray(out, dtype=np.int64)
 
 
 def _drop_cancelling(F: np.ndarray) -> np.ndarray:
@@ -449,35 +524,18 @@ def loft(
         loops.append(lk)
     V = np.vstack(verts)
     faces: list[np.ndarray] = []
-    extra: list[np.ndarray] = []
     dz_all = np.diff(z)
     dz_typ = float(np.median(dz_all)) if len(dz_all) else 1.0
     slabs = []
     matched_lo: list[set[int]] = [set() for _ in slices]  # contours with a partner above
     matched_hi: list[set[int]] = [set() for _ in slices]  # contours with a partner below
     for k in range(len(slices) - 1):
-        lo, hi = slices[k], slices[k + 1]
-        pairs = _match(lo, hi, prm, float(dz_all[k]))
-        info = {"slab": k, "method": "tile", "pairs": len(pairs), "branchings": 0}
-        for ga, gb in _components(len(lo), len(hi), pairs):
-            if not ga or not gb:
-                continue
-            if len(ga) > 1 or len(gb) > 1:
-                info["branchings"] += 1
-            if len(ga) == 1:
-                la = loops[k][ga[0]]
-            else:
-                la, corridor = _composite([loops[k][i] for i in ga], V, top=False)
-                faces.append(corridor)
-            if len(gb) == 1:
-                lb = loops[k + 1][gb[0]]
-            else:
-                lb, corridor = _composite([loops[k + 1][j] for j in gb], V, top=True)
-                faces.append(corridor)
-            faces.append(_tile(la, lb, V))
-            matched_lo[k].update(ga)
-            matched_hi[k + 1].update(gb)
-        slabs.append(info)
+        f, ma, mb, info = _band(slices[k], loops[k], slices[k + 1], loops[k + 1], V, prm,
+                                float(dz_all[k]))
+        faces += f
+        matched_lo[k] |= ma
+        matched_hi[k + 1] |= mb
+        slabs.append({"slab": k, "method": "tile", **info})
     for k, cs in enumerate(slices):
         dz_up = float(dz_all[k]) if k < len(dz_all) else dz_typ
         dz_dn = float(dz_all[k - 1]) if k > 0 else dz_typ
@@ -485,10 +543,13 @@ def loft(
             capped = {i for i in range(len(cs)) if i not in matched}
             for region in _cap_regions(cs, capped):
                 rings = [loops[k][i] for i in region]
-                faces.append(_cap(rings, V, top=top, mode=prm.caps, dz=dz, extra=extra))
-    allv = np.vstack([V, *extra]) if extra else V
+                if prm.caps is CapMode.DOME:
+                    f, V = _dome([cs[i] for i in region], rings, V, top=top, dz=dz, prm=prm)
+                    faces += f
+                else:
+                    faces.append(_cap(rings, V, top=top))
     F = _drop_cancelling(np.vstack(faces))
-    mesh = trimesh.Trimesh(allv, F, process=False)
+    mesh = trimesh.Trimesh(V, F, process=False)
     if is_strict():
         s = mesh_summary(mesh)
         if not s["watertight"] or s["volume"] <= 0:
