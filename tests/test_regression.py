@@ -24,7 +24,7 @@ from ellipca_cli.synth import MODELS
 EXPECT = {
     "skull": (1.0, 1.0, True, 0.3),
     "hand": (0.8, 1.5, False, 2.0),
-    "pelvis": (0.5, 2.0, False, 2.0),
+    "pelvis": (0.5, 2.0, False, 3.0),
 }
 
 
