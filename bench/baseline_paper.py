@@ -110,8 +110,11 @@ def trace_paper(S, *, delta, noise, lower_bound=0.9, max_trials=10):
         frag = np.vstack([pieces[1][::-1], pieces[0][1:]])
         if len(frag) >= 2:
             frags.append(frag)
-    return frags, {"point_accesses_inclusion": acc_incl, "point_accesses_decimation": acc_dec,
-                   "fragments": len(frags)}
+    return frags, {
+        "point_accesses_inclusion": acc_incl,
+        "point_accesses_decimation": acc_dec,
+        "fragments": len(frags),
+    }
 
 
 def join_paper(frags, ds):
@@ -150,8 +153,11 @@ def reconstruct_paper(S, *, delta, noise):
     alpha = 5.0 * delta
     curves = join_paper(frags, 2 * alpha)
     curves, _ = resolve_crossings(curves, split=SplitMode.LEFT, R=alpha)
-    kept = [(p, c) for p, c in curves
-            if len(p) >= (3 if c else 2) and polyline_length(p, closed=c) >= (2 * alpha)]
+    kept = [
+        (p, c)
+        for p, c in curves
+        if len(p) >= (3 if c else 2) and polyline_length(p, closed=c) >= (2 * alpha)
+    ]
     kept, _ = _guard(kept)
     contours = nest([p for p, c in kept if c], open_curves=[p for p, c in kept if not c])
     stats["contours"] = len(contours)

@@ -33,9 +33,11 @@ def machine() -> str:
         vv = vtk.vtkVersion.GetVTKVersion()
     except ImportError:
         vv = "n/a"
-    return (f"{cpu}, {os.cpu_count()} cores; Python {platform.python_version()}, numpy "
-            f"{numpy.__version__}, scipy {scipy.__version__}, shapely {shapely.__version__}, "
-            f"trimesh {trimesh.__version__}, VTK {vv}")
+    return (
+        f"{cpu}, {os.cpu_count()} cores; Python {platform.python_version()}, numpy "
+        f"{numpy.__version__}, scipy {scipy.__version__}, shapely {shapely.__version__}, "
+        f"trimesh {trimesh.__version__}, VTK {vv}"
+    )
 
 
 def timed(fn, *, repeat=3):
@@ -69,17 +71,26 @@ def surface_errors(mesh, dist_fn, true_samples, *, n=40000, seed=0):
 
 def peak_rss_of(code: str) -> float:
     """Peak resident memory (MB) of a fresh Python running ``code``."""
-    out = subprocess.run([sys.executable, "-c", code + "\nimport resource,sys;"
-                          "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"],
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            code + "\nimport resource,sys;"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)",
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return int(out.stdout.strip().splitlines()[-1]) / 1024.0
 
 
 def torus_samples(n=20000, R=30.0, r=10.0, seed=0):
     rng = np.random.default_rng(seed)
     u, v = rng.uniform(0, 2 * np.pi, (2, n))
-    return np.column_stack([(R + r * np.cos(v)) * np.cos(u), (R + r * np.cos(v)) * np.sin(u),
-                            r * np.sin(v)])
+    return np.column_stack(
+        [(R + r * np.cos(v)) * np.cos(u), (R + r * np.cos(v)) * np.sin(u), r * np.sin(v)]
+    )
 
 
 def spheres_samples(n=20000, radius=10.0, separation=16.0, seed=0):

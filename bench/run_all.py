@@ -17,8 +17,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from baseline_paper import reconstruct_paper, trace_paper  # noqa: E402
-from common import (  # noqa: E402
+from baseline_paper import reconstruct_paper, trace_paper
+from common import (
     machine,
     peak_rss_of,
     spheres_samples,
@@ -27,9 +27,8 @@ from common import (  # noqa: E402
     torus_samples,
 )
 
-from ellipca_cli.contour import Contour  # noqa: E402
-from ellipca_cli.metrics import curve_hausdorff, topology_counts  # noqa: E402
-from ellipca_cli.synth import (  # noqa: E402
+from ellipca_cli.metrics import curve_hausdorff, topology_counts
+from ellipca_cli.synth import (
     CURVES,
     MODELS,
     model_slices,
@@ -39,8 +38,8 @@ from ellipca_cli.synth import (  # noqa: E402
     torus_distance,
     torus_stack,
 )
-from ellipca_cli.topology import check_manifold, reconstruct_slice  # noqa: E402
-from ellipca_cli.trace import trace  # noqa: E402
+from ellipca_cli.topology import check_manifold, reconstruct_slice
+from ellipca_cli.trace import trace
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG = ROOT / "docs" / "bench"
@@ -93,29 +92,52 @@ def paper_experiment(name, model, z, noises, seeds):
             r, dt = run_ours(pts)
             cs = r.contours
             ok = topology_counts(cs) == (len(truth), 0) and not check_manifold(cs)
-            res["ours"].append((len(r.trace.fragments), len(cs), ok,
-                                curve_hausdorff(cs, truth, step=0.25), dt,
-                                r.trace.stats["point_accesses_inclusion"],
-                                r.trace.stats["point_accesses_decimation"]))
+            res["ours"].append(
+                (
+                    len(r.trace.fragments),
+                    len(cs),
+                    ok,
+                    curve_hausdorff(cs, truth, step=0.25),
+                    dt,
+                    r.trace.stats["point_accesses_inclusion"],
+                    r.trace.stats["point_accesses_decimation"],
+                )
+            )
             t0 = time.perf_counter()
             bc, bfr, bst = reconstruct_paper(pts, delta=1.0, noise=float(k))
             bdt = time.perf_counter() - t0
             bok = topology_counts(bc) == (len(truth), 0) and not check_manifold(bc)
-            res["base"].append((len(bfr), len(bc), bok, curve_hausdorff(bc, truth, step=0.25),
-                                bdt, bst["point_accesses_inclusion"],
-                                bst["point_accesses_decimation"]))
+            res["base"].append(
+                (
+                    len(bfr),
+                    len(bc),
+                    bok,
+                    curve_hausdorff(bc, truth, step=0.25),
+                    bdt,
+                    bst["point_accesses_inclusion"],
+                    bst["point_accesses_decimation"],
+                )
+            )
             if s == 0:
                 figs.append((k, pts, r, bfr, bc))
         for who in ("ours", "base"):
             a = res[who]
-            rows.append([f"{k}", "ours" if who == "ours" else "paper (baseline)",
-                         f2(np.median([x[0] for x in a]), 0), f2(np.median([x[1] for x in a]), 0),
-                         f"{sum(x[2] for x in a)}/{len(a)}",
-                         f2(np.median([x[3] for x in a])),
-                         f2(np.median([x[4] for x in a]), 3),
-                         f"{int(np.median([x[5] for x in a])):,}",
-                         f"{int(np.median([x[6] for x in a])):,}"])
-            acc[("ours" if who == "ours" else "base") + "_incl"].append(np.median([x[5] for x in a]))
+            rows.append(
+                [
+                    f"{k}",
+                    "ours" if who == "ours" else "paper (baseline)",
+                    f2(np.median([x[0] for x in a]), 0),
+                    f2(np.median([x[1] for x in a]), 0),
+                    f"{sum(x[2] for x in a)}/{len(a)}",
+                    f2(np.median([x[3] for x in a])),
+                    f2(np.median([x[4] for x in a]), 3),
+                    f"{int(np.median([x[5] for x in a])):,}",
+                    f"{int(np.median([x[6] for x in a])):,}",
+                ]
+            )
+            acc[("ours" if who == "ours" else "base") + "_incl"].append(
+                np.median([x[5] for x in a])
+            )
             acc[("ours" if who == "ours" else "base") + "_dec"].append(np.median([x[6] for x in a]))
     # figure: per noise, ellipse sequence (left) and contours (right), like Figs. 14/16
     from ellipca_cli.plot import plot_slice  # noqa: F401  (same drawing conventions)
@@ -136,13 +158,23 @@ def paper_experiment(name, model, z, noises, seeds):
             for c, a, R, d in zip(f.center, f.axis, f.radius, f.focal, strict=True):
                 if d > 0:
                     b = np.sqrt(max(R * R - d * d / 4, 0))
-                    ax.add_patch(Ellipse(c, 2 * R, 2 * b, angle=np.degrees(np.arctan2(a[1], a[0])),
-                                         fill=False, ec="tab:orange", lw=0.7))
+                    ax.add_patch(
+                        Ellipse(
+                            c,
+                            2 * R,
+                            2 * b,
+                            angle=np.degrees(np.arctan2(a[1], a[0])),
+                            fill=False,
+                            ec="tab:orange",
+                            lw=0.7,
+                        )
+                    )
             for c, R in zip(f.center[::4], f.radius[::4], strict=True):
                 ax.add_patch(Circle(c, R, fill=False, ec="tab:blue", lw=0.3, alpha=0.4))
             ax.plot(f.points[:, 0], f.points[:, 1], "-", lw=1)
-        ax.set_title(f"{k}δn: ours, {len(r.trace.fragments)} PL curves (ellipses orange)",
-                     fontsize=9)
+        ax.set_title(
+            f"{k}δn: ours, {len(r.trace.fragments)} PL curves (ellipses orange)", fontsize=9
+        )
         ax = row[1]
         for c in r.contours:
             q = np.vstack([c.points, c.points[:1]]) if c.closed else c.points
@@ -161,26 +193,55 @@ def paper_experiment(name, model, z, noises, seeds):
 def section_paper(quick):
     md = ["## 1. The paper's experiments on the synthetic stacks", ""]
     seeds = 2 if quick else 5
-    hdr = ["noise", "method", "PL curves (tracing)", "contours", "topology ok", "Hausdorff/δn",
-           "seconds", "accesses: inclusion", "accesses: decimation"]
+    hdr = [
+        "noise",
+        "method",
+        "PL curves (tracing)",
+        "contours",
+        "topology ok",
+        "Hausdorff/δn",
+        "seconds",
+        "accesses: inclusion",
+        "accesses: decimation",
+    ]
     pel_noise = [1, 2, 3, 4, 5, 6]
     rows, acc_p = paper_experiment("pelvis", "pelvis", -7.8, pel_noise, seeds)
-    md += ["### Pelvis-like contour (paper Fig. 14)", "",
-           "Slice z = −7.8 of the pelvis model: an outer contour whose concave corners come "
-           f"within a few δn of two holes. Medians over {seeds} seeds (uniform noise). "
-           "`topology ok`: the 3 true contours, closed, as a 1-manifold.", "",
-           table(hdr, rows), "", "![pelvis](docs/bench/pelvis_noise.png)", ""]
+    md += [
+        "### Pelvis-like contour (paper Fig. 14)",
+        "",
+        (
+            "Slice z = −7.8 of the pelvis model: an outer contour whose concave corners come "
+            f"within a few δn of two holes. Medians over {seeds} seeds (uniform noise). "
+            "`topology ok`: the 3 true contours, closed, as a 1-manifold."
+        ),
+        "",
+        table(hdr, rows),
+        "",
+        "![pelvis](docs/bench/pelvis_noise.png)",
+        "",
+    ]
     rows, acc_s = paper_experiment("skull", "skull", 8.0, [1, 3, 6], seeds)
-    md += ["### Skull-like contour (paper Figs. 15–16)", "",
-           "Slice z = 8 of the skull model: outer and inner boundary of the shell, the eye "
-           "sockets denting the outer one to within 3 δn of the inner. The paper reports "
-           "success at 1δn and 3δn and failure at 6δn.", "",
-           table(hdr, rows), "", "![skull](docs/bench/skull_noise.png)", ""]
+    md += [
+        "### Skull-like contour (paper Figs. 15–16)",
+        "",
+        (
+            "Slice z = 8 of the skull model: outer and inner boundary of the shell, the eye "
+            "sockets denting the outer one to within 3 δn of the inner. The paper reports "
+            "success at 1δn and 3δn and failure at 6δn."
+        ),
+        "",
+        table(hdr, rows),
+        "",
+        "![skull](docs/bench/skull_noise.png)",
+        "",
+    ]
     # point accesses plot (Fig. 18)
     p = plt()
     fig, axs = p.subplots(1, 2, figsize=(11, 4), dpi=90)
-    for ax, acc, ns, title in ((axs[0], acc_p, pel_noise, "Pelvis-like"),
-                               (axs[1], acc_s, [1, 3, 6], "Skull-like")):
+    for ax, acc, ns, title in (
+        (axs[0], acc_p, pel_noise, "Pelvis-like"),
+        (axs[1], acc_s, [1, 3, 6], "Skull-like"),
+    ):
         ax.semilogy(ns, acc["ours_incl"], "o-", label="ours: inclusion tests")
         ax.semilogy(ns, acc["ours_dec"], "s-", label="ours: decimation")
         ax.semilogy(ns, acc["base_incl"], "o--", label="paper baseline: inclusion")
@@ -192,8 +253,12 @@ def section_paper(quick):
     fig.tight_layout()
     fig.savefig(FIG / "point_accesses.png")
     p.close(fig)
-    md += ["### Point accesses against noise (paper Fig. 18)", "",
-           "![accesses](docs/bench/point_accesses.png)", ""]
+    md += [
+        "### Point accesses against noise (paper Fig. 18)",
+        "",
+        "![accesses](docs/bench/point_accesses.png)",
+        "",
+    ]
     md += section_hand_missing()
     return md
 
@@ -221,17 +286,45 @@ def section_hand_missing():
         st = read_stack(tmp / "hand")
         k = int(np.searchsorted(st.z, f["z"]))
         pts = np.vstack([st.slices[k - 1].points, st.slices[k].points])
-        plot_slice(FIG / "hand_filled.png", pts, cs,
-                   title=f"filled slice z = {f['z']:.4g}: {len(cs)} contours "
-                         f"(truth {man['expected_contours'][gone]})")
-        return ["### Hand-like stack with a missing slice (paper Fig. 9)", "",
+        plot_slice(
+            FIG / "hand_filled.png",
+            pts,
+            cs,
+            title=f"filled slice z = {f['z']:.4g}: {len(cs)} contours "
+            f"(truth {man['expected_contours'][gone]})",
+        )
+        return [
+            "### Hand-like stack with a missing slice (paper Fig. 9)",
+            "",
+            (
                 f"Slice {gone} of the hand stack (noise 1δn) removed; `--fill-missing` "
-                "projects slices i−1 and i+1 onto its plane (a doubly noisy sample).", "",
-                table(["filled z", "points", "contours", "true contours", "Hausdorff/δn",
-                       "crossings split"],
-                      [[f2(f["z"]), f["points_read"], f["contours_closed"],
-                        man["expected_contours"][gone], f2(hd), f["crossings_split"]]]),
-                "", "![hand filled](docs/bench/hand_filled.png)", ""]
+                "projects slices i−1 and i+1 onto its plane (a doubly noisy sample)."
+            ),
+            "",
+            table(
+                [
+                    "filled z",
+                    "points",
+                    "contours",
+                    "true contours",
+                    "Hausdorff/δn",
+                    "crossings split",
+                ],
+                [
+                    [
+                        f2(f["z"]),
+                        f["points_read"],
+                        f["contours_closed"],
+                        man["expected_contours"][gone],
+                        f2(hd),
+                        f["crossings_split"],
+                    ]
+                ],
+            ),
+            "",
+            "![hand filled](docs/bench/hand_filled.png)",
+            "",
+        ]
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -259,7 +352,7 @@ def section_suite(quick):
                     ours.append((ok, curve_hausdorff(cs, cv.curves, step=0.25)))
                     if not ok:
                         fails[name] = fails.get(name, 0) + 1
-                    amp = k if m == "uniform" else k  # amplitude K δn in both models
+                    amp = k  # amplitude K δn in both models
                     bc, _, _ = reconstruct_paper(pts, delta=1.0, noise=float(amp))
                     bok = topology_counts(bc) in cv.accept and not check_manifold(bc)
                     base.append((bok, curve_hausdorff(bc, cv.curves, step=0.25)))
@@ -268,23 +361,41 @@ def section_suite(quick):
             o_h = np.median([x[1] for x in ours if x[0]] or [np.nan])
             b_h = np.median([x[1] for x in base if x[0]] or [np.nan])
             o_h_goal = np.mean([x[1] <= k + 1 for x in ours if x[0]] or [0])
-            rows.append([k, m, f"{o_ok:.0%}", f"{b_ok:.0%}", f2(o_h), f2(b_h),
-                         f"{o_h_goal:.0%}"])
+            rows.append([k, m, f"{o_ok:.0%}", f"{b_ok:.0%}", f2(o_h), f2(b_h), f"{o_h_goal:.0%}"])
             goal = 0.95 if k <= 4 else 0.90
             goal_rows.append((k, m, o_ok, goal))
     missed = [f"{k}δn {m}: {o:.0%} (goal {g:.0%})" for k, m, o, g in goal_rows if o < g]
-    md = ["## 3. The 2D test-curve suite", "",
-          f"{len(CURVES)} cases ({', '.join(CURVES)}), {seeds} seeds each, both noise models. "
-          "Topology ok: right number of curves with the right closed/open flags, output a "
-          "1-manifold (any left/right splitting of a true self-intersection counts). "
-          "Hausdorff to the true curves in δn, median over the correct cases; the last "
-          "column is the share of correct cases within the goal (noise amplitude + δn).", "",
-          table(["noise (δn)", "model", "ours: topology ok", "paper baseline: topology ok",
-                 "ours: Hausdorff/δn", "baseline: Hausdorff/δn", "ours: H ≤ K+1"], rows), "",
-          "Failures of ours by case (all noise levels and models): "
-          + ", ".join(f"{k} {v}" for k, v in sorted(fails.items(), key=lambda t: -t[1])), "",
-          "**Goal (≥95 % through 4δn, ≥90 % at 5–6δn): "
-          + ("met.**" if not missed else "missed** at " + "; ".join(missed) + "."), ""]
+    md = [
+        "## 3. The 2D test-curve suite",
+        "",
+        (
+            f"{len(CURVES)} cases ({', '.join(CURVES)}), {seeds} seeds each, both noise models. "
+            "Topology ok: right number of curves with the right closed/open flags, output a "
+            "1-manifold (any left/right splitting of a true self-intersection counts). "
+            "Hausdorff to the true curves in δn, median over the correct cases; the last "
+            "column is the share of correct cases within the goal (noise amplitude + δn)."
+        ),
+        "",
+        table(
+            [
+                "noise (δn)",
+                "model",
+                "ours: topology ok",
+                "paper baseline: topology ok",
+                "ours: Hausdorff/δn",
+                "baseline: Hausdorff/δn",
+                "ours: H ≤ K+1",
+            ],
+            rows,
+        ),
+        "",
+        "Failures of ours by case (all noise levels and models): "
+        + ", ".join(f"{k} {v}" for k, v in sorted(fails.items(), key=lambda t: -t[1])),
+        "",
+        "**Goal (≥95 % through 4δn, ≥90 % at 5–6δn): "
+        + ("met.**" if not missed else "missed** at " + "; ".join(missed) + "."),
+        "",
+    ]
     return md
 
 
@@ -296,8 +407,15 @@ def many_circles(N, noise, seed=0):
     k = max(1, N // per)
     side = int(np.ceil(np.sqrt(k)))
     t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
-    curves = [(np.column_stack([(i % side) * 120 + 40 * np.cos(t),
-                                (i // side) * 120 + 40 * np.sin(t)]), True) for i in range(k)]
+    curves = [
+        (
+            np.column_stack(
+                [(i % side) * 120 + 40 * np.cos(t), (i // side) * 120 + 40 * np.sin(t)]
+            ),
+            True,
+        )
+        for i in range(k)
+    ]
     return sample_contours(curves, noise=noise, rng=np.random.default_rng(seed))
 
 
@@ -317,14 +435,23 @@ def section_speed(quick):
         tt, res = timed(lambda p=p: trace(p), repeat=rep)
         ts.append(tt)
         ns.append(len(p))
-        rows.append([f"{len(p):,}", f2(tt, 3), f"{len(p) / tt:,.0f}", f2(tf, 3),
-                     f"{tt / tf:.1f}×", len(res.fragments)])
+        rows.append(
+            [
+                f"{len(p):,}",
+                f2(tt, 3),
+                f"{len(p) / tt:,.0f}",
+                f2(tf, 3),
+                f"{tt / tf:.1f}×",
+                len(res.fragments),
+            ]
+        )
     sel = [i for i, n in enumerate(ns) if n >= 9_000]
     slope = float(np.polyfit(np.log(np.array(ns)[sel]), np.log(np.array(ts)[sel]), 1)[0])
     nmax = sizes[-1]
     mem = peak_rss_of(
         "import sys; sys.path.insert(0, 'bench'); from run_all import many_circles; "
-        f"from ellipca_cli.trace import trace; p = many_circles({nmax}, 3.0); trace(p)")
+        f"from ellipca_cli.trace import trace; p = many_circles({nmax}, 3.0); trace(p)"
+    )
     base_rows = []
     for N in (500, 2000) if quick else (500, 2000, 8000):
         p = many_circles(N, 3.0)
@@ -333,22 +460,37 @@ def section_speed(quick):
         base_rows.append([f"{len(p):,}", f2(tb, 2), f2(to, 3), f"{tb / to:.0f}×"])
     at = {n: r for n, r in zip(sizes, rows, strict=True)}
     pts100k = float(at[100_000][2].replace(",", ""))
-    md = ["## 4. Speed of the tracer", "",
-          "A slice of many closed curves (circles of radius 40δn) at noise 3δn, single "
-          "process, `trace()` only. Floor: building a cKDTree and one 10-nearest-neighbour "
-          "query of every point, measured in the same run. Medians of 3 runs (1 at 10⁶).", "",
-          table(["N", "trace s", "points/s", "floor s", "trace / floor", "fragments"], rows), "",
-          f"Fitted growth exponent of time against N (≥10⁴): **{slope:.2f}** (goal ≤ 1.15). "
-          f"Peak memory (max RSS of a fresh process tracing N = {nmax:,}): **{mem:.0f} MB** "
-          "(goal < 2 GB at 10⁶).", "",
-          f"Goal ≥ 30,000 points/s at 10⁵ and 10⁶: {pts100k:,.0f} at 10⁵"
-          + (f", {float(at[1_000_000][2].replace(',', '')):,.0f} at 10⁶" if not quick else "")
-          + ". Goal ≤ 10× the floor: "
-          + ", ".join(f"{r[4]} at {r[0]}" for r in rows if int(r[0].replace(',', '')) >= 90_000)
-          + ".", "",
-          "The paper's brute-force version (baseline, every inclusion test scans the sample) "
-          "on the same kind of slice:", "",
-          table(["N", "baseline s", "ours s", "ratio"], base_rows), ""]
+    md = [
+        "## 4. Speed of the tracer",
+        "",
+        (
+            "A slice of many closed curves (circles of radius 40δn) at noise 3δn, single "
+            "process, `trace()` only. Floor: building a cKDTree and one 10-nearest-neighbour "
+            "query of every point, measured in the same run. Medians of 3 runs (1 at 10⁶)."
+        ),
+        "",
+        table(["N", "trace s", "points/s", "floor s", "trace / floor", "fragments"], rows),
+        "",
+        (
+            f"Fitted growth exponent of time against N (≥10⁴): **{slope:.2f}** (goal ≤ 1.15). "
+            f"Peak memory (max RSS of a fresh process tracing N = {nmax:,}): **{mem:.0f} MB** "
+            "(goal < 2 GB at 10⁶)."
+        ),
+        "",
+        f"Goal ≥ 30,000 points/s at 10⁵ and 10⁶: {pts100k:,.0f} at 10⁵"
+        + (f", {float(at[1_000_000][2].replace(',', '')):,.0f} at 10⁶" if not quick else "")
+        + ". Goal ≤ 10× the floor: "
+        + ", ".join(f"{r[4]} at {r[0]}" for r in rows if int(r[0].replace(",", "")) >= 90_000)
+        + ".",
+        "",
+        (
+            "The paper's brute-force version (baseline, every inclusion test scans the sample) "
+            "on the same kind of slice:"
+        ),
+        "",
+        table(["N", "baseline s", "ours s", "ratio"], base_rows),
+        "",
+    ]
     return md
 
 
@@ -361,58 +503,109 @@ def section_loft(quick):
     from ellipca_cli.loft import loft, mesh_summary
 
     rows = []
-    cases = [("torus, 100 slices", *torus_stack(100, n=500), torus_distance, torus_samples()),
-             ("torus, 20 slices", *torus_stack(20, n=500), torus_distance, torus_samples()),
-             ("two spheres, 100 slices", *spheres_stack(100, n=500), spheres_distance,
-              spheres_samples()),
-             ("two spheres, 20 slices", *spheres_stack(20, n=500), spheres_distance,
-              spheres_samples())]
+    cases = [
+        ("torus, 100 slices", *torus_stack(100, n=500), torus_distance, torus_samples()),
+        ("torus, 20 slices", *torus_stack(20, n=500), torus_distance, torus_samples()),
+        (
+            "two spheres, 100 slices",
+            *spheres_stack(100, n=500),
+            spheres_distance,
+            spheres_samples(),
+        ),
+        ("two spheres, 20 slices", *spheres_stack(20, n=500), spheres_distance, spheres_samples()),
+    ]
     if quick:
         cases = cases[:2]
     for name, cs, z, dist, samples in cases:
         nv = sum(len(c.points) for s in cs for c in s)
-        runs = [("tile (dome)", lambda cs=cs, z=z: loft(cs, z).mesh),
-                ("tile (flat)", lambda cs=cs, z=z: loft(cs, z, caps="flat").mesh),
-                ("sdf (dome)", lambda cs=cs, z=z: loft(cs, z, method="sdf").mesh),
-                ("VTK voxel filter", lambda cs=cs, z=z: vtk_voxel_contours(cs, z, cell=0.25))]
+        runs = [
+            ("tile (dome)", lambda cs=cs, z=z: loft(cs, z).mesh),
+            ("tile (flat)", lambda cs=cs, z=z: loft(cs, z, caps="flat").mesh),
+            ("sdf (dome)", lambda cs=cs, z=z: loft(cs, z, method="sdf").mesh),
+            ("VTK voxel filter", lambda cs=cs, z=z: vtk_voxel_contours(cs, z, cell=0.25)),
+        ]
         times = {}
         for label, fn in runs:
             t, mesh = timed(fn, repeat=1 if quick else 3)
             times[label] = t
             s = mesh_summary(mesh)
             mean, hd = surface_errors(mesh, dist, samples)
-            rows.append([name, label, f2(mean, 4), f2(hd, 3), s["watertight"], s["euler_number"],
-                         f2(t, 2), f"{len(mesh.vertices):,}", f"{len(mesh.vertices) / nv:.2f}"])
+            rows.append(
+                [
+                    name,
+                    label,
+                    f2(mean, 4),
+                    f2(hd, 3),
+                    s["watertight"],
+                    s["euler_number"],
+                    f2(t, 2),
+                    f"{len(mesh.vertices):,}",
+                    f"{len(mesh.vertices) / nv:.2f}",
+                ]
+            )
     # synthetic truths
     from ellipca_cli.io import read_contours_dir
 
     for model in ("hand", "pelvis", "skull"):
         cs, z, _ = read_contours_dir(ROOT / "sample_data" / model / "truth")
-        for label, fn in (("tile (dome)", lambda cs=cs, z=z: loft(cs, z).mesh),
-                          ("sdf (dome)", lambda cs=cs, z=z: loft(cs, z, method="sdf").mesh)):
+        for label, fn in (
+            ("tile (dome)", lambda cs=cs, z=z: loft(cs, z).mesh),
+            ("sdf (dome)", lambda cs=cs, z=z: loft(cs, z, method="sdf").mesh),
+        ):
             t, mesh = timed(fn, repeat=1)
             s = mesh_summary(mesh)
             err = np.abs(MODELS[model].sdf(*mesh.vertices.T))
-            rows.append([f"{model} (true contours)", label, f2(float(err.mean()), 4),
-                         f2(float(err.max()), 3) + " (one-sided)", s["watertight"],
-                         s["euler_number"], f2(t, 2), f"{len(mesh.vertices):,}", "—"])
+            rows.append(
+                [
+                    f"{model} (true contours)",
+                    label,
+                    f2(float(err.mean()), 4),
+                    f2(float(err.max()), 3) + " (one-sided)",
+                    s["watertight"],
+                    s["euler_number"],
+                    f2(t, 2),
+                    f"{len(mesh.vertices):,}",
+                    "—",
+                ]
+            )
     # linear time in contour vertices
     lin = []
-    for n in ((500, 1500) if quick else (500, 1500, 5000)):
+    for n in (500, 1500) if quick else (500, 1500, 5000):
         cs, z = torus_stack(100, n=n)
         t, _ = timed(lambda cs=cs, z=z: loft(cs, z).mesh, repeat=1)
         lin.append([f"{200 * n:,}", f2(t, 2), f"{200 * n / t:,.0f}"])
-    md = ["## 5. Lofting", "",
-          "Analytic shapes (torus R = 30, r = 10; two spheres of radius 10 with centres 16 "
-          "apart), 500 vertices per contour. Mean: area-weighted mean distance of the mesh "
-          "to the true surface; Hausdorff: two-sided (true-surface samples to the mesh with "
-          "VTK's exact point-to-mesh distance). VTK's vtkVoxelContoursToSurfaceFilter runs "
-          "on the same contours scaled to a 0.25-unit voxel grid. Synthetic models: |SDF| of "
-          "the mesh vertices (one-sided).", "",
-          table(["shape", "method", "mean error", "Hausdorff", "watertight", "Euler", "seconds",
-                 "vertices", "vertices / contour vertices"], rows), "",
-          "Lofting time against the number of contour vertices (torus, 100 slices):", "",
-          table(["contour vertices", "seconds", "vertices/s"], lin), ""]
+    md = [
+        "## 5. Lofting",
+        "",
+        (
+            "Analytic shapes (torus R = 30, r = 10; two spheres of radius 10 with centres 16 "
+            "apart), 500 vertices per contour. Mean: area-weighted mean distance of the mesh "
+            "to the true surface; Hausdorff: two-sided (true-surface samples to the mesh with "
+            "VTK's exact point-to-mesh distance). VTK's vtkVoxelContoursToSurfaceFilter runs "
+            "on the same contours scaled to a 0.25-unit voxel grid. Synthetic models: |SDF| of "
+            "the mesh vertices (one-sided)."
+        ),
+        "",
+        table(
+            [
+                "shape",
+                "method",
+                "mean error",
+                "Hausdorff",
+                "watertight",
+                "Euler",
+                "seconds",
+                "vertices",
+                "vertices / contour vertices",
+            ],
+            rows,
+        ),
+        "",
+        "Lofting time against the number of contour vertices (torus, 100 slices):",
+        "",
+        table(["contour vertices", "seconds", "vertices/s"], lin),
+        "",
+    ]
     return md
 
 
@@ -432,11 +625,14 @@ def section_pipeline(quick):
         for k in range(n_sl):
             # four tubes of radius ~200 δn: ~5,000 points per slice
             r = 195 + 10 * np.sin(k / 10)
-            curves = [(np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)]), True)
-                      for cx, cy in ((0, 0), (500, 0), (0, 500), (500, 500))]
+            curves = [
+                (np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)]), True)
+                for cx, cy in ((0, 0), (500, 0), (0, 500), (500, 500))
+            ]
             p = sample_contours(curves, noise=3.0, rng=rng)
-            np.savetxt(d / f"s{k:03d}.xyz", np.column_stack([p, np.full(len(p), 2.0 * k)]),
-                       fmt="%.4f")
+            np.savetxt(
+                d / f"s{k:03d}.xyz", np.column_stack([p, np.full(len(p), 2.0 * k)]), fmt="%.4f"
+            )
         rows, tot = [], {}
         for w in (1, 2):
             ts, reps = [], []
@@ -448,20 +644,42 @@ def section_pipeline(quick):
             i = int(np.argsort(ts)[len(ts) // 2])
             tot[w] = ts[i]
             sec = reps[i]["seconds"]
-            rows.append([w, f2(ts[i], 2)] + [f2(sec.get(k, 0.0), 2) for k in
-                                              ("reading", "reconstruction", "writing", "lofting")]
-                        + [reps[i]["mesh"]["watertight"]])
+            rows.append(
+                [w, f2(ts[i], 2)]
+                + [
+                    f2(sec.get(k, 0.0), 2)
+                    for k in ("reading", "reconstruction", "writing", "lofting")
+                ]
+                + [reps[i]["mesh"]["watertight"]]
+            )
         pts = np.loadtxt(d / "s000.xyz").shape[0]
         sp = tot[1] / tot[2]
-        md = ["## 6. Pipeline", "",
-              f"`ellipca run` on {n_sl} slices of about {pts:,} points each (four tubes, noise "
-              "3δn), end to end including writing contours, mesh and report; medians of 3.", "",
-              table(["workers", "total s", "reading", "reconstruction", "writing", "lofting",
-                     "watertight"], rows), "",
-              f"2 workers vs 1: **{sp:.2f}×** (goal ≥ 1.6×); total with 2 workers "
-              f"**{tot[2]:.1f} s** (goal < 10 s for 100 × 5,000)." + ("" if not quick else
-                                                                        " (quick: 20 slices)"),
-              ""]
+        md = [
+            "## 6. Pipeline",
+            "",
+            (
+                f"`ellipca run` on {n_sl} slices of about {pts:,} points each (four tubes, noise "
+                "3δn), end to end including writing contours, mesh and report; medians of 3."
+            ),
+            "",
+            table(
+                [
+                    "workers",
+                    "total s",
+                    "reading",
+                    "reconstruction",
+                    "writing",
+                    "lofting",
+                    "watertight",
+                ],
+                rows,
+            ),
+            "",
+            f"2 workers vs 1: **{sp:.2f}×** (goal ≥ 1.6×); total with 2 workers "
+            f"**{tot[2]:.1f} s** (goal < 10 s for 100 × 5,000)."
+            + ("" if not quick else " (quick: 20 slices)"),
+            "",
+        ]
         return md
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -476,14 +694,30 @@ def main(argv=None):
     FIG.mkdir(parents=True, exist_ok=True)
     cmd = "make bench-quick" if a.quick else "make bench"
     t0 = time.perf_counter()
-    parts = ["# Benchmarks", "",
-             f"Produced by `{cmd}` (`python bench/run_all.py{' --quick' if a.quick else ''}`) "
-             f"on {time.strftime('%Y-%m-%d')}.", "", f"Machine: {machine()}.", "",
-             "Every number below comes from that run; comparisons are ratios measured in the "
-             "same run. The baseline is `bench/baseline_paper.py`, Algorithm 1 as published "
-             "(brute-force inclusion tests, α = 5δ, r = noise + δ, given δ and noise).", ""]
-    sections = {"paper": section_paper, "suite": section_suite, "speed": section_speed,
-                "loft": section_loft, "pipeline": section_pipeline}
+    parts = [
+        "# Benchmarks",
+        "",
+        (
+            f"Produced by `{cmd}` (`python bench/run_all.py{' --quick' if a.quick else ''}`) "
+            f"on {time.strftime('%Y-%m-%d')}."
+        ),
+        "",
+        f"Machine: {machine()}.",
+        "",
+        (
+            "Every number below comes from that run; comparisons are ratios measured in the "
+            "same run. The baseline is `bench/baseline_paper.py`, Algorithm 1 as published "
+            "(brute-force inclusion tests, α = 5δ, r = noise + δ, given δ and noise)."
+        ),
+        "",
+    ]
+    sections = {
+        "paper": section_paper,
+        "suite": section_suite,
+        "speed": section_speed,
+        "loft": section_loft,
+        "pipeline": section_pipeline,
+    }
     for key, fn in sections.items():
         if a.only and key not in a.only:
             continue

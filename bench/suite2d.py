@@ -26,9 +26,18 @@ def run_case(name, noise, model, seed, fn=reconstruct):
     manifold = not check_manifold(cs)
     ok = counts in cv.accept and manifold
     hd = curve_hausdorff(cs, cv.curves, step=0.25)
-    return {"case": name, "noise": noise, "model": model, "seed": seed, "ok": ok,
-            "counts": counts, "manifold": manifold, "hausdorff": hd, "seconds": dt,
-            "n": len(pts)}
+    return {
+        "case": name,
+        "noise": noise,
+        "model": model,
+        "seed": seed,
+        "ok": ok,
+        "counts": counts,
+        "manifold": manifold,
+        "hausdorff": hd,
+        "seconds": dt,
+        "n": len(pts),
+    }
 
 
 def main(argv=None):

@@ -43,20 +43,48 @@ class _Group(click.Group):
 
 def _trace_options(f):
     opts = [
-        click.option("--delta", type=float, default=None,
-                     help="Sampling interval δ along the curve [default: estimated]."),
-        click.option("--noise", type=float, default=None,
-                     help="Noise half-width [default: estimated]."),
-        click.option("--radius", type=float, default=None,
-                     help="Support radius R = α [default: max(5δ, 3.5·noise)]."),
-        click.option("--step", type=float, default=0.5, show_default=True,
-                     help="Step λ along the tangent, as a fraction of R."),
-        click.option("--lower-bound", type=float, default=None,
-                     help="Lower_Bound on ρ [default: from the sample's typical ρ]."),
-        click.option("--max-trials", type=click.IntRange(1, 10), default=10, show_default=True,
-                     help="Max_Trials: supports tried per step (disk + flattenings)."),
-        click.option("--split", type=click.Choice(["auto", "left", "right"]), default="auto",
-                     show_default=True, help="Crossing reconnection (left keeps directions)."),
+        click.option(
+            "--delta",
+            type=float,
+            default=None,
+            help="Sampling interval δ along the curve [default: estimated].",
+        ),
+        click.option(
+            "--noise", type=float, default=None, help="Noise half-width [default: estimated]."
+        ),
+        click.option(
+            "--radius",
+            type=float,
+            default=None,
+            help="Support radius R = α [default: max(5δ, 3.5·noise)].",
+        ),
+        click.option(
+            "--step",
+            type=float,
+            default=0.5,
+            show_default=True,
+            help="Step λ along the tangent, as a fraction of R.",
+        ),
+        click.option(
+            "--lower-bound",
+            type=float,
+            default=None,
+            help="Lower_Bound on ρ [default: from the sample's typical ρ].",
+        ),
+        click.option(
+            "--max-trials",
+            type=click.IntRange(1, 10),
+            default=10,
+            show_default=True,
+            help="Max_Trials: supports tried per step (disk + flattenings).",
+        ),
+        click.option(
+            "--split",
+            type=click.Choice(["auto", "left", "right"]),
+            default="auto",
+            show_default=True,
+            help="Crossing reconnection (left keeps directions).",
+        ),
     ]
     for o in reversed(opts):
         f = o(f)
@@ -66,9 +94,14 @@ def _trace_options(f):
 def _params(kw: dict):
     from .params import TopologyParams, TraceParams
 
-    tp = TraceParams(delta=kw.pop("delta"), noise=kw.pop("noise"), radius=kw.pop("radius"),
-                     step=kw.pop("step"), lower_bound=kw.pop("lower_bound"),
-                     max_trials=kw.pop("max_trials"))
+    tp = TraceParams(
+        delta=kw.pop("delta"),
+        noise=kw.pop("noise"),
+        radius=kw.pop("radius"),
+        step=kw.pop("step"),
+        lower_bound=kw.pop("lower_bound"),
+        max_trials=kw.pop("max_trials"),
+    )
     gp = TopologyParams(split=kw.pop("split"))
     return tp, gp
 
@@ -80,27 +113,58 @@ def _params(kw: dict):
 @click.pass_context
 def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
     """Noisy planar slice samples to 1-manifold contours and watertight meshes."""
-    level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
-    logging.basicConfig(level=level, format="ellipca: %(levelname)s: %(message)s",
-                        stream=sys.stderr)
+    level = (
+        logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
+    )
+    logging.basicConfig(
+        level=level, format="ellipca: %(levelname)s: %(message)s", stream=sys.stderr
+    )
     ctx.obj = {"quiet": quiet}
 
 
 @main.command()
 @click.argument("name", type=click.Choice(["hand", "pelvis", "skull"]))
-@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="Output folder.")
-@click.option("--slices", type=click.IntRange(2, None), default=None,
-              help="Number of slices [default: the model's].")
-@click.option("--spacing", type=click.FloatRange(min=0, min_open=True), default=1.0,
-              show_default=True, help="Nominal sampling interval δn along the curves.")
-@click.option("--noise", type=click.FloatRange(0, 6), default=1.0, show_default=True,
-              help="Noise level K in units of δn (paper: 1..6).")
-@click.option("--noise-model", type=click.Choice(["uniform", "gaussian"]), default="uniform",
-              show_default=True, help="uniform: U(-Kδn, Kδn) along the normal; "
-              "gaussian: isotropic, σ = Kδn/2 per axis.")
-@click.option("--outliers", type=click.FloatRange(0, 1), default=0.0, show_default=True,
-              help="Fraction of outlier points.")
+@click.option(
+    "-o",
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Output folder.",
+)
+@click.option(
+    "--slices",
+    type=click.IntRange(2, None),
+    default=None,
+    help="Number of slices [default: the model's].",
+)
+@click.option(
+    "--spacing",
+    type=click.FloatRange(min=0, min_open=True),
+    default=1.0,
+    show_default=True,
+    help="Nominal sampling interval δn along the curves.",
+)
+@click.option(
+    "--noise",
+    type=click.FloatRange(0, 6),
+    default=1.0,
+    show_default=True,
+    help="Noise level K in units of δn (paper: 1..6).",
+)
+@click.option(
+    "--noise-model",
+    type=click.Choice(["uniform", "gaussian"]),
+    default="uniform",
+    show_default=True,
+    help="uniform: U(-Kδn, Kδn) along the normal; gaussian: isotropic, σ = Kδn/2 per axis.",
+)
+@click.option(
+    "--outliers",
+    type=click.FloatRange(0, 1),
+    default=0.0,
+    show_default=True,
+    help="Fraction of outlier points.",
+)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--no-mesh", is_flag=True, help="Skip the (slower) true mesh.")
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
@@ -110,21 +174,40 @@ def synth(name, out, slices, spacing, noise, noise_model, outliers, seed, no_mes
 
     if out.exists() and not force:
         raise InputError(f"{out}: output folder exists; use --force to replace it")
-    m = write_synthetic_stack(name, out, slices=slices, spacing=spacing, noise=noise,
-                              noise_model=noise_model, outliers=outliers, seed=seed,
-                              with_mesh=not no_mesh)
-    click.echo(f"wrote {m['slices']} slices of {name} to {out} "
-               f"(contours per slice: {m['expected_contours']})", err=True)
+    m = write_synthetic_stack(
+        name,
+        out,
+        slices=slices,
+        spacing=spacing,
+        noise=noise,
+        noise_model=noise_model,
+        outliers=outliers,
+        seed=seed,
+        with_mesh=not no_mesh,
+    )
+    click.echo(
+        f"wrote {m['slices']} slices of {name} to {out} "
+        f"(contours per slice: {m['expected_contours']})",
+        err=True,
+    )
 
 
 @main.command()
 @click.argument("slice_file", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("-o", "--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="Contour CSV to write.")
-@click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Also write a figure (PNG) of points, supports and contours.")
-@click.option("--z", "z_level", type=float, default=None,
-              help="z of a 2-column file [default: 0].")
+@click.option(
+    "-o",
+    "--out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="Contour CSV to write.",
+)
+@click.option(
+    "--plot",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write a figure (PNG) of points, supports and contours.",
+)
+@click.option("--z", "z_level", type=float, default=None, help="z of a 2-column file [default: 0].")
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 @_trace_options
 def contours(slice_file, out, plot, z_level, force, **kw):
@@ -142,20 +225,33 @@ def contours(slice_file, out, plot, z_level, force, **kw):
     if plot is not None:
         from .plot import plot_slice
 
-        plot_slice(plot, s.points, res.contours, fragments=res.trace.fragments,
-                   crossings=res.integration.crossings,
-                   title=f"{slice_file.name}: {len(res.contours)} contours")
+        plot_slice(
+            plot,
+            s.points,
+            res.contours,
+            fragments=res.trace.fragments,
+            crossings=res.integration.crossings,
+            title=f"{slice_file.name}: {len(res.contours)} contours",
+        )
     write_contours_csv(out, res.contours, z)
     st = res.stats
-    click.echo(f"{slice_file}: {st['contours_closed']} closed, {st['contours_open']} open "
-               f"contours; {st['crossings_split']} crossings split; "
-               f"δ={st['delta']:.4g} noise={st['noise']:.4g}", err=True)
+    click.echo(
+        f"{slice_file}: {st['contours_closed']} closed, {st['contours_open']} open "
+        f"contours; {st['crossings_split']} crossings split; "
+        f"δ={st['delta']:.4g} noise={st['noise']:.4g}",
+        err=True,
+    )
 
 
 @main.command()
 @click.argument("contours_dir", type=str)
-@click.option("-o", "--out", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="Mesh file (.stl .ply .obj .off .glb).")
+@click.option(
+    "-o",
+    "--out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    required=True,
+    help="Mesh file (.stl .ply .obj .off .glb).",
+)
 @click.option("--method", type=click.Choice(["tile", "sdf"]), default="tile", show_default=True)
 @click.option("--caps", type=click.Choice(["dome", "flat"]), default="dome", show_default=True)
 @click.option("--proximity", is_flag=True, help="Match non-overlapping consecutive sections.")
@@ -173,21 +269,40 @@ def loft(contours_dir, out, method, caps, proximity, force):
     res = do_loft(cs, z, params=LoftParams(method=method, caps=caps, proximity=proximity))
     write_mesh(out, res.mesh)
     s = mesh_summary(res.mesh)
-    click.echo(f"{out}: {s['vertices']} vertices, {s['faces']} faces, "
-               f"watertight={s['watertight']}, bodies={s['bodies']}, "
-               f"euler={s['euler_number']}, volume={s['volume']:.6g}")
+    click.echo(
+        f"{out}: {s['vertices']} vertices, {s['faces']} faces, "
+        f"watertight={s['watertight']}, bodies={s['bodies']}, "
+        f"euler={s['euler_number']}, volume={s['volume']:.6g}"
+    )
 
 
 @main.command()
 @click.argument("input_", metavar="INPUT", type=str)
-@click.option("-o", "--out", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="Output folder.")
-@click.option("--workers", type=click.IntRange(1, None), default=None,
-              help="Worker processes [default: CPU count].")
-@click.option("--scheduler", type=str, default=None,
-              help="Dask scheduler address, or 'local' for a local cluster.")
-@click.option("--mesh-format", type=click.Choice(["stl", "ply", "obj", "off", "glb"]),
-              default="stl", show_default=True)
+@click.option(
+    "-o",
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Output folder.",
+)
+@click.option(
+    "--workers",
+    type=click.IntRange(1, None),
+    default=None,
+    help="Worker processes [default: CPU count].",
+)
+@click.option(
+    "--scheduler",
+    type=str,
+    default=None,
+    help="Dask scheduler address, or 'local' for a local cluster.",
+)
+@click.option(
+    "--mesh-format",
+    type=click.Choice(["stl", "ply", "obj", "off", "glb"]),
+    default="stl",
+    show_default=True,
+)
 @click.option("--method", type=click.Choice(["tile", "sdf"]), default="tile", show_default=True)
 @click.option("--caps", type=click.Choice(["dome", "flat"]), default="dome", show_default=True)
 @click.option("--proximity", is_flag=True, help="Match non-overlapping consecutive sections.")
@@ -197,16 +312,45 @@ def loft(contours_dir, out, method, caps, proximity, force):
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 @click.option("-q", "--quiet", "quiet_run", is_flag=True, help="No progress bars or messages.")
-@click.option("--z-spacing", type=click.FloatRange(min=0, min_open=True), default=1.0,
-              show_default=True, help="Slice spacing of 2-column files.")
-@click.option("--z0", type=float, default=0.0, show_default=True,
-              help="z of the first 2-column file.")
-@click.option("--z-tolerance", type=float, default=None,
-              help="Allowed z variation within a slice [default: 1e-3 of the spacing].")
+@click.option(
+    "--z-spacing",
+    type=click.FloatRange(min=0, min_open=True),
+    default=1.0,
+    show_default=True,
+    help="Slice spacing of 2-column files.",
+)
+@click.option(
+    "--z0", type=float, default=0.0, show_default=True, help="z of the first 2-column file."
+)
+@click.option(
+    "--z-tolerance",
+    type=float,
+    default=None,
+    help="Allowed z variation within a slice [default: 1e-3 of the spacing].",
+)
 @_trace_options
 @click.pass_context
-def run(ctx, input_, out, workers, scheduler, mesh_format, method, caps, proximity, plots,
-        fill_missing, strict, force, as_json, quiet_run, z_spacing, z0, z_tolerance, **kw):
+def run(
+    ctx,
+    input_,
+    out,
+    workers,
+    scheduler,
+    mesh_format,
+    method,
+    caps,
+    proximity,
+    plots,
+    fill_missing,
+    strict,
+    force,
+    as_json,
+    quiet_run,
+    z_spacing,
+    z0,
+    z_tolerance,
+    **kw,
+):
     """Reconstruct a stack of slice files: contours, a mesh, a report (and plots)."""
     from .params import LoftParams
     from .pipeline import run_stack
@@ -216,23 +360,42 @@ def run(ctx, input_, out, workers, scheduler, mesh_format, method, caps, proximi
     if quiet_run:
         logging.getLogger().setLevel(logging.ERROR)
     outcome = run_stack(
-        input_, out, trace_params=tp, topology_params=gp,
+        input_,
+        out,
+        trace_params=tp,
+        topology_params=gp,
         loft_params=LoftParams(method=method, caps=caps, proximity=proximity),
-        mesh_format=mesh_format, workers=workers, scheduler=scheduler, plots=plots,
-        fill=fill_missing, strict=strict, force=force,
-        progress=not quiet and sys.stderr.isatty(), z_spacing=z_spacing, z0=z0,
-        z_tolerance=z_tolerance)
+        mesh_format=mesh_format,
+        workers=workers,
+        scheduler=scheduler,
+        plots=plots,
+        fill=fill_missing,
+        strict=strict,
+        force=force,
+        progress=not quiet and sys.stderr.isatty(),
+        z_spacing=z_spacing,
+        z0=z0,
+        z_tolerance=z_tolerance,
+    )
     rep = outcome.report
-    summary = {"out": str(out), "exit_code": outcome.exit_code, **rep["summary"],
-               "mesh": rep.get("mesh"), "seconds": rep["seconds"]["total"],
-               "failed_slices": [s["stem"] for s in rep["slices"] if s["status"] == "failed"]}
+    summary = {
+        "out": str(out),
+        "exit_code": outcome.exit_code,
+        **rep["summary"],
+        "mesh": rep.get("mesh"),
+        "seconds": rep["seconds"]["total"],
+        "failed_slices": [s["stem"] for s in rep["slices"] if s["status"] == "failed"],
+    }
     if as_json:
         click.echo(json.dumps(summary, sort_keys=True))
     if not quiet:
         m = rep.get("mesh") or {}
-        click.echo(f"{out}: {rep['summary']['ok']}/{rep['summary']['slices']} slices ok; "
-                   f"mesh watertight={m.get('watertight')} bodies={m.get('bodies')} "
-                   f"euler={m.get('euler_number')} in {rep['seconds']['total']:.2f}s", err=True)
+        click.echo(
+            f"{out}: {rep['summary']['ok']}/{rep['summary']['slices']} slices ok; "
+            f"mesh watertight={m.get('watertight')} bodies={m.get('bodies')} "
+            f"euler={m.get('euler_number')} in {rep['seconds']['total']:.2f}s",
+            err=True,
+        )
         for s in rep["slices"]:
             if s["status"] == "failed":
                 click.echo(f"ellipca: slice failed: {s['file']}: {s['error']}", err=True)

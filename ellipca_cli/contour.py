@@ -120,7 +120,9 @@ class Contour:
         )
 
 
-def nest(polylines: list[np.ndarray], *, open_curves: list[np.ndarray] | None = None) -> list[Contour]:
+def nest(
+    polylines: list[np.ndarray], *, open_curves: list[np.ndarray] | None = None
+) -> list[Contour]:
     """Orient closed curves by even-odd nesting depth and record each one's parent.
 
     Closed curves at even depth (material boundaries) become counter-clockwise, those at

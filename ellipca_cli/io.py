@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import glob as _glob
+import itertools
 import json
 import os
 import re
@@ -142,8 +143,7 @@ def _parse_fast(text: str, sep: str | None) -> tuple[np.ndarray, list[int]] | No
     import warnings
 
     lines = text.splitlines()
-    data_lines = [i for i, ln in enumerate(lines, start=1)
-                  if ln.split("#", 1)[0].strip()]
+    data_lines = [i for i, ln in enumerate(lines, start=1) if ln.split("#", 1)[0].strip()]
     if not data_lines:
         return None
     skip = 0
@@ -161,8 +161,9 @@ def _parse_fast(text: str, sep: str | None) -> tuple[np.ndarray, list[int]] | No
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             body = "\n".join(lines[i - 1] for i in data_lines) if skip else text
-            arr = np.loadtxt(_io.StringIO(body), comments="#", delimiter=sep, ndmin=2,
-                             dtype=np.float64)
+            arr = np.loadtxt(
+                _io.StringIO(body), comments="#", delimiter=sep, ndmin=2, dtype=np.float64
+            )
     except (ValueError, UserWarning):
         return None
     if arr.shape[0] != len(data_lines) or arr.shape[1] not in (2, 3):
@@ -317,7 +318,7 @@ def _make_slice(path: Path, pts: np.ndarray, z: float | None, stem: str, source:
 
 
 def read_slice(path: str | os.PathLike, *, z_tolerance: float | None = None) -> Slice:
-    """Read one slice file.
+    r"""Read one slice file.
 
     Parameters
     ----------
@@ -338,7 +339,7 @@ def read_slice(path: str | os.PathLike, *, z_tolerance: float | None = None) -> 
     --------
     >>> import tempfile, pathlib
     >>> p = pathlib.Path(tempfile.mkdtemp()) / "s1.xyz"
-    >>> _ = p.write_text("# x y z\\n0 0 5\\n1 0 5\\n0 1 5\\n0 1 5\\n")
+    >>> _ = p.write_text("# x y z\n0 0 5\n1 0 5\n0 1 5\n0 1 5\n")
     >>> s = read_slice(p); s.points.shape, s.z, s.n_duplicates
     ((3, 2), 5.0, 1)
     """
@@ -380,7 +381,7 @@ def read_stack(
     z_tolerance: float | None = None,
     on_error: str = "raise",
 ) -> Stack:
-    """Read a stack: a folder, a glob pattern, a list of files, or one stacked file.
+    r"""Read a stack: a folder, a glob pattern, a list of files, or one stacked file.
 
     Parameters
     ----------
@@ -407,7 +408,7 @@ def read_stack(
     >>> import tempfile, pathlib
     >>> d = pathlib.Path(tempfile.mkdtemp())
     >>> for i in (10, 2):
-    ...     _ = (d / f"s{i}.xyz").write_text("0 0\\n1 0\\n0 1\\n")
+    ...     _ = (d / f"s{i}.xyz").write_text("0 0\n1 0\n0 1\n")
     >>> st = read_stack(d, z_spacing=2.0)
     >>> [s.stem for s in st.slices], st.z.tolist()
     (['s2', 's10'], [0.0, 2.0])
@@ -472,7 +473,7 @@ def read_stack(
 
 
 def _check_distinct_z(slices: list[Slice]) -> None:
-    for a, b in zip(slices, slices[1:], strict=False):
+    for a, b in itertools.pairwise(slices):
         if a.z == b.z:
             raise SliceFileError(
                 b.source, f"same z = {b.z:g} as {a.source}; each slice needs its own z"
@@ -480,7 +481,7 @@ def _check_distinct_z(slices: list[Slice]) -> None:
 
 
 def _read_stacked_file(path: Path, *, z_tolerance: float | None) -> Stack:
-    arr, linenos = _load_array(path)
+    arr, _linenos = _load_array(path)
     if arr.shape[1] != 3:
         raise SliceFileError(
             str(path), "a single input file must hold all slices as x,y,z rows (found 2 columns)"
@@ -709,7 +710,7 @@ def read_contours_dir(
             raise SliceFileError(str(f), "no contour rows; cannot tell its z")
         items.append((z, f.stem, cs, f))
     items.sort(key=lambda t: t[0])
-    for a, b in zip(items, items[1:], strict=False):
+    for a, b in itertools.pairwise(items):
         if a[0] == b[0]:
             raise SliceFileError(str(b[3]), f"same z = {b[0]:g} as {a[3]}")
     return [t[2] for t in items], np.array([t[0] for t in items]), [t[1] for t in items]

@@ -94,7 +94,9 @@ def _closed_nested(cs: list[Contour]) -> list[Contour]:
     return nest(closed)
 
 
-def _match(lo: list[Contour], hi: list[Contour], prm: LoftParams, dz: float) -> list[tuple[int, int]]:
+def _match(
+    lo: list[Contour], hi: list[Contour], prm: LoftParams, dz: float
+) -> list[tuple[int, int]]:
     import shapely
 
     if not lo or not hi:
@@ -152,7 +154,9 @@ def _match(lo: list[Contour], hi: list[Contour], prm: LoftParams, dz: float) -> 
     return sorted(set(pairs))
 
 
-def _components(n_lo: int, n_hi: int, pairs: list[tuple[int, int]]) -> list[tuple[list[int], list[int]]]:
+def _components(
+    n_lo: int, n_hi: int, pairs: list[tuple[int, int]]
+) -> list[tuple[list[int], list[int]]]:
     parent = list(range(n_lo + n_hi))
 
     def find(x: int) -> int:
@@ -184,7 +188,9 @@ def _seg_cross(p1, p2, q1, q2) -> bool:
     return (d1 * d2 < 0) and (d3 * d4 < 0)
 
 
-def _composite(loops: list[np.ndarray], V: np.ndarray, *, top: bool) -> tuple[np.ndarray, np.ndarray]:
+def _composite(
+    loops: list[np.ndarray], V: np.ndarray, *, top: bool
+) -> tuple[np.ndarray, np.ndarray]:
     """Merge vertex-index loops of one slice into one simple composite loop.
 
     Two loops are joined by a pair of bridges between their closest vertices, a_k → b_l
@@ -303,9 +309,15 @@ def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool) -> np.ndarray:
     return loop[tri]
 
 
-def _band(lo: list[Contour], lo_loops: list[np.ndarray], hi: list[Contour],
-          hi_loops: list[np.ndarray], V: np.ndarray, prm: LoftParams, dz: float
-          ) -> tuple[list[np.ndarray], set[int], set[int], dict]:
+def _band(
+    lo: list[Contour],
+    lo_loops: list[np.ndarray],
+    hi: list[Contour],
+    hi_loops: list[np.ndarray],
+    V: np.ndarray,
+    prm: LoftParams,
+    dz: float,
+) -> tuple[list[np.ndarray], set[int], set[int], dict]:
     """Faces between two levels of contours (lower ``lo``, upper ``hi``).
 
     Returns the faces, the indices of the contours of each level that got a partner, and
@@ -337,8 +349,16 @@ def _band(lo: list[Contour], lo_loops: list[np.ndarray], hi: list[Contour],
     return faces, ma, mb, info
 
 
-def _dome(region: list[Contour], rings: list[np.ndarray], V: np.ndarray, *, top: bool,
-          dz: float, prm: LoftParams, levels: int = 4) -> tuple[list[np.ndarray], np.ndarray]:
+def _dome(
+    region: list[Contour],
+    rings: list[np.ndarray],
+    V: np.ndarray,
+    *,
+    top: bool,
+    dz: float,
+    prm: LoftParams,
+    levels: int = 4,
+) -> tuple[list[np.ndarray], np.ndarray]:
     """Close a region with a dome reaching half a slice spacing beyond its slice.
 
     The dome is lofted like the stack itself: inward offsets of the region (shapely
@@ -369,8 +389,11 @@ def _dome(region: list[Contour], rings: list[np.ndarray], V: np.ndarray, *, top:
         off = rmax * k / (levels + 0.5)
         h = 0.5 * dz * np.sqrt(max(1.0 - (1.0 - off / rmax) ** 2, 0.0))
         level = shapely.buffer(poly, -off, quad_segs=8)
-        polys = [g for g in getattr(level, "geoms", [level]) if g.geom_type == "Polygon"
-                 and not g.is_empty and g.area > 0]
+        polys = [
+            g
+            for g in getattr(level, "geoms", [level])
+            if g.geom_type == "Polygon" and not g.is_empty and g.area > 0
+        ]
         # stop where the offset would change the region's topology (split, lose a hole):
         # the dome then closes flat at the last level that still has it
         if len(polys) != 1 or len(polys[0].interiors) != len(rings) - 1:
@@ -402,8 +425,10 @@ def _dome(region: list[Contour], rings: list[np.ndarray], V: np.ndarray, *, top:
         faces += f
         # contours of the current level that found no partner close flat where they are;
         # so do new ones without a predecessor, facing the other way
-        for cs_, loops_, matched, t in ((cur_cs, cur_loops, ma, top),
-                                        (new_cs, new_loops, mb, not top)):
+        for cs_, loops_, matched, t in (
+            (cur_cs, cur_loops, ma, top),
+            (new_cs, new_loops, mb, not top),
+        ):
             left = {i for i in range(len(cs_)) if i not in matched}
             for reg in _cap_regions(_with_parents(cs_), left):
                 faces.append(_cap([loops_[i] for i in reg], V, top=t))
@@ -423,8 +448,13 @@ def _with_parents(cs: list[Contour]) -> list[Contour]:
     polys = [shapely.Polygon(c.points) for c in cs]
     out = []
     for i, c in enumerate(cs):
-        enclosing = [j for j in range(len(cs)) if j != i and cs[j].depth == c.depth - 1
-                     and polys[j].contains(shapely.Point(c.points[0]))]
+        enclosing = [
+            j
+            for j in range(len(cs))
+            if j != i
+            and cs[j].depth == c.depth - 1
+            and polys[j].contains(shapely.Point(c.points[0]))
+        ]
         parent = min(enclosing, key=lambda j: polys[j].area) if enclosing else None
         out.append(Contour(c.points, closed=True, depth=c.depth, parent=parent))
     return out
@@ -530,8 +560,9 @@ def loft(
     matched_lo: list[set[int]] = [set() for _ in slices]  # contours with a partner above
     matched_hi: list[set[int]] = [set() for _ in slices]  # contours with a partner below
     for k in range(len(slices) - 1):
-        f, ma, mb, info = _band(slices[k], loops[k], slices[k + 1], loops[k + 1], V, prm,
-                                float(dz_all[k]))
+        f, ma, mb, info = _band(
+            slices[k], loops[k], slices[k + 1], loops[k + 1], V, prm, float(dz_all[k])
+        )
         faces += f
         matched_lo[k] |= ma
         matched_hi[k + 1] |= mb

@@ -94,8 +94,12 @@ def self_intersections(mesh, *, tol: float = 1e-9) -> np.ndarray:
 
     dB, nA = plane_dist(A, B)
     dA, nB = plane_dist(B, A)
-    sep = (np.all(dB > 0, axis=1) | np.all(dB < 0, axis=1)
-           | np.all(dA > 0, axis=1) | np.all(dA < 0, axis=1))
+    sep = (
+        np.all(dB > 0, axis=1)
+        | np.all(dB < 0, axis=1)
+        | np.all(dA > 0, axis=1)
+        | np.all(dA < 0, axis=1)
+    )
     coplanar = np.all(dB == 0, axis=1)
     cand = ~sep & ~coplanar
     if not cand.any():
@@ -110,9 +114,12 @@ def self_intersections(mesh, *, tol: float = 1e-9) -> np.ndarray:
         s = np.sign(d)
         lone = np.where(s[:, 0] == s[:, 1], 2, np.where(s[:, 0] == s[:, 2], 1, 0))
         # a vertex on the plane: use it as the lone one when the others straddle
-        lone = np.where((s == 0).any(axis=1) & ~((s[:, 0] == s[:, 1]) | (s[:, 0] == s[:, 2])
-                                                 | (s[:, 1] == s[:, 2])),
-                        np.argmin(np.abs(s), axis=1), lone)
+        lone = np.where(
+            (s == 0).any(axis=1)
+            & ~((s[:, 0] == s[:, 1]) | (s[:, 0] == s[:, 2]) | (s[:, 1] == s[:, 2])),
+            np.argmin(np.abs(s), axis=1),
+            lone,
+        )
         k = np.arange(len(T))
         o1 = (lone + 1) % 3
         o2 = (lone + 2) % 3

@@ -39,9 +39,12 @@ def densify(points: np.ndarray, *, closed: bool, step: float) -> np.ndarray:
     return np.vstack([q[i] + (q[i + 1] - q[i]) * t[:, None], q[-1:]])
 
 
-def curve_hausdorff(a: list[Contour] | list[tuple[np.ndarray, bool]],
-                    b: list[Contour] | list[tuple[np.ndarray, bool]], *,
-                    step: float) -> float:
+def curve_hausdorff(
+    a: list[Contour] | list[tuple[np.ndarray, bool]],
+    b: list[Contour] | list[tuple[np.ndarray, bool]],
+    *,
+    step: float,
+) -> float:
     """Symmetric Hausdorff distance between two sets of polylines.
 
     Parameters
@@ -61,6 +64,7 @@ def curve_hausdorff(a: list[Contour] | list[tuple[np.ndarray, bool]],
     >>> round(curve_hausdorff([(sq, True)], [(sq + [0.1, 0], True)], step=0.01), 6)
     0.1
     """
+
     def pts(cs):
         out = []
         for c in cs:
@@ -79,7 +83,7 @@ def curve_hausdorff(a: list[Contour] | list[tuple[np.ndarray, bool]],
 
 
 def topology_counts(contours: list[Contour]) -> tuple[int, int]:
-    """(closed, open) counts of a contour list.
+    """Count the closed and the open contours of a list.
 
     Examples
     --------

@@ -59,7 +59,7 @@ def is_strict() -> bool:
     return _STRICT
 
 
-class _ChoiceEnum(str, enum.Enum):
+class _ChoiceEnum(enum.StrEnum):
     """String enum whose parse error lists the valid choices."""
 
     @classmethod

@@ -88,13 +88,16 @@ def pca_batch(sums: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
         rho = np.where(tr > 0, root / np.where(tr > 0, tr, 1.0), 0.0)
     th = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
     lam2 = np.maximum(0.5 * (tr - root), 0.0)
-    return np.clip(rho, 0.0, 1.0), np.column_stack([mx, my]), np.column_stack(
-        [np.cos(th), np.sin(th)]
-    ), lam2
+    return (
+        np.clip(rho, 0.0, 1.0),
+        np.column_stack([mx, my]),
+        np.column_stack([np.cos(th), np.sin(th)]),
+        lam2,
+    )
 
 
 def rho_rotate_regress(points: np.ndarray, *, iterations: int = 3) -> float:
-    """The paper's recipe (Sect. 3.1): rotate the set to a 45° trend, regress, take ρ.
+    """Compute ρ by the paper's recipe (Sect. 3.1): rotate to a 45° trend, regress.
 
     (a) fit y = m0 x + b0, (b) rotate so the trend has slope 1, (c) compute the standard
     regression correlation; repeated a few times as the tentative trend improves. Used to
@@ -232,6 +235,7 @@ def estimate_scale(
     order = np.lexsort((pts[:, 1], pts[:, 0]))
     sample = order[np.linspace(0, n - 1, min(n, max_samples)).astype(np.int64)]
     sp = pts[sample]
+
     def measure(r: float) -> tuple[float, float, float, float] | None:
         lists = tree.query_ball_point(sp, r)
         sums = _moment_sums(pts, lists)

@@ -38,7 +38,11 @@ log = logging.getLogger(__name__)
 # errors a single slice may raise without taking down the stack (the job boundary);
 # anything else is a bug and propagates (exit 1)
 _SLICE_ERRORS: tuple[type[BaseException], ...] = (
-    EllipcaError, ValueError, ArithmeticError, IndexError, np.linalg.LinAlgError,
+    EllipcaError,
+    ValueError,
+    ArithmeticError,
+    IndexError,
+    np.linalg.LinAlgError,
 )
 
 
@@ -55,8 +59,15 @@ class RunOutcome:
 def _progress(iterable: Iterable, *, total: int, desc: str, enabled: bool) -> Iterable:
     from tqdm import tqdm
 
-    return tqdm(iterable, total=total, desc=desc, disable=not enabled, file=sys.stderr,
-                leave=False, unit="slice")
+    return tqdm(
+        iterable,
+        total=total,
+        desc=desc,
+        disable=not enabled,
+        file=sys.stderr,
+        leave=False,
+        unit="slice",
+    )
 
 
 def _slice_job(args: tuple) -> dict:
@@ -68,13 +79,20 @@ def _slice_job(args: tuple) -> dict:
     try:
         res = reconstruct_slice(points, trace_params=tp, topology_params=gp)
     except _SLICE_ERRORS as err:
-        return {"ok": False, "error": f"{type(err).__name__}: {err}",
-                "seconds": time.perf_counter() - t0}
-    return {"ok": True, "contours": res.contours, "stats": res.stats,
-            "crossings": res.integration.crossings,
-            "trace": res.trace if keep_trace else None,
-            "trace_for_auto": res.trace if res.integration.stats["crossings_split"] else None,
-            "seconds": time.perf_counter() - t0}
+        return {
+            "ok": False,
+            "error": f"{type(err).__name__}: {err}",
+            "seconds": time.perf_counter() - t0,
+        }
+    return {
+        "ok": True,
+        "contours": res.contours,
+        "stats": res.stats,
+        "crossings": res.integration.crossings,
+        "trace": res.trace if keep_trace else None,
+        "trace_for_auto": res.trace if res.integration.stats["crossings_split"] else None,
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 def _map_pool(fn: Callable, jobs: list, workers: int, progress: bool, desc: str) -> list:
@@ -86,8 +104,14 @@ def _map_pool(fn: Callable, jobs: list, workers: int, progress: bool, desc: str)
     ctx = mp.get_context("forkserver" if sys.platform != "win32" else "spawn")
     ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     try:
-        out = list(_progress(ex.map(fn, jobs, chunksize=max(1, len(jobs) // (8 * workers))),
-                             total=len(jobs), desc=desc, enabled=progress))
+        out = list(
+            _progress(
+                ex.map(fn, jobs, chunksize=max(1, len(jobs) // (8 * workers))),
+                total=len(jobs),
+                desc=desc,
+                enabled=progress,
+            )
+        )
     except BaseException:
         ex.shutdown(wait=False, cancel_futures=True)
         raise
@@ -100,11 +124,16 @@ def _map_dask(fn: Callable, jobs: list, scheduler: str, progress: bool, desc: st
         from distributed import Client, LocalCluster
     except ImportError as err:
         raise InputError(
-            "--scheduler needs Dask distributed: pip install 'ellipca-cli[dask]'") from err
+            "--scheduler needs Dask distributed: pip install 'ellipca-cli[dask]'"
+        ) from err
     cluster = None
     if scheduler == "local":
-        cluster = LocalCluster(n_workers=min(2, os.cpu_count() or 1), threads_per_worker=1,
-                               processes=True, dashboard_address=None)
+        cluster = LocalCluster(
+            n_workers=min(2, os.cpu_count() or 1),
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+        )
         client = Client(cluster)
     else:
         try:
@@ -148,8 +177,17 @@ def fill_missing(stack: Stack) -> Stack:
         if abs(gap - 2 * h) <= 0.25 * h:
             pts = np.unique(np.vstack([a.points, b.points]), axis=0)
             zm = 0.5 * (a.z + b.z)
-            out.append(Slice(pts, zm, f"filled from {a.stem} and {b.stem}",
-                             f"filled_{a.stem}_{b.stem}", len(pts), 0, filled=True))
+            out.append(
+                Slice(
+                    pts,
+                    zm,
+                    f"filled from {a.stem} and {b.stem}",
+                    f"filled_{a.stem}_{b.stem}",
+                    len(pts),
+                    0,
+                    filled=True,
+                )
+            )
         out.append(b)
     return Stack(out, np.array([s.z for s in out]), stack.errors)
 
@@ -188,24 +226,34 @@ def reconstruct_stack(
 
         todo = [k for k, r in enumerate(results) if r["ok"] and r.get("trace_for_auto")]
         for k in _progress(todo, total=len(todo), desc="integration", enabled=progress):
-            nb = [results[j]["contours"] for j in (k - 1, k + 1)
-                  if 0 <= j < len(results) and results[j]["ok"]]
+            nb = [
+                results[j]["contours"]
+                for j in (k - 1, k + 1)
+                if 0 <= j < len(results) and results[j]["ok"]
+            ]
             ref = [m for m in (_material(cs) for cs in nb) if m is not None]
             if not ref:
                 continue
-            res = reconstruct_slice(slices[k].points, reference=ref,
-                                    topology_params=topology_params,
-                                    trace_result=results[k]["trace_for_auto"])
-            results[k].update(contours=res.contours, stats=res.stats,
-                              crossings=res.integration.crossings)
+            res = reconstruct_slice(
+                slices[k].points,
+                reference=ref,
+                topology_params=topology_params,
+                trace_result=results[k]["trace_for_auto"],
+            )
+            results[k].update(
+                contours=res.contours, stats=res.stats, crossings=res.integration.crossings
+            )
     for r in results:
         r.pop("trace_for_auto", None)
     return results
 
 
 def _machine() -> dict:
-    return {"python": platform.python_version(), "platform": platform.platform(),
-            "cpus": os.cpu_count()}
+    return {
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "cpus": os.cpu_count(),
+    }
 
 
 def run_stack(
@@ -274,8 +322,9 @@ def run_stack(
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    stack = read_stack(source, z_spacing=z_spacing, z0=z0, z_tolerance=z_tolerance,
-                       on_error="collect")
+    stack = read_stack(
+        source, z_spacing=z_spacing, z0=z0, z_tolerance=z_tolerance, on_error="collect"
+    )
     if strict and stack.errors:
         raise ReconstructionError(f"slice failed: {stack.errors[0][2]}")
     if fill:
@@ -285,31 +334,54 @@ def run_stack(
         raise InputError(f"{source}: no readable slice")
     t0 = time.perf_counter()
     nw = workers if workers is not None else (os.cpu_count() or 1)
-    results = reconstruct_stack(stack.slices, trace_params=tp, topology_params=gp,
-                                workers=nw, scheduler=scheduler, progress=progress,
-                                keep_traces=plots)
+    results = reconstruct_stack(
+        stack.slices,
+        trace_params=tp,
+        topology_params=gp,
+        workers=nw,
+        scheduler=scheduler,
+        progress=progress,
+        keep_traces=plots,
+    )
     timings["reconstruction"] = time.perf_counter() - t0
     per_slice: list[dict] = []
     for stem, z, err in stack.errors:
-        per_slice.append({"file": err.path, "stem": stem, "z": z, "status": "failed",
-                          "error": str(err)})
+        per_slice.append(
+            {"file": err.path, "stem": stem, "z": z, "status": "failed", "error": str(err)}
+        )
     good: list[int] = []
     for k, (s, r) in enumerate(zip(stack.slices, results, strict=True)):
-        entry: dict[str, Any] = {"file": s.source, "stem": s.stem, "z": s.z,
-                                 "points_read": s.n_read, "duplicates_dropped": s.n_duplicates,
-                                 "filled": s.filled, "seconds": round(r["seconds"], 4)}
+        entry: dict[str, Any] = {
+            "file": s.source,
+            "stem": s.stem,
+            "z": s.z,
+            "points_read": s.n_read,
+            "duplicates_dropped": s.n_duplicates,
+            "filled": s.filled,
+            "seconds": round(r["seconds"], 4),
+        }
         if r["ok"] and not any(c.closed for c in r["contours"]):
             r = {**r, "ok": False, "error": "ReconstructionError: no closed contour"}
             results[k] = r
         if r["ok"]:
             st = r["stats"]
-            entry.update(status="ok", delta=st["delta"], noise=st["noise"], radius=st["radius"],
-                         fragments=st["fragments"], crossings_split=st["crossings_split"],
-                         contours_closed=st["contours_closed"], contours_open=st["contours_open"],
-                         points_unexplained=st["points_unexplained"],
-                         point_accesses={"inclusion": st["point_accesses_inclusion"],
-                                         "decimation": st["point_accesses_decimation"]},
-                         seeds=st["seeds"], trials_histogram=st["trials_histogram"])
+            entry.update(
+                status="ok",
+                delta=st["delta"],
+                noise=st["noise"],
+                radius=st["radius"],
+                fragments=st["fragments"],
+                crossings_split=st["crossings_split"],
+                contours_closed=st["contours_closed"],
+                contours_open=st["contours_open"],
+                points_unexplained=st["points_unexplained"],
+                point_accesses={
+                    "inclusion": st["point_accesses_inclusion"],
+                    "decimation": st["point_accesses_decimation"],
+                },
+                seeds=st["seeds"],
+                trials_histogram=st["trials_histogram"],
+            )
             good.append(k)
         else:
             entry.update(status="failed", error=r["error"])
@@ -324,11 +396,21 @@ def run_stack(
     contours = [results[k]["contours"] for k in good]
     zz = np.array([stack.slices[k].z for k in good])
     report: dict[str, Any] = {
-        "tool": "ellipca_cli", "version": __version__, "input": str(source),
-        "parameters": {"trace": asdict(tp), "topology": asdict(gp), "loft": asdict(lp),
-                       "mesh_format": fmt, "workers": nw, "scheduler": scheduler,
-                       "fill_missing": fill, "z_spacing": z_spacing, "z0": z0,
-                       "z_tolerance": z_tolerance},
+        "tool": "ellipca_cli",
+        "version": __version__,
+        "input": str(source),
+        "parameters": {
+            "trace": asdict(tp),
+            "topology": asdict(gp),
+            "loft": asdict(lp),
+            "mesh_format": fmt,
+            "workers": nw,
+            "scheduler": scheduler,
+            "fill_missing": fill,
+            "z_spacing": z_spacing,
+            "z0": z0,
+            "z_tolerance": z_tolerance,
+        },
         "machine": _machine(),
         "slices": per_slice,
         "summary": {"slices": len(per_slice), "ok": len(good), "failed": n_failed},
@@ -354,10 +436,12 @@ def run_stack(
                 mesh = res.mesh
                 mpath = tmp / f"mesh.{fmt}"
                 write_mesh(mpath, mesh)
-                report["mesh"] = {"path": f"mesh.{fmt}", **mesh_summary(mesh),
-                                  "method_per_slab": [s["method"] for s in res.slabs],
-                                  "branching_slabs": [s["slab"] for s in res.slabs
-                                                      if s.get("branchings")]}
+                report["mesh"] = {
+                    "path": f"mesh.{fmt}",
+                    **mesh_summary(mesh),
+                    "method_per_slab": [s["method"] for s in res.slabs],
+                    "branching_slabs": [s["slab"] for s in res.slabs if s.get("branchings")],
+                }
             timings["lofting"] = time.perf_counter() - t0
         if plots:
             from . import plot
@@ -367,10 +451,14 @@ def run_stack(
             for k in _progress(good, total=len(good), desc="plots", enabled=progress):
                 s = stack.slices[k]
                 r = results[k]
-                plot.plot_slice(tmp / "plots" / f"{s.stem}.png", s.points, r["contours"],
-                                fragments=r["trace"].fragments if r.get("trace") else None,
-                                crossings=r["crossings"],
-                                title=f"{s.stem} (z = {s.z:g}): {len(r['contours'])} contours")
+                plot.plot_slice(
+                    tmp / "plots" / f"{s.stem}.png",
+                    s.points,
+                    r["contours"],
+                    fragments=r["trace"].fragments if r.get("trace") else None,
+                    crossings=r["crossings"],
+                    title=f"{s.stem} (z = {s.z:g}): {len(r['contours'])} contours",
+                )
             if contours:
                 plot.plot_stack(tmp / "plots" / "stack.png", contours, zz)
             if mesh is not None:

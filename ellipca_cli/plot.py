@@ -30,9 +30,16 @@ def _plt():
     return plt
 
 
-def plot_slice(path: str | os.PathLike, points: np.ndarray, contours: list[Contour], *,
-               fragments: list | None = None, crossings: list | None = None,
-               title: str = "", max_supports: int = 400) -> None:
+def plot_slice(
+    path: str | os.PathLike,
+    points: np.ndarray,
+    contours: list[Contour],
+    *,
+    fragments: list | None = None,
+    crossings: list | None = None,
+    title: str = "",
+    max_supports: int = 400,
+) -> None:
     """Points, the support disks and ellipses used, contours by component, split crossings.
 
     Parameters
@@ -66,8 +73,9 @@ def plot_slice(path: str | os.PathLike, points: np.ndarray, contours: list[Conto
             a = rad[k]
             b = np.sqrt(max(a * a - (foc[k] / 2) ** 2, 0.0))
             ang = np.degrees(np.arctan2(axes[k][1], axes[k][0]))
-            ax.add_patch(Ellipse(centers[k], 2 * a, 2 * b, angle=ang, fill=False, lw=0.8,
-                                 ec="tab:orange"))
+            ax.add_patch(
+                Ellipse(centers[k], 2 * a, 2 * b, angle=ang, fill=False, lw=0.8, ec="tab:orange")
+            )
         ax.plot([], [], c="tab:blue", lw=0.8, label="disk supports")
         ax.plot([], [], c="tab:orange", lw=0.8, label=f"ellipse supports ({len(ell)})")
     cmap = plt.get_cmap("tab10")
@@ -85,8 +93,9 @@ def plot_slice(path: str | os.PathLike, points: np.ndarray, contours: list[Conto
     plt.close(fig)
 
 
-def plot_stack(path: str | os.PathLike, contours: list[list[Contour]], z: np.ndarray, *,
-               title: str = "") -> None:
+def plot_stack(
+    path: str | os.PathLike, contours: list[list[Contour]], z: np.ndarray, *, title: str = ""
+) -> None:
     """All contours of a stack drawn in 3D at their levels.
 
     Parameters
@@ -140,7 +149,7 @@ def _render_pyvista(mesh_path: str, png: str) -> None:
 
 
 def plot_mesh(path: str | os.PathLike, mesh, *, title: str = "") -> str:
-    """A shaded render of a mesh, off screen. Returns the renderer used.
+    """Render a mesh shaded, off screen, and return the renderer used.
 
     Parameters
     ----------

@@ -22,8 +22,9 @@ from .params import CapMode, LoftParams
 __all__ = ["loft_sdf", "signed_distance"]
 
 
-def signed_distance(contours: list[Contour], X: np.ndarray, Y: np.ndarray, *,
-                    step: float) -> np.ndarray:
+def signed_distance(
+    contours: list[Contour], X: np.ndarray, Y: np.ndarray, *, step: float
+) -> np.ndarray:
     """Signed distance to a slice's closed contours (negative inside material).
 
     Parameters
@@ -98,8 +99,13 @@ def loft_sdf(contours: list[list[Contour]], z: np.ndarray, *, params: LoftParams
     outside = np.full(X.shape, 1e3 * cell)
     if params.caps is CapMode.DOME:
         # half a spacing beyond the ends the section shrinks by that much; then nothing
-        zs = [z[0] - 0.5 * h0 - 1e-3 * h0, z[0] - 0.5 * h0, *z, z[-1] + 0.5 * h1,
-              z[-1] + 0.5 * h1 + 1e-3 * h1]
+        zs = [
+            z[0] - 0.5 * h0 - 1e-3 * h0,
+            z[0] - 0.5 * h0,
+            *z,
+            z[-1] + 0.5 * h1,
+            z[-1] + 0.5 * h1 + 1e-3 * h1,
+        ]
         fs = [outside, fields[0] + 0.5 * h0, *fields, fields[-1] + 0.5 * h1, outside]
     else:
         zs = [z[0] - 1e-3 * h0, *z, z[-1] + 1e-3 * h1]

@@ -17,7 +17,6 @@ in the bounding box of the slice's curves, enlarged by 10 %.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,7 +65,7 @@ def resample(points: np.ndarray, spacing: float, *, closed: bool) -> np.ndarray:
     seg = np.linalg.norm(np.diff(q, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     total = s[-1]
-    n = max(int(round(total / spacing)), 3 if closed else 1)
+    n = max(round(total / spacing), 3 if closed else 1)
     t = np.linspace(0.0, total, n, endpoint=not closed) if closed else np.linspace(0, total, n + 1)
     return np.column_stack([np.interp(t, s, q[:, 0]), np.interp(t, s, q[:, 1])])
 
@@ -125,13 +124,14 @@ def sample_contours(
         q = np.vstack([fine, fine[:1]]) if closed else fine
         s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))])
         total = s[-1]
-        n = max(int(round(total / spacing)), 3)
+        n = max(round(total / spacing), 3)
         base = np.arange(n) + (0.0 if closed else 0.5)
         t = (base + rng.uniform(-0.25, 0.25, n)) * (total / (n if closed else n + 0.0))
         t = np.clip(t, 0, total)
         xy = np.column_stack([np.interp(t, s, q[:, 0]), np.interp(t, s, q[:, 1])])
-        nrm = _normals(np.column_stack([np.interp(t, s, q[:, 0]), np.interp(t, s, q[:, 1])]),
-                       closed)
+        nrm = _normals(
+            np.column_stack([np.interp(t, s, q[:, 0]), np.interp(t, s, q[:, 1])]), closed
+        )
         a = noise * spacing
         if model is NoiseModel.UNIFORM:
             xy = xy + nrm * rng.uniform(-a, a, (n, 1))
@@ -139,7 +139,7 @@ def sample_contours(
             xy = xy + rng.normal(0.0, a / 2.0, (n, 2))
         out.append(xy)
     pts_all = np.vstack(out) if out else np.zeros((0, 2))
-    k = int(round(outliers * len(pts_all)))
+    k = round(outliers * len(pts_all))
     if k:
         lo, hi = pts_all.min(axis=0), pts_all.max(axis=0)
         pad = 0.1 * (hi - lo)
@@ -169,54 +169,141 @@ class Curve:
     accept: tuple[tuple[int, int], ...]
 
 
-def _param(f: Callable[[np.ndarray], np.ndarray], t0: float, t1: float, n: int = 4000,
-           closed: bool = True) -> np.ndarray:
+def _param(
+    f: Callable[[np.ndarray], np.ndarray], t0: float, t1: float, n: int = 4000, closed: bool = True
+) -> np.ndarray:
     t = np.linspace(t0, t1, n, endpoint=not closed)
     return np.ascontiguousarray(f(t))
 
 
 def _circle(cx: float, cy: float, r: float) -> np.ndarray:
-    return _param(lambda t: np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)]),
-                  0, 2 * np.pi)
+    return _param(lambda t: np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)]), 0, 2 * np.pi)
 
 
 def _curves() -> dict[str, Curve]:
     c: dict[str, Curve] = {}
     c["circle"] = Curve("circle", [(_circle(0, 0, 60), True)], ((1, 0),))
-    c["ellipse"] = Curve("ellipse", [(_param(
-        lambda t: np.column_stack([90 * np.cos(t), 45 * np.sin(t)]), 0, 2 * np.pi), True)],
-        ((1, 0),))
-    c["figure_eight"] = Curve("figure_eight", [(_param(
-        lambda t: np.column_stack([100 * np.sin(t), 60 * np.sin(t) * np.cos(t)]), 0,
-        2 * np.pi), True)], ((1, 0), (2, 0)))
+    c["ellipse"] = Curve(
+        "ellipse",
+        [(_param(lambda t: np.column_stack([90 * np.cos(t), 45 * np.sin(t)]), 0, 2 * np.pi), True)],
+        ((1, 0),),
+    )
+    c["figure_eight"] = Curve(
+        "figure_eight",
+        [
+            (
+                _param(
+                    lambda t: np.column_stack([100 * np.sin(t), 60 * np.sin(t) * np.cos(t)]),
+                    0,
+                    2 * np.pi,
+                ),
+                True,
+            )
+        ],
+        ((1, 0), (2, 0)),
+    )
     # limaçon r = 35 + 70 cos θ: a large loop with an inner loop through the node
-    c["limacon"] = Curve("limacon", [(_param(
-        lambda t: np.column_stack([(35 + 70 * np.cos(t)) * np.cos(t),
-                                   (35 + 70 * np.sin(0 * t) + 70 * np.cos(t)) * np.sin(t)]),
-        0, 2 * np.pi), True)], ((1, 0), (2, 0)))
-    c["two_circles_crossing"] = Curve("two_circles_crossing", [
-        (_circle(-30, 0, 50), True), (_circle(30, 0, 50), True)], ((2, 0), (1, 0), (3, 0)))
-    c["two_circles_touching"] = Curve("two_circles_touching", [
-        (_circle(-50.75, 0, 50), True), (_circle(50.75, 0, 50), True)], ((2, 0),))
-    c["nested_circles"] = Curve("nested_circles", [
-        (_circle(0, 0, 70), True), (_circle(0, 0, 40), True)], ((2, 0),))
-    c["sine_arc"] = Curve("sine_arc", [(_param(
-        lambda t: np.column_stack([t, 25 * np.sin(t / 25)]), -120, 120, closed=False), False)],
-        ((0, 1),))
+    c["limacon"] = Curve(
+        "limacon",
+        [
+            (
+                _param(
+                    lambda t: np.column_stack(
+                        [
+                            (35 + 70 * np.cos(t)) * np.cos(t),
+                            (35 + 70 * np.sin(0 * t) + 70 * np.cos(t)) * np.sin(t),
+                        ]
+                    ),
+                    0,
+                    2 * np.pi,
+                ),
+                True,
+            )
+        ],
+        ((1, 0), (2, 0)),
+    )
+    c["two_circles_crossing"] = Curve(
+        "two_circles_crossing",
+        [(_circle(-30, 0, 50), True), (_circle(30, 0, 50), True)],
+        ((2, 0), (1, 0), (3, 0)),
+    )
+    c["two_circles_touching"] = Curve(
+        "two_circles_touching",
+        [(_circle(-50.75, 0, 50), True), (_circle(50.75, 0, 50), True)],
+        ((2, 0),),
+    )
+    c["nested_circles"] = Curve(
+        "nested_circles", [(_circle(0, 0, 70), True), (_circle(0, 0, 40), True)], ((2, 0),)
+    )
+    c["sine_arc"] = Curve(
+        "sine_arc",
+        [
+            (
+                _param(
+                    lambda t: np.column_stack([t, 25 * np.sin(t / 25)]), -120, 120, closed=False
+                ),
+                False,
+            )
+        ],
+        ((0, 1),),
+    )
     # nodal cubic y² = x²(x + 1), scaled: an open curve crossing itself at the origin
-    c["open_self_crossing"] = Curve("open_self_crossing", [(_param(
-        lambda t: np.column_stack([60 * (t * t - 1), 60 * t * (t * t - 1)]), -1.5, 1.5,
-        closed=False), False)], ((0, 1), (1, 1)))
-    c["rounded_square"] = Curve("rounded_square", [(_param(
-        lambda t: np.column_stack([70 * np.sign(np.cos(t)) * np.abs(np.cos(t)) ** 0.5,
-                                   70 * np.sign(np.sin(t)) * np.abs(np.sin(t)) ** 0.5]),
-        0, 2 * np.pi), True)], ((1, 0),))
+    c["open_self_crossing"] = Curve(
+        "open_self_crossing",
+        [
+            (
+                _param(
+                    lambda t: np.column_stack([60 * (t * t - 1), 60 * t * (t * t - 1)]),
+                    -1.5,
+                    1.5,
+                    closed=False,
+                ),
+                False,
+            )
+        ],
+        ((0, 1), (1, 1)),
+    )
+    c["rounded_square"] = Curve(
+        "rounded_square",
+        [
+            (
+                _param(
+                    lambda t: np.column_stack(
+                        [
+                            70 * np.sign(np.cos(t)) * np.abs(np.cos(t)) ** 0.5,
+                            70 * np.sign(np.sin(t)) * np.abs(np.sin(t)) ** 0.5,
+                        ]
+                    ),
+                    0,
+                    2 * np.pi,
+                ),
+                True,
+            )
+        ],
+        ((1, 0),),
+    )
     a = np.radians(15)
-    c["lines_30deg"] = Curve("lines_30deg", [
-        (_param(lambda t: np.column_stack([t * np.cos(a), t * np.sin(a)]), -90, 90,
-                closed=False), False),
-        (_param(lambda t: np.column_stack([t * np.cos(a), -t * np.sin(a)]), -90, 90,
-                closed=False), False)], ((0, 2),))
+    c["lines_30deg"] = Curve(
+        "lines_30deg",
+        [
+            (
+                _param(
+                    lambda t: np.column_stack([t * np.cos(a), t * np.sin(a)]), -90, 90, closed=False
+                ),
+                False,
+            ),
+            (
+                _param(
+                    lambda t: np.column_stack([t * np.cos(a), -t * np.sin(a)]),
+                    -90,
+                    90,
+                    closed=False,
+                ),
+                False,
+            ),
+        ],
+        ((0, 2),),
+    )
     return c
 
 
@@ -307,7 +394,7 @@ def _model(name: str) -> Model:
 
 
 def model_slices(name: str, z: np.ndarray, *, resolution: float = 0.25) -> list[list[Contour]]:
-    """True contours of a model at levels ``z`` (marching squares on a fine grid).
+    """Extract the true contours of a model at levels ``z`` (marching squares).
 
     Parameters
     ----------
@@ -429,21 +516,38 @@ def write_synthetic_stack(
     truth = model_slices(name, z)
     rng = np.random.default_rng(seed)
     manifest: dict = {
-        "model": name, "slices": n, "delta_n": spacing, "noise": noise,
-        "noise_model": model.value, "outliers": outliers, "seed": seed,
-        "z": z.tolist(), "z_spacing": float(z[1] - z[0]),
-        "expected_contours": [len(t) for t in truth], "files": [],
+        "model": name,
+        "slices": n,
+        "delta_n": spacing,
+        "noise": noise,
+        "noise_model": model.value,
+        "outliers": outliers,
+        "seed": seed,
+        "z": z.tolist(),
+        "z_spacing": float(z[1] - z[0]),
+        "expected_contours": [len(t) for t in truth],
+        "files": [],
     }
     out = Path(out)
     with atomic_dir(out, force=True) as tmp:
         (tmp / "truth").mkdir()
         for k, (zk, cs) in enumerate(zip(z, truth, strict=True)):
             stem = f"{name}_{k:03d}"
-            pts = sample_contours([(c.points, True) for c in cs], spacing=spacing,
-                                  noise=noise, noise_model=model, outliers=outliers, rng=rng)
+            pts = sample_contours(
+                [(c.points, True) for c in cs],
+                spacing=spacing,
+                noise=noise,
+                noise_model=model,
+                outliers=outliers,
+                rng=rng,
+            )
             pts = pts[rng.permutation(len(pts))]  # unorganised, as a scanner would give
-            np.savetxt(tmp / f"{stem}.xyz", np.column_stack([pts, np.full(len(pts), zk)]),
-                       fmt="%.5f", header=f"{name} slice {k} z={zk:.6g}")
+            np.savetxt(
+                tmp / f"{stem}.xyz",
+                np.column_stack([pts, np.full(len(pts), zk)]),
+                fmt="%.5f",
+                header=f"{name} slice {k} z={zk:.6g}",
+            )
             write_contours_csv(tmp / "truth" / f"{stem}.csv", cs, float(zk))
             manifest["files"].append(f"{stem}.xyz")
         if with_mesh:
@@ -456,7 +560,7 @@ def write_synthetic_stack(
                 "components": len(parts),
                 "bodies": sum(1 for p in parts if p.volume > 0),
                 "euler_number": int(mesh.euler_number),
-                "genus": [int(round((2 - p.euler_number) / 2)) for p in parts],
+                "genus": [round((2 - p.euler_number) / 2) for p in parts],
                 "volume": float(mesh.volume),
             }
         write_json(tmp / "manifest.json", manifest)
@@ -472,8 +576,9 @@ def _ring(cx: float, cy: float, r: float, n: int, *, ccw: bool = True) -> np.nda
     return p if ccw else p[::-1].copy()
 
 
-def torus_stack(slices: int, *, n: int = 500, R: float = 30.0, r: float = 10.0
-                ) -> tuple[list[list[Contour]], np.ndarray]:
+def torus_stack(
+    slices: int, *, n: int = 500, R: float = 30.0, r: float = 10.0
+) -> tuple[list[list[Contour]], np.ndarray]:
     """Exact contours of a torus (axis z) on ``slices`` levels strictly inside ±r.
 
     Parameters
@@ -499,13 +604,18 @@ def torus_stack(slices: int, *, n: int = 500, R: float = 30.0, r: float = 10.0
     out = []
     for zk in z:
         w = np.sqrt(r * r - zk * zk)
-        out.append([Contour(_ring(0, 0, R + w, n), closed=True),
-                    Contour(_ring(0, 0, R - w, n, ccw=False), closed=True, depth=1, parent=0)])
+        out.append(
+            [
+                Contour(_ring(0, 0, R + w, n), closed=True),
+                Contour(_ring(0, 0, R - w, n, ccw=False), closed=True, depth=1, parent=0),
+            ]
+        )
     return out, z
 
 
-def spheres_stack(slices: int, *, n: int = 500, radius: float = 10.0, separation: float = 16.0
-                  ) -> tuple[list[list[Contour]], np.ndarray]:
+def spheres_stack(
+    slices: int, *, n: int = 500, radius: float = 10.0, separation: float = 16.0
+) -> tuple[list[list[Contour]], np.ndarray]:
     """Exact contours of two overlapping spheres: one contour splitting into two.
 
     Parameters
@@ -527,11 +637,17 @@ def spheres_stack(slices: int, *, n: int = 500, radius: float = 10.0, separation
     out = []
     for zk in z:
         w = np.sqrt(radius * radius - zk * zk)
-        u = shapely.union(shapely.Point(-h, 0).buffer(w, max(n // 4, 4)),
-                          shapely.Point(h, 0).buffer(w, max(n // 4, 4)))
+        u = shapely.union(
+            shapely.Point(-h, 0).buffer(w, max(n // 4, 4)),
+            shapely.Point(h, 0).buffer(w, max(n // 4, 4)),
+        )
         polys = [u] if u.geom_type == "Polygon" else list(u.geoms)
-        out.append([Contour(np.asarray(shapely.orient_polygons(p).exterior.coords)[:-1],
-                            closed=True) for p in polys])
+        out.append(
+            [
+                Contour(np.asarray(shapely.orient_polygons(p).exterior.coords)[:-1], closed=True)
+                for p in polys
+            ]
+        )
     return out, z
 
 
@@ -540,8 +656,9 @@ def torus_distance(v: np.ndarray, *, R: float = 30.0, r: float = 10.0) -> np.nda
     return np.abs(np.hypot(np.hypot(v[:, 0], v[:, 1]) - R, v[:, 2]) - r)
 
 
-def spheres_distance(v: np.ndarray, *, radius: float = 10.0, separation: float = 16.0
-                     ) -> np.ndarray:
+def spheres_distance(
+    v: np.ndarray, *, radius: float = 10.0, separation: float = 16.0
+) -> np.ndarray:
     """Unsigned distance of points (K, 3) to the surface of the union of two spheres."""
     h = separation / 2
     d1 = np.linalg.norm(v - [-h, 0, 0], axis=1) - radius

@@ -86,7 +86,7 @@ def _end_tangent(p: np.ndarray, at_start: bool, R: float) -> np.ndarray:
     if at_start:
         q = p[: max(2, min(len(p), 3))]
         return _unit(q[0] - q[-1])
-    q = p[-max(2, min(len(p), 3)):]
+    q = p[-max(2, min(len(p), 3)) :]
     return _unit(q[-1] - q[0])
 
 
@@ -395,7 +395,7 @@ def resolve_crossings(
         q = np.vstack([p, p[:1]]) if closed else p
         cuts = [(s, t, k, b) for s, t, k, b in ev]
 
-        def piece(a, b_):
+        def piece(a, b_, q=q):
             (s0, t0, k0, b0), (s1, t1, k1, b1) = a, b_
             if s1 > s0 or (s1 == s0 and t1 > t0):
                 inner = q[s0 + 1 : s1 + 1]
@@ -407,11 +407,11 @@ def resolve_crossings(
             for m in range(len(cuts)):
                 arcs.append(piece(cuts[m], cuts[(m + 1) % len(cuts)]))
         else:
-            s0, t0, k0, b0 = cuts[0]
+            s0, _t0, k0, b0 = cuts[0]
             arcs.append((np.vstack([q[: s0 + 1], P[k0]]), None, (k0, b0)))
             for m in range(len(cuts) - 1):
                 arcs.append(piece(cuts[m], cuts[m + 1]))
-            s1, t1, k1, b1 = cuts[-1]
+            s1, _t1, k1, b1 = cuts[-1]
             arcs.append((np.vstack([P[k1], q[s1 + 1 :]]), (k1, b1), None))
     # half-edges at a node: for crossing k, branch b: 'in' = arc ending there, 'out' = starting
     inc: dict[tuple, int] = {}
@@ -441,8 +441,12 @@ def resolve_crossings(
         ai, ao = inc[(k, 0)], out_[(k, 0)]
         bi, bo = inc[(k, 1)], out_[(k, 1)]
         # outgoing directions of the four half-edges
-        d = {("ai"): direction(ai, True), "ao": direction(ao, False),
-             "bi": direction(bi, True), "bo": direction(bo, False)}
+        d = {
+            ("ai"): direction(ai, True),
+            "ao": direction(ao, False),
+            "bi": direction(bi, True),
+            "bo": direction(bo, False),
+        }
         ta, tb = -d["ai"], -d["bi"]  # travel directions of branches a and b at the node
         rule, reason = _choose(split, ta, tb, d, P[k], R, reference)
         if rule == "left":
@@ -504,7 +508,7 @@ def resolve_crossings(
 
 
 def _sector_bisector(d1: np.ndarray, d2: np.ndarray, others: list[np.ndarray]) -> np.ndarray:
-    """Unit bisector of the angular sector between d1 and d2 that holds no other edge."""
+    """Return the bisector of the sector between d1 and d2 that holds no other edge."""
     a1, a2 = _ang(d1), _ang(d2)
     span = (a2 - a1) % (2 * math.pi)  # CCW from d1 to d2
     inside = any(((_ang(o) - a1) % (2 * math.pi)) < span for o in others)
@@ -515,8 +519,15 @@ def _sector_bisector(d1: np.ndarray, d2: np.ndarray, others: list[np.ndarray]) -
     return np.array([math.cos(mid), math.sin(mid)])
 
 
-def _choose(split: SplitMode, ta: np.ndarray, tb: np.ndarray, d: dict, x: np.ndarray,
-            R: float, reference: object | None) -> tuple[str, str]:
+def _choose(
+    split: SplitMode,
+    ta: np.ndarray,
+    tb: np.ndarray,
+    d: dict,
+    x: np.ndarray,
+    R: float,
+    reference: object | None,
+) -> tuple[str, str]:
     if split is SplitMode.LEFT:
         return "left", "requested"
     if split is SplitMode.RIGHT:
@@ -600,7 +611,7 @@ def check_manifold(contours: list[Contour]) -> list[str]:
             bad.append(f"contour {k} is closed with {len(c.points)} vertices")
             geoms.append(None)
             continue
-        g = (shapely.LinearRing(c.points) if c.closed else shapely.LineString(c.points))
+        g = shapely.LinearRing(c.points) if c.closed else shapely.LineString(c.points)
         if not g.is_simple:
             bad.append(f"contour {k} is not simple")
         geoms.append(g)
@@ -750,8 +761,9 @@ class SliceResult:
         s = dict(self.trace.stats)
         s.update(self.integration.stats)
         sc = self.trace.scale
-        s.update(delta=sc.delta, noise=sc.noise, radius=sc.radius,
-                 lower_bound=self.trace.lower_bound)
+        s.update(
+            delta=sc.delta, noise=sc.noise, radius=sc.radius, lower_bound=self.trace.lower_bound
+        )
         return s
 
 
@@ -781,9 +793,14 @@ def reconstruct_slice(
     tr = trace_result if trace_result is not None else trace(points, params=trace_params)
     sc = tr.scale
     pts = validate_points(points)
-    ig = integrate([f.points for f in tr.fragments], radius=sc.radius,
-                   band=max(2.0 * sc.noise, sc.delta), params=topology_params,
-                   reference=reference, points=pts)
+    ig = integrate(
+        [f.points for f in tr.fragments],
+        radius=sc.radius,
+        band=max(2.0 * sc.noise, sc.delta),
+        params=topology_params,
+        reference=reference,
+        points=pts,
+    )
     return SliceResult(ig.contours, tr, ig)
 
 

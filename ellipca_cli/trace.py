@@ -141,8 +141,9 @@ _DEAD, _UNCLEAR, _RETRACE, _LOOP, _BUDGET = "dead_end", "unclear", "retrace", "l
 class _Tracer:
     """State of one run of Algorithm 1 in normalised units (δ = 1)."""
 
-    def __init__(self, P: np.ndarray, tree: cKDTree, R: float, w: float, lb: float,
-                 prm: TraceParams) -> None:
+    def __init__(
+        self, P: np.ndarray, tree: cKDTree, R: float, w: float, lb: float, prm: TraceParams
+    ) -> None:
         self.P = P
         self.tree = tree
         self.R0 = R
@@ -185,8 +186,17 @@ class _Tracer:
         th = 0.5 * math.atan2(2.0 * sxy, diff)
         return root / tr, mx, my, math.cos(th), math.sin(th), max(0.5 * (tr - root), 0.0) / k
 
-    def _mark(self, idx: np.ndarray, Q: np.ndarray, cx: float, cy: float, ux: float,
-              uy: float, frag: int, pos: float) -> None:
+    def _mark(
+        self,
+        idx: np.ndarray,
+        Q: np.ndarray,
+        cx: float,
+        cy: float,
+        ux: float,
+        uy: float,
+        frag: int,
+        pos: float,
+    ) -> None:
         off = np.abs((Q[:, 0] - cx) * -uy + (Q[:, 1] - cy) * ux)
         # first marking wins: a point keeps the arc position of its first visit, so a
         # fragment coming back to its own start sees "far" positions (loop closure)
@@ -197,8 +207,9 @@ class _Tracer:
         self.used_pos[sel] = pos
         self.used_dir[sel] = (ux, uy)
 
-    def run_direction(self, px: float, py: float, vx: float, vy: float, frag: int,
-                      sign: float) -> tuple[list[tuple], str]:
+    def run_direction(
+        self, px: float, py: float, vx: float, vy: float, frag: int, sign: float
+    ) -> tuple[list[tuple], str]:
         """Trace from (p, v) until the fragment ends; returns vertex records and the reason."""
         prm, P, tree = self.prm, self.P, self.tree
         R = self.R0
@@ -209,14 +220,14 @@ class _Tracer:
         reason = _BUDGET
         max_trials = prm.max_trials
         # a direction never runs longer than twice the length the whole sample can cover
-        cap = self.steps + int(math.ceil(2.0 * len(P) / (prm.step * self.R0))) + 10
+        cap = self.steps + math.ceil(2.0 * len(P) / (prm.step * self.R0)) + 10
         while self.steps < min(self.budget, cap):
             self.steps += 1
             lam = prm.step * R
             tx, ty = px + lam * vx, py + lam * vy
             idx = np.asarray(tree.query_ball_point((tx, ty), R), dtype=np.int64)
             self.acc_incl += len(idx)
-            if len(idx) < self.min_pts or not jumped and _empty_ahead(P[idx], tx, ty, vx, vy, R):
+            if len(idx) < self.min_pts or (not jumped and _empty_ahead(P[idx], tx, ty, vx, vy, R)):
                 # a sampling gap or the end of an open curve: look one radius further once
                 # before declaring a dead end (Poisson-like samples have gaps of several δ)
                 jx, jy = tx + R * vx, ty + R * vy
@@ -246,8 +257,10 @@ class _Tracer:
                     h = 0.5 * d
                     f1x, f1y, f2x, f2y = tx + h * vx, ty + h * vy, tx - h * vx, ty - h * vy
                     self.acc_incl += len(Q)
-                    inside = (np.hypot(Q[:, 0] - f1x, Q[:, 1] - f1y)
-                              + np.hypot(Q[:, 0] - f2x, Q[:, 1] - f2y)) <= 2.0 * R
+                    inside = (
+                        np.hypot(Q[:, 0] - f1x, Q[:, 1] - f1y)
+                        + np.hypot(Q[:, 0] - f2x, Q[:, 1] - f2y)
+                    ) <= 2.0 * R
                     trials += 1
                     if inside.sum() < max(self.min_pts, 0.25 * R):
                         rho = 0.0
@@ -292,7 +305,7 @@ class _Tracer:
                     # curves that nearly touch, before calling it a retrace
                     if parallel_run >= (2 if own else self.retrace_steps):
                         reason = _LOOP if own else _RETRACE
-                        del out[max(0, len(out) - (parallel_run - 1)):]  # the doubled run
+                        del out[max(0, len(out) - (parallel_run - 1)) :]  # the doubled run
                         break
                 else:
                     parallel_run = 0
@@ -359,7 +372,9 @@ def _lower_bound(sc: Scale, prm: TraceParams) -> float:
     return float(np.clip((1.0 - k_max) / (1.0 + k_max), 0.3, 0.97))
 
 
-def trace(points: np.ndarray, *, params: TraceParams | None = None, **kwargs: object) -> TraceResult:
+def trace(
+    points: np.ndarray, *, params: TraceParams | None = None, **kwargs: object
+) -> TraceResult:
     """Trace ordered polyline fragments through a noisy planar point sample (Algorithm 1).
 
     Parameters
@@ -396,16 +411,24 @@ def trace(points: np.ndarray, *, params: TraceParams | None = None, **kwargs: ob
     pts = np.unique(pts, axis=0) if len(pts) else pts  # lexicographic order, no duplicates
     n = len(pts)
     empty_stats = {
-        "point_accesses_inclusion": 0, "point_accesses_decimation": 0, "seeds": 0,
-        "steps": 0, "trials_histogram": [0] * (params.max_trials + 1), "ellipse_steps": 0,
-        "points_used": 0, "points_unexplained": n, "end_reasons": {}, "n_points": n,
+        "point_accesses_inclusion": 0,
+        "point_accesses_decimation": 0,
+        "seeds": 0,
+        "steps": 0,
+        "trials_histogram": [0] * (params.max_trials + 1),
+        "ellipse_steps": 0,
+        "points_used": 0,
+        "points_unexplained": n,
+        "end_reasons": {},
+        "n_points": n,
     }
     if n < 3:
         return TraceResult([], Scale(1.0, 0.0, 5.0, 0.0, 1.0, 0.0), 0.0, empty_stats)
     centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
     tree0 = cKDTree(pts - centre)
-    sc = estimate_scale(pts - centre, tree=tree0, delta=params.delta, noise=params.noise,
-                        radius=params.radius)
+    sc = estimate_scale(
+        pts - centre, tree=tree0, delta=params.delta, noise=params.noise, radius=params.radius
+    )
     if not (sc.delta > 0 and np.isfinite(sc.delta)):
         return TraceResult([], sc, 0.0, empty_stats)
     unit = sc.delta
@@ -429,8 +452,16 @@ def trace(points: np.ndarray, *, params: TraceParams | None = None, **kwargs: ob
         nseeds += 1
         px, py, ux, uy = s
         fid = len(fragments)
-        tr._mark(np.asarray(tree.query_ball_point((px, py), R), dtype=np.int64),
-                 P[tree.query_ball_point((px, py), R)], px, py, ux, uy, fid, 0.0)
+        tr._mark(
+            np.asarray(tree.query_ball_point((px, py), R), dtype=np.int64),
+            P[tree.query_ball_point((px, py), R)],
+            px,
+            py,
+            ux,
+            uy,
+            fid,
+            0.0,
+        )
         fwd, r1 = tr.run_direction(px, py, ux, uy, fid, 1.0)
         bwd, r2 = tr.run_direction(px, py, -ux, -uy, fid, -1.0)
         rec0 = (px, py, 1.0, 0.0, R, px, py, ux, uy)
@@ -440,10 +471,17 @@ def trace(points: np.ndarray, *, params: TraceParams | None = None, **kwargs: ob
         a = np.asarray(recs, dtype=np.float64)
         for r in (r1, r2):
             reasons[r] = reasons.get(r, 0) + 1
-        fragments.append(Fragment(
-            points=a[:, 0:2] * unit + centre, rho=a[:, 2].copy(), focal=a[:, 3] * unit,
-            radius=a[:, 4] * unit, center=a[:, 5:7] * unit + centre,
-            axis=np.ascontiguousarray(a[:, 7:9]), ends=(r2, r1)))
+        fragments.append(
+            Fragment(
+                points=a[:, 0:2] * unit + centre,
+                rho=a[:, 2].copy(),
+                focal=a[:, 3] * unit,
+                radius=a[:, 4] * unit,
+                center=a[:, 5:7] * unit + centre,
+                axis=np.ascontiguousarray(a[:, 7:9]),
+                ends=(r2, r1),
+            )
+        )
     used = int(tr.used.sum())
     stats = {
         "n_points": n,

@@ -28,8 +28,17 @@ def test_contours_writes_csv_and_plot(runner, tmp_path):
     pts = noisy_ring(np.random.default_rng(0), r=40, noise=1.0)
     np.savetxt(tmp_path / "s.xyz", np.column_stack([pts, np.full(len(pts), 3.0)]))
     before = (tmp_path / "s.xyz").read_bytes()
-    r = runner.invoke(main, ["contours", str(tmp_path / "s.xyz"), "-o", str(tmp_path / "c.csv"),
-                             "--plot", str(tmp_path / "c.png")])
+    r = runner.invoke(
+        main,
+        [
+            "contours",
+            str(tmp_path / "s.xyz"),
+            "-o",
+            str(tmp_path / "c.csv"),
+            "--plot",
+            str(tmp_path / "c.png"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     cs, z = read_contours_csv(tmp_path / "c.csv")
     assert z == 3.0 and len(cs) == 1 and cs[0].closed
@@ -56,8 +65,20 @@ def test_loft_command(runner, tmp_path):
 
 
 def test_synth_command(runner, tmp_path):
-    r = runner.invoke(main, ["synth", "skull", "-o", str(tmp_path / "sk"), "--slices", "3",
-                             "--noise", "2", "--no-mesh"])
+    r = runner.invoke(
+        main,
+        [
+            "synth",
+            "skull",
+            "-o",
+            str(tmp_path / "sk"),
+            "--slices",
+            "3",
+            "--noise",
+            "2",
+            "--no-mesh",
+        ],
+    )
     assert r.exit_code == 0, r.output
     man = json.loads((tmp_path / "sk" / "manifest.json").read_text())
     assert man["slices"] == 3 and man["noise"] == 2.0

@@ -158,8 +158,10 @@ def test_collect_mode_keeps_going(tmp_path):
 
 
 def test_contour_csv_round_trip(tmp_path):
-    cs = [Contour(ring(r=3.0, n=7), closed=True), Contour(np.array([[0.1, 0.2], [1 / 3, 2.0]]),
-                                                           closed=False)]
+    cs = [
+        Contour(ring(r=3.0, n=7), closed=True),
+        Contour(np.array([[0.1, 0.2], [1 / 3, 2.0]]), closed=False),
+    ]
     p = tmp_path / "c.csv"
     write_contours_csv(p, cs, 1.25)
     lines = p.read_text().splitlines()
@@ -179,7 +181,7 @@ def test_contour_csv_errors(tmp_path):
     p = write(tmp_path / "d.csv", "contour,closed,x,y,z\n0,1,0,0\n")
     with pytest.raises(SliceFileError, match=r"d.csv:2: expected 5 fields"):
         read_contours_csv(p)
-    with pytest.raises(InputError, match="no contour .csv"):
+    with pytest.raises(InputError, match=r"no contour \.csv"):
         read_contours_dir(tmp_path / "nothing")
 
 
@@ -210,5 +212,5 @@ def test_write_mesh_formats(tmp_path, ext):
 def test_write_mesh_unknown_format(tmp_path):
     import trimesh
 
-    with pytest.raises(InputError, match="unknown mesh format '.xyz'"):
+    with pytest.raises(InputError, match=r"unknown mesh format '\.xyz'"):
         write_mesh(tmp_path / "m.xyz", trimesh.creation.box())

@@ -1,6 +1,5 @@
 import numpy as np
 import pytest
-import shapely
 
 from ellipca_cli.contour import Contour
 from ellipca_cli.errors import InputError
@@ -113,11 +112,13 @@ def test_synthetic_truth_stacks():
 
 def test_sdf_method_same_topology():
     cs, z = torus_stack(12, n=120)
-    check_mesh(loft(cs, z, method="sdf", sdf_resolution=96).mesh, bodies=1, euler=0,
-               self_check=False)
+    check_mesh(
+        loft(cs, z, method="sdf", sdf_resolution=96).mesh, bodies=1, euler=0, self_check=False
+    )
     cs2, zz = spheres_stack(20, n=200)
-    check_mesh(loft(cs2, zz, method="sdf", sdf_resolution=96).mesh, bodies=1, euler=2,
-               self_check=False)
+    check_mesh(
+        loft(cs2, zz, method="sdf", sdf_resolution=96).mesh, bodies=1, euler=2, self_check=False
+    )
 
 
 def test_mesh_size_within_twice_the_contour_vertices():

@@ -10,8 +10,13 @@ from .conftest import noisy_ring
 
 
 @settings(max_examples=60, deadline=None)
-@given(arrays(np.float64, st.tuples(st.integers(3, 40), st.just(2)),
-              elements=st.floats(-1e3, 1e3, allow_nan=False)))
+@given(
+    arrays(
+        np.float64,
+        st.tuples(st.integers(3, 40), st.just(2)),
+        elements=st.floats(-1e3, 1e3, allow_nan=False),
+    )
+)
 def test_closed_form_rho_equals_rotate_and_regress(p):
     rho, _, _ = pca(p)
     if np.ptp(p, axis=0).min() < 1e-6 * max(1.0, np.abs(p).max()):
@@ -40,8 +45,18 @@ def test_rho_extremes():
 
 def test_batch_matches_single(rng):
     sets = [rng.normal(size=(k, 2)) * [3, 1] for k in (3, 10, 50)]
-    sums = np.array([[len(p), *p.sum(0), (p[:, 0] ** 2).sum(), (p[:, 0] * p[:, 1]).sum(),
-                      (p[:, 1] ** 2).sum()] for p in sets])
+    sums = np.array(
+        [
+            [
+                len(p),
+                *p.sum(0),
+                (p[:, 0] ** 2).sum(),
+                (p[:, 0] * p[:, 1]).sum(),
+                (p[:, 1] ** 2).sum(),
+            ]
+            for p in sets
+        ]
+    )
     rho, c, v, _ = pca_batch(sums)
     for k, p in enumerate(sets):
         r1, c1, v1 = pca(p)

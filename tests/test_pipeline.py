@@ -32,9 +32,22 @@ def test_run_writes_everything(small_stack, tmp_path):
     rep = read_report(out)
     assert rep["summary"] == {"slices": 6, "ok": 6, "failed": 0}
     s0 = rep["slices"][0]
-    for key in ("file", "z", "points_read", "duplicates_dropped", "delta", "noise", "fragments",
-                "crossings_split", "contours_closed", "contours_open", "points_unexplained",
-                "point_accesses", "seconds", "status"):
+    for key in (
+        "file",
+        "z",
+        "points_read",
+        "duplicates_dropped",
+        "delta",
+        "noise",
+        "fragments",
+        "crossings_split",
+        "contours_closed",
+        "contours_open",
+        "points_unexplained",
+        "point_accesses",
+        "seconds",
+        "status",
+    ):
         assert key in s0
     assert rep["mesh"]["watertight"] and rep["mesh"]["path"] == "mesh.ply"
     assert rep["parameters"]["trace"]["max_trials"] == 10

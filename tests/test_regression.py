@@ -33,8 +33,9 @@ EXPECT = {
 def test_sample_stack_end_to_end(name, tmp_path):
     min_frac, max_hd, topo, max_sdf = EXPECT[name]
     out = tmp_path / name
-    r = CliRunner().invoke(main, ["run", f"sample_data/{name}", "-o", str(out), "-q",
-                                  "--workers", "2"])
+    r = CliRunner().invoke(
+        main, ["run", f"sample_data/{name}", "-o", str(out), "-q", "--workers", "2"]
+    )
     assert r.exit_code in (0, 3), r.output
     with open(f"sample_data/{name}/manifest.json") as fh:
         man = json.load(fh)

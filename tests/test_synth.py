@@ -5,7 +5,7 @@ import pytest
 
 from ellipca_cli.errors import InputError
 from ellipca_cli.io import read_contours_csv, read_stack
-from ellipca_cli.synth import MODELS, CURVES, model_slices, sample_contours, write_synthetic_stack
+from ellipca_cli.synth import CURVES, MODELS, model_slices, sample_contours, write_synthetic_stack
 
 from .conftest import ring
 
@@ -34,9 +34,19 @@ def test_outliers_and_errors(rng):
 
 
 def test_curve_suite_is_complete():
-    assert {"circle", "ellipse", "figure_eight", "limacon", "two_circles_crossing",
-            "two_circles_touching", "nested_circles", "sine_arc", "open_self_crossing",
-            "rounded_square", "lines_30deg"} <= set(CURVES)
+    assert {
+        "circle",
+        "ellipse",
+        "figure_eight",
+        "limacon",
+        "two_circles_crossing",
+        "two_circles_touching",
+        "nested_circles",
+        "sine_arc",
+        "open_self_crossing",
+        "rounded_square",
+        "lines_30deg",
+    } <= set(CURVES)
 
 
 @pytest.mark.parametrize("name", sorted(MODELS))
@@ -51,21 +61,26 @@ def test_true_contours_lie_on_the_zero_set(name):
 
 
 def test_synth_deterministic_and_consistent(tmp_path):
-    a = write_synthetic_stack("pelvis", tmp_path / "a", slices=4, noise=2.0, seed=7,
-                              with_mesh=False)
-    b = write_synthetic_stack("pelvis", tmp_path / "b", slices=4, noise=2.0, seed=7,
-                              with_mesh=False)
+    a = write_synthetic_stack(
+        "pelvis", tmp_path / "a", slices=4, noise=2.0, seed=7, with_mesh=False
+    )
+    b = write_synthetic_stack(
+        "pelvis", tmp_path / "b", slices=4, noise=2.0, seed=7, with_mesh=False
+    )
     assert a == b
     for f in a["files"]:
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes()
     st = read_stack(tmp_path / "a")
     assert st.z.tolist() == pytest.approx(a["z"], abs=1e-5)
     for k, f in enumerate(a["files"]):
-        cs, z = read_contours_csv(tmp_path / "a" / "truth" / f.replace(".xyz", ".csv"))
+        cs, _z = read_contours_csv(tmp_path / "a" / "truth" / f.replace(".xyz", ".csv"))
         assert len(cs) == a["expected_contours"][k]
-    c = write_synthetic_stack("pelvis", tmp_path / "c", slices=4, noise=2.0, seed=8,
-                              with_mesh=False)
-    assert (tmp_path / "a" / a["files"][0]).read_bytes() != (tmp_path / "c" / c["files"][0]).read_bytes()
+    c = write_synthetic_stack(
+        "pelvis", tmp_path / "c", slices=4, noise=2.0, seed=8, with_mesh=False
+    )
+    assert (tmp_path / "a" / a["files"][0]).read_bytes() != (
+        tmp_path / "c" / c["files"][0]
+    ).read_bytes()
 
 
 @pytest.mark.parametrize("name", sorted(MODELS))
@@ -77,7 +92,7 @@ def test_committed_sample_data_manifests(name):
     mesh = trimesh.load(f"sample_data/{name}/{man['mesh']['path']}", force="mesh", process=False)
     assert mesh.is_watertight
     parts = mesh.split(only_watertight=False)
-    genus = sorted(int(round((2 - p.euler_number) / 2)) for p in parts)
+    genus = sorted(round((2 - p.euler_number) / 2) for p in parts)
     assert genus == sorted(man["mesh"]["genus"])
     assert mesh.euler_number == man["mesh"]["euler_number"]
     expected_genus = {"hand": [0], "pelvis": [2], "skull": [0, 0]}[name]

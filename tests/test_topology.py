@@ -87,7 +87,7 @@ def test_two_circles_crossing_twice():
 
 
 def test_nearly_touching_circles_stay_two():
-    p, cv = sample("two_circles_touching", noise=1.0, seed=1)
+    p, _cv = sample("two_circles_touching", noise=1.0, seed=1)
     cs = reconstruct(p)
     assert topology_counts(cs) == (2, 0)
     assert [c.depth for c in cs] == [0, 0]
@@ -124,7 +124,7 @@ def test_check_manifold_reports_crossing_contours():
 
 
 def test_unknown_parameter_lists_valid_ones():
-    with pytest.raises(InputError, match="unknown parameter.*valid: .*radius"):
+    with pytest.raises(InputError, match=r"unknown parameter.*valid: .*radius"):
         reconstruct(np.zeros((5, 2)), radiu=3)
     with pytest.raises(InputError, match="split must be one of 'auto', 'left', 'right'"):
         reconstruct(np.zeros((5, 2)), split="up")
@@ -151,8 +151,10 @@ finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(arrays(np.float64, st.tuples(st.integers(0, 300), st.just(2)), elements=finite),
-       st.sampled_from([1e-6, 1.0, 1e5]))
+@given(
+    arrays(np.float64, st.tuples(st.integers(0, 300), st.just(2)), elements=finite),
+    st.sampled_from([1e-6, 1.0, 1e5]),
+)
 def test_any_input_gives_a_manifold(points, scale):
     cs = reconstruct(points * scale)
     assert not check_manifold(cs)
@@ -176,7 +178,10 @@ def test_same_input_same_output_shuffle_same_topology(seed, name):
 def test_clusters_duplicates_and_collinear_points():
     rng = np.random.default_rng(3)
     clusters = np.vstack([rng.normal(c, 0.1, (40, 2)) for c in ((0, 0), (50, 0), (0, 50))])
-    for pts in (clusters, np.repeat(ring(r=20, n=100), 3, axis=0),
-                np.column_stack([np.arange(50.0), np.arange(50.0)])):
+    for pts in (
+        clusters,
+        np.repeat(ring(r=20, n=100), 3, axis=0),
+        np.column_stack([np.arange(50.0), np.arange(50.0)]),
+    ):
         cs = reconstruct(pts)
         assert not check_manifold(cs)

@@ -111,7 +111,7 @@ def test_open_curve_ends_found(rng):
 
 
 def test_parameters_validated():
-    with pytest.raises(InputError, match="max_trials must be an integer in 1..10"):
+    with pytest.raises(InputError, match=r"max_trials must be an integer in 1\.\.10"):
         TraceParams(max_trials=11)
     with pytest.raises(InputError, match="radius must be a positive number"):
         trace(np.zeros((5, 2)), radius=-1.0)
