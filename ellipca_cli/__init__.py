@@ -1,22 +1,44 @@
-"""ellipca_cli: noisy planar slice samples to 1-manifold contours and watertight meshes."""
+"""ellipca_cli: noisy planar slice samples to 1-manifold contours and watertight meshes.
+
+The public API: :func:`reconstruct` (one slice → contours), :func:`trace` (Algorithm 1
+alone), :func:`loft` (contour stack → mesh), :func:`read_stack` / :func:`read_slice`
+(files → points). The whole pipeline (``ellipca run``) is
+:func:`ellipca_cli.pipeline.run_stack`.
+"""
 
 from ._version import __version__
 from .contour import Contour
 from .errors import EllipcaError, InputError, InvariantError, ReconstructionError, SliceFileError
-from .params import TopologyParams, TraceParams
+from .io import read_contours_csv, read_slice, read_stack, write_contours_csv
+from .loft import LoftResult, loft, mesh_summary
+from .params import CapMode, LoftMethod, LoftParams, SplitMode, TopologyParams, TraceParams
+from .topology import reconstruct, reconstruct_slice
 from .trace import Fragment, TraceResult, trace
 
 __all__ = [
+    "CapMode",
     "Contour",
     "EllipcaError",
     "Fragment",
     "InputError",
     "InvariantError",
+    "LoftMethod",
+    "LoftParams",
+    "LoftResult",
     "ReconstructionError",
     "SliceFileError",
+    "SplitMode",
     "TopologyParams",
     "TraceParams",
     "TraceResult",
     "__version__",
+    "loft",
+    "mesh_summary",
+    "read_contours_csv",
+    "read_slice",
+    "read_stack",
+    "reconstruct",
+    "reconstruct_slice",
     "trace",
+    "write_contours_csv",
 ]
