@@ -101,7 +101,9 @@ def _map_pool(fn: Callable, jobs: list, workers: int, progress: bool, desc: str)
     import concurrent.futures as cf
     import multiprocessing as mp
 
-    ctx = mp.get_context("forkserver" if sys.platform != "win32" else "spawn")
+    # fork on Linux: workers start at once with the parent's imported modules (the CLI
+    # process runs no threads of its own); spawn elsewhere
+    ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
     ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     try:
         out = list(
