@@ -136,6 +136,9 @@ def _equal_3d(ax, contours, z):
 
 
 def _render_pyvista(mesh_path: str, png: str) -> None:
+    # VTK reports its off-screen fallback on stderr; this child's stderr is not the user's
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 2)
     import pyvista as pv
 
     pv.OFF_SCREEN = True

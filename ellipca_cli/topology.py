@@ -6,8 +6,9 @@ Stages, each O(M log M) in the number M of fragment vertices:
    each other are joined, greedily by distance; a fragment whose two ends meet is closed.
    Vertices of the joined end that double back over the other fragment are trimmed, so a
    stretch traced twice is kept once.
-2. **Redundant pieces**: an open fragment lying entirely within the noise band of another
-   curve (the same stretch traced twice) is dropped.
+2. **Stretches traced twice**: a curve lying (80 %) within half the noise band of a
+   longer curve is dropped; shorter doubled runs (over 3 R) are cut out, and the pieces
+   are joined again.
 3. **Crossings** (Fig. 4(d)): every proper intersection of the polylines, within one curve
    and between curves, is found from candidate segment pairs of a cKDTree over segment
    midpoints. At each crossing the four half-branches are reconnected pairwise into two
@@ -218,32 +219,88 @@ def _drop_close_duplicates(p: np.ndarray, *, closed: bool) -> np.ndarray:
 # ---------------------------------------------------------------- 2. redundant pieces
 
 
-def drop_redundant(curves: list[Curve], band: float) -> tuple[list[Curve], int]:
-    """Drop open curves lying entirely within ``band`` of another, longer kept curve.
+def drop_redundant(curves: list[Curve], band: float, R: float) -> tuple[list[Curve], int]:
+    """Remove stretches traced twice: parts of a curve lying along a longer curve.
 
-    Counting queries only (``return_length``), so memory stays linear however dense the
-    curves are.
+    Curves are visited from the shortest. A vertex is redundant when a longer curve that
+    is kept passes within ``band``; a curve that is redundant for 80 % of its vertices is
+    dropped, and runs of redundant vertices longer than 3 R are cut out of the others
+    (a closed curve cut open becomes open pieces). Without this, two noisy traces of one
+    stretch would cross each other again and again.
+
+    Returns the curves and the number of curves dropped or cut.
     """
     if len(curves) < 2:
         return curves, 0
-    lens = [polyline_length(p, closed=c) for p, c in curves]
+    lens = np.array([polyline_length(p, closed=c) for p, c in curves])
     order = np.argsort(lens, kind="stable")
+    rank = np.empty(len(curves), dtype=np.int64)
+    rank[order] = np.arange(len(curves))
     dense = [_densify(p, c, band * 0.5) for p, c in curves]
-    keep = [True] * len(curves)
-
-    def all_tree():
-        return cKDTree(np.vstack([d for d, k in zip(dense, keep, strict=True) if k]))
-
-    tree = all_tree()
+    owner = np.concatenate([np.full(len(d), k) for k, d in enumerate(dense)])
+    tree = cKDTree(np.vstack(dense))
+    alive = np.ones(len(curves), dtype=bool)
+    out: list[Curve] = []
+    changed = 0
     for k in order:
-        if curves[k][1]:
+        p, closed = curves[k]
+        near = tree.query_ball_point(p, band)
+        red = np.array(
+            [bool(np.any(alive[owner[lst]] & (rank[owner[lst]] > rank[k]))) for lst in near]
+        )
+        if not red.any():
+            out.append((p, closed))
             continue
-        own = cKDTree(dense[k]).query_ball_point(dense[k], band, return_length=True)
-        tot = tree.query_ball_point(dense[k], band, return_length=True)
-        if np.all(tot > own):
-            keep[k] = False
-            tree = all_tree()
-    return [cv for cv, kp in zip(curves, keep, strict=True) if kp], keep.count(False)
+        if red.mean() >= 0.8:
+            alive[k] = False
+            changed += 1
+            continue
+        pieces = _split_runs(p, closed, red, 3.0 * R)
+        if pieces is None:
+            out.append((p, closed))
+            continue
+        changed += 1
+        out.extend((q, False) for q in pieces if len(q) >= 2)
+    return out, changed
+
+
+def _split_runs(
+    p: np.ndarray, closed: bool, red: np.ndarray, min_run: float
+) -> list[np.ndarray] | None:
+    """Pieces of p outside the redundant runs longer than min_run (None: nothing cut)."""
+    n = len(p)
+    if closed:
+        # rotate so that the curve starts at a non-redundant vertex
+        start = int(np.flatnonzero(~red)[0])
+        p, red = np.roll(p, -start, axis=0), np.roll(red, -start)
+        p, red = np.vstack([p, p[:1]]), np.append(red, red[0])
+    seg = np.r_[0.0, np.cumsum(np.hypot(*np.diff(p, axis=0).T))]
+    cut = np.zeros(len(p), dtype=bool)
+    i = 0
+    while i < len(p):
+        if red[i]:
+            j = i
+            while j + 1 < len(p) and red[j + 1]:
+                j += 1
+            if seg[j] - seg[i] >= min_run:
+                cut[i : j + 1] = True
+            i = j + 1
+        else:
+            i += 1
+    if not cut.any():
+        return None
+    pieces, cur = [], []
+    for v, c in zip(p, cut, strict=True):
+        if c:
+            if len(cur) >= 2:
+                pieces.append(np.asarray(cur))
+            cur = []
+        else:
+            cur.append(v)
+    if len(cur) >= 2:
+        pieces.append(np.asarray(cur))
+    _ = n
+    return pieces
 
 
 def _densify(p: np.ndarray, closed: bool, step: float) -> np.ndarray:
@@ -695,7 +752,12 @@ def integrate(
     R = float(radius)
     curves = join_fragments(fragments, R, prm)
     n_joined = len(curves)
-    curves, n_redundant = drop_redundant(curves, max(band, 0.25 * R))
+    curves, n_redundant = drop_redundant(curves, max(0.5 * band, 0.25 * R), R)
+    if n_redundant:
+        # trimmed pieces may now meet end to end
+        closed_first = [p for p, c in curves if c]
+        rejoined = join_fragments([p for p, c in curves if not c], R, prm)
+        curves = [(p, True) for p in closed_first] + rejoined
     curves, crossings = resolve_crossings(curves, split=prm.split, R=R, reference=reference)
     kept: list[Curve] = []
     dropped_len: list[np.ndarray] = []
