@@ -442,46 +442,55 @@ def trace(
     fragments: list[Fragment] = []
     reasons: dict[str, int] = {}
     nseeds = 0
-    for i in range(n):  # pts is lexicographically sorted: shuffle-invariant seed order
-        if tr.used[i] or considered[i] or tr.steps >= tr.budget:
-            continue
-        considered[i] = True
-        s = tr.seed(i)
-        if s is None:
-            continue
-        nseeds += 1
-        px, py, ux, uy = s
-        fid = len(fragments)
-        tr._mark(
-            np.asarray(tree.query_ball_point((px, py), R), dtype=np.int64),
-            P[tree.query_ball_point((px, py), R)],
-            px,
-            py,
-            ux,
-            uy,
-            fid,
-            0.0,
-        )
-        fwd, r1 = tr.run_direction(px, py, ux, uy, fid, 1.0)
-        bwd, r2 = tr.run_direction(px, py, -ux, -uy, fid, -1.0)
-        rec0 = (px, py, 1.0, 0.0, R, px, py, ux, uy)
-        recs = [*bwd[::-1], rec0, *fwd]
-        if len(recs) < 2:
-            continue
-        a = np.asarray(recs, dtype=np.float64)
-        for r in (r1, r2):
-            reasons[r] = reasons.get(r, 0) + 1
-        fragments.append(
-            Fragment(
-                points=a[:, 0:2] * unit + centre,
-                rho=a[:, 2].copy(),
-                focal=a[:, 3] * unit,
-                radius=a[:, 4] * unit,
-                center=a[:, 5:7] * unit + centre,
-                axis=np.ascontiguousarray(a[:, 7:9]),
-                ends=(r2, r1),
+
+    def seed_pass(candidates: np.ndarray) -> None:
+        nonlocal nseeds
+        for i in candidates.tolist():  # lexicographic order: shuffle-invariant seeds
+            if tr.used[i] or considered[i] or tr.steps >= tr.budget:
+                continue
+            considered[i] = True
+            s = tr.seed(i)
+            if s is None:
+                continue
+            nseeds += 1
+            px, py, ux, uy = s
+            fid = len(fragments)
+            near = np.asarray(tree.query_ball_point((px, py), R), dtype=np.int64)
+            tr._mark(near, P[near], px, py, ux, uy, fid, 0.0)
+            fwd, r1 = tr.run_direction(px, py, ux, uy, fid, 1.0)
+            bwd, r2 = tr.run_direction(px, py, -ux, -uy, fid, -1.0)
+            recs = [*bwd[::-1], (px, py, 1.0, 0.0, R, px, py, ux, uy), *fwd]
+            a = np.asarray(recs, dtype=np.float64)
+            for r in (r1, r2):
+                reasons[r] = reasons.get(r, 0) + 1
+            fragments.append(
+                Fragment(
+                    points=a[:, 0:2] * unit + centre,
+                    rho=a[:, 2].copy(),
+                    focal=a[:, 3] * unit,
+                    radius=a[:, 4] * unit,
+                    center=a[:, 5:7] * unit + centre,
+                    axis=np.ascontiguousarray(a[:, 7:9]),
+                    ends=(r2, r1),
+                )
             )
-        )
+            traced.append(a[:, 0:2])
+
+    traced: list[np.ndarray] = []
+    seed_pass(np.arange(n))
+    # Second pass: decimation marks every point in the band of a trace, and where two
+    # curves nearly touch it also marks the other curve's points, which then never seed.
+    # Points farther than half the band from every trace are released and seeded again.
+    if traced:
+        from .metrics import densify
+
+        dense = np.vstack([densify(t, closed=False, step=0.5) for t in traced])
+        d, _ = cKDTree(dense).query(P, distance_upper_bound=0.5 * tr.band)
+        lost = np.flatnonzero(~np.isfinite(d) & tr.used)
+        if len(lost) >= max(3, 0.4 * R):
+            tr.used[lost] = False
+            considered[lost] = False
+            seed_pass(lost)
     used = int(tr.used.sum())
     stats = {
         "n_points": n,
