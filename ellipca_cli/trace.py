@@ -480,12 +480,12 @@ def trace(
     seed_pass(np.arange(n))
     # Second pass: decimation marks every point in the band of a trace, and where two
     # curves nearly touch it also marks the other curve's points, which then never seed.
-    # Points farther than half the band from every trace are released and seeded again.
+    # Points farther than 3/4 of the band from every trace are released and seeded again.
     if traced:
         from .metrics import densify
 
         dense = np.vstack([densify(t, closed=False, step=0.5) for t in traced])
-        d, _ = cKDTree(dense).query(P, distance_upper_bound=0.5 * tr.band)
+        d, _ = cKDTree(dense).query(P, distance_upper_bound=0.75 * tr.band)
         lost = np.flatnonzero(~np.isfinite(d) & tr.used)
         if len(lost) >= max(3, 0.4 * R):
             tr.used[lost] = False
