@@ -139,6 +139,7 @@ def paper_experiment(name, model, z, noises, seeds):
                 np.median([x[5] for x in a])
             )
             acc[("ours" if who == "ours" else "base") + "_dec"].append(np.median([x[6] for x in a]))
+            acc.setdefault(who + "_ok", []).append(f"{sum(x[2] for x in a)}/{len(a)}")
     # figure: per noise, ellipse sequence (left) and contours (right), like Figs. 14/16
     from ellipca_cli.plot import plot_slice  # noqa: F401  (same drawing conventions)
 
@@ -231,6 +232,12 @@ def section_paper(quick):
         ),
         "",
         table(hdr, rows),
+        "",
+        "Where we stand: correct topology in "
+        + ", ".join(f"{o} runs at {k}δn" for o, k in zip(acc_s["ours_ok"], [1, 3, 6], strict=True))
+        + " (paper baseline: "
+        + ", ".join(f"{o} at {k}δn" for o, k in zip(acc_s["base_ok"], [1, 3, 6], strict=True))
+        + ").",
         "",
         "![skull](docs/bench/skull_noise.png)",
         "",

@@ -10,6 +10,7 @@ paper's recipe literally; the tests check the identity.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,7 +172,9 @@ class Scale:
 
 def _moment_sums(pts: np.ndarray, lists: list[list[int]]) -> np.ndarray:
     counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-    flat = np.fromiter((i for x in lists for i in x), dtype=np.int64, count=int(counts.sum()))
+    flat = np.fromiter(
+        itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum())
+    )
     owner = np.repeat(np.arange(len(lists)), counts)
     q = pts[flat]
     out = np.zeros((len(lists), 6))
@@ -188,7 +191,7 @@ def estimate_scale(
     delta: float | None = None,
     noise: float | None = None,
     radius: float | None = None,
-    max_samples: int = 2000,
+    max_samples: int = 1000,
 ) -> Scale:
     """Estimate δ, the noise half-width and the support radius of a noisy curve sample.
 

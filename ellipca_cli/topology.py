@@ -36,6 +36,7 @@ from scipy.spatial import cKDTree
 
 from .contour import Contour, nest, polyline_length, signed_area
 from .errors import InvariantError
+from .metrics import densify
 from .params import SplitMode, TopologyParams, TraceParams, is_strict, split_kwargs
 from .trace import TraceResult, trace, validate_points
 
@@ -304,15 +305,7 @@ def _split_runs(
 
 
 def _densify(p: np.ndarray, closed: bool, step: float) -> np.ndarray:
-    q = np.vstack([p, p[:1]]) if closed else p
-    if len(q) < 2:
-        return q
-    seg = np.hypot(*np.diff(q, axis=0).T)
-    n = np.maximum(np.ceil(seg / max(step, 1e-300)).astype(np.int64), 1)
-    t = np.concatenate([np.arange(k) / k for k in n])
-    i = np.repeat(np.arange(len(seg)), n)
-    pts = q[i] + (q[i + 1] - q[i]) * t[:, None]
-    return np.vstack([pts, q[-1:]])
+    return densify(p, closed=closed, step=max(step, 1e-300))
 
 
 # ---------------------------------------------------------------- 3. crossings
