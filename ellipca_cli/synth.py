@@ -209,10 +209,7 @@ def _curves() -> dict[str, Curve]:
             (
                 _param(
                     lambda t: np.column_stack(
-                        [
-                            (35 + 70 * np.cos(t)) * np.cos(t),
-                            (35 + 70 * np.sin(0 * t) + 70 * np.cos(t)) * np.sin(t),
-                        ]
+                        [(35 + 70 * np.cos(t)) * np.cos(t), (35 + 70 * np.cos(t)) * np.sin(t)]
                     ),
                     0,
                     2 * np.pi,
@@ -282,6 +279,9 @@ def _curves() -> dict[str, Curve]:
         ],
         ((1, 0),),
     )
+    # sparse: about 100 points on a closed curve (radius 16 δn); at 5δn the noise is a
+    # third of the radius
+    c["sparse_circle"] = Curve("sparse_circle", [(_circle(0, 0, 16), True)], ((1, 0),))
     a = np.radians(15)
     c["lines_30deg"] = Curve(
         "lines_30deg",

@@ -86,3 +86,17 @@ def test_synth_command(runner, tmp_path):
     assert r.exit_code == 2 and "use --force" in r.output
     r = runner.invoke(main, ["synth", "heart", "-o", str(tmp_path / "h")])
     assert r.exit_code == 2
+
+
+def test_interrupt_exits_130_and_leaves_nothing(runner, tmp_path, monkeypatch):
+    import ellipca_cli.pipeline as pl
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(pl, "reconstruct_stack", boom)
+    out = tmp_path / "o"
+    r = runner.invoke(main, ["run", "sample_data/pelvis", "-o", str(out), "-q"])
+    assert r.exit_code == 130 and "interrupted" in r.output
+    assert not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == []
