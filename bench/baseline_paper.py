@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ellipca_cli.contour import nest, polyline_length
-from ellipca_cli.params import SplitMode, TopologyParams
+from ellipca_cli.params import SplitMode
 from ellipca_cli.topology import _guard, resolve_crossings
 
 
@@ -161,5 +161,4 @@ def reconstruct_paper(S, *, delta, noise):
     kept, _ = _guard(kept)
     contours = nest([p for p, c in kept if c], open_curves=[p for p, c in kept if not c])
     stats["contours"] = len(contours)
-    _ = TopologyParams
     return contours, frags, stats

@@ -141,8 +141,6 @@ def paper_experiment(name, model, z, noises, seeds):
             acc[("ours" if who == "ours" else "base") + "_dec"].append(np.median([x[6] for x in a]))
             acc.setdefault(who + "_ok", []).append(f"{sum(x[2] for x in a)}/{len(a)}")
     # figure: per noise, ellipse sequence (left) and contours (right), like Figs. 14/16
-    from ellipca_cli.plot import plot_slice  # noqa: F401  (same drawing conventions)
-
     p = plt()
     from matplotlib.patches import Circle, Ellipse
 

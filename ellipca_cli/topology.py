@@ -269,7 +269,6 @@ def _split_runs(
     p: np.ndarray, closed: bool, red: np.ndarray, min_run: float
 ) -> list[np.ndarray] | None:
     """Pieces of p outside the redundant runs longer than min_run (None: nothing cut)."""
-    n = len(p)
     if closed:
         # rotate so that the curve starts at a non-redundant vertex
         start = int(np.flatnonzero(~red)[0])
@@ -300,7 +299,6 @@ def _split_runs(
             cur.append(v)
     if len(cur) >= 2:
         pieces.append(np.asarray(cur))
-    _ = n
     return pieces
 
 
