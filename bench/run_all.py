@@ -696,6 +696,9 @@ def main(argv=None):
     ap.add_argument("--out", default="BENCHMARKS.md")
     ap.add_argument("--only", nargs="*", default=None)
     a = ap.parse_args(argv)
+    global FIG
+    if a.quick:  # a quick look must not overwrite the figures of the last full run
+        FIG = FIG / "quick"
     FIG.mkdir(parents=True, exist_ok=True)
     cmd = "make bench-quick" if a.quick else "make bench"
     t0 = time.perf_counter()
