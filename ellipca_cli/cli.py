@@ -91,6 +91,19 @@ def _trace_options(f):
     return f
 
 
+def _loft_options(f):
+    """Add the lofting options shared by ``loft`` and ``run``."""
+    f = click.option(
+        "--proximity", is_flag=True, help="Match non-overlapping consecutive sections."
+    )(f)
+    f = click.option(
+        "--caps", type=click.Choice(["dome", "flat"]), default="dome", show_default=True
+    )(f)
+    return click.option(
+        "--method", type=click.Choice(["tile", "sdf"]), default="tile", show_default=True
+    )(f)
+
+
 def _params(kw: dict):
     from .params import TopologyParams, TraceParams
 
@@ -252,9 +265,7 @@ def contours(slice_file, out, plot, z_level, force, **kw):
     required=True,
     help="Mesh file (.stl .ply .obj .off .glb).",
 )
-@click.option("--method", type=click.Choice(["tile", "sdf"]), default="tile", show_default=True)
-@click.option("--caps", type=click.Choice(["dome", "flat"]), default="dome", show_default=True)
-@click.option("--proximity", is_flag=True, help="Match non-overlapping consecutive sections.")
+@_loft_options
 @click.option("--force", is_flag=True, help="Replace an existing mesh file.")
 def loft(contours_dir, out, method, caps, proximity, force):
     """Loft a folder of contour CSV files (one per slice) into a mesh."""
@@ -303,9 +314,7 @@ def loft(contours_dir, out, method, caps, proximity, force):
     default="stl",
     show_default=True,
 )
-@click.option("--method", type=click.Choice(["tile", "sdf"]), default="tile", show_default=True)
-@click.option("--caps", type=click.Choice(["dome", "flat"]), default="dome", show_default=True)
-@click.option("--proximity", is_flag=True, help="Match non-overlapping consecutive sections.")
+@_loft_options
 @click.option("--plots", is_flag=True, help="Write per-slice, stack and mesh figures.")
 @click.option("--fill-missing", is_flag=True, help="Fill one-slice gaps by projection.")
 @click.option("--strict", is_flag=True, help="Stop at the first failed slice (exit 3).")

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .contour import Contour, nest, signed_area
+from .contour import Contour, nest, resample, signed_area
 from .errors import InputError, InvariantError
 from .params import CapMode, LoftMethod, LoftParams, is_strict
 
@@ -403,8 +403,6 @@ def _dome(
         for g in polys:
             g = shapely.orient_polygons(g)
             for ring, is_hole in [(g.exterior, False)] + [(r, True) for r in g.interiors]:
-                from .synth import resample
-
                 p = resample(np.asarray(ring.coords)[:-1], max(seg, 1e-12), closed=True)
                 if len(p) < 3:
                     continue

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .contour import Contour, nest, polyline_length
+from .contour import Contour, nest, polyline_length, resample
 from .errors import InputError
 from .params import NoiseModel
 
@@ -40,34 +40,6 @@ __all__ = [
 
 
 # ---------------------------------------------------------------- polylines
-
-
-def resample(points: np.ndarray, spacing: float, *, closed: bool) -> np.ndarray:
-    """Resample a polyline at (nearly) uniform arc-length spacing.
-
-    Parameters
-    ----------
-    points : ndarray of shape (M, 2)
-    spacing : float
-    closed : bool
-
-    Returns
-    -------
-    ndarray of shape (K, 2)
-
-    Examples
-    --------
-    >>> resample(np.array([[0.0, 0.0], [10.0, 0.0]]), 2.5, closed=False)[:, 0].tolist()
-    [0.0, 2.5, 5.0, 7.5, 10.0]
-    """
-    p = np.asarray(points, dtype=np.float64)
-    q = np.vstack([p, p[:1]]) if closed else p
-    seg = np.linalg.norm(np.diff(q, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    total = s[-1]
-    n = max(round(total / spacing), 3 if closed else 1)
-    t = np.linspace(0.0, total, n, endpoint=not closed) if closed else np.linspace(0, total, n + 1)
-    return np.column_stack([np.interp(t, s, q[:, 0]), np.interp(t, s, q[:, 1])])
 
 
 def _normals(points: np.ndarray, closed: bool) -> np.ndarray:

@@ -237,7 +237,7 @@ def drop_redundant(curves: list[Curve], band: float, R: float) -> tuple[list[Cur
     order = np.argsort(lens, kind="stable")
     rank = np.empty(len(curves), dtype=np.int64)
     rank[order] = np.arange(len(curves))
-    dense = [_densify(p, c, band * 0.5) for p, c in curves]
+    dense = [densify(p, closed=c, step=band * 0.5) for p, c in curves]
     owner = np.concatenate([np.full(len(d), k) for k, d in enumerate(dense)])
     tree = cKDTree(np.vstack(dense))
     alive = np.ones(len(curves), dtype=bool)
@@ -300,10 +300,6 @@ def _split_runs(
     if len(cur) >= 2:
         pieces.append(np.asarray(cur))
     return pieces
-
-
-def _densify(p: np.ndarray, closed: bool, step: float) -> np.ndarray:
-    return densify(p, closed=closed, step=max(step, 1e-300))
 
 
 # ---------------------------------------------------------------- 3. crossings
@@ -768,7 +764,7 @@ def integrate(
     contours = nest(closed, open_curves=opened)
     covered = 0
     if points is not None and dropped_len and len(points):
-        tree = cKDTree(np.vstack([_densify(p, False, 0.25 * R) for p in dropped_len]))
+        tree = cKDTree(np.vstack([densify(p, closed=False, step=0.25 * R) for p in dropped_len]))
         d, _ = tree.query(points, distance_upper_bound=max(band, 0.25 * R))
         covered = int(np.isfinite(d).sum())
     stats = {

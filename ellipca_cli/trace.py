@@ -227,22 +227,23 @@ class _Tracer:
             tx, ty = px + lam * vx, py + lam * vy
             idx = np.asarray(tree.query_ball_point((tx, ty), R), dtype=np.int64)
             self.acc_incl += len(idx)
-            if len(idx) < self.min_pts or (not jumped and _empty_ahead(P[idx], tx, ty, vx, vy, R)):
+            Q = P[idx]
+            if len(idx) < self.min_pts or (not jumped and _empty_ahead(Q, tx, ty, vx, vy, R)):
                 # a sampling gap or the end of an open curve: look one radius further once
                 # before declaring a dead end (Poisson-like samples have gaps of several δ)
                 jx, jy = tx + R * vx, ty + R * vy
                 jdx = np.asarray(tree.query_ball_point((jx, jy), R), dtype=np.int64)
                 self.acc_incl += len(jdx)
-                if len(jdx) >= self.min_pts and not _empty_ahead(P[jdx], jx, jy, vx, vy, R):
+                QJ = P[jdx]
+                if len(jdx) >= self.min_pts and not _empty_ahead(QJ, jx, jy, vx, vy, R):
                     lam += R
-                    tx, ty, idx = jx, jy, jdx
+                    tx, ty, idx, Q = jx, jy, jdx, QJ
                     jumped = True
                 elif len(idx) < self.min_pts:
                     reason = _DEAD
                     break
             else:
                 jumped = False
-            Q = P[idx]
             rho, cx, cy, ux, uy, lam2 = self._pca(Q)
             trials = 1
             focal = 0.0
