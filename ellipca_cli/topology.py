@@ -670,6 +670,83 @@ def check_manifold(contours: list[Contour]) -> list[str]:
     return bad
 
 
+def close_gaps(curves: list[Curve], R: float) -> tuple[list[Curve], int]:
+    """Bridge the short gaps left between free ends of open curves.
+
+    The join of :func:`join_fragments` needs the end tangents to agree; at a sharp notch
+    (a saddle of the sectioned surface, where the curve turns by more than the join angle
+    within one support) the tracer stops on both sides with tangents far apart, and the
+    curve is left open with a gap shorter than one support radius. Here free ends within
+    R of each other are bridged, the closest pair first, when the bridge crosses no curve;
+    a curve's own two ends only when it is at least 6 R long (a short arc is not bent
+    into a loop) and the loop is simple.
+
+    Returns the curves and the number of bridges.
+    """
+    import shapely
+
+    closed = [cv for cv in curves if cv[1]]
+    opened = [p for p, c in curves if not c and len(p) >= 2]
+    n = 0
+    while opened:
+        cand = []
+        for i, p in enumerate(opened):
+            for j in range(i, len(opened)):
+                q = opened[j]
+                for ei in (0, -1):
+                    for ej in (0, -1):
+                        if i == j and ei == ej:
+                            continue
+                        if i == j and (ei != 0 or len(p) < 4):
+                            continue
+                        d = float(np.hypot(*(p[ei] - q[ej])))
+                        if d <= R:
+                            cand.append((d, i, ei, j, ej))
+        if not cand:
+            break
+        others = [
+            shapely.LinearRing(p) if len(p) >= 3 else shapely.LineString(p) for p, _ in closed
+        ] + [shapely.LineString(p) for p in opened]
+        done = False
+        for _, i, ei, j, ej in sorted(cand):
+            p, q = opened[i], opened[j]
+            if i == j and polyline_length(p, closed=False) < 6.0 * R:
+                continue
+            seg = shapely.LineString([p[ei], q[ej]])
+            # the bridge may touch only the two curves it joins, at its ends
+            hit = False
+            for k, g in enumerate(others):
+                if not seg.intersects(g):
+                    continue
+                m = k - len(closed)
+                if m in (i, j):
+                    inner = p[1:-1] if m == i else q[1:-1]
+                    if len(inner) >= 2 and seg.intersects(shapely.LineString(inner)):
+                        hit = True
+                        break
+                    continue
+                hit = True
+                break
+            if hit:
+                continue
+            if i == j:
+                if not shapely.LinearRing(p).is_simple:
+                    continue
+                closed.append((_drop_close_duplicates(p, closed=True), True))
+                del opened[i]
+            else:
+                a_ = p if ei == -1 else p[::-1]
+                b_ = q if ej == 0 else q[::-1]
+                merged = np.vstack([a_, b_])
+                opened = [o for k, o in enumerate(opened) if k not in (i, j)] + [merged]
+            n += 1
+            done = True
+            break
+        if not done:
+            break
+    return closed + [(p, False) for p in opened], n
+
+
 def _guard(curves: list[Curve]) -> tuple[list[Curve], int]:
     """Drop curves until the set is simple and pairwise disjoint (last resort)."""
     import shapely
@@ -746,6 +823,7 @@ def integrate(
         rejoined = join_fragments([p for p, c in curves if not c], R, prm)
         curves = [(p, True) for p in closed_first] + rejoined
     curves, crossings = resolve_crossings(curves, split=prm.split, R=R, reference=reference)
+    curves, n_gap = close_gaps(curves, R)
     kept: list[Curve] = []
     dropped_len: list[np.ndarray] = []
     for p, c in curves:
@@ -772,6 +850,7 @@ def integrate(
         "joined_curves": n_joined,
         "redundant_dropped": n_redundant,
         "crossings_split": len(crossings),
+        "gaps_closed": n_gap,
         "short_dropped": len(dropped_len),
         "short_dropped_points": covered,
         "guard_dropped": n_guard,
