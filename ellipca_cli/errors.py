@@ -6,6 +6,8 @@ The CLI maps :class:`InputError` to exit code 2 and everything else to 1.
 
 from __future__ import annotations
 
+import functools
+
 __all__ = [
     "EllipcaError",
     "InputError",
@@ -47,6 +49,9 @@ class SliceFileError(InputError):
         self.message = message
         where = self.path if line is None else f"{self.path}:{line}"
         super().__init__(f"{where}: {message}")
+
+    def __reduce__(self):  # picklable across worker processes (keyword-only line)
+        return (functools.partial(SliceFileError, line=self.line), (self.path, self.message))
 
 
 class ReconstructionError(EllipcaError):

@@ -24,7 +24,7 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,6 +40,7 @@ __all__ = [
     "Stack",
     "atomic_dir",
     "atomic_file",
+    "format_contours_csv",
     "natural_key",
     "read_contours_csv",
     "read_contours_dir",
@@ -280,6 +281,14 @@ def _load_array(path: Path) -> tuple[np.ndarray, list[int] | None]:
     return _parse_text(path, text, "," if ext == ".csv" else None)
 
 
+def _try_load(path: Path) -> tuple[np.ndarray, list[int] | None] | SliceFileError:
+    """_load_array, with a bad file's error returned instead of raised (for map)."""
+    try:
+        return _load_array(path)
+    except SliceFileError as err:
+        return err
+
+
 def _z_of(
     path: Path, arr: np.ndarray, linenos: list[int] | None, tol: float | None
 ) -> float | None:
@@ -380,6 +389,7 @@ def read_stack(
     z0: float = 0.0,
     z_tolerance: float | None = None,
     on_error: str = "raise",
+    map_fn: Callable | None = None,
 ) -> Stack:
     r"""Read a stack: a folder, a glob pattern, a list of files, or one stacked file.
 
@@ -394,6 +404,9 @@ def read_stack(
         Largest deviation of z within one slice. Default: 1e-3 of the stack's z spacing.
     on_error : {"raise", "collect"}
         Whether a bad slice file raises or is collected in :attr:`Stack.errors`.
+    map_fn : callable, optional
+        ``map``-like function used to parse the files (e.g. a process pool's ``map``);
+        the built-in ``map`` by default. The result does not depend on it.
 
     Returns
     -------
@@ -423,14 +436,13 @@ def read_stack(
     errors: list[tuple[str, float | None, SliceFileError]] = []
     loaded: list[tuple[Path, np.ndarray, list[int] | None]] = []
     failed: dict[int, SliceFileError] = {}
-    for i, f in enumerate(files):
-        try:
-            arr, ln = _load_array(f)
-            loaded.append((f, arr, ln))
-        except SliceFileError as err:
+    for i, (f, got) in enumerate(zip(files, (map_fn or map)(_try_load, files), strict=True)):
+        if isinstance(got, SliceFileError):
             if on_error == "raise":
-                raise
-            failed[i] = err
+                raise got
+            failed[i] = got
+        else:
+            loaded.append((f, *got))
     three = [x[1].shape[1] == 3 for x in loaded]
     if any(three) and not all(three):
         f = next(x[0] for x in loaded if x[1].shape[1] == 2)
@@ -600,18 +612,22 @@ def write_contours_csv(path: str | os.PathLike, contours: Sequence[Contour], z: 
     >>> p.read_text().splitlines()[:2]
     ['contour,closed,x,y,z', '0,1,0,0,2.5']
     """
+    text = format_contours_csv(contours, z)
+    with atomic_file(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+_TRAILING_ZERO = re.compile(r"(?<=\d)\.0(?=,|$)", re.MULTILINE)
+
+
+def format_contours_csv(contours: Sequence[Contour], z: float) -> str:
+    """Format contours as the CSV text :func:`write_contours_csv` writes."""
     lines = [CONTOUR_HEADER]
     for k, c in enumerate(contours):
         cl = int(bool(c.closed))
         lines.extend(f"{k},{cl},{x!r},{y!r},{z!r}" for x, y in c.points.tolist())
-    lines = [_fmt_line(ln) for ln in lines]
-    with atomic_file(path) as tmp:
-        tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
-
-
-def _fmt_line(line: str) -> str:
     # repr of floats is the shortest round-tripping form; drop a trailing ".0"
-    return re.sub(r"(?<=[\d])\.0(?=,|$)", "", line)
+    return _TRAILING_ZERO.sub("", "\n".join(lines) + "\n")
 
 
 def read_contours_csv(path: str | os.PathLike) -> tuple[list[Contour], float | None]:

@@ -28,6 +28,7 @@ triangle ``(a_i, a_i+1, b_j)`` / ``(a_i, b_j+1, b_j)`` then faces away from mate
 
 from __future__ import annotations
 
+import itertools
 import logging
 from dataclasses import dataclass, field
 
@@ -72,17 +73,27 @@ def mesh_summary(mesh: object) -> dict:
     -------
     dict
     """
-    parts = mesh.split(only_watertight=False) if len(mesh.faces) else []
-    vols = [float(p.volume) for p in parts]
+    import trimesh
+
+    vols = np.zeros(0)
+    if len(mesh.faces):
+        # face components over shared edges, and each one's signed volume (the divergence
+        # theorem: a sum of tetrahedra against the origin), without building submeshes
+        labels = trimesh.graph.connected_component_labels(
+            mesh.face_adjacency, node_count=len(mesh.faces)
+        )
+        tri = mesh.triangles
+        tet = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+        vols = np.bincount(labels, weights=tet)
     return {
         "vertices": len(mesh.vertices),
         "faces": len(mesh.faces),
         "watertight": bool(mesh.is_watertight),
         "winding_consistent": bool(mesh.is_winding_consistent),
-        "components": len(parts),
-        "bodies": sum(1 for v in vols if v > 0),
+        "components": len(vols),
+        "bodies": int(np.count_nonzero(vols > 0)),
         "euler_number": int(mesh.euler_number),
-        "volume": float(mesh.volume) if len(mesh.faces) else 0.0,
+        "volume": float(vols.sum()),
     }
 
 
@@ -269,15 +280,10 @@ def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
     sa, sb = cum(A), cum(B)
     ia = np.arange(m + 1) % m
     ib = np.arange(n + 1) % n
-    # merge the two parameter sequences: advance on whichever loop's next vertex comes first
-    adv_a = np.zeros(m + n, dtype=bool)
-    i = jj = 0
-    for k in range(m + n):
-        if i < m and (jj >= n or sa[i + 1] <= sb[jj + 1]):
-            adv_a[k] = True
-            i += 1
-        else:
-            jj += 1
+    # merge the two parameter sequences: advance on whichever loop's next vertex comes
+    # first (a stable sort of both; on a tie the lower loop advances first)
+    order = np.argsort(np.concatenate([sa[1:], sb[1:]]), kind="stable")
+    adv_a = order < m
     ca = np.concatenate([[0], np.cumsum(adv_a)])[:-1]
     cb = np.concatenate([[0], np.cumsum(~adv_a)])[:-1]
     ai, ai1 = la[ia[ca]], la[ia[np.minimum(ca + 1, m)]]
@@ -300,6 +306,7 @@ def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool) -> np.ndarray:
     tri = earcut.triangulate_float64(P, ends).reshape(-1, 3)
     if len(tri) == 0:
         raise InvariantError("earcut could not triangulate a cap")
+    tri = _restore_collinear(tri.astype(np.int64), ends.astype(np.int64))
     # wind like the outer ring for a top cap (facing +z around material), else reversed
     a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
     ccw = ((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]) > 0
@@ -307,6 +314,59 @@ def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool) -> np.ndarray:
     want = outer_ccw if top else not outer_ccw
     tri = np.where((ccw == want)[:, None], tri, tri[:, ::-1])
     return loop[tri]
+
+
+def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Put back the ring vertices earcut skipped, so every ring edge bounds one face.
+
+    Earcut drops vertices collinear with their neighbours; the cap then spans the edge
+    (a, b) past a skipped run v1..vk while the band beside it uses (a, v1) ... (vk, b),
+    and the mesh is not watertight. The triangle on (a, b) is fanned from its third
+    vertex into (a, v1, c), (v1, v2, c), ..., (vk, b, c): same area, no T-junction.
+    """
+    n = int(ends[-1])
+    used = np.zeros(n, dtype=bool)
+    used[tri.ravel()] = True
+    if used.all():
+        return tri
+    starts = np.concatenate([[0], ends[:-1]])
+    edge_tri: dict[tuple[int, int], int] = {}
+    for t, (i, j, k) in enumerate(tri.tolist()):
+        for a, b in ((i, j), (j, k), (k, i)):
+            edge_tri[(a, b)] = t
+    keep = np.ones(len(tri), dtype=bool)
+    extra = []
+    for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
+        m = e - s
+        if used[s:e].all() or not used[s:e].any():
+            continue
+        first = s + int(np.flatnonzero(used[s:e])[0])
+        r = 0
+        while r < m:
+            a = s + (first - s + r) % m
+            run = []
+            b = s + (a - s + 1) % m
+            while not used[b]:
+                run.append(b)
+                b = s + (b - s + 1) % m
+            r += len(run) + 1
+            if not run:
+                continue
+            for key, chain in (((a, b), [a, *run, b]), ((b, a), [b, *run[::-1], a])):
+                t = edge_tri.get(key)
+                if t is None:
+                    continue
+                i, j, k = tri[t].tolist()
+                c = {i, j, k} - {key[0], key[1]}
+                if len(c) != 1:
+                    continue
+                c = c.pop()
+                keep[t] = False
+                extra += [(p, q, c) for p, q in itertools.pairwise(chain)]
+                break
+    if not extra:
+        return tri
+    return np.vstack([tri[keep], np.asarray(extra, dtype=np.int64)])
 
 
 def _band(
@@ -415,11 +475,17 @@ def _dome(
                 base += len(p)
         if not new_cs:
             break
-        V = np.vstack([V, *new_v])
+        V_next = np.vstack([V, *new_v])
         if top:
-            f, ma, mb, _ = _band(cur_cs, cur_loops, new_cs, new_loops, V, prm, dz)
+            f, ma, mb, info = _band(cur_cs, cur_loops, new_cs, new_loops, V_next, prm, dz)
         else:
-            f, mb, ma, _ = _band(new_cs, new_loops, cur_cs, cur_loops, V, prm, dz)
+            f, mb, ma, info = _band(new_cs, new_loops, cur_cs, cur_loops, V_next, prm, dz)
+        # an offset level must continue each ring one to one; where the correspondence
+        # branches (a deep notch whose offset overlaps a hole) the level is dropped and
+        # the dome closes flat at the previous one
+        if info["branchings"] or len(ma) != len(cur_cs) or len(mb) != len(new_cs):
+            break
+        V = V_next
         faces += f
         # contours of the current level that found no partner close flat where they are;
         # so do new ones without a predecessor, facing the other way
@@ -481,8 +547,13 @@ def _drop_cancelling(F: np.ndarray) -> np.ndarray:
     it, so neither face belongs to the surface.
     """
     key = np.sort(F, axis=1)
-    _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    dup = cnt[inv] == 2
+    if len(F) and int(key.max()) < (1 << 21):
+        # one int64 per face: a 1-D unique is several times faster than a row unique
+        key = (key[:, 0] << 42) | (key[:, 1] << 21) | key[:, 2]
+        _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    else:
+        _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    dup = cnt[inv.reshape(-1)] == 2
     return F[~dup]
 
 
@@ -540,6 +611,11 @@ def loft(
     slices = [_closed_nested(cs) for cs in contours]
     if not any(slices):
         raise InputError("no closed contour in any slice: nothing to loft")
+    if prm.caps is CapMode.FLAT and sum(1 for cs in slices if cs) == 1:
+        raise InputError(
+            "one slice with flat caps encloses no volume (both caps lie in its plane); "
+            "use dome caps or more slices"
+        )
     # global vertex array: every contour vertex once
     verts, loops = [], []
     base = 0

@@ -13,12 +13,13 @@ but a mesh was written (or ``strict`` stopped at the first failure); 2 bad input
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import platform
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,15 @@ import numpy as np
 from ._version import __version__
 from .contour import Contour
 from .errors import EllipcaError, InputError, ReconstructionError
-from .io import Slice, Stack, atomic_dir, read_stack, write_contours_csv, write_json, write_mesh
+from .io import (
+    Slice,
+    Stack,
+    atomic_dir,
+    format_contours_csv,
+    read_stack,
+    write_json,
+    write_mesh,
+)
 from .params import LoftParams, SplitMode, TopologyParams, TraceParams
 
 __all__ = ["RunOutcome", "fill_missing", "reconstruct_stack", "run_stack"]
@@ -71,10 +80,13 @@ def _progress(iterable: Iterable, *, total: int, desc: str, enabled: bool) -> It
 
 
 def _slice_job(args: tuple) -> dict:
-    """Reconstruct one slice (runs in a worker): never raises for a bad slice."""
+    """Reconstruct one slice (runs in a worker): never raises for a bad slice.
+
+    Also formats the slice's contour CSV, so that the parent only writes bytes.
+    """
     from .topology import reconstruct_slice
 
-    points, tp, gp, keep_trace = args
+    points, z, tp, gp, keep_trace = args
     t0 = time.perf_counter()
     try:
         res = reconstruct_slice(points, trace_params=tp, topology_params=gp)
@@ -87,6 +99,7 @@ def _slice_job(args: tuple) -> dict:
     return {
         "ok": True,
         "contours": res.contours,
+        "csv": format_contours_csv(res.contours, z),
         "stats": res.stats,
         "crossings": res.integration.crossings,
         "trace": res.trace if keep_trace else None,
@@ -95,9 +108,12 @@ def _slice_job(args: tuple) -> dict:
     }
 
 
-def _map_pool(fn: Callable, jobs: list, workers: int, progress: bool, desc: str) -> list:
-    if workers <= 1 or len(jobs) <= 1:
-        return [fn(j) for j in _progress(jobs, total=len(jobs), desc=desc, enabled=progress)]
+@contextlib.contextmanager
+def _local_pool(workers: int) -> Iterator[Any]:
+    """Yield a process pool for the run (None for one worker); shut it down after."""
+    if workers <= 1:
+        yield None
+        return
     import concurrent.futures as cf
     import multiprocessing as mp
 
@@ -106,19 +122,20 @@ def _map_pool(fn: Callable, jobs: list, workers: int, progress: bool, desc: str)
     ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
     ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     try:
-        out = list(
-            _progress(
-                ex.map(fn, jobs, chunksize=max(1, len(jobs) // (8 * workers))),
-                total=len(jobs),
-                desc=desc,
-                enabled=progress,
-            )
-        )
+        yield ex
     except BaseException:
         ex.shutdown(wait=False, cancel_futures=True)
         raise
     ex.shutdown(wait=True)
-    return out
+
+
+def _map_pool(fn: Callable, jobs: list, ex: Any, progress: bool, desc: str) -> list:
+    """Map fn over jobs, in order: serially, or on the executor ex in chunks."""
+    if ex is None or len(jobs) <= 1:
+        return [fn(j) for j in _progress(jobs, total=len(jobs), desc=desc, enabled=progress)]
+    workers = ex._max_workers
+    it = ex.map(fn, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
+    return list(_progress(it, total=len(jobs), desc=desc, enabled=progress))
 
 
 def _map_dask(fn: Callable, jobs: list, scheduler: str, progress: bool, desc: str) -> list:
@@ -216,13 +233,21 @@ def reconstruct_stack(
     scheduler: str | None = None,
     progress: bool = False,
     keep_traces: bool = False,
+    executor: Any = None,
 ) -> list[dict]:
-    """Reconstruct every slice; results in slice order (see :func:`_slice_job`)."""
-    jobs = [(s.points, trace_params, topology_params, keep_traces) for s in slices]
+    """Reconstruct every slice; results in slice order (see :func:`_slice_job`).
+
+    ``executor`` is a running process pool to use (:func:`run_stack` shares one between
+    reading and reconstruction); without it a pool of ``workers`` is started here.
+    """
+    jobs = [(s.points, s.z, trace_params, topology_params, keep_traces) for s in slices]
     if scheduler:
         results = _map_dask(_slice_job, jobs, scheduler, progress, "reconstruction")
+    elif executor is not None:
+        results = _map_pool(_slice_job, jobs, executor, progress, "reconstruction")
     else:
-        results = _map_pool(_slice_job, jobs, workers, progress, "reconstruction")
+        with _local_pool(workers) as ex:
+            results = _map_pool(_slice_job, jobs, ex, progress, "reconstruction")
     if topology_params.split is SplitMode.AUTO:
         from .topology import reconstruct_slice
 
@@ -243,7 +268,10 @@ def reconstruct_stack(
                 trace_result=results[k]["trace_for_auto"],
             )
             results[k].update(
-                contours=res.contours, stats=res.stats, crossings=res.integration.crossings
+                contours=res.contours,
+                csv=format_contours_csv(res.contours, slices[k].z),
+                stats=res.stats,
+                crossings=res.integration.crossings,
             )
     for r in results:
         r.pop("trace_for_auto", None)
@@ -321,11 +349,55 @@ def run_stack(
     out = Path(outdir)
     if out.exists() and not force:
         raise InputError(f"{out}: output folder exists; use --force to replace it")
+    nw = workers if workers is not None else (os.cpu_count() or 1)
+    # one local pool serves reading and reconstruction (with a Dask scheduler the files
+    # are read here: the cluster's workers need not see this file system)
+    with _local_pool(1 if scheduler else nw) as ex:
+        return _run(
+            source,
+            out,
+            ex,
+            params=(tp, gp, lp),
+            fmt=fmt,
+            nw=nw,
+            scheduler=scheduler,
+            flags={"plots": plots, "fill": fill, "strict": strict, "force": force},
+            progress=progress,
+            read_kw={"z_spacing": z_spacing, "z0": z0, "z_tolerance": z_tolerance},
+        )
+
+
+def _run(
+    source: str | os.PathLike,
+    out: Path,
+    ex: Any,
+    *,
+    params: tuple[TraceParams, TopologyParams, LoftParams],
+    fmt: str,
+    nw: int,
+    scheduler: str | None,
+    flags: dict[str, bool],
+    progress: bool,
+    read_kw: dict[str, Any],
+) -> RunOutcome:
+    """Run the body of :func:`run_stack` with the run's process pool ``ex`` (or None)."""
+    tp, gp, lp = params
+    plots, fill, strict, force = (flags[k] for k in ("plots", "fill", "strict", "force"))
+    z_spacing, z0, z_tolerance = (read_kw[k] for k in ("z_spacing", "z0", "z_tolerance"))
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
+
+    def map_fn(fn: Callable, files: Iterable) -> list:
+        return _map_pool(fn, list(files), ex, False, "reading")
+
     stack = read_stack(
-        source, z_spacing=z_spacing, z0=z0, z_tolerance=z_tolerance, on_error="collect"
+        source,
+        z_spacing=z_spacing,
+        z0=z0,
+        z_tolerance=z_tolerance,
+        on_error="collect",
+        map_fn=map_fn,
     )
     if strict and stack.errors:
         raise ReconstructionError(f"slice failed: {stack.errors[0][2]}")
@@ -335,7 +407,6 @@ def run_stack(
     if not stack.slices:
         raise InputError(f"{source}: no readable slice")
     t0 = time.perf_counter()
-    nw = workers if workers is not None else (os.cpu_count() or 1)
     results = reconstruct_stack(
         stack.slices,
         trace_params=tp,
@@ -344,6 +415,7 @@ def run_stack(
         scheduler=scheduler,
         progress=progress,
         keep_traces=plots,
+        executor=ex,
     )
     timings["reconstruction"] = time.perf_counter() - t0
     per_slice: list[dict] = []
@@ -422,7 +494,7 @@ def run_stack(
         t0 = time.perf_counter()
         for k in _progress(good, total=len(good), desc="writing", enabled=progress):
             s = stack.slices[k]
-            write_contours_csv(tmp / "contours" / f"{s.stem}.csv", results[k]["contours"], s.z)
+            (tmp / "contours" / f"{s.stem}.csv").write_text(results[k]["csv"], encoding="utf-8")
         timings["writing"] = time.perf_counter() - t0
         mesh = None
         if len(good) >= 1:

@@ -171,13 +171,20 @@ class _Tracer:
         beta = min(self.band, 0.5 * R)
         return 2.0 * math.sqrt(R * R - beta * beta)
 
-    # -- PCA of a small index set, in Python floats (numpy call overhead dominates here)
-    def _pca(self, Q: np.ndarray) -> tuple[float, float, float, float, float, float]:
-        k = len(Q)
-        mx, my = Q.sum(axis=0) / k
-        D = Q - (mx, my)
+    # -- PCA of a small point set, in Python floats (numpy call overhead dominates here)
+    def _pca(self, D: np.ndarray) -> tuple[float, float, float, float, float, float]:
+        """ρ, mean, major axis and λ2 of points D given relative to a nearby origin.
+
+        The moments are taken about that origin (two numpy calls) and centred after;
+        the origin is the support's centre, so the cancellation is harmless.
+        """
+        k = len(D)
+        sx, sy = D.sum(axis=0)
         c = D.T @ D
-        sxx, sxy, syy = c[0, 0], c[0, 1], c[1, 1]
+        mx, my = sx / k, sy / k
+        sxx = c[0, 0] - sx * mx
+        sxy = c[0, 1] - sx * my
+        syy = c[1, 1] - sy * my
         tr = sxx + syy
         if tr <= 0.0:
             return 0.0, mx, my, 1.0, 0.0, 0.0
@@ -187,20 +194,12 @@ class _Tracer:
         return root / tr, mx, my, math.cos(th), math.sin(th), max(0.5 * (tr - root), 0.0) / k
 
     def _mark(
-        self,
-        idx: np.ndarray,
-        Q: np.ndarray,
-        cx: float,
-        cy: float,
-        ux: float,
-        uy: float,
-        frag: int,
-        pos: float,
+        self, idx: np.ndarray, in_band: np.ndarray, ux: float, uy: float, frag: int, pos: float
     ) -> None:
-        off = np.abs((Q[:, 0] - cx) * -uy + (Q[:, 1] - cy) * ux)
+        """Mark the points idx[in_band] used (those within the noise band of the trend)."""
         # first marking wins: a point keeps the arc position of its first visit, so a
         # fragment coming back to its own start sees "far" positions (loop closure)
-        sel = idx[(off <= self.band) & ~self.used[idx]]
+        sel = idx[in_band & ~self.used[idx]]
         self.acc_dec += len(sel)
         self.used[sel] = True
         self.used_frag[sel] = frag
@@ -228,7 +227,10 @@ class _Tracer:
             idx = np.asarray(tree.query_ball_point((tx, ty), R), dtype=np.int64)
             self.acc_incl += len(idx)
             Q = P[idx]
-            if len(idx) < self.min_pts or (not jumped and _empty_ahead(Q, tx, ty, vx, vy, R)):
+            Dq = Q - (tx, ty)  # support points relative to p_t (reused below)
+            proj = Dq @ (vx, vy)
+            pmax = float(proj.max()) if len(proj) else 0.0
+            if len(idx) < self.min_pts or (not jumped and pmax < 0.3 * R):
                 # a sampling gap or the end of an open curve: look one radius further once
                 # before declaring a dead end (Poisson-like samples have gaps of several δ)
                 jx, jy = tx + R * vx, ty + R * vy
@@ -238,16 +240,20 @@ class _Tracer:
                 if len(jdx) >= self.min_pts and not _empty_ahead(QJ, jx, jy, vx, vy, R):
                     lam += R
                     tx, ty, idx, Q = jx, jy, jdx, QJ
+                    Dq = Q - (tx, ty)
+                    proj = Dq @ (vx, vy)
+                    pmax = float(proj.max())
                     jumped = True
                 elif len(idx) < self.min_pts:
                     reason = _DEAD
                     break
             else:
                 jumped = False
-            rho, cx, cy, ux, uy, lam2 = self._pca(Q)
+            rho, cx, cy, ux, uy, lam2 = self._pca(Dq)
+            cx, cy = cx + tx, cy + ty
             trials = 1
             focal = 0.0
-            Qs, ids = Q, idx
+            Qs, ids, inside = Q, idx, None
             clear = rho >= self.lb and abs(ux * vx + uy * vy) >= self.cos_turn
             if not clear:
                 d_prev = 0.0
@@ -256,18 +262,19 @@ class _Tracer:
                     d = min(d, self.d_max(R))
                     d_prev = d
                     h = 0.5 * d
-                    f1x, f1y, f2x, f2y = tx + h * vx, ty + h * vy, tx - h * vx, ty - h * vy
+                    hx, hy = h * vx, h * vy  # foci p_t ± (d/2) v
                     self.acc_incl += len(Q)
                     inside = (
-                        np.hypot(Q[:, 0] - f1x, Q[:, 1] - f1y)
-                        + np.hypot(Q[:, 0] - f2x, Q[:, 1] - f2y)
+                        np.hypot(Dq[:, 0] - hx, Dq[:, 1] - hy)
+                        + np.hypot(Dq[:, 0] + hx, Dq[:, 1] + hy)
                     ) <= 2.0 * R
                     trials += 1
                     if inside.sum() < max(self.min_pts, 0.25 * R):
                         rho = 0.0
                         continue
                     Qs, ids = Q[inside], idx[inside]
-                    rho, cx, cy, ux, uy, lam2 = self._pca(Qs)
+                    rho, cx, cy, ux, uy, lam2 = self._pca(Dq[inside])
+                    cx, cy = cx + tx, cy + ty
                     focal = d
                     clear = rho >= self.lb and abs(ux * vx + uy * vy) >= self.cos_turn
                 if not clear:
@@ -278,12 +285,9 @@ class _Tracer:
             self.trials_hist[trials] += 1
             if ux * vx + uy * vy < 0.0:
                 ux, uy = -ux, -uy
-            # dead end: the support lies mostly behind p_t
             # dead end: nothing of the disk lies ahead (tested on the disk, not on a thin
             # ellipse, which a small lateral offset can make miss the curve ahead)
-            proj = (Q[:, 0] - tx) * vx + (Q[:, 1] - ty) * vy
-            ahead_frac = float(np.count_nonzero(proj > 0.0)) / len(proj)
-            if float(proj.max()) < 0.3 * R:
+            if pmax < 0.3 * R:
                 t = (Qs[:, 0] - cx) * ux + (Qs[:, 1] - cy) * uy
                 tmax = float(t.max())
                 if tmax > 0:
@@ -312,22 +316,26 @@ class _Tracer:
                     parallel_run = 0
             else:
                 parallel_run = 0
-            # re-centre across the trend: keep the progress along v, snap onto the centroid
-            # the median offset, not the centroid's: points of another branch entering the
-            # support near a crossing must not drag the tracer off its own branch
+            # re-centre across the trend: keep the progress along v, move across it
             nx, ny = -uy, ux
-            off = (Qs[:, 0] - tx) * nx + (Qs[:, 1] - ty) * ny
+            off = (Dq if inside is None else Dq[inside]) @ (nx, ny)
             near = np.abs(off) <= self.band
             # re-centre on the points within the noise band of the predicted position:
             # a second branch alongside (a near self-intersection) must not drag the
             # tracer into the gap
-            o = float(off[near].mean()) if np.count_nonzero(near) >= 3 else float(off.mean())
+            k_near = np.count_nonzero(near)
+            o = float(off[near].sum()) / k_near if k_near >= 3 else float(off.sum()) / len(off)
             px, py = tx + o * nx, ty + o * ny
             vx, vy = ux, uy
             pos += lam
-            self._mark(ids, Qs, px, py, ux, uy, frag, sign * pos)
+            # offsets from the new vertex along the same normal: off − o
+            self._mark(ids, np.abs(off - o) <= self.band, ux, uy, frag, sign * pos)
             out.append((px, py, rho, focal, R, tx, ty, vx, vy))
-            if prm.adaptive and trials == 1 and 0.35 <= ahead_frac <= 0.65:
+            if (
+                prm.adaptive
+                and trials == 1
+                and 0.35 <= np.count_nonzero(proj > 0.0) / len(proj) <= 0.65
+            ):
                 k = len(Qs)
                 r_t = max(5.0 * 2.0 * R / k, 3.5 * math.sqrt(3.0 * lam2), 2.5)
                 r_t = min(max(r_t, 0.5 * self.R0), 2.0 * self.R0)
@@ -345,7 +353,8 @@ class _Tracer:
                 return None
             if np.count_nonzero(self.used[idx]) > 0.3 * len(idx):
                 return None
-            rho, px, py, ux, uy, _ = self._pca(P[idx])
+            rho, mx, my, ux, uy, _ = self._pca(P[idx] - (px, py))
+            px, py = px + mx, py + my
         if rho < self.seed_lb:
             return None
         return px, py, ux, uy
@@ -457,7 +466,9 @@ def trace(
             px, py, ux, uy = s
             fid = len(fragments)
             near = np.asarray(tree.query_ball_point((px, py), R), dtype=np.int64)
-            tr._mark(near, P[near], px, py, ux, uy, fid, 0.0)
+            Qn = P[near]
+            in_band = np.abs((Qn[:, 0] - px) * -uy + (Qn[:, 1] - py) * ux) <= tr.band
+            tr._mark(near, in_band, ux, uy, fid, 0.0)
             fwd, r1 = tr.run_direction(px, py, ux, uy, fid, 1.0)
             bwd, r2 = tr.run_direction(px, py, -ux, -uy, fid, -1.0)
             recs = [*bwd[::-1], (px, py, 1.0, 0.0, R, px, py, ux, uy), *fwd]

@@ -1,8 +1,11 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from ellipca_cli.contour import Contour
 from ellipca_cli.errors import InputError
+from ellipca_cli.io import read_contours_csv
 from ellipca_cli.loft import loft, mesh_summary
 from ellipca_cli.meshcheck import self_intersections
 from ellipca_cli.metrics import curve_hausdorff
@@ -135,3 +138,23 @@ def test_errors():
         loft([[]], np.array([0.0]))
     with pytest.raises(InputError, match="method must be one of 'tile', 'sdf'"):
         loft([[Contour(ring(), closed=True)]], np.array([0.0]), method="voxel")
+
+
+def test_dome_caps_keep_collinear_ring_vertices():
+    # a reconstructed pelvis slice (outer contour with a deep notch, two holes): the
+    # dome's offset ring has exactly collinear vertices, which earcut skips; the cap must
+    # still use every ring edge, or the mesh has T-junctions and is not watertight
+    cs, z = read_contours_csv(Path(__file__).parent / "data" / "notched_pelvis_slice.csv")
+    for stack in ([cs], [cs, cs]):
+        res = loft(stack, z + np.arange(len(stack)), caps="dome")
+        s = mesh_summary(res.mesh)
+        assert s["watertight"] and s["winding_consistent"], s
+        assert s["bodies"] == 1 and s["euler_number"] == -2  # genus 2: the two holes
+
+
+def test_one_slice_with_flat_caps_is_refused():
+    c = Contour(ring(r=5.0, n=40), closed=True)
+    with pytest.raises(InputError, match="flat caps encloses no volume"):
+        loft([[c]], np.array([0.0]), caps="flat")
+    s = mesh_summary(loft([[c]], np.array([0.0]), caps="dome").mesh)
+    assert s["watertight"] and s["volume"] > 0
