@@ -10,7 +10,6 @@ paper's recipe literally; the tests check the identity.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -170,17 +169,13 @@ class Scale:
     rho_spread: float = 0.0
 
 
-def _moment_sums(pts: np.ndarray, lists: list[list[int]]) -> np.ndarray:
-    counts = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
-    flat = np.fromiter(
-        itertools.chain.from_iterable(lists), dtype=np.int64, count=int(counts.sum())
-    )
-    owner = np.repeat(np.arange(len(lists)), counts)
+def _moment_sums(pts: np.ndarray, owner: np.ndarray, flat: np.ndarray, m: int) -> np.ndarray:
+    """Per-disk moment sums [n, Σx, Σy, Σx², Σxy, Σy²] from (disk, point) index pairs."""
     q = pts[flat]
-    out = np.zeros((len(lists), 6))
-    out[:, 0] = counts
+    out = np.zeros((m, 6))
+    out[:, 0] = np.bincount(owner, minlength=m)
     for k, col in enumerate((q[:, 0], q[:, 1], q[:, 0] ** 2, q[:, 0] * q[:, 1], q[:, 1] ** 2)):
-        out[:, k + 1] = np.bincount(owner, weights=col, minlength=len(lists))
+        out[:, k + 1] = np.bincount(owner, weights=col, minlength=m)
     return out
 
 
@@ -238,10 +233,12 @@ def estimate_scale(
     order = np.lexsort((pts[:, 1], pts[:, 0]))
     sample = order[np.linspace(0, n - 1, min(n, max_samples)).astype(np.int64)]
     sp = pts[sample]
+    stree = cKDTree(sp)
 
     def measure(r: float) -> tuple[float, float, float, float] | None:
-        lists = tree.query_ball_point(sp, r)
-        sums = _moment_sums(pts, lists)
+        # every (sample, point) pair within r, as arrays (no per-disk Python lists)
+        pairs = stree.sparse_distance_matrix(tree, r, output_type="ndarray")
+        sums = _moment_sums(pts, pairs["i"], pairs["j"], len(sp))
         rho, _, _, lam2 = pca_batch(sums)
         cnt = sums[:, 0]
         ok = cnt >= 3

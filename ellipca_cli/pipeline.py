@@ -129,12 +129,17 @@ def _local_pool(workers: int) -> Iterator[Any]:
     ex.shutdown(wait=True)
 
 
-def _map_pool(fn: Callable, jobs: list, ex: Any, progress: bool, desc: str) -> list:
-    """Map fn over jobs, in order: serially, or on the executor ex in chunks."""
+def _map_pool(
+    fn: Callable, jobs: list, ex: Any, progress: bool, desc: str, chunksize: int = 1
+) -> list:
+    """Map fn over jobs, in order: serially, or on the executor ex.
+
+    Slices are submitted one at a time by default: a job takes 10 ms to seconds, so the
+    cost of a round trip is small, and chunks would leave one worker idle at the end.
+    """
     if ex is None or len(jobs) <= 1:
         return [fn(j) for j in _progress(jobs, total=len(jobs), desc=desc, enabled=progress)]
-    workers = ex._max_workers
-    it = ex.map(fn, jobs, chunksize=max(1, len(jobs) // (8 * workers)))
+    it = ex.map(fn, jobs, chunksize=chunksize)
     return list(_progress(it, total=len(jobs), desc=desc, enabled=progress))
 
 
@@ -389,7 +394,9 @@ def _run(
     t0 = time.perf_counter()
 
     def map_fn(fn: Callable, files: Iterable) -> list:
-        return _map_pool(fn, list(files), ex, False, "reading")
+        # parsing a file takes milliseconds: a few chunks per worker
+        files = list(files)
+        return _map_pool(fn, files, ex, False, "reading", max(1, len(files) // (4 * nw)))
 
     stack = read_stack(
         source,

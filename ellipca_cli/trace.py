@@ -365,6 +365,16 @@ def _empty_ahead(Q: np.ndarray, tx: float, ty: float, vx: float, vy: float, R: f
     return bool(((Q[:, 0] - tx) * vx + (Q[:, 1] - ty) * vy).max() < 0.3 * R)
 
 
+def _unique_rows(p: np.ndarray) -> np.ndarray:
+    """np.unique(p, axis=0) for (N, 2) floats, by a lexsort (several times faster)."""
+    if len(p) < 2:
+        return p.copy()
+    q = p[np.lexsort((p[:, 1], p[:, 0]))]
+    keep = np.ones(len(q), dtype=bool)
+    keep[1:] = (q[1:] != q[:-1]).any(axis=1)
+    return q[keep]
+
+
 def _lower_bound(sc: Scale, prm: TraceParams) -> float:
     """Lower_Bound: ρ of a support twice as thick (relative to its length) as a clean one.
 
@@ -418,7 +428,7 @@ def trace(
     elif kwargs:
         raise InputError("give either params or keyword parameters, not both")
     pts = validate_points(points)
-    pts = np.unique(pts, axis=0) if len(pts) else pts  # lexicographic order, no duplicates
+    pts = _unique_rows(pts)  # lexicographic order, no duplicates
     n = len(pts)
     empty_stats = {
         "point_accesses_inclusion": 0,
