@@ -139,12 +139,21 @@ def _parse_text(path: Path, text: str, sep: str | None) -> tuple[np.ndarray, lis
     return _parse_slow(path, text, sep)
 
 
+_BLANK_LINE = re.compile(r"\n[ \t\r\f\v]*\n")  # a blank line after the first
+
+
 def _parse_fast(text: str, sep: str | None) -> tuple[np.ndarray, list[int]] | None:
     import io as _io
     import warnings
 
     lines = text.splitlines()
-    data_lines = [i for i, ln in enumerate(lines, start=1) if ln.split("#", 1)[0].strip()]
+    body_end = text.rstrip()
+    first = body_end.split("\n", 1)[0]
+    if "#" not in text and first.strip() and _BLANK_LINE.search(body_end) is None:
+        # every line up to the trailing blank ones holds data (the usual case)
+        data_lines = list(range(1, len(body_end.splitlines()) + 1))
+    else:
+        data_lines = [i for i, ln in enumerate(lines, start=1) if ln.split("#", 1)[0].strip()]
     if not data_lines:
         return None
     skip = 0
@@ -314,8 +323,15 @@ def _z_of(
 
 
 def _dedupe(points: np.ndarray) -> tuple[np.ndarray, int]:
-    _, first = np.unique(points, axis=0, return_index=True)
-    first.sort()
+    # np.unique(points, axis=0, return_index=True) by a stable lexsort: the first
+    # occurrence of every distinct row, in file order
+    if len(points) < 2:
+        return np.ascontiguousarray(points), 0
+    order = np.lexsort(points.T[::-1])
+    q = points[order]
+    new = np.ones(len(q), dtype=bool)
+    new[1:] = (q[1:] != q[:-1]).any(axis=1)
+    first = np.sort(order[new])
     return np.ascontiguousarray(points[first]), len(points) - len(first)
 
 

@@ -134,6 +134,22 @@ def test_z_tolerance_relative_to_spacing(tmp_path):
         read_stack(tmp_path, z_tolerance=1e-6)
 
 
+@pytest.mark.parametrize(
+    ("text", "line"),
+    [
+        ("0 0 0\n1 0 0\n0 1 0.5\n", 3),  # every line is data (the fast path)
+        ("0 0 0\n\n1 0 0\n0 1 0.5\n", 4),  # a blank line counts
+        ("# header\n0 0 0\n1 0 0\n   \n0 1 0.5\n\n", 5),  # comments and spaces
+        ("\n0 0 0\r\n1 0 0\r\n0 1 0.5\r\n", 4),  # leading blank, CRLF
+    ],
+)
+def test_off_plane_point_is_reported_on_its_line(tmp_path, text, line):
+    write(tmp_path / "a.xyz", text)
+    write(tmp_path / "b.xyz", "0 0 1\n1 0 1\n0 1 1\n")
+    with pytest.raises(SliceFileError, match=rf"a\.xyz:{line}: .*not planar"):
+        read_stack(tmp_path, z_tolerance=1e-6)
+
+
 def test_single_stacked_file(tmp_path):
     rows = [f"{x} {y} {z}" for z in (0.0, 2.0, 1.0) for x, y in ((0, 0), (1, 0), (0, 1))]
     p = write(tmp_path / "all.xyz", "\n".join(rows) + "\n")
