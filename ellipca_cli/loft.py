@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -409,6 +410,13 @@ def _band(
     return faces, ma, mb, info
 
 
+def _band_job(args: tuple) -> tuple[list[np.ndarray], set[int], set[int], dict]:
+    """One slab's :func:`_band` on its own vertices (offset ``s0`` in the global array)."""
+    lo, lo_loops, hi, hi_loops, V, prm, dz, s0 = args
+    f, ma, mb, info = _band(lo, lo_loops, hi, hi_loops, V, prm, dz)
+    return [x + s0 for x in f], ma, mb, info
+
+
 def _dome(
     region: list[Contour],
     rings: list[np.ndarray],
@@ -565,6 +573,7 @@ def loft(
     z: np.ndarray,
     *,
     params: LoftParams | None = None,
+    map_fn: Callable | None = None,
     **kwargs: object,
 ) -> LoftResult:
     """Loft per-slice closed contours into a watertight, outward-wound mesh.
@@ -576,6 +585,10 @@ def loft(
     z : ndarray of shape (S,)
         Strictly increasing slice levels.
     params : LoftParams, optional
+    map_fn : callable, optional
+        ``map``-like function the slabs between consecutive slices are tiled with (a
+        process pool's ``map``); the built-in ``map`` by default. The mesh does not
+        depend on it.
     **kwargs
         Fields of :class:`~ellipca_cli.params.LoftParams` instead of ``params``.
 
@@ -633,10 +646,25 @@ def loft(
     slabs = []
     matched_lo: list[set[int]] = [set() for _ in slices]  # contours with a partner above
     matched_hi: list[set[int]] = [set() for _ in slices]  # contours with a partner below
+    # slabs are independent: each job gets the vertices of its two slices only
+    starts = [int(lk[0][0]) if lk else 0 for lk in loops]
+    jobs = []
     for k in range(len(slices) - 1):
-        f, ma, mb, info = _band(
-            slices[k], loops[k], slices[k + 1], loops[k + 1], V, prm, float(dz_all[k])
+        s0 = starts[k] if loops[k] else starts[k + 1]
+        e1 = max([int(lp[-1]) + 1 for lp in loops[k] + loops[k + 1]], default=s0)
+        jobs.append(
+            (
+                slices[k],
+                [lp - s0 for lp in loops[k]],
+                slices[k + 1],
+                [lp - s0 for lp in loops[k + 1]],
+                V[s0:e1],
+                prm,
+                float(dz_all[k]),
+                s0,
+            )
         )
+    for k, (f, ma, mb, info) in enumerate((map_fn or map)(_band_job, jobs)):
         faces += f
         matched_lo[k] |= ma
         matched_hi[k + 1] |= mb

@@ -393,10 +393,10 @@ def _run(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
 
-    def map_fn(fn: Callable, files: Iterable) -> list:
-        # parsing a file takes milliseconds: a few chunks per worker
-        files = list(files)
-        return _map_pool(fn, files, ex, False, "reading", max(1, len(files) // (4 * nw)))
+    def map_fn(fn: Callable, jobs: Iterable) -> list:
+        # for the small jobs of reading and lofting (milliseconds): a few chunks per worker
+        jobs = list(jobs)
+        return _map_pool(fn, jobs, ex, False, "", max(1, len(jobs) // (4 * nw)))
 
     stack = read_stack(
         source,
@@ -509,7 +509,7 @@ def _run(
 
             t0 = time.perf_counter()
             try:
-                res = loft(contours, zz, params=lp)
+                res = loft(contours, zz, params=lp, map_fn=map_fn)
             except EllipcaError as err:
                 report["mesh"] = {"error": str(err)}
                 log.warning("lofting failed: %s", err)
