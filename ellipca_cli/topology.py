@@ -109,6 +109,42 @@ def _trim_overlap(p: np.ndarray, anchor: np.ndarray, t: np.ndarray, R: float) ->
     return p[k:]
 
 
+def _point_polyline_distance(x: np.ndarray, p: np.ndarray) -> tuple[float, int]:
+    """Distance from point x to polyline p and the index of the nearest segment."""
+    a, b = p[:-1], p[1:]
+    ab = b - a
+    L2 = np.einsum("ij,ij->i", ab, ab)
+    t = np.clip(np.einsum("ij,ij->i", x - a, ab) / np.where(L2 > 0, L2, 1.0), 0.0, 1.0)
+    d = np.hypot(*(a + t[:, None] * ab - x).T)
+    k = int(np.argmin(d))
+    return float(d[k]), k
+
+
+def _runs_onto_itself(p: np.ndarray, R: float) -> bool:
+    """Whether one end of an open fragment runs along its other end (a closed loop).
+
+    The tracer stops a loop two steps after it runs onto its own start, and the two
+    directions from a seed may both overshoot, so the ends of a traced loop lie up to a
+    few R along each other rather than end to end. True when the long fragment's end
+    lies within R/2 of its first 4 R (or its start within R/2 of its last 4 R), heading
+    the same way: the ends then overlap, and the join trims the doubled stretch.
+    """
+    if len(p) < 6:
+        return False
+    seg = np.hypot(*np.diff(p, axis=0).T)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    if arc[-1] < 6.0 * R:
+        return False
+    for q, x, dx in ((p, p[-1], p[-1] - p[-2]), (p[::-1], p[0], p[0] - p[1])):
+        a = arc if q is p else arc[-1] - arc[::-1]
+        n = max(2, int(np.searchsorted(a, 4.0 * R)) + 1)
+        head = q[:n]
+        d, k = _point_polyline_distance(x, head)
+        if d <= 0.5 * R and float(_unit(dx) @ _unit(head[k + 1] - head[k])) > 0.7:
+            return True
+    return False
+
+
 def join_fragments(frags: list[np.ndarray], R: float, prm: TopologyParams) -> list[Curve]:
     """Join fragment ends that meet (paper Fig. 4(c)); close fragments whose ends meet.
 
@@ -157,6 +193,8 @@ def join_fragments(frags: list[np.ndarray], R: float, prm: TopologyParams) -> li
         if dist > 0.25 * R and lateral > max(0.75 * R, dist * math.sin(math.acos(cos_ok))):
             continue
         cand.append((dist, e, f))
+    # a loop whose two ends run along each other closes on itself first
+    cand += [(0.0, i, i + F) for i in range(F) if _runs_onto_itself(frags[i], R)]
     cand.sort()
     partner = np.full(2 * F, -1, dtype=np.int64)
     for _, e, f in cand:

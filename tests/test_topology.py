@@ -72,6 +72,24 @@ def test_close_gaps_bridges_two_curves_but_never_across_a_third():
     assert n == 0
 
 
+def test_a_loop_whose_ends_run_along_each_other_closes():
+    # the tracer overshoots its own start by a few radii: the ends lie along each other,
+    # farther apart than the join distance, and the doubled stretch must go
+    t = np.linspace(0.0, 2 * np.pi + 0.45, 140)  # 13.5 = 2.7 R doubled
+    p = np.column_stack([30 * np.cos(t), 30 * np.sin(t)])
+    R = 5.0
+    assert np.hypot(*(p[-1] - p[0])) > 2.5 * R  # beyond the join distance
+    res = integrate([p], radius=R, band=1.0)
+    assert topology_counts(res.contours) == (1, 0)
+    c = res.contours[0]
+    assert curve_hausdorff([c], [(ring(r=30, n=400), True)], step=0.25) < 0.5
+    assert res.stats["crossings_split"] == 0
+    # an open arc whose ends merely come close is not a loop
+    arc = p[(t > 0.3) & (t < 2 * np.pi - 0.3)]
+    res = integrate([arc], radius=R, band=1.0)
+    assert topology_counts(res.contours) == (0, 1)
+
+
 def test_join_merges_overlapping_ends_without_doubling():
     r = ring(r=30, n=120)
     # the same stretch (vertices 40..60) traced by both fragments
