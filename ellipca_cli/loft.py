@@ -40,7 +40,7 @@ from .contour import Contour, nest, resample, signed_area
 from .errors import InputError, InvariantError
 from .params import CapMode, LoftMethod, LoftParams, is_strict
 
-__all__ = ["LoftResult", "loft", "mesh_summary"]
+__all__ = ["LoftResult", "loft", "mesh_summary", "one_to_one"]
 
 log = logging.getLogger(__name__)
 
@@ -186,6 +186,23 @@ def _components(
         g = groups.setdefault(find(k), ([], []))
         (g[0] if k < n_lo else g[1]).append(k if k < n_lo else k - n_lo)
     return [g for g in groups.values()]
+
+
+def one_to_one(
+    a: list[Contour], b: list[Contour], *, dz: float = 1.0, params: LoftParams | None = None
+) -> bool:
+    """Whether two consecutive slices' closed contours correspond one to one.
+
+    The correspondence is the loft's own (overlap of the regions, same nesting parity);
+    True when every contour of each slice has exactly one partner and the partners'
+    partner is itself: the slab between them is a bundle of tubes, no branching.
+    """
+    prm = params if params is not None else LoftParams()
+    lo, hi = _closed_nested(a), _closed_nested(b)
+    if len(lo) != len(hi):
+        return False
+    comps = _components(len(lo), len(hi), _match(lo, hi, prm, dz))
+    return all(len(ga) == 1 and len(gb) == 1 for ga, gb in comps)
 
 
 # ---------------------------------------------------------------- tiling

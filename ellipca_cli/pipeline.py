@@ -39,6 +39,7 @@ from .io import (
     write_mesh,
 )
 from .params import LoftParams, SplitMode, TopologyParams, TraceParams
+from .pca import Scale
 
 __all__ = ["RunOutcome", "fill_missing", "reconstruct_stack", "run_stack"]
 
@@ -239,8 +240,12 @@ def reconstruct_stack(
     progress: bool = False,
     keep_traces: bool = False,
     executor: Any = None,
+    repair: bool = True,
 ) -> list[dict]:
     """Reconstruct every slice; results in slice order (see :func:`_slice_job`).
+
+    With ``repair``, slices that do not correspond one to one with a neighbour are
+    reconstructed again with that neighbour as a prior (:func:`_repair_from_neighbours`).
 
     ``executor`` is a running process pool to use (:func:`run_stack` shares one between
     reading and reconstruction); without it a pool of ``workers`` is started here.
@@ -280,7 +285,116 @@ def reconstruct_stack(
             )
     for r in results:
         r.pop("trace_for_auto", None)
+    if repair:
+        _repair_from_neighbours(slices, results, trace_params, topology_params, progress)
     return results
+
+
+def _explained(points: np.ndarray, contours: list[Contour], band: float) -> float:
+    """Fraction of the points within ``band`` of the contours."""
+    from scipy.spatial import cKDTree
+
+    from .metrics import densify
+
+    if not contours or not len(points):
+        return 0.0
+    dense = np.vstack([densify(c.points, closed=c.closed, step=0.5 * band) for c in contours])
+    d, _ = cKDTree(dense).query(points, distance_upper_bound=band)
+    return float(np.isfinite(d).mean())
+
+
+def _repair_from_neighbours(
+    slices: list[Slice],
+    results: list[dict],
+    tp: TraceParams,
+    gp: TopologyParams,
+    progress: bool,
+) -> None:
+    """Re-reconstruct slices that break the stack's continuity, with a neighbour as prior.
+
+    A slice is consistent with a neighbour when their contours correspond one to one
+    (:func:`ellipca_cli.loft.one_to_one`). A slice consistent with fewer of its
+    neighbours than it has is reconstructed again with each inconsistent neighbour's
+    contours as the prior (:func:`ellipca_cli.topology.reconstruct_with_prior`); the new
+    contours replace the old ones only if they are consistent with more neighbours and
+    explain the slice's points as well (within 2 %). Where the topology really changes
+    between two slices (a branching) the prior's groups do not form single closed curves
+    and nothing changes. Passes repeat (at most 3) while a slice changes, so a repaired
+    slice can serve as the prior of the next. Deterministic: slice order, no randomness.
+    Updates ``results`` in place; a repaired slice gets ``repaired_from`` (the
+    neighbour's index) and ``contours_before``.
+    """
+    from .loft import one_to_one
+    from .topology import reconstruct_with_prior
+
+    n = len(results)
+    zs = [s.z for s in slices]
+    cache: dict[tuple[int, int], bool] = {}
+
+    def nbrs(k: int) -> list[int]:
+        return [j for j in (k - 1, k + 1) if 0 <= j < n and results[j]["ok"]]
+
+    def consistent(k: int, j: int, cs: list[Contour] | None = None) -> bool:
+        if cs is not None:
+            return one_to_one(cs, results[j]["contours"], dz=abs(zs[j] - zs[k]))
+        key = (min(j, k), max(j, k))
+        if key not in cache:
+            cache[key] = one_to_one(
+                results[key[0]]["contours"], results[key[1]]["contours"], dz=abs(zs[j] - zs[k])
+            )
+        return cache[key]
+
+    for _ in range(3):
+        changed = False
+        todo = [
+            k for k in range(n) if results[k]["ok"] and not all(consistent(k, j) for j in nbrs(k))
+        ]
+        for k in _progress(todo, total=len(todo), desc="repair", enabled=progress):
+            r = results[k]
+            js = nbrs(k)
+            score0 = sum(consistent(k, j) for j in js)
+            if score0 == len(js):
+                continue  # an earlier repair in this pass fixed the pair
+            st = r["stats"]
+            scale = Scale(st["delta"], st["noise"], st["radius"], 0.0, st["delta"])
+            band = max(2.0 * st["noise"], st["delta"])
+            pts = slices[k].points
+            base = _explained(pts, r["contours"], band)
+            best = None
+            for j in js:
+                if consistent(k, j):
+                    continue
+                cs = reconstruct_with_prior(
+                    pts, results[j]["contours"], scale, trace_params=tp, topology_params=gp
+                )
+                if cs is None:
+                    continue
+                score = sum(consistent(k, i, cs) for i in js)
+                if score > score0 and _explained(pts, cs, band) >= base - 0.02:
+                    if best is None or score > best[0]:
+                        best = (score, j, cs)
+            if best is None:
+                continue
+            _, j, cs = best
+            log.info("slice %s reconstructed again with slice %s as prior", k, j)
+            r.setdefault("contours_before", sum(1 for c in r["contours"] if c.closed))
+            r.update(
+                contours=cs,
+                csv=format_contours_csv(cs, slices[k].z),
+                repaired_from=j,
+                crossings=[],
+                trace=None,  # the first trace's fragments no longer describe the contours
+            )
+            r["stats"] = {
+                **st,
+                "contours_closed": sum(1 for c in cs if c.closed),
+                "contours_open": sum(1 for c in cs if not c.closed),
+            }
+            for key in [key for key in cache if k in key]:
+                del cache[key]
+            changed = True
+        if not changed:
+            break
 
 
 def _machine() -> dict:
@@ -463,6 +577,12 @@ def _run(
                 seeds=st["seeds"],
                 trials_histogram=st["trials_histogram"],
             )
+            if "repaired_from" in r:
+                # the tracer's figures above describe the first reconstruction
+                entry.update(
+                    repaired_from=stack.slices[r["repaired_from"]].stem,
+                    contours_before=r["contours_before"],
+                )
             good.append(k)
         else:
             entry.update(status="failed", error=r["error"])

@@ -38,6 +38,7 @@ from .contour import Contour, nest, polyline_length, signed_area
 from .errors import InvariantError
 from .metrics import densify
 from .params import SplitMode, TopologyParams, TraceParams, is_strict, split_kwargs
+from .pca import Scale
 from .trace import TraceResult, trace, validate_points
 
 __all__ = [
@@ -49,6 +50,7 @@ __all__ = [
     "integrate",
     "reconstruct",
     "reconstruct_slice",
+    "reconstruct_with_prior",
 ]
 
 log = logging.getLogger(__name__)
@@ -968,6 +970,76 @@ def reconstruct_slice(
         points=pts,
     )
     return SliceResult(ig.contours, tr, ig)
+
+
+def reconstruct_with_prior(
+    points: np.ndarray,
+    prior: list[Contour],
+    scale: Scale,
+    *,
+    trace_params: TraceParams | None = None,
+    topology_params: TopologyParams | None = None,
+) -> list[Contour] | None:
+    """Reconstruct a slice one contour of a neighbouring slice at a time.
+
+    Where two curves of a slice come closer than the support can resolve (fingers a few
+    noise widths apart), the tracer may cross from one to the other; the neighbouring
+    slice, where the same curves were resolved, says which points belong together. Each
+    point goes to its nearest prior contour, each group is traced and integrated on its
+    own with the slice's scale, and the result is accepted only if every group yields
+    exactly one closed contour and the contours together are a 1-manifold. Groups whose
+    points make no single closed curve (a genuine change of topology between the slices)
+    return None, and the caller keeps its own reconstruction.
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 2)
+    prior : list of Contour
+        The neighbouring slice's contours (closed ones are used; at least two).
+    scale : Scale
+        The slice's own scale estimate (groups are too small to estimate it).
+    trace_params, topology_params : optional
+
+    Returns
+    -------
+    list of Contour, or None when the prior does not fit
+    """
+    import dataclasses
+
+    pts = validate_points(points)
+    rings_prior = [c for c in prior if c.closed and len(c.points) >= 3]
+    if len(rings_prior) < 2 or len(pts) < 3:
+        return None
+    step = 0.5 * scale.delta
+    dense = [densify(c.points, closed=True, step=step) for c in rings_prior]
+    owner = np.concatenate([np.full(len(d), g) for g, d in enumerate(dense)])
+    _, near = cKDTree(np.vstack(dense)).query(pts)
+    label = owner[near]
+    tp = dataclasses.replace(
+        trace_params or TraceParams(), delta=scale.delta, noise=scale.noise, radius=scale.radius
+    )
+    band = max(2.0 * scale.noise, scale.delta)
+    rings = []
+    for g in range(len(rings_prior)):
+        sub = pts[label == g]
+        if len(sub) < 3:
+            return None
+        tr = trace(sub, params=tp)
+        ig = integrate(
+            [f.points for f in tr.fragments],
+            radius=scale.radius,
+            band=band,
+            params=topology_params,
+            points=sub,
+        )
+        closed = [c for c in ig.contours if c.closed]
+        if len(closed) != 1 or len(ig.contours) != 1:
+            return None
+        rings.append(closed[0].points)
+    contours = nest(rings)
+    if check_manifold(contours):
+        return None
+    return contours
 
 
 def reconstruct(points: np.ndarray, **params: object) -> list[Contour]:
