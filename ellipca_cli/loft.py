@@ -106,6 +106,28 @@ def _closed_nested(cs: list[Contour]) -> list[Contour]:
     return nest(closed)
 
 
+def _faces(cs: list[Contour]) -> list:
+    """Each contour's face of the nesting: its region minus its direct children's.
+
+    Correspondence compares faces, not filled contours: an outer ring's material does
+    not contain the island lying in its hole, a hole's void does not contain that island.
+    """
+    import shapely
+
+    polys = [shapely.Polygon(c.points) for c in cs]
+    polys = [p if p.is_valid else shapely.make_valid(p) for p in polys]
+    kids: dict[int, list[int]] = {}
+    for i, c in enumerate(cs):
+        if c.parent is not None:
+            kids.setdefault(c.parent, []).append(i)
+    out = []
+    for i, p in enumerate(polys):
+        if i in kids:
+            p = p.difference(shapely.union_all([polys[j] for j in kids[i]]))
+        out.append(p)
+    return out
+
+
 def _match(
     lo: list[Contour], hi: list[Contour], prm: LoftParams, dz: float
 ) -> list[tuple[int, int]]:
@@ -113,10 +135,7 @@ def _match(
 
     if not lo or not hi:
         return []
-    pa = [shapely.Polygon(c.points) for c in lo]
-    pb = [shapely.Polygon(c.points) for c in hi]
-    pa = [p if p.is_valid else shapely.make_valid(p) for p in pa]
-    pb = [p if p.is_valid else shapely.make_valid(p) for p in pb]
+    pa, pb = _faces(lo), _faces(hi)
     tol = prm.overlap_tolerance * dz
     tree = shapely.STRtree(pb)
     geoms = [p.buffer(tol) if tol > 0 else p for p in pa]
@@ -387,6 +406,14 @@ def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
     return np.vstack([tri[keep], np.asarray(extra, dtype=np.int64)])
 
 
+def _siblings(group: list[int], cs: list[Contour]) -> list[int]:
+    """Keep the members of ``group`` that share the parent of its largest contour."""
+    if len(group) < 2:
+        return group
+    big = max(group, key=lambda i: (abs(signed_area(cs[i].points)), -i))
+    return [i for i in group if cs[i].parent == cs[big].parent]
+
+
 def _band(
     lo: list[Contour],
     lo_loops: list[np.ndarray],
@@ -409,6 +436,11 @@ def _band(
     for ga, gb in _components(len(lo), len(hi), pairs):
         if not ga or not gb:
             continue
+        # a composite joins rings of one face of the slice's nesting (siblings): rings
+        # with different parents (an island in a hole beside an outer ring) cannot be
+        # bridged without crossing the rings between them. Keep the siblings of the
+        # largest ring on each side; the rest stay unmatched and are capped.
+        ga, gb = _siblings(ga, lo), _siblings(gb, hi)
         if len(ga) > 1 or len(gb) > 1:
             info["branchings"] += 1
         if len(ga) == 1:
@@ -550,17 +582,35 @@ def _with_parents(cs: list[Contour]) -> list[Contour]:
 
 
 def _cap_regions(cs: list[Contour], capped: set[int]) -> list[list[int]]:
-    """Group capped contours into regions: a contour with its capped direct children."""
+    """Group capped contours into planar regions: a ring with its capped holes.
+
+    The cap is the even-odd region of the capped rings alone: each ring nested in an
+    even number of capped rings bounds a region, and the capped rings directly inside it
+    are its holes. (An island inside a capped hole is a region of its own.)
+    """
+
+    def capped_parent(i: int) -> int | None:
+        p = cs[i].parent
+        while p is not None and p not in capped:
+            p = cs[p].parent
+        return p
+
+    up = {i: capped_parent(i) for i in sorted(capped)}
+
+    def level(i: int) -> int:
+        n = 0
+        while up[i] is not None:
+            i = up[i]
+            n += 1
+        return n
+
     regions: dict[int, list[int]] = {}
     for i in sorted(capped):
-        p = cs[i].parent
-        if p is not None and p in capped and cs[p].depth + 1 == cs[i].depth:
-            continue
-        regions[i] = [i]
+        if level(i) % 2 == 0:
+            regions[i] = [i]
     for i in sorted(capped):
-        p = cs[i].parent
-        if p is not None and p in regions and i not in regions:
-            regions[p].append(i)
+        if level(i) % 2 == 1:
+            regions[up[i]].append(i)
     return list(regions.values())
 
 

@@ -158,3 +158,34 @@ def test_one_slice_with_flat_caps_is_refused():
         loft([[c]], np.array([0.0]), caps="flat")
     s = mesh_summary(loft([[c]], np.array([0.0]), caps="dome").mesh)
     assert s["watertight"] and s["volume"] > 0
+
+
+def _nested_with_island():
+    """An outer ring with a hole holding an island, and a second ring beside it."""
+    return [
+        Contour(ring(r=20.0, n=80), closed=True),
+        Contour(ring(r=12.0, n=60), closed=True),
+        Contour(ring(r=5.0, n=30), closed=True),
+        Contour(ring(r=6.0, n=30) + np.array([35.0, 0.0]), closed=True),
+    ]
+
+
+@pytest.mark.parametrize("caps", ["flat", "dome"])
+def test_an_island_in_a_hole_gets_its_own_cap(caps):
+    cs = _nested_with_island()
+    res = loft([cs, cs], np.array([0.0, 2.0]), caps=caps)
+    s = mesh_summary(res.mesh)
+    assert s["watertight"] and s["winding_consistent"], s
+    # the ring with a hole (genus 1), the island and the ring beside it (spheres)
+    assert s["bodies"] == 3 and s["euler_number"] == 0 + 2 + 2
+
+
+def test_branching_never_bridges_rings_of_different_faces():
+    # below: one contour overlapping the outer ring, the island in its hole and the ring
+    # beside it; a corridor from the island to a ring outside would cross the hole
+    box = np.array([[-25.0, -25.0], [45.0, -25.0], [45.0, 25.0], [-25.0, 25.0]])
+    big = Contour(box, closed=True)
+    res = loft([[big], _nested_with_island()], np.array([0.0, 2.0]))
+    s = mesh_summary(res.mesh)
+    assert s["watertight"] and s["winding_consistent"], s
+    assert s["volume"] > 0
