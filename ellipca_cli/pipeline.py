@@ -316,7 +316,8 @@ def _repair_from_neighbours(
     (:func:`ellipca_cli.loft.one_to_one`). A slice consistent with fewer of its
     neighbours than it has is reconstructed again with each inconsistent neighbour's
     contours as the prior (:func:`ellipca_cli.topology.reconstruct_with_prior`); the new
-    contours replace the old ones only if they are consistent with more neighbours and
+    contours replace the old ones only if they are consistent with more neighbours (or
+    with as many, separating more contours) and
     explain the slice's points as well (within 2 %). Where the topology really changes
     between two slices (a branching) the prior's groups do not form single closed curves
     and nothing changes. Passes repeat (at most 3) while a slice changes, so a repaired
@@ -370,9 +371,15 @@ def _repair_from_neighbours(
                 if cs is None:
                     continue
                 score = sum(consistent(k, i, cs) for i in js)
-                if score > score0 and _explained(pts, cs, band) >= base - 0.02:
-                    if best is None or score > best[0]:
-                        best = (score, j, cs)
+                # more consistent neighbours, or as many and a finer separation: each
+                # group closing on its own is the points' evidence for the split (two
+                # neighbouring slices merged the same way tie otherwise)
+                n_new, n_old = len(cs), sum(1 for c in r["contours"] if c.closed)
+                if (score > score0 or (score == score0 and n_new > n_old)) and _explained(
+                    pts, cs, band
+                ) >= base - 0.02:
+                    if best is None or (score, n_new) > best[0]:
+                        best = ((score, n_new), j, cs)
             if best is None:
                 continue
             _, j, cs = best

@@ -718,8 +718,8 @@ def close_gaps(curves: list[Curve], R: float) -> tuple[list[Curve], int]:
     within one support) the tracer stops on both sides with tangents far apart, and the
     curve is left open with a gap shorter than one support radius. Here free ends within
     R of each other are bridged, the closest pair first, when the bridge crosses no curve;
-    a curve's own two ends only when it is at least 6 R long (a short arc is not bent
-    into a loop) and the loop is simple.
+    a curve's own two ends (within 1.5 R: a tight loop's last steps may be cut) only when
+    it is at least 6 R long (a short arc is not bent into a loop) and the loop is simple.
 
     Returns the curves and the number of bridges.
     """
@@ -740,7 +740,9 @@ def close_gaps(curves: list[Curve], R: float) -> tuple[list[Curve], int]:
                         if i == j and (ei != 0 or len(p) < 4):
                             continue
                         d = float(np.hypot(*(p[ei] - q[ej])))
-                        if d <= R:
+                        # a curve's own ends: up to 1.5 R (a tight loop whose last
+                        # doubled steps were cut off ends about one step short)
+                        if d <= (1.5 * R if i == j else R):
                             cand.append((d, i, ei, j, ej))
         if not cand:
             break

@@ -212,6 +212,7 @@ class _Tracer:
         """Trace from (p, v) until the fragment ends; returns vertex records and the reason."""
         prm, P, tree = self.prm, self.P, self.tree
         R = self.R0
+        sx, sy, svx, svy = px, py, vx, vy  # the seed: where a loop closes
         out: list[tuple] = []
         pos = 0.0
         parallel_run = 0
@@ -331,6 +332,15 @@ class _Tracer:
             # offsets from the new vertex along the same normal: off − o
             self._mark(ids, np.abs(off - o) <= self.band, ux, uy, frag, sign * pos)
             out.append((px, py, rho, focal, R, tx, ty, vx, vy))
+            # back at the seed, heading the way it left: the loop is closed (on a tight
+            # curve the marked points' tangents turn too fast for the parallel test)
+            if (
+                pos > 4.0 * self.R0
+                and (px - sx) ** 2 + (py - sy) ** 2 <= (0.5 * self.R0) ** 2
+                and vx * svx + vy * svy > 0.5
+            ):
+                reason = _LOOP
+                break
             if (
                 prm.adaptive
                 and trials == 1
@@ -480,7 +490,10 @@ def trace(
             in_band = np.abs((Qn[:, 0] - px) * -uy + (Qn[:, 1] - py) * ux) <= tr.band
             tr._mark(near, in_band, ux, uy, fid, 0.0)
             fwd, r1 = tr.run_direction(px, py, ux, uy, fid, 1.0)
-            bwd, r2 = tr.run_direction(px, py, -ux, -uy, fid, -1.0)
+            if r1 == _LOOP:  # the forward direction came round: nothing left behind
+                bwd, r2 = [], _LOOP
+            else:
+                bwd, r2 = tr.run_direction(px, py, -ux, -uy, fid, -1.0)
             recs = [*bwd[::-1], (px, py, 1.0, 0.0, R, px, py, ux, uy), *fwd]
             a = np.asarray(recs, dtype=np.float64)
             for r in (r1, r2):
