@@ -988,8 +988,10 @@ def reconstruct_with_prior(
     noise widths apart), the tracer may cross from one to the other; the neighbouring
     slice, where the same curves were resolved, says which points belong together. Each
     point goes to its nearest prior contour, each group is traced and integrated on its
-    own with the slice's scale, and the result is accepted only if every group yields
-    exactly one closed contour and the contours together are a 1-manifold. Groups whose
+    own with the slice's scale; points are then reassigned to the nearest of the groups'
+    traces and the groups traced again (at most 3 rounds: a neighbour's contour may be
+    smaller or shifted). The result is accepted only if every group yields exactly one
+    closed contour and the contours together are a 1-manifold. Groups whose
     points make no single closed curve (a genuine change of topology between the slices)
     return None, and the caller keeps its own reconstruction.
 
@@ -1013,35 +1015,48 @@ def reconstruct_with_prior(
     if len(rings_prior) < 2 or len(pts) < 3:
         return None
     step = 0.5 * scale.delta
-    dense = [densify(c.points, closed=True, step=step) for c in rings_prior]
-    owner = np.concatenate([np.full(len(d), g) for g, d in enumerate(dense)])
-    _, near = cKDTree(np.vstack(dense)).query(pts)
-    label = owner[near]
     tp = dataclasses.replace(
         trace_params or TraceParams(), delta=scale.delta, noise=scale.noise, radius=scale.radius
     )
     band = max(2.0 * scale.noise, scale.delta)
-    rings = []
-    for g in range(len(rings_prior)):
-        sub = pts[label == g]
-        if len(sub) < 3:
-            return None
-        tr = trace(sub, params=tp)
-        ig = integrate(
-            [f.points for f in tr.fragments],
-            radius=scale.radius,
-            band=band,
-            params=topology_params,
-            points=sub,
-        )
-        closed = [c for c in ig.contours if c.closed]
-        if len(closed) != 1 or len(ig.contours) != 1:
-            return None
-        rings.append(closed[0].points)
-    contours = nest(rings)
-    if check_manifold(contours):
-        return None
-    return contours
+    guides: list[tuple[np.ndarray, bool]] = [(c.points, True) for c in rings_prior]
+    label = None
+    for _ in range(3):
+        # assign every point to the nearest guide curve: the prior first, then what each
+        # group traced (a neighbour's contour may be smaller or shifted; the traces of
+        # the groups are where the curves of this slice are)
+        dense = [densify(p, closed=c, step=step) for p, c in guides]
+        owner = np.concatenate([np.full(len(d), g) for g, d in enumerate(dense)])
+        _, near = cKDTree(np.vstack(dense)).query(pts)
+        new_label = owner[near]
+        if label is not None and np.array_equal(new_label, label):
+            break
+        label = new_label
+        rings, ok = [], True
+        for g in range(len(rings_prior)):
+            sub = pts[label == g]
+            if len(sub) < 3:
+                ok = False
+                continue
+            tr = trace(sub, params=tp)
+            ig = integrate(
+                [f.points for f in tr.fragments],
+                radius=scale.radius,
+                band=band,
+                params=topology_params,
+                points=sub,
+            )
+            if len(ig.contours) == 1 and ig.contours[0].closed:
+                rings.append(ig.contours[0].points)
+            else:
+                ok = False
+            if ig.contours:  # the longest trace guides the next assignment
+                c = max(ig.contours, key=lambda c: polyline_length(c.points, closed=c.closed))
+                guides[g] = (c.points, c.closed)
+        if ok:
+            contours = nest(rings)
+            return None if check_manifold(contours) else contours
+    return None
 
 
 def reconstruct(points: np.ndarray, **params: object) -> list[Contour]:
