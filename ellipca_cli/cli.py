@@ -317,6 +317,13 @@ def loft(contours_dir, out, method, caps, proximity, force):
 @_loft_options
 @click.option("--plots", is_flag=True, help="Write per-slice, stack and mesh figures.")
 @click.option("--fill-missing", is_flag=True, help="Fill one-slice gaps by projection.")
+@click.option(
+    "--repair/--no-repair",
+    default=True,
+    show_default=True,
+    help="Reconstruct a slice again with a neighbour as prior where the two do not "
+    "correspond one to one.",
+)
 @click.option("--strict", is_flag=True, help="Stop at the first failed slice (exit 3).")
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
@@ -351,6 +358,7 @@ def run(
     proximity,
     plots,
     fill_missing,
+    repair,
     strict,
     force,
     as_json,
@@ -379,6 +387,7 @@ def run(
         scheduler=scheduler,
         plots=plots,
         fill=fill_missing,
+        repair=repair,
         strict=strict,
         force=force,
         progress=not quiet and sys.stderr.isatty(),

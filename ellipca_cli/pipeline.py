@@ -424,6 +424,7 @@ def run_stack(
     scheduler: str | None = None,
     plots: bool = False,
     fill: bool = False,
+    repair: bool = True,
     strict: bool = False,
     force: bool = False,
     progress: bool = False,
@@ -448,6 +449,9 @@ def run_stack(
     plots : bool
     fill : bool
         Fill one-slice gaps by projecting the neighbours (:func:`fill_missing`).
+    repair : bool
+        Reconstruct slices that break the stack's continuity again with a neighbour as
+        prior (:func:`_repair_from_neighbours`).
     strict : bool
         Stop at the first failed slice (exit 3, nothing written).
     force : bool
@@ -487,7 +491,13 @@ def run_stack(
             fmt=fmt,
             nw=nw,
             scheduler=scheduler,
-            flags={"plots": plots, "fill": fill, "strict": strict, "force": force},
+            flags={
+                "plots": plots,
+                "fill": fill,
+                "repair": repair,
+                "strict": strict,
+                "force": force,
+            },
             progress=progress,
             read_kw={"z_spacing": z_spacing, "z0": z0, "z_tolerance": z_tolerance},
         )
@@ -508,7 +518,9 @@ def _run(
 ) -> RunOutcome:
     """Run the body of :func:`run_stack` with the run's process pool ``ex`` (or None)."""
     tp, gp, lp = params
-    plots, fill, strict, force = (flags[k] for k in ("plots", "fill", "strict", "force"))
+    plots, fill, repair, strict, force = (
+        flags[k] for k in ("plots", "fill", "repair", "strict", "force")
+    )
     z_spacing, z0, z_tolerance = (read_kw[k] for k in ("z_spacing", "z0", "z_tolerance"))
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
@@ -544,6 +556,7 @@ def _run(
         progress=progress,
         keep_traces=plots,
         executor=ex,
+        repair=repair,
     )
     timings["reconstruction"] = time.perf_counter() - t0
     per_slice: list[dict] = []
@@ -615,6 +628,7 @@ def _run(
             "workers": nw,
             "scheduler": scheduler,
             "fill_missing": fill,
+            "repair": repair,
             "z_spacing": z_spacing,
             "z0": z0,
             "z_tolerance": z_tolerance,

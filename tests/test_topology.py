@@ -16,6 +16,8 @@ from ellipca_cli.topology import (
     integrate,
     join_fragments,
     reconstruct,
+    reconstruct_slice,
+    reconstruct_with_prior,
     resolve_crossings,
 )
 
@@ -240,3 +242,36 @@ def test_clusters_duplicates_and_collinear_points():
     ):
         cs = reconstruct(pts)
         assert not check_manifold(cs)
+
+
+def _fingers(gap, noise, seed):
+    """Three circles of radius 14 in a row, ``gap`` apart (the hand's fingers)."""
+    curves = [(ring(r=14.0, n=200) + np.array([cx, 0.0]), True) for cx in (-28 - gap, 0, 28 + gap)]
+    rng = np.random.default_rng(seed)
+    return sample_contours(curves, spacing=1.0, noise=noise, rng=rng), curves
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_prior_separates_curves_the_tracer_merges(seed):
+    pts, curves = _fingers(3.0, 1.0, seed)
+    res = reconstruct_slice(pts)
+    # a neighbour's contours: the same fingers, 10 % smaller and shifted by 1.5
+    prior = [Contour(0.9 * (p - p.mean(0)) + p.mean(0) + 1.5, closed=True) for p, _ in curves]
+    cs = reconstruct_with_prior(pts, prior, res.trace.scale)
+    assert cs is not None and topology_counts(cs) == (3, 0)
+    assert check_manifold(cs) == []
+    assert curve_hausdorff(cs, curves, step=0.25) < 2.5  # noise 1 + δ
+
+
+def test_prior_that_does_not_fit_is_refused():
+    # one wide ring sampled; the prior says two small rings side by side (a genuine
+    # merge between the slices): the groups are open arcs, not closed curves
+    rng = np.random.default_rng(0)
+    t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    big = [(np.column_stack([30 * np.cos(t), 14 * np.sin(t)]), True)]
+    pts = sample_contours(big, spacing=1.0, noise=1.0, rng=rng)
+    prior = [Contour(ring(r=12.0, n=80) + np.array([cx, 0.0]), closed=True) for cx in (-15, 15)]
+    sc = reconstruct_slice(pts).trace.scale
+    assert reconstruct_with_prior(pts, prior, sc) is None
+    # a prior of one contour cannot separate anything
+    assert reconstruct_with_prior(pts, prior[:1], sc) is None
