@@ -690,6 +690,108 @@ def section_pipeline(quick):
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _ious(got, truth):
+    import shapely
+
+    polys = [shapely.make_valid(shapely.Polygon(c.points)) for c in got if c.closed]
+    out = []
+    for t in truth:
+        q = shapely.Polygon(t.points)
+        out.append(max((p.intersection(q).area / p.union(q).area for p in polys), default=0.0))
+    return out
+
+
+def section_stacks(quick):
+    """Hand/Pelvis/Skull-like stacks end to end (other seeds than the committed samples)."""
+    import json
+
+    from ellipca_cli.io import read_contours_csv
+    from ellipca_cli.pipeline import run_stack
+    from ellipca_cli.synth import write_synthetic_stack
+
+    noises = [1.0] if quick else [1.0, 2.0]
+    seeds = [1] if quick else [1, 2, 3]
+    rows = []
+    tot = {}
+    for name in ("hand", "pelvis", "skull"):
+        for noise in noises:
+            for repair in (False, True):
+                n_ok = n_sl = n_topo = n_wt = n_rep = 0
+                for seed in seeds:
+                    tmp = Path(tempfile.mkdtemp())
+                    try:
+                        write_synthetic_stack(name, tmp / "in", noise=noise, seed=seed)
+                        out = run_stack(tmp / "in", tmp / "out", workers=2, repair=repair)
+                        rep = out.report
+                        man = json.loads((tmp / "in" / "manifest.json").read_text())
+                        for s in rep["slices"]:
+                            n_sl += 1
+                            if s["status"] != "ok":
+                                continue
+                            a, _ = read_contours_csv(tmp / "out" / "contours" / f"{s['stem']}.csv")
+                            b, _ = read_contours_csv(tmp / "in" / "truth" / f"{s['stem']}.csv")
+                            closed = sum(1 for c in a if c.closed)
+                            n_ok += closed == len(b) and min(_ious(a, b), default=0.0) >= 0.8
+                            n_rep += "repaired_from" in s
+                        m = rep["mesh"]
+                        n_wt += bool(m.get("watertight"))
+                        n_topo += (m.get("bodies"), m.get("euler_number")) == (
+                            man["mesh"]["bodies"],
+                            man["mesh"]["euler_number"],
+                        )
+                    finally:
+                        shutil.rmtree(tmp, ignore_errors=True)
+                key = (noise, repair)
+                t = tot.setdefault(key, [0, 0, 0])
+                t[0] += n_topo
+                t[1] += len(seeds)
+                rows.append(
+                    [
+                        name,
+                        f"{noise:g}",
+                        "on" if repair else "off",
+                        f"{n_ok}/{n_sl}",
+                        n_rep,
+                        f"{n_topo}/{len(seeds)}",
+                        f"{n_wt}/{len(seeds)}",
+                    ]
+                )
+    md = [
+        "## 7. Synthetic stacks end to end",
+        "",
+        (
+            f"`ellipca run` (2 workers) on freshly generated Hand/Pelvis/Skull-like stacks, "
+            f"seeds {', '.join(map(str, seeds))} (the committed samples are seed 0), uniform "
+            "noise, with and without the neighbour repair (`--no-repair`). A slice is right "
+            "when it has the true number of closed contours and every true contour is "
+            "matched by one with area IoU ≥ 0.8; topology is the mesh's body count and Euler "
+            "number against the true mesh's."
+        ),
+        "",
+        table(
+            [
+                "stack",
+                "noise δn",
+                "repair",
+                "slices right",
+                "slices repaired",
+                "true topology",
+                "watertight",
+            ],
+            rows,
+        ),
+        "",
+        "True topology over the three models: "
+        + "; ".join(
+            f"{'with' if r else 'without'} repair at {n:g}δn **{v[0]}/{v[1]}**"
+            for (n, r), v in sorted(tot.items(), key=lambda kv: (kv[0][0], not kv[0][1]))
+        )
+        + ".",
+        "",
+    ]
+    return md
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -725,6 +827,7 @@ def main(argv=None):
         "speed": section_speed,
         "loft": section_loft,
         "pipeline": section_pipeline,
+        "stacks": section_stacks,
     }
     for key, fn in sections.items():
         if a.only and key not in a.only:
