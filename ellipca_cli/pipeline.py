@@ -3,8 +3,11 @@
 Per-slice reconstruction runs in a process pool (or on a Dask cluster) and comes back in
 slice order, so the output does not depend on the worker count. ``split=auto`` then
 re-integrates, in the parent, every slice that had crossings, with its neighbours'
-material as the reference (integration only: fragments are reused). A slice that fails
-is reported and skipped; its neighbours are lofted across the gap.
+material as the reference (integration only: fragments are reused). Then a slice whose
+contours do not correspond one to one with a neighbour's is reconstructed again with that
+neighbour's contours as a prior, and keeps the result only where it makes the stack more
+consistent (``repair``; :func:`_repair_from_neighbours`). A slice that fails is reported
+and skipped; its neighbours are lofted across the gap.
 
 Exit status (:class:`RunOutcome.exit_code`): 0 all slices succeeded; 3 some slices failed
 but a mesh was written (or ``strict`` stopped at the first failure); 2 bad input or usage
@@ -286,7 +289,13 @@ def reconstruct_stack(
     for r in results:
         r.pop("trace_for_auto", None)
     if repair:
-        _repair_from_neighbours(slices, results, trace_params, topology_params, progress)
+        map_fn = None
+        if executor is not None:
+
+            def map_fn(fn: Callable, jobs: Iterable) -> list:
+                return _map_pool(fn, list(jobs), executor, False, "")
+
+        _repair_from_neighbours(slices, results, trace_params, topology_params, progress, map_fn)
     return results
 
 
@@ -303,12 +312,37 @@ def _explained(points: np.ndarray, contours: list[Contour], band: float) -> floa
     return float(np.isfinite(d).mean())
 
 
+def _pair_job(args: tuple) -> bool:
+    """One_to_one of two slices' contours (runs in a worker)."""
+    from .loft import one_to_one
+
+    a, b, dz = args
+    return one_to_one(a, b, dz=dz)
+
+
+def _prior_job(args: tuple) -> tuple[list[Contour] | None, list[bool], float]:
+    """One repair attempt (runs in a worker): slice k again with neighbour j as prior.
+
+    Returns the contours (None when the prior does not fit), their consistency with each
+    of the slice's neighbours, and the fraction of the slice's points they explain.
+    """
+    from .loft import one_to_one
+    from .topology import reconstruct_with_prior
+
+    points, prior, scale, tp, gp, neighbours, band = args
+    cs = reconstruct_with_prior(points, prior, scale, trace_params=tp, topology_params=gp)
+    if cs is None:
+        return None, [], 0.0
+    return cs, [one_to_one(cs, nb, dz=dz) for nb, dz in neighbours], _explained(points, cs, band)
+
+
 def _repair_from_neighbours(
     slices: list[Slice],
     results: list[dict],
     tp: TraceParams,
     gp: TopologyParams,
     progress: bool,
+    map_fn: Callable | None = None,
 ) -> None:
     """Re-reconstruct slices that break the stack's continuity, with a neighbour as prior.
 
@@ -317,72 +351,76 @@ def _repair_from_neighbours(
     neighbours than it has is reconstructed again with each inconsistent neighbour's
     contours as the prior (:func:`ellipca_cli.topology.reconstruct_with_prior`); the new
     contours replace the old ones only if they are consistent with more neighbours (or
-    with as many, separating more contours) and
-    explain the slice's points as well (within 2 %). Where the topology really changes
-    between two slices (a branching) the prior's groups do not form single closed curves
-    and nothing changes. Passes repeat (at most 3) while a slice changes, so a repaired
-    slice can serve as the prior of the next. Deterministic: slice order, no randomness.
-    Updates ``results`` in place; a repaired slice gets ``repaired_from`` (the
-    neighbour's index) and ``contours_before``.
-    """
-    from .loft import one_to_one
-    from .topology import reconstruct_with_prior
+    with as many, separating more contours) and explain the slice's points as well
+    (within 2 %). Where the topology really changes between two slices (a branching)
+    the prior's groups do not form single closed curves and nothing changes.
 
+    Each pass tries every inconsistent slice against the stack as it was at the start of
+    the pass (the attempts are independent jobs for ``map_fn``, a process pool's map)
+    and then applies the accepted ones; passes repeat, at most 3, while a slice changes,
+    so a repaired slice can serve as the prior of the next. Deterministic and independent
+    of the worker count. Updates ``results`` in place; a repaired slice gets
+    ``repaired_from`` (the neighbour's index) and ``contours_before``.
+    """
     n = len(results)
     zs = [s.z for s in slices]
-    cache: dict[tuple[int, int], bool] = {}
+    run = map_fn or map
+    consistent: dict[tuple[int, int], bool] = {}
 
     def nbrs(k: int) -> list[int]:
         return [j for j in (k - 1, k + 1) if 0 <= j < n and results[j]["ok"]]
 
-    def consistent(k: int, j: int, cs: list[Contour] | None = None) -> bool:
-        if cs is not None:
-            return one_to_one(cs, results[j]["contours"], dz=abs(zs[j] - zs[k]))
-        key = (min(j, k), max(j, k))
-        if key not in cache:
-            cache[key] = one_to_one(
-                results[key[0]]["contours"], results[key[1]]["contours"], dz=abs(zs[j] - zs[k])
-            )
-        return cache[key]
-
     for _ in range(3):
-        changed = False
-        todo = [
-            k for k in range(n) if results[k]["ok"] and not all(consistent(k, j) for j in nbrs(k))
+        pairs = [
+            (k, k + 1)
+            for k in range(n - 1)
+            if results[k]["ok"] and results[k + 1]["ok"] and (k, k + 1) not in consistent
         ]
-        for k in _progress(todo, total=len(todo), desc="repair", enabled=progress):
-            r = results[k]
-            js = nbrs(k)
-            score0 = sum(consistent(k, j) for j in js)
-            if score0 == len(js):
-                continue  # an earlier repair in this pass fixed the pair
-            st = r["stats"]
+        jobs = [(results[a]["contours"], results[b]["contours"], zs[b] - zs[a]) for a, b in pairs]
+        consistent.update(zip(pairs, run(_pair_job, jobs), strict=True))
+
+        def ok_with(k: int, j: int) -> bool:
+            return consistent[(min(j, k), max(j, k))]
+
+        todo = [k for k in range(n) if results[k]["ok"] and not all(ok_with(k, j) for j in nbrs(k))]
+        attempts, jobs = [], []
+        for k in todo:
+            st = results[k]["stats"]
             scale = Scale(st["delta"], st["noise"], st["radius"], 0.0, st["delta"])
             band = max(2.0 * st["noise"], st["delta"])
-            pts = slices[k].points
-            base = _explained(pts, r["contours"], band)
-            best = None
-            for j in js:
-                if consistent(k, j):
-                    continue
-                cs = reconstruct_with_prior(
-                    pts, results[j]["contours"], scale, trace_params=tp, topology_params=gp
-                )
-                if cs is None:
-                    continue
-                score = sum(consistent(k, i, cs) for i in js)
-                # more consistent neighbours, or as many and a finer separation: each
-                # group closing on its own is the points' evidence for the split (two
-                # neighbouring slices merged the same way tie otherwise)
-                n_new, n_old = len(cs), sum(1 for c in r["contours"] if c.closed)
-                if (score > score0 or (score == score0 and n_new > n_old)) and _explained(
-                    pts, cs, band
-                ) >= base - 0.02:
-                    if best is None or (score, n_new) > best[0]:
-                        best = ((score, n_new), j, cs)
-            if best is None:
+            neighbours = [(results[i]["contours"], abs(zs[i] - zs[k])) for i in nbrs(k)]
+            for j in nbrs(k):
+                if not ok_with(k, j):
+                    attempts.append((k, j))
+                    jobs.append(
+                        (slices[k].points, results[j]["contours"], scale, tp, gp, neighbours, band)
+                    )
+        outcomes = list(
+            _progress(run(_prior_job, jobs), total=len(jobs), desc="repair", enabled=progress)
+        )
+        best: dict[int, tuple] = {}
+        for (k, j), (cs, cons, expl) in zip(attempts, outcomes, strict=True):
+            if cs is None:
                 continue
-            _, j, cs = best
+            r = results[k]
+            js = nbrs(k)
+            score0 = sum(ok_with(k, i) for i in js)
+            score = sum(cons)
+            st = r["stats"]
+            band = max(2.0 * st["noise"], st["delta"])
+            # more consistent neighbours, or as many and a finer separation: each group
+            # closing on its own is the points' evidence for the split (two neighbouring
+            # slices merged the same way tie otherwise)
+            n_new, n_old = len(cs), sum(1 for c in r["contours"] if c.closed)
+            if not (score > score0 or (score == score0 and n_new > n_old)):
+                continue
+            if expl < _explained(slices[k].points, r["contours"], band) - 0.02:
+                continue
+            if k not in best or (score, n_new) > best[k][0]:
+                best[k] = ((score, n_new), j, cs)
+        for k in sorted(best):
+            _, j, cs = best[k]
+            r = results[k]
             log.info("slice %s reconstructed again with slice %s as prior", k, j)
             r.setdefault("contours_before", sum(1 for c in r["contours"] if c.closed))
             r.update(
@@ -393,14 +431,13 @@ def _repair_from_neighbours(
                 trace=None,  # the first trace's fragments no longer describe the contours
             )
             r["stats"] = {
-                **st,
+                **r["stats"],
                 "contours_closed": sum(1 for c in cs if c.closed),
                 "contours_open": sum(1 for c in cs if not c.closed),
             }
-            for key in [key for key in cache if k in key]:
-                del cache[key]
-            changed = True
-        if not changed:
+            for key in [key for key in consistent if k in key]:
+                del consistent[key]
+        if not best:
             break
 
 

@@ -21,7 +21,9 @@ Overview (paper Sect. 3.3–3.4, with what the paper leaves open made explicit):
 * A fragment direction ends at: a dead end (fewer than a quarter of the support ahead;
   the end vertex is the support's farthest point along the tangent), no clear tangent
   after Max_Trials, running onto a stretch already traced in parallel for two steps
-  (retrace, or loop closure when it is the fragment's own start), or the step budget.
+  (retrace, or loop closure when it is the fragment's own start), coming back within
+  R/2 of the seed heading the way it left (loop closure on curves too tight for the
+  parallel test; the backward direction is then not traced), or the step budget.
   Crossing an already traced branch transversally does not stop the tracer.
 
 Every neighbourhood query goes through a cKDTree, so a step costs O(log N + k) and a
