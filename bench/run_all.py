@@ -638,7 +638,7 @@ def section_pipeline(quick):
             np.savetxt(
                 d / f"s{k:03d}.xyz", np.column_stack([p, np.full(len(p), 2.0 * k)]), fmt="%.4f"
             )
-        rows, tot = [], {}
+        rows, tot, jobs = [], {}, {}
         for w in (1, 2):
             ts, reps = [], []
             for _ in range(1 if quick else 3):
@@ -649,16 +649,19 @@ def section_pipeline(quick):
             i = int(np.argsort(ts)[len(ts) // 2])
             tot[w] = ts[i]
             sec = reps[i]["seconds"]
+            job_s = sum(s.get("seconds", 0.0) for s in reps[i]["slices"])
+            jobs[w] = job_s
             rows.append(
                 [w, f2(ts[i], 2)]
                 + [
                     f2(sec.get(k, 0.0), 2)
                     for k in ("reading", "reconstruction", "writing", "lofting")
                 ]
-                + [reps[i]["mesh"]["watertight"]]
+                + [f2(job_s, 2), reps[i]["mesh"]["watertight"]]
             )
         pts = np.loadtxt(d / "s000.xyz").shape[0]
         sp = tot[1] / tot[2]
+        slow = jobs[2] / jobs[1]
         md = [
             "## 6. Pipeline",
             "",
@@ -675,6 +678,7 @@ def section_pipeline(quick):
                     "reconstruction",
                     "writing",
                     "lofting",
+                    "sum of slice jobs s",
                     "watertight",
                 ],
                 rows,
@@ -683,6 +687,14 @@ def section_pipeline(quick):
             f"2 workers vs 1: **{sp:.2f}×** (goal ≥ 1.6×); total with 2 workers "
             f"**{tot[2]:.1f} s** (goal < 10 s for 100 × 5,000)."
             + ("" if not quick else " (quick: 20 slices)"),
+            "",
+            (
+                f"The same slice jobs took {slow:.2f}× as long in total with 2 workers as with "
+                "1 (two processes on the two cores slow each other down), so the "
+                f"reconstruction stage alone cannot run more than {2 / slow:.2f}× faster "
+                "here; the stages in the parent (correspondence checks, caps, mesh summary "
+                "and writing) lower the end-to-end ratio further."
+            ),
             "",
         ]
         return md
