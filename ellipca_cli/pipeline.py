@@ -716,7 +716,12 @@ def _run(
                     r["contours"],
                     fragments=r["trace"].fragments if r.get("trace") else None,
                     crossings=r["crossings"],
-                    title=f"{s.stem} (z = {s.z:g}): {len(r['contours'])} contours",
+                    title=f"{s.stem} (z = {s.z:g}): {len(r['contours'])} contours"
+                    + (
+                        f", traced again with {stack.slices[r['repaired_from']].stem} as prior"
+                        if "repaired_from" in r
+                        else ""
+                    ),
                 )
             if contours:
                 plot.plot_stack(tmp / "plots" / "stack.png", contours, zz)

@@ -88,7 +88,8 @@ def plot_slice(
         ax.plot(xy[:, 0], xy[:, 1], "kx", ms=9, mew=2, label=f"split crossings ({len(xy)})")
     ax.set_aspect("equal")
     ax.set_title(title or "slice reconstruction")
-    ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+    # beside the axes, so that it never hides a curve
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, framealpha=0.8)
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
 
