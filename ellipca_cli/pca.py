@@ -158,7 +158,7 @@ class Scale:
     rho_spread : float
         Robust standard deviation (1.4826 MAD) of those ρ.
     nn : float
-        Median nearest-neighbour distance.
+        Median nearest-neighbour distance (over the subsample of at most 1,000 points).
     """
 
     delta: float
@@ -226,13 +226,14 @@ def estimate_scale(
     if n < 2:
         d = delta or 1.0
         return Scale(d, noise or 0.0, radius or 5 * d, 0.0, d, 0.0)
-    dd, _ = tree.query(pts, k=2)
-    nn = float(np.median(dd[:, 1]))
-    if nn <= 0:
-        nn = float(np.mean(dd[:, 1])) or 1.0
     order = np.lexsort((pts[:, 1], pts[:, 0]))
     sample = order[np.linspace(0, n - 1, min(n, max_samples)).astype(np.int64)]
     sp = pts[sample]
+    # median nearest-neighbour distance over the subsample (all points when n ≤ 1000)
+    dd, _ = tree.query(sp, k=2)
+    nn = float(np.median(dd[:, 1]))
+    if nn <= 0:
+        nn = float(np.mean(dd[:, 1])) or 1.0
     stree = cKDTree(sp)
 
     def measure(r: float) -> tuple[float, float, float, float] | None:

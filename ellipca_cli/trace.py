@@ -144,7 +144,7 @@ class _Tracer:
     """State of one run of Algorithm 1 in normalised units (δ = 1)."""
 
     def __init__(
-        self, P: np.ndarray, tree: cKDTree, R: float, w: float, lb: float, prm: TraceParams
+        self, P: np.ndarray, tree: _ScaledTree, R: float, w: float, lb: float, prm: TraceParams
     ) -> None:
         self.P = P
         self.tree = tree
@@ -372,6 +372,18 @@ class _Tracer:
         return px, py, ux, uy
 
 
+class _ScaledTree:
+    """A cKDTree over X queried as if it indexed X / unit (one index per slice, not two)."""
+
+    def __init__(self, tree: cKDTree, unit: float) -> None:
+        self._tree = tree
+        self._unit = unit
+
+    def query_ball_point(self, x: tuple[float, float], r: float) -> list[int]:
+        u = self._unit
+        return self._tree.query_ball_point((x[0] * u, x[1] * u), r * u)
+
+
 def _empty_ahead(Q: np.ndarray, tx: float, ty: float, vx: float, vy: float, R: float) -> bool:
     """No sample point lies more than 0.3 R ahead of the support centre."""
     return bool(((Q[:, 0] - tx) * vx + (Q[:, 1] - ty) * vy).max() < 0.3 * R)
@@ -465,7 +477,7 @@ def trace(
         return TraceResult([], sc, 0.0, empty_stats)
     unit = sc.delta
     P = np.ascontiguousarray((pts - centre) / unit)
-    tree = cKDTree(P)
+    tree = _ScaledTree(tree0, unit)  # the index of the scale estimate, in units of δ
     R = max(sc.radius / unit, 1.5)
     lb = _lower_bound(sc, params)
     tr = _Tracer(P, tree, R, sc.noise / unit, lb, params)
