@@ -789,6 +789,43 @@ def close_gaps(curves: list[Curve], R: float) -> tuple[list[Curve], int]:
     return closed + [(p, False) for p in opened], n
 
 
+def _drop_spurs(
+    curves: list[Curve], points: np.ndarray, band: float, R: float
+) -> tuple[list[Curve], int]:
+    """Drop open pieces that explain no point the other curves do not explain.
+
+    Where two branches cross at a shallow angle their noise bands overlap over several
+    radii, and a trace may run down the middle of the overlap: after the crossing is
+    split it is left as a short open piece beside the two true branches. A piece is
+    dropped, the shortest first, when at least 90 % of the points within ``band`` of it
+    are also within ``band`` of another curve that stays. Only open pieces shorter than
+    6 R are considered; closed contours are never dropped here.
+    """
+    if len(curves) < 2:
+        return curves, 0
+    tree = cKDTree(points)
+    covers = []
+    for p, c in curves:
+        d = densify(p, closed=c, step=0.5 * band)
+        idx = tree.query_ball_point(d, band)
+        covers.append(np.unique(np.concatenate([np.asarray(i, dtype=np.int64) for i in idx])))
+    count = np.zeros(len(points), dtype=np.int64)
+    for cov in covers:
+        count[cov] += 1
+    lens = [polyline_length(p, closed=c) for p, c in curves]
+    alive = [True] * len(curves)
+    dropped = 0
+    for k in sorted(range(len(curves)), key=lambda k: (lens[k], k)):
+        p, c = curves[k]
+        if c or lens[k] >= 6.0 * R or not len(covers[k]):
+            continue
+        if np.mean(count[covers[k]] >= 2) >= 0.9:
+            alive[k] = False
+            count[covers[k]] -= 1
+            dropped += 1
+    return [cv for cv, a in zip(curves, alive, strict=True) if a], dropped
+
+
 def _guard(curves: list[Curve]) -> tuple[list[Curve], int]:
     """Drop curves until the set is simple and pairwise disjoint (last resort)."""
     import shapely
@@ -866,6 +903,9 @@ def integrate(
         curves = [(p, True) for p in closed_first] + rejoined
     curves, crossings = resolve_crossings(curves, split=prm.split, R=R, reference=reference)
     curves, n_gap = close_gaps(curves, R)
+    n_spur = 0
+    if points is not None and len(points):
+        curves, n_spur = _drop_spurs(curves, np.asarray(points, dtype=np.float64), band, R)
     kept: list[Curve] = []
     dropped_len: list[np.ndarray] = []
     for p, c in curves:
@@ -893,6 +933,7 @@ def integrate(
         "redundant_dropped": n_redundant,
         "crossings_split": len(crossings),
         "gaps_closed": n_gap,
+        "spurs_dropped": n_spur,
         "short_dropped": len(dropped_len),
         "short_dropped_points": covered,
         "guard_dropped": n_guard,

@@ -275,3 +275,19 @@ def test_prior_that_does_not_fit_is_refused():
     assert reconstruct_with_prior(pts, prior, sc) is None
     # a prior of one contour cannot separate anything
     assert reconstruct_with_prior(pts, prior[:1], sc) is None
+
+
+def test_a_spur_between_two_branches_is_dropped_a_lone_arc_is_kept():
+    rng = np.random.default_rng(0)
+    t = np.linspace(-80, 80, 160)  # (no vertex at the crossing itself)
+    a = np.column_stack([t, 0.27 * t])  # two lines crossing at 30°
+    b = np.column_stack([t, -0.27 * t])
+    lone = np.column_stack([np.linspace(0, 20, 21), np.full(21, 60.0)])  # short, alone
+    pts = sample_contours([(a, False), (b, False), (lone, False)], noise=1.0, rng=rng)
+    spur = np.column_stack([np.linspace(-16, -6, 11), np.zeros(11)])  # between the bands
+    res = integrate([a, b, spur, lone], radius=5.0, band=2.0, points=pts)
+    assert res.stats["spurs_dropped"] == 1
+    assert topology_counts(res.contours) == (0, 3)  # the crossing split in two, the arc
+    kept = [c.points for c in res.contours]
+    assert any(np.allclose(p[:, 1], 60.0) for p in kept)  # the lone arc stays
+    assert not any(np.allclose(p[:, 1], 0.0) for p in kept)
