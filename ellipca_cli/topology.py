@@ -719,7 +719,8 @@ def close_gaps(curves: list[Curve], R: float) -> tuple[list[Curve], int]:
     curve is left open with a gap shorter than one support radius. Here free ends within
     R of each other are bridged, the closest pair first, when the bridge crosses no curve;
     a curve's own two ends (within 1.5 R: a tight loop's last steps may be cut) only when
-    it is at least 6 R long (a short arc is not bent into a loop) and the loop is simple.
+    it is at least 4 R long and the gap at most 15 % of its length (a short or widely open
+    arc is not bent into a loop), and the loop is simple.
 
     Returns the curves and the number of bridges.
     """
@@ -750,10 +751,12 @@ def close_gaps(curves: list[Curve], R: float) -> tuple[list[Curve], int]:
             shapely.LinearRing(p) if len(p) >= 3 else shapely.LineString(p) for p, _ in closed
         ] + [shapely.LineString(p) for p in opened]
         done = False
-        for _, i, ei, j, ej in sorted(cand):
+        for gap, i, ei, j, ej in sorted(cand):
             p, q = opened[i], opened[j]
-            if i == j and polyline_length(p, closed=False) < 6.0 * R:
-                continue
+            if i == j:
+                length = polyline_length(p, closed=False)
+                if length < 4.0 * R or gap > 0.15 * length:
+                    continue
             seg = shapely.LineString([p[ei], q[ej]])
             # the bridge may touch only the two curves it joins, at its ends
             hit = False

@@ -63,10 +63,19 @@ def test_close_gaps_bridges_two_curves_but_never_across_a_third():
     a, b = p[:100], p[101:]
     out, n = close_gaps([(a, False), (b, False)], R=5.0)
     assert n == 2 and [c for _, c in out] == [True]
-    # a short arc whose ends are near is not bent into a loop
-    arc = ring(r=2.0, n=30)[:27]
+    # a short arc whose ends are near is not bent into a loop (length < 4 R) ...
+    arc = ring(r=1.0, n=30)[:27]
     out, n = close_gaps([(arc, False)], R=2.0)
     assert n == 0
+    # ... nor a wide-open one (gap > 15 % of its length), however long
+    arc = ring(r=10.0, n=60)[:46]
+    assert np.hypot(*(arc[-1] - arc[0])) < 1.5 * 10.0
+    out, n = close_gaps([(arc, False)], R=10.0)
+    assert n == 0
+    # a nearly closed loop of a few radii closes (a sparse circle traced coarsely)
+    arc = ring(r=10.0, n=12)[:12]
+    out, n = close_gaps([(arc, False)], R=12.0)
+    assert n == 1 and out[0][1] is True
     # a wall between the ends blocks the bridge
     mid = 0.5 * (p[0] + p[-1])
     wall = mid + np.array([[-12.0, 0.0], [12.0, 0.0]])  # its own ends are far
