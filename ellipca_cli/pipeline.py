@@ -357,8 +357,9 @@ def _repair_from_neighbours(
 
     Each pass tries every inconsistent slice against the stack as it was at the start of
     the pass (the attempts are independent jobs for ``map_fn``, a process pool's map)
-    and then applies the accepted ones; passes repeat, at most 3, while a slice changes,
-    so a repaired slice can serve as the prior of the next. Deterministic and independent
+    and then applies the accepted ones; passes repeat while a slice changes (a slice is
+    repaired at most twice), so a repaired slice serves as the prior of the next one and
+    a run of bad slices is repaired from its ends inwards. Deterministic and independent
     of the worker count. Updates ``results`` in place; a repaired slice gets
     ``repaired_from`` (the neighbour's index) and ``contours_before``.
     """
@@ -370,7 +371,8 @@ def _repair_from_neighbours(
     def nbrs(k: int) -> list[int]:
         return [j for j in (k - 1, k + 1) if 0 <= j < n and results[j]["ok"]]
 
-    for _ in range(3):
+    times: dict[int, int] = {}  # how often each slice was repaired (at most twice)
+    for _ in range(n):  # a run of L bad slices is repaired from its ends in L passes
         pairs = [
             (k, k + 1)
             for k in range(n - 1)
@@ -382,7 +384,11 @@ def _repair_from_neighbours(
         def ok_with(k: int, j: int) -> bool:
             return consistent[(min(j, k), max(j, k))]
 
-        todo = [k for k in range(n) if results[k]["ok"] and not all(ok_with(k, j) for j in nbrs(k))]
+        todo = [
+            k
+            for k in range(n)
+            if results[k]["ok"] and times.get(k, 0) < 2 and not all(ok_with(k, j) for j in nbrs(k))
+        ]
         attempts, jobs = [], []
         for k in todo:
             st = results[k]["stats"]
@@ -422,6 +428,7 @@ def _repair_from_neighbours(
             _, j, cs = best[k]
             r = results[k]
             log.info("slice %s reconstructed again with slice %s as prior", k, j)
+            times[k] = times.get(k, 0) + 1
             r.setdefault("contours_before", sum(1 for c in r["contours"] if c.closed))
             r.update(
                 contours=cs,

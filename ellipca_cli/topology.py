@@ -1035,7 +1035,8 @@ def reconstruct_with_prior(
     own with the slice's scale; points are then reassigned to the nearest of the groups'
     traces and the groups traced again (at most 3 rounds: a neighbour's contour may be
     smaller or shifted). The result is accepted only if every group yields exactly one
-    closed contour and the contours together are a 1-manifold. Groups whose
+    closed contour (open leftovers are dropped) and the contours together are a
+    1-manifold. Groups whose
     points make no single closed curve (a genuine change of topology between the slices)
     return None, and the caller keeps its own reconstruction.
 
@@ -1090,8 +1091,12 @@ def reconstruct_with_prior(
                 params=topology_params,
                 points=sub,
             )
-            if len(ig.contours) == 1 and ig.contours[0].closed:
-                rings.append(ig.contours[0].points)
+            # one closed contour per group; open leftovers (a few points of the other
+            # curve where the bands overlap) are dropped, the caller checks that the
+            # points stay explained
+            closed = [c for c in ig.contours if c.closed]
+            if len(closed) == 1:
+                rings.append(closed[0].points)
             else:
                 ok = False
             if ig.contours:  # the longest trace guides the next assignment
