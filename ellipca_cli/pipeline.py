@@ -372,6 +372,7 @@ def _repair_from_neighbours(
         return [j for j in (k - 1, k + 1) if 0 <= j < n and results[j]["ok"]]
 
     times: dict[int, int] = {}  # how often each slice was repaired (at most twice)
+    tried: set[tuple[int, int, int, int]] = set()  # (k, j, times[k], times[j]) attempted
     for _ in range(n):  # a run of L bad slices is repaired from its ends in L passes
         pairs = [
             (k, k + 1)
@@ -396,7 +397,9 @@ def _repair_from_neighbours(
             band = max(2.0 * st["noise"], st["delta"])
             neighbours = [(results[i]["contours"], abs(zs[i] - zs[k])) for i in nbrs(k)]
             for j in nbrs(k):
-                if not ok_with(k, j):
+                key = (k, j, times.get(k, 0), times.get(j, 0))
+                if not ok_with(k, j) and key not in tried:  # (same inputs, same outcome)
+                    tried.add(key)
                     attempts.append((k, j))
                     jobs.append(
                         (slices[k].points, results[j]["contours"], scale, tp, gp, neighbours, band)
