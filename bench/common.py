@@ -69,15 +69,21 @@ def surface_errors(mesh, dist_fn, true_samples, *, n=40000, seed=0):
     return float(d1.mean()), float(max(d1.max(), d2.max()))
 
 
+_PEAK = """
+import resource
+try:  # VmHWM belongs to the address space, which exec replaces: this process's own peak
+    with open("/proc/self/status") as fh:
+        kb = next(int(ln.split()[1]) for ln in fh if ln.startswith("VmHWM:"))
+except (OSError, StopIteration):  # ru_maxrss survives exec: it includes the forking parent
+    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(kb)
+"""
+
+
 def peak_rss_of(code: str) -> float:
     """Peak resident memory (MB) of a fresh Python running ``code``."""
     out = subprocess.run(
-        [
-            sys.executable,
-            "-c",
-            code + "\nimport resource,sys;"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)",
-        ],
+        [sys.executable, "-c", code + "\n" + _PEAK],
         capture_output=True,
         text=True,
         check=True,

@@ -574,7 +574,7 @@ def _run(
     t0 = time.perf_counter()
 
     def map_fn(fn: Callable, jobs: Iterable) -> list:
-        # for the small jobs of reading and lofting (milliseconds): a few chunks per worker
+        # parsing a file takes milliseconds: a few chunks per worker
         jobs = list(jobs)
         return _map_pool(fn, jobs, ex, False, "", max(1, len(jobs) // (4 * nw)))
 
@@ -697,7 +697,7 @@ def _run(
 
             t0 = time.perf_counter()
             try:
-                res = loft(contours, zz, params=lp, map_fn=map_fn)
+                res = loft(contours, zz, params=lp)
             except EllipcaError as err:
                 report["mesh"] = {"error": str(err)}
                 log.warning("lofting failed: %s", err)

@@ -189,3 +189,13 @@ def test_branching_never_bridges_rings_of_different_faces():
     s = mesh_summary(res.mesh)
     assert s["watertight"] and s["winding_consistent"], s
     assert s["volume"] > 0
+
+
+def test_slabs_tiled_through_a_map_give_the_same_mesh():
+    from concurrent.futures import ThreadPoolExecutor
+
+    stack, z = torus_stack(slices=12, n=80)
+    a = loft(stack, z).mesh
+    with ThreadPoolExecutor(2) as ex:
+        b = loft(stack, z, map_fn=ex.map).mesh
+    assert np.array_equal(a.faces, b.faces) and np.array_equal(a.vertices, b.vertices)
