@@ -230,3 +230,32 @@ def test_write_mesh_unknown_format(tmp_path):
 
     with pytest.raises(InputError, match=r"unknown mesh format '\.xyz'"):
         write_mesh(tmp_path / "m.xyz", trimesh.creation.box())
+
+
+def test_slice_errors_survive_pickling():
+    import pickle
+
+    err = SliceFileError("s1.xyz", "non-numeric field 'abc'", line=3)
+    back = pickle.loads(pickle.dumps(err))
+    assert isinstance(back, SliceFileError)
+    assert (back.path, back.line, back.message, str(back)) == (
+        err.path,
+        err.line,
+        err.message,
+        str(err),
+    )
+
+
+def test_read_stack_through_a_map_is_the_same(tmp_path):
+    from concurrent.futures import ThreadPoolExecutor
+
+    for i in range(5):
+        write(tmp_path / f"s{i}.xyz", f"0 0 {i}\n1 0 {i}\n0 1 {i}\n1 1 {i}\n")
+    write(tmp_path / "s5.xyz", "0 0 5\n1 x 5\n")  # a bad slice is collected, not raised
+    a = read_stack(tmp_path, on_error="collect")
+    with ThreadPoolExecutor(2) as ex:
+        b = read_stack(tmp_path, on_error="collect", map_fn=ex.map)
+    assert [s.stem for s in a.slices] == [s.stem for s in b.slices]
+    assert all(np.array_equal(x.points, y.points) for x, y in zip(a.slices, b.slices, strict=True))
+    assert [str(e) for *_, e in a.errors] == [str(e) for *_, e in b.errors]
+    assert "s5.xyz:2" in str(b.errors[0][2])

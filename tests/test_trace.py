@@ -119,3 +119,30 @@ def test_parameters_validated():
         trace(np.zeros((5, 3)))
     with pytest.raises(InputError, match="NaN or infinite"):
         trace(np.array([[0.0, np.nan], [1, 1], [2, 2]]))
+
+
+@pytest.mark.parametrize(("r", "noise", "seed"), [(6.0, 1.0, 5), (10.0, 2.0, 1)])
+def test_a_tight_loop_closes_at_its_seed_without_going_round_twice(r, noise, seed):
+    # circles of 1–2 support radii: the marked points' tangents turn too fast for the
+    # parallel test, and without the return-to-seed test these went round 2.4–2.5 times
+    from ellipca_cli.synth import sample_contours
+
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    circle = np.column_stack([r * np.cos(t), r * np.sin(t)])
+    pts = sample_contours([(circle, True)], spacing=1.0, noise=noise, rng=rng)
+    res = trace(pts)
+    traced = sum(np.hypot(*np.diff(f.points, axis=0).T).sum() for f in res.fragments)
+    assert traced < 1.4 * 2 * np.pi * r
+    assert "loop" in res.fragments[0].ends
+
+
+def test_unique_rows_matches_numpy():
+    from ellipca_cli.trace import _unique_rows
+
+    rng = np.random.default_rng(0)
+    for n in (0, 1, 2, 7, 500):
+        p = np.round(rng.normal(size=(n, 2)), 1)
+        p = np.vstack([p, p[: n // 2]])
+        want = np.unique(p, axis=0) if len(p) else p
+        assert np.array_equal(_unique_rows(p), want)
