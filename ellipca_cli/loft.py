@@ -212,7 +212,7 @@ def one_to_one(
 ) -> bool:
     """Whether two consecutive slices' closed contours correspond one to one.
 
-    The correspondence is the loft's own (overlap of the regions, same nesting parity);
+    The correspondence is the loft's own (overlap of the nesting faces, same parity);
     True when every contour of each slice has exactly one partner and the partners'
     partner is itself: the slab between them is a bundle of tubes, no branching.
     """

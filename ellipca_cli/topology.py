@@ -730,21 +730,22 @@ def close_gaps(curves: list[Curve], R: float) -> tuple[list[Curve], int]:
     opened = [p for p, c in curves if not c and len(p) >= 2]
     n = 0
     while opened:
+        # end e is the start (e < m) or the end of curve e % m; pairs from a KD-tree
+        m_ = len(opened)
+        ends = np.array([p[0] for p in opened] + [p[-1] for p in opened])
         cand = []
-        for i, p in enumerate(opened):
-            for j in range(i, len(opened)):
-                q = opened[j]
-                for ei in (0, -1):
-                    for ej in (0, -1):
-                        if i == j and ei == ej:
-                            continue
-                        if i == j and (ei != 0 or len(p) < 4):
-                            continue
-                        d = float(np.hypot(*(p[ei] - q[ej])))
-                        # a curve's own ends: up to 1.5 R (a tight loop whose last
-                        # doubled steps were cut off ends about one step short)
-                        if d <= (1.5 * R if i == j else R):
-                            cand.append((d, i, ei, j, ej))
+        for e, f in cKDTree(ends).query_pairs(1.5 * R, output_type="ndarray").tolist():
+            i, j = sorted((e % m_, f % m_))
+            ei, ej = (0 if e < m_ else -1), (0 if f < m_ else -1)
+            if (e % m_) != i:
+                ei, ej = ej, ei
+            if i == j and len(opened[i]) < 4:
+                continue
+            d = float(np.hypot(*(ends[e] - ends[f])))
+            # a curve's own ends: up to 1.5 R (a tight loop whose last doubled steps
+            # were cut off ends about one step short); two curves' ends: up to R
+            if i == j or d <= R:
+                cand.append((d, i, ei, j, ej))
         if not cand:
             break
         others = [
