@@ -1,25 +1,28 @@
 """Lofting: contours of adjacent slices into one watertight mesh (``method=tile``).
 
-* **Correspondence** between slices i and i+1 by overlap of the contours' regions
-  (shapely, STRtree-indexed), only between contours of equal nesting parity (outer
-  boundaries with outer boundaries, holes with holes); never by input order. With
+* **Correspondence** between slices i and i+1 by overlap of the contours' nesting
+  faces (a contour's region minus its direct children's; shapely, STRtree-indexed),
+  only between contours of equal nesting parity (outer boundaries with outer
+  boundaries, holes with holes); never by input order. With
   ``proximity``, a contour left without a partner is matched to the nearest unmatched
   contour of the same parity on the other slice when they are closer than the smaller
   one's equivalent radius (a thin oblique tube whose sections do not overlap).
 * **Components** of the correspondence graph are tiled as one band each:
   a 1:1 pair directly; a 1:n, n:1 or n:m component by first merging each side into one
-  *composite* contour — the side's contours joined along bridges between their closest
-  vertices (Christiansen–Sederberg / Meyers et al.), the bridge traversed once in each
-  direction so that its edge ends up shared by two triangles of opposite winding. The
-  branching saddle thus lies on the slice plane, at the bridge.
+  *composite* contour — the side's contours joined by a pair of bridges between their
+  closest vertices (Christiansen–Sederberg / Meyers et al.), no vertex repeated; a thin
+  corridor of two triangles in the slice plane closes the crotch, so the branching
+  saddle lies on the slice plane. Only siblings (rings with the same parent) are
+  merged; other members of a component are capped.
 * **Tiling** of two loops: vertices are matched by normalised arc length from a common
   start (the closest vertex pair), advancing on whichever loop is behind; O(m + n) and
   every triangle uses contour vertices only, so cutting the mesh at a slice returns the
   slice's contours exactly.
 * **Caps** close every contour that has no partner on one side (appearing/vanishing
-  contours, first and last slices): ``flat`` triangulates it (earcut) in its plane;
-  ``dome`` refines that triangulation and lifts interior vertices up to half a slice
-  spacing beyond the slice, with a circular profile in the distance to the contour.
+  contours, first and last slices), over the even-odd regions of the capped rings:
+  ``flat`` triangulates them (earcut, with the collinear ring vertices earcut skips put
+  back) in their plane; ``dome`` lofts inward offsets of the region up to half a slice
+  spacing beyond the slice with a circular profile, and closes the last level flat.
 
 Triangles are wound counter-clockwise seen from outside: outer contours run
 counter-clockwise and holes clockwise (the integration's convention), and each band
