@@ -251,16 +251,33 @@ def reconstruct_stack(
     reconstructed again with that neighbour as a prior (:func:`_repair_from_neighbours`).
 
     ``executor`` is a running process pool to use (:func:`run_stack` shares one between
-    reading and reconstruction); without it a pool of ``workers`` is started here.
+    reading and reconstruction); without it a pool of ``workers`` is started here. With
+    a Dask ``scheduler`` the slices go to the cluster and the repair runs here.
     """
+    with contextlib.ExitStack() as scope:
+        ex = executor
+        if ex is None and not scheduler:
+            ex = scope.enter_context(_local_pool(workers))
+        return _reconstruct_stack(
+            slices, trace_params, topology_params, scheduler, progress, keep_traces, ex, repair
+        )
+
+
+def _reconstruct_stack(
+    slices: list[Slice],
+    trace_params: TraceParams,
+    topology_params: TopologyParams,
+    scheduler: str | None,
+    progress: bool,
+    keep_traces: bool,
+    ex: Any,
+    repair: bool,
+) -> list[dict]:
     jobs = [(s.points, s.z, trace_params, topology_params, keep_traces) for s in slices]
     if scheduler:
         results = _map_dask(_slice_job, jobs, scheduler, progress, "reconstruction")
-    elif executor is not None:
-        results = _map_pool(_slice_job, jobs, executor, progress, "reconstruction")
     else:
-        with _local_pool(workers) as ex:
-            results = _map_pool(_slice_job, jobs, ex, progress, "reconstruction")
+        results = _map_pool(_slice_job, jobs, ex, progress, "reconstruction")
     if topology_params.split is SplitMode.AUTO:
         from .topology import reconstruct_slice
 
@@ -289,11 +306,9 @@ def reconstruct_stack(
     for r in results:
         r.pop("trace_for_auto", None)
     if repair:
-        map_fn = None
-        if executor is not None:
 
-            def map_fn(fn: Callable, jobs: Iterable) -> list:
-                return _map_pool(fn, list(jobs), executor, False, "")
+        def map_fn(fn: Callable, jobs: Iterable) -> list:
+            return _map_pool(fn, list(jobs), ex, False, "")
 
         _repair_from_neighbours(slices, results, trace_params, topology_params, progress, map_fn)
     return results
