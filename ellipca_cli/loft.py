@@ -459,6 +459,7 @@ def _band(
         faces.append(_tile(la, lb, V))
         ma.update(ga)
         mb.update(gb)
+        info.setdefault("tiled", []).append((ga, gb))
     return faces, ma, mb, info
 
 
@@ -467,6 +468,26 @@ def _band_job(args: tuple) -> tuple[list[np.ndarray], set[int], set[int], dict]:
     lo, lo_loops, hi, hi_loops, V, prm, dz, s0 = args
     f, ma, mb, info = _band(lo, lo_loops, hi, hi_loops, V, prm, dz)
     return [x + s0 for x in f], ma, mb, info
+
+
+def _faces_of(cs: list[Contour], idx: list[int]):
+    """Union of the nesting faces of contours ``idx`` of one slice (holes removed)."""
+    import shapely
+
+    faces = _faces(cs)
+    return shapely.union_all([faces[i] for i in idx]) if idx else None
+
+
+def _inradius(geom) -> float:
+    """Radius of the largest circle inside a polygonal region (0 when there is none)."""
+    import shapely
+
+    if geom is None or geom.is_empty:
+        return 0.0
+    try:
+        return float(shapely.maximum_inscribed_circle(geom).length)
+    except shapely.errors.GEOSException:
+        return 0.0
 
 
 def _dome(
@@ -478,14 +499,21 @@ def _dome(
     dz: float,
     prm: LoftParams,
     levels: int = 4,
+    trend: tuple[object, float] | None = None,
 ) -> tuple[list[np.ndarray], np.ndarray]:
-    """Close a region with a dome reaching half a slice spacing beyond its slice.
+    """Close a region with a dome reaching beyond its slice.
 
     The dome is lofted like the stack itself: inward offsets of the region (shapely
     buffers, so a region may split or lose a hole on the way) at heights following a
-    circular profile, h(o) = (dz/2)·√(1 − (1 − o/o_max)²) for offset o up to the region's
+    circular profile, h(o) = H·√(1 − (1 − o/o_max)²) for offset o up to the region's
     inradius o_max, tiled level to level with the same correspondence, composite and
     tiling code; the last level is closed flat.
+
+    The reach H follows the trend of the section: near a smooth extremum the section's
+    half-width ρ grows like √(distance to the extremum), so with ρ here and ρ' on the
+    partner face a spacing s before (``trend``: its geometry and s), H = s·ρ²/(ρ'² − ρ²),
+    kept within
+    [dz/4, dz]. Without a shrinking trend (a new or a widening section) H = dz/2.
     """
     import shapely
 
@@ -501,13 +529,19 @@ def _dome(
     seg = float(np.median(np.hypot(*np.diff(np.vstack([outer, outer[:1]]), axis=0).T)))
     if rmax <= 0 or not np.isfinite(rmax):
         return [_cap(rings, V, top=top)], V
+    reach = 0.5 * dz
+    if trend is not None:
+        prev, s_prev = trend
+        rp = _inradius(prev)
+        if rp > 1.05 * rmax:
+            reach = float(np.clip(s_prev * rmax**2 / (rp**2 - rmax**2), 0.25 * dz, dz))
     parity = region[0].depth % 2
     sgn = 1.0 if top else -1.0
     faces: list[np.ndarray] = []
     cur_cs, cur_loops = list(region), list(rings)
     for k in range(1, levels + 1):
         off = rmax * k / (levels + 0.5)
-        h = 0.5 * dz * np.sqrt(max(1.0 - (1.0 - off / rmax) ** 2, 0.0))
+        h = reach * np.sqrt(max(1.0 - (1.0 - off / rmax) ** 2, 0.0))
         level = shapely.buffer(poly, -off, quad_segs=8)
         polys = [
             g
@@ -734,10 +768,18 @@ def loft(
                 s0,
             )
         )
+    # partners of each contour in the slice below / above (for the domes' reach)
+    below: list[dict[int, list[int]]] = [{} for _ in slices]
+    above: list[dict[int, list[int]]] = [{} for _ in slices]
     for k, (f, ma, mb, info) in enumerate((map_fn or map)(_band_job, jobs)):
         faces += f
         matched_lo[k] |= ma
         matched_hi[k + 1] |= mb
+        for ga, gb in info.pop("tiled", []):
+            for j in gb:
+                below[k + 1][j] = ga
+            for i in ga:
+                above[k][i] = gb
         slabs.append({"slab": k, "method": "tile", **info})
     for k, cs in enumerate(slices):
         dz_up = float(dz_all[k]) if k < len(dz_all) else dz_typ
@@ -747,7 +789,15 @@ def loft(
             for region in _cap_regions(cs, capped):
                 rings = [loops[k][i] for i in region]
                 if prm.caps is CapMode.DOME:
-                    f, V = _dome([cs[i] for i in region], rings, V, top=top, dz=dz, prm=prm)
+                    # the neighbour on the other side says how fast the section shrinks
+                    j = k - 1 if top else k + 1
+                    prev = (below if top else above)[k].get(region[0], [])
+                    trend = None
+                    if prev and 0 <= j < len(slices):
+                        trend = (_faces_of(slices[j], prev), abs(float(z[k] - z[j])))
+                    f, V = _dome(
+                        [cs[i] for i in region], rings, V, top=top, dz=dz, prm=prm, trend=trend
+                    )
                     faces += f
                 else:
                     faces.append(_cap(rings, V, top=top))

@@ -199,3 +199,16 @@ def test_slabs_tiled_through_a_map_give_the_same_mesh():
     with ThreadPoolExecutor(2) as ex:
         b = loft(stack, z, map_fn=ex.map).mesh
     assert np.array_equal(a.faces, b.faces) and np.array_equal(a.vertices, b.vertices)
+
+
+def test_dome_reach_follows_the_shrinking_section():
+    # a torus sliced strictly inside ±r: its top lies one spacing above the last slice,
+    # and the sections' half-width shrinks like the square root of the distance to it
+    stack, z = torus_stack(slices=20, n=200)
+    dz = float(np.diff(z).mean())
+    top = loft(stack, z).mesh.vertices[:, 2]
+    assert abs(top.max() - 10.0) < 0.1 * dz and abs(top.min() + 10.0) < 0.1 * dz
+    # a section that does not shrink (a cylinder's) keeps half a spacing
+    c = Contour(ring(r=10.0, n=100), closed=True)
+    top = loft([[c]] * 5, np.arange(5.0)).mesh.vertices[:, 2]
+    assert abs(top.max() - 4.5) < 0.02 and abs(top.min() + 0.5) < 0.02
