@@ -27,7 +27,7 @@ from common import (
     torus_samples,
 )
 
-from ellipca_cli.metrics import curve_hausdorff, topology_counts
+from ellipca_cli.metrics import best_match_iou, curve_hausdorff, topology_counts
 from ellipca_cli.synth import (
     CURVES,
     MODELS,
@@ -702,17 +702,6 @@ def section_pipeline(quick):
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _ious(got, truth):
-    import shapely
-
-    polys = [shapely.make_valid(shapely.Polygon(c.points)) for c in got if c.closed]
-    out = []
-    for t in truth:
-        q = shapely.Polygon(t.points)
-        out.append(max((p.intersection(q).area / p.union(q).area for p in polys), default=0.0))
-    return out
-
-
 def section_stacks(quick):
     """Hand/Pelvis/Skull-like stacks end to end (other seeds than the committed samples)."""
     import json
@@ -743,7 +732,9 @@ def section_stacks(quick):
                             a, _ = read_contours_csv(tmp / "out" / "contours" / f"{s['stem']}.csv")
                             b, _ = read_contours_csv(tmp / "in" / "truth" / f"{s['stem']}.csv")
                             closed = sum(1 for c in a if c.closed)
-                            n_ok += closed == len(b) and min(_ious(a, b), default=0.0) >= 0.8
+                            n_ok += (
+                                closed == len(b) and min(best_match_iou(a, b), default=0.0) >= 0.8
+                            )
                             n_rep += "repaired_from" in s
                         m = rep["mesh"]
                         n_wt += bool(m.get("watertight"))

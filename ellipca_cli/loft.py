@@ -470,14 +470,6 @@ def _band_job(args: tuple) -> tuple[list[np.ndarray], set[int], set[int], dict]:
     return [x + s0 for x in f], ma, mb, info
 
 
-def _faces_of(cs: list[Contour], idx: list[int]):
-    """Union of the nesting faces of contours ``idx`` of one slice (holes removed)."""
-    import shapely
-
-    faces = _faces(cs)
-    return shapely.union_all([faces[i] for i in idx]) if idx else None
-
-
 def _inradius(geom) -> float:
     """Radius of the largest circle inside a polygonal region (0 when there is none)."""
     import shapely
@@ -713,6 +705,7 @@ def loft(
     >>> s = mesh_summary(res.mesh); s["watertight"], s["bodies"], s["euler_number"]
     (True, 1, 2)
     """
+    import shapely
     import trimesh
 
     prm = params if params is not None else LoftParams(**kwargs)  # type: ignore[arg-type]
@@ -781,6 +774,7 @@ def loft(
             for i in ga:
                 above[k][i] = gb
         slabs.append({"slab": k, "method": "tile", **info})
+    faces_of: dict[int, list] = {}  # nesting faces of a slice, computed once
     for k, cs in enumerate(slices):
         dz_up = float(dz_all[k]) if k < len(dz_all) else dz_typ
         dz_dn = float(dz_all[k - 1]) if k > 0 else dz_typ
@@ -794,7 +788,10 @@ def loft(
                     prev = (below if top else above)[k].get(region[0], [])
                     trend = None
                     if prev and 0 <= j < len(slices):
-                        trend = (_faces_of(slices[j], prev), abs(float(z[k] - z[j])))
+                        if j not in faces_of:
+                            faces_of[j] = _faces(slices[j])
+                        face = shapely.union_all([faces_of[j][i] for i in prev])
+                        trend = (face, abs(float(z[k] - z[j])))
                     f, V = _dome(
                         [cs[i] for i in region], rings, V, top=top, dz=dz, prm=prm, trend=trend
                     )

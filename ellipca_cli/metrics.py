@@ -1,4 +1,7 @@
-"""Ground-truth measures shared by the tests and the benchmarks."""
+"""Geometric measures: densified polylines, points near curves, ground-truth scores.
+
+Used by the reconstruction itself and by the tests and the benchmarks.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +10,7 @@ from scipy.spatial import cKDTree
 
 from .contour import Contour
 
-__all__ = ["curve_hausdorff", "densify", "topology_counts"]
+__all__ = ["best_match_iou", "curve_hausdorff", "densify", "near_curves", "topology_counts"]
 
 
 def densify(points: np.ndarray, *, closed: bool, step: float) -> np.ndarray:
@@ -37,6 +40,54 @@ def densify(points: np.ndarray, *, closed: bool, step: float) -> np.ndarray:
     t = np.concatenate([np.arange(k) / k for k in n])
     i = np.repeat(np.arange(len(seg)), n)
     return np.vstack([q[i] + (q[i + 1] - q[i]) * t[:, None], q[-1:]])
+
+
+def near_curves(
+    points: np.ndarray, curves: list[tuple[np.ndarray, bool]], *, within: float, step: float
+) -> np.ndarray:
+    """Which points lie within ``within`` of the polylines (densified every ``step``).
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 2)
+    curves : list of (ndarray of shape (M, 2), bool)
+        Polylines and their closed flags.
+    within, step : float
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+
+    Examples
+    --------
+    >>> line = (np.array([[0.0, 0.0], [10.0, 0.0]]), False)
+    >>> near_curves(np.array([[5.0, 0.5], [5.0, 3.0]]), [line], within=1.0, step=0.5).tolist()
+    [True, False]
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    if not curves or not len(pts):
+        return np.zeros(len(pts), dtype=bool)
+    dense = np.vstack([densify(p, closed=c, step=step) for p, c in curves])
+    d, _ = cKDTree(dense).query(pts, distance_upper_bound=within)
+    return np.isfinite(d)
+
+
+def best_match_iou(got: list[Contour], truth: list[Contour]) -> list[float]:
+    """For each true closed contour, the best area IoU with a reconstructed closed one.
+
+    A slice is right in shape when every value is high: a contour made of pieces of two
+    true curves overlaps neither of them well.
+    """
+    import shapely
+
+    polys = [shapely.make_valid(shapely.Polygon(c.points)) for c in got if c.closed]
+    out = []
+    for t in truth:
+        if not t.closed:
+            continue
+        q = shapely.Polygon(t.points)
+        out.append(max((p.intersection(q).area / p.union(q).area for p in polys), default=0.0))
+    return out
 
 
 def curve_hausdorff(

@@ -316,15 +316,12 @@ def _reconstruct_stack(
 
 def _explained(points: np.ndarray, contours: list[Contour], band: float) -> float:
     """Fraction of the points within ``band`` of the contours."""
-    from scipy.spatial import cKDTree
-
-    from .metrics import densify
+    from .metrics import near_curves
 
     if not contours or not len(points):
         return 0.0
-    dense = np.vstack([densify(c.points, closed=c.closed, step=0.5 * band) for c in contours])
-    d, _ = cKDTree(dense).query(points, distance_upper_bound=band)
-    return float(np.isfinite(d).mean())
+    curves = [(c.points, c.closed) for c in contours]
+    return float(near_curves(points, curves, within=band, step=0.5 * band).mean())
 
 
 def _pair_job(args: tuple) -> bool:

@@ -36,7 +36,7 @@ from scipy.spatial import cKDTree
 
 from .contour import Contour, nest, polyline_length, signed_area
 from .errors import InvariantError
-from .metrics import densify
+from .metrics import densify, near_curves
 from .params import SplitMode, TopologyParams, TraceParams, is_strict, split_kwargs
 from .pca import Scale
 from .trace import TraceResult, trace, validate_points
@@ -928,9 +928,11 @@ def integrate(
     contours = nest(closed, open_curves=opened)
     covered = 0
     if points is not None and dropped_len and len(points):
-        tree = cKDTree(np.vstack([densify(p, closed=False, step=0.25 * R) for p in dropped_len]))
-        d, _ = tree.query(points, distance_upper_bound=max(band, 0.25 * R))
-        covered = int(np.isfinite(d).sum())
+        covered = int(
+            near_curves(
+                points, [(p, False) for p in dropped_len], within=max(band, 0.25 * R), step=0.25 * R
+            ).sum()
+        )
     stats = {
         "fragments": len(fragments),
         "joined_curves": n_joined,

@@ -531,11 +531,10 @@ def trace(
     # curves nearly touch it also marks the other curve's points, which then never seed.
     # Points farther than 3/4 of the band from every trace are released and seeded again.
     if traced:
-        from .metrics import densify
+        from .metrics import near_curves
 
-        dense = np.vstack([densify(t, closed=False, step=0.5) for t in traced])
-        d, _ = cKDTree(dense).query(P, distance_upper_bound=0.75 * tr.band)
-        lost = np.flatnonzero(~np.isfinite(d) & tr.used)
+        near = near_curves(P, [(t, False) for t in traced], within=0.75 * tr.band, step=0.5)
+        lost = np.flatnonzero(~near & tr.used)
         if len(lost) >= max(3, 0.4 * R):
             tr.used[lost] = False
             considered[lost] = False

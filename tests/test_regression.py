@@ -11,13 +11,12 @@ import json
 
 import numpy as np
 import pytest
-import shapely
 import trimesh
 from click.testing import CliRunner
 
 from ellipca_cli.cli import main
 from ellipca_cli.io import read_contours_csv
-from ellipca_cli.metrics import curve_hausdorff
+from ellipca_cli.metrics import best_match_iou, curve_hausdorff
 from ellipca_cli.synth import MODELS
 
 # name: (max median / max per-slice Hausdorff in δn, max mean |sdf| of mesh vertices)
@@ -27,15 +26,6 @@ EXPECT = {
     "hand": (1.2, 3.5, 1.0),
     "pelvis": (1.8, 5.5, 0.4),
 }
-
-
-def _iou_of_best_match(got, truth):
-    polys = [shapely.make_valid(shapely.Polygon(c.points)) for c in got if c.closed]
-    out = []
-    for t in truth:
-        q = shapely.Polygon(t.points)
-        out.append(max((p.intersection(q).area / p.union(q).area for p in polys), default=0.0))
-    return out
 
 
 @pytest.mark.slow
@@ -58,7 +48,7 @@ def test_sample_stack_end_to_end(name, tmp_path):
         a, _ = read_contours_csv(out / "contours" / f"{s['stem']}.csv")
         b, _ = read_contours_csv(f"sample_data/{name}/truth/{s['stem']}.csv")
         # the right curves, not only the right number: no contour made of two fingers
-        assert min(_iou_of_best_match(a, b)) >= 0.8, s["stem"]
+        assert min(best_match_iou(a, b)) >= 0.8, s["stem"]
         hds.append(curve_hausdorff(a, b, step=0.25))
         if "repaired_from" in s:  # repaired with an adjacent slice as the prior
             k = [t["stem"] for t in rep["slices"]].index(s["stem"])
