@@ -195,6 +195,10 @@ class TopologyParams:
         Open curves shorter than this (units of R) are dropped as noise (default 3.0).
     min_closed_length : float
         Closed curves with a perimeter below this (units of R) are dropped (default 2.0).
+    closed : bool
+        Every curve must close (a slice of a stack of closed sections): free ends are
+        paired and bridged, and a curve that still cannot close is reported with where
+        and why. Default False (open curves are kept as they are).
     """
 
     split: SplitMode = SplitMode.AUTO
@@ -202,6 +206,7 @@ class TopologyParams:
     join_angle_deg: float = 60.0
     min_open_length: float = 3.0
     min_closed_length: float = 2.0
+    closed: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "split", SplitMode.parse(self.split, name="split"))
