@@ -20,7 +20,8 @@ import numpy as np
 
 from ellipca_cli.contour import nest, polyline_length
 from ellipca_cli.params import SplitMode
-from ellipca_cli.topology import _guard, resolve_crossings
+from ellipca_cli.topology import resolve_crossings
+from ellipca_cli.topology.cleanup import _guard
 
 
 def _pca(Q):

@@ -6,8 +6,8 @@ re-integrates, in the parent, every slice that had crossings, with its neighbour
 material as the reference (integration only: fragments are reused). Then a slice whose
 contours do not correspond one to one with a neighbour's is reconstructed again with that
 neighbour's contours as a prior, and keeps the result only where it makes the stack more
-consistent (``repair``; :func:`_repair_from_neighbours`). A slice that fails is reported
-and skipped; its neighbours are lofted across the gap.
+consistent (``repair``; :func:`ellipca_cli.stack.repair_from_neighbours`). A slice that
+fails is reported and skipped; its neighbours are lofted across the gap.
 
 Exit status (:class:`RunOutcome.exit_code`): 0 all slices succeeded; 3 some slices failed
 but a mesh was written (or ``strict`` stopped at the first failure); 2 bad input or usage
@@ -34,7 +34,6 @@ from .contour import Contour
 from .errors import EllipcaError, InputError, ReconstructionError
 from .io import (
     Slice,
-    Stack,
     atomic_dir,
     format_contours_csv,
     read_stack,
@@ -42,7 +41,7 @@ from .io import (
     write_mesh,
 )
 from .params import LoftParams, SplitMode, TopologyParams, TraceParams
-from .pca import Scale
+from .stack import fill_missing, material_region, repair_from_neighbours
 
 __all__ = ["RunOutcome", "fill_missing", "reconstruct_stack", "run_stack"]
 
@@ -180,59 +179,6 @@ def _map_dask(fn: Callable, jobs: list, scheduler: str, progress: bool, desc: st
             cluster.close()
 
 
-def fill_missing(stack: Stack) -> Stack:
-    """Insert a slice where the z spacing shows a gap of exactly one slice.
-
-    The new slice's points are the points of slices i−1 and i+1 projected onto its plane
-    (the paper's Hand experiment, Sect. 4.1): a doubly noisy sample.
-
-    Parameters
-    ----------
-    stack : Stack
-
-    Returns
-    -------
-    Stack
-        With the filled slices marked ``filled=True``.
-    """
-    z = stack.z
-    if len(z) < 3:
-        return stack
-    h = float(np.median(np.diff(z)))
-    out = [stack.slices[0]]
-    for a, b in zip(stack.slices, stack.slices[1:], strict=False):
-        gap = b.z - a.z
-        if abs(gap - 2 * h) <= 0.25 * h:
-            pts = np.unique(np.vstack([a.points, b.points]), axis=0)
-            zm = 0.5 * (a.z + b.z)
-            out.append(
-                Slice(
-                    pts,
-                    zm,
-                    f"filled from {a.stem} and {b.stem}",
-                    f"filled_{a.stem}_{b.stem}",
-                    len(pts),
-                    0,
-                    filled=True,
-                )
-            )
-        out.append(b)
-    return Stack(out, np.array([s.z for s in out]), stack.errors)
-
-
-def _material(contours: list[Contour]):
-    import shapely
-
-    polys = [shapely.Polygon(c.points) for c in contours if c.closed and len(c.points) >= 3]
-    if not polys:
-        return None
-    geom = None
-    for p in polys:  # even-odd: symmetric difference of the regions
-        p = p if p.is_valid else shapely.make_valid(p)
-        geom = p if geom is None else shapely.symmetric_difference(geom, p)
-    return geom
-
-
 def reconstruct_stack(
     slices: list[Slice],
     *,
@@ -248,7 +194,8 @@ def reconstruct_stack(
     """Reconstruct every slice; results in slice order (see :func:`_slice_job`).
 
     With ``repair``, slices that do not correspond one to one with a neighbour are
-    reconstructed again with that neighbour as a prior (:func:`_repair_from_neighbours`).
+    reconstructed again with that neighbour as a prior
+    (:func:`ellipca_cli.stack.repair_from_neighbours`).
 
     ``executor`` is a running process pool to use (:func:`run_stack` shares one between
     reading and reconstruction); without it a pool of ``workers`` is started here. With
@@ -288,7 +235,7 @@ def _reconstruct_stack(
                 for j in (k - 1, k + 1)
                 if 0 <= j < len(results) and results[j]["ok"]
             ]
-            ref = [m for m in (_material(cs) for cs in nb) if m is not None]
+            ref = [m for m in (material_region(cs) for cs in nb) if m is not None]
             if not ref:
                 continue
             res = reconstruct_slice(
@@ -310,157 +257,13 @@ def _reconstruct_stack(
         def map_fn(fn: Callable, jobs: Iterable) -> list:
             return _map_pool(fn, list(jobs), ex, False, "")
 
-        _repair_from_neighbours(slices, results, trace_params, topology_params, progress, map_fn)
-    return results
+        def show(iterable: Iterable, *, total: int, desc: str) -> Iterable:
+            return _progress(iterable, total=total, desc=desc, enabled=progress)
 
-
-def _explained(points: np.ndarray, contours: list[Contour], band: float) -> float:
-    """Fraction of the points within ``band`` of the contours."""
-    from .metrics import near_curves
-
-    if not contours or not len(points):
-        return 0.0
-    curves = [(c.points, c.closed) for c in contours]
-    return float(near_curves(points, curves, within=band, step=0.5 * band).mean())
-
-
-def _pair_job(args: tuple) -> bool:
-    """One_to_one of two slices' contours (runs in a worker)."""
-    from .loft import one_to_one
-
-    a, b, dz = args
-    return one_to_one(a, b, dz=dz)
-
-
-def _prior_job(args: tuple) -> tuple[list[Contour] | None, list[bool], float]:
-    """One repair attempt (runs in a worker): slice k again with neighbour j as prior.
-
-    Returns the contours (None when the prior does not fit), their consistency with each
-    of the slice's neighbours, and the fraction of the slice's points they explain.
-    """
-    from .loft import one_to_one
-    from .topology import reconstruct_with_prior
-
-    points, prior, scale, tp, gp, neighbours, band = args
-    cs = reconstruct_with_prior(points, prior, scale, trace_params=tp, topology_params=gp)
-    if cs is None:
-        return None, [], 0.0
-    return cs, [one_to_one(cs, nb, dz=dz) for nb, dz in neighbours], _explained(points, cs, band)
-
-
-def _repair_from_neighbours(
-    slices: list[Slice],
-    results: list[dict],
-    tp: TraceParams,
-    gp: TopologyParams,
-    progress: bool,
-    map_fn: Callable | None = None,
-) -> None:
-    """Re-reconstruct slices that break the stack's continuity, with a neighbour as prior.
-
-    A slice is consistent with a neighbour when their contours correspond one to one
-    (:func:`ellipca_cli.loft.one_to_one`). A slice consistent with fewer of its
-    neighbours than it has is reconstructed again with each inconsistent neighbour's
-    contours as the prior (:func:`ellipca_cli.topology.reconstruct_with_prior`); the new
-    contours replace the old ones only if they are consistent with more neighbours (or
-    with as many, separating more contours) and explain the slice's points as well
-    (within 2 %). Where the topology really changes between two slices (a branching)
-    the prior's groups do not form single closed curves and nothing changes.
-
-    Each pass tries every inconsistent slice against the stack as it was at the start of
-    the pass (the attempts are independent jobs for ``map_fn``, a process pool's map)
-    and then applies the accepted ones; passes repeat while a slice changes (a slice is
-    repaired at most twice), so a repaired slice serves as the prior of the next one and
-    a run of bad slices is repaired from its ends inwards. Deterministic and independent
-    of the worker count. Updates ``results`` in place; a repaired slice gets
-    ``repaired_from`` (the neighbour's index) and ``contours_before``.
-    """
-    n = len(results)
-    zs = [s.z for s in slices]
-    run = map_fn or map
-    consistent: dict[tuple[int, int], bool] = {}
-
-    def nbrs(k: int) -> list[int]:
-        return [j for j in (k - 1, k + 1) if 0 <= j < n and results[j]["ok"]]
-
-    times: dict[int, int] = {}  # how often each slice was repaired (at most twice)
-    tried: set[tuple[int, int, int, int]] = set()  # (k, j, times[k], times[j]) attempted
-    for _ in range(n):  # a run of L bad slices is repaired from its ends in L passes
-        pairs = [
-            (k, k + 1)
-            for k in range(n - 1)
-            if results[k]["ok"] and results[k + 1]["ok"] and (k, k + 1) not in consistent
-        ]
-        jobs = [(results[a]["contours"], results[b]["contours"], zs[b] - zs[a]) for a, b in pairs]
-        consistent.update(zip(pairs, run(_pair_job, jobs), strict=True))
-
-        def ok_with(k: int, j: int) -> bool:
-            return consistent[(min(j, k), max(j, k))]
-
-        todo = [
-            k
-            for k in range(n)
-            if results[k]["ok"] and times.get(k, 0) < 2 and not all(ok_with(k, j) for j in nbrs(k))
-        ]
-        attempts, jobs = [], []
-        for k in todo:
-            st = results[k]["stats"]
-            scale = Scale(st["delta"], st["noise"], st["radius"], 0.0, st["delta"])
-            band = max(2.0 * st["noise"], st["delta"])
-            neighbours = [(results[i]["contours"], abs(zs[i] - zs[k])) for i in nbrs(k)]
-            for j in nbrs(k):
-                key = (k, j, times.get(k, 0), times.get(j, 0))
-                if not ok_with(k, j) and key not in tried:  # (same inputs, same outcome)
-                    tried.add(key)
-                    attempts.append((k, j))
-                    jobs.append(
-                        (slices[k].points, results[j]["contours"], scale, tp, gp, neighbours, band)
-                    )
-        outcomes = list(
-            _progress(run(_prior_job, jobs), total=len(jobs), desc="repair", enabled=progress)
+        repair_from_neighbours(
+            slices, results, trace_params, topology_params, map_fn=map_fn, progress=show
         )
-        best: dict[int, tuple] = {}
-        for (k, j), (cs, cons, expl) in zip(attempts, outcomes, strict=True):
-            if cs is None:
-                continue
-            r = results[k]
-            js = nbrs(k)
-            score0 = sum(ok_with(k, i) for i in js)
-            score = sum(cons)
-            st = r["stats"]
-            band = max(2.0 * st["noise"], st["delta"])
-            # more consistent neighbours, or as many and a finer separation: each group
-            # closing on its own is the points' evidence for the split (two neighbouring
-            # slices merged the same way tie otherwise)
-            n_new, n_old = len(cs), sum(1 for c in r["contours"] if c.closed)
-            if not (score > score0 or (score == score0 and n_new > n_old)):
-                continue
-            if expl < _explained(slices[k].points, r["contours"], band) - 0.02:
-                continue
-            if k not in best or (score, n_new) > best[k][0]:
-                best[k] = ((score, n_new), j, cs)
-        for k in sorted(best):
-            _, j, cs = best[k]
-            r = results[k]
-            log.info("slice %s reconstructed again with slice %s as prior", k, j)
-            times[k] = times.get(k, 0) + 1
-            r.setdefault("contours_before", sum(1 for c in r["contours"] if c.closed))
-            r.update(
-                contours=cs,
-                csv=format_contours_csv(cs, slices[k].z),
-                repaired_from=j,
-                crossings=[],
-                trace=None,  # the first trace's fragments no longer describe the contours
-            )
-            r["stats"] = {
-                **r["stats"],
-                "contours_closed": sum(1 for c in cs if c.closed),
-                "contours_open": sum(1 for c in cs if not c.closed),
-            }
-            for key in [key for key in consistent if k in key]:
-                del consistent[key]
-        if not best:
-            break
+    return results
 
 
 def _machine() -> dict:
@@ -510,7 +313,7 @@ def run_stack(
         Fill one-slice gaps by projecting the neighbours (:func:`fill_missing`).
     repair : bool
         Reconstruct slices that break the stack's continuity again with a neighbour as
-        prior (:func:`_repair_from_neighbours`).
+        prior (:func:`ellipca_cli.stack.repair_from_neighbours`).
     strict : bool
         Stop at the first failed slice (exit 3, nothing written).
     force : bool

@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from .contour import Contour
 from .errors import InputError
-from .metrics import densify
+from .geometry import densify
 from .params import CapMode, LoftParams
 
 __all__ = ["loft_sdf", "signed_distance"]

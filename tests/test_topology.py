@@ -8,6 +8,7 @@ from ellipca_cli.contour import Contour
 from ellipca_cli.errors import InputError
 from ellipca_cli.metrics import curve_hausdorff, topology_counts
 from ellipca_cli.params import SplitMode, TopologyParams
+from ellipca_cli.stack import reconstruct_with_prior
 from ellipca_cli.synth import CURVES, sample_contours
 from ellipca_cli.topology import (
     check_manifold,
@@ -17,7 +18,6 @@ from ellipca_cli.topology import (
     join_fragments,
     reconstruct,
     reconstruct_slice,
-    reconstruct_with_prior,
     resolve_crossings,
 )
 

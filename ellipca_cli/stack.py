@@ -1,0 +1,358 @@
+"""Slice-to-slice consistency of a stack: repair with a neighbour as prior, filled gaps.
+
+Pure: arrays and contours in, contours out; no files, processes or terminal. The
+pipeline hands in the map function (a process pool's map) and a progress wrapper.
+
+- :func:`reconstruct_with_prior`: one slice reconstructed one contour of a neighbouring
+  slice at a time, for curves closer than the support can resolve.
+- :func:`repair_from_neighbours`: slices whose contours do not correspond one to one
+  with a neighbour's are reconstructed again with that neighbour as a prior, and keep
+  the result only where it makes the stack more consistent.
+- :func:`fill_missing`: a slice inserted where the z spacing shows a gap of one slice.
+- :func:`material_region`: the even-odd material of a slice's contours, the reference
+  of ``split=auto``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable, Iterable
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .contour import Contour, nest, polyline_length
+from .geometry import densify, near_curves
+from .io import Slice, Stack, format_contours_csv
+from .params import TopologyParams, TraceParams
+from .pca import Scale
+from .topology import check_manifold, integrate
+from .trace import trace, validate_points
+
+__all__ = ["fill_missing", "material_region", "reconstruct_with_prior", "repair_from_neighbours"]
+
+log = logging.getLogger(__name__)
+
+
+def _no_progress(iterable: Iterable, *, total: int, desc: str) -> Iterable:
+    """Return the iterable itself (the default progress wrapper)."""
+    return iterable
+
+
+def reconstruct_with_prior(
+    points: np.ndarray,
+    prior: list[Contour],
+    scale: Scale,
+    *,
+    trace_params: TraceParams | None = None,
+    topology_params: TopologyParams | None = None,
+) -> list[Contour] | None:
+    """Reconstruct a slice one contour of a neighbouring slice at a time.
+
+    Where two curves of a slice come closer than the support can resolve (fingers a few
+    noise widths apart), the tracer may cross from one to the other; the neighbouring
+    slice, where the same curves were resolved, says which points belong together. Each
+    point goes to its nearest prior contour, each group is traced and integrated on its
+    own with the slice's scale; points are then reassigned to the nearest of the groups'
+    traces and the groups traced again (at most 3 rounds: a neighbour's contour may be
+    smaller or shifted). The result is accepted only if every group yields exactly one
+    closed contour (open leftovers are dropped) and the contours together are a
+    1-manifold. Groups whose
+    points make no single closed curve (a genuine change of topology between the slices)
+    return None, and the caller keeps its own reconstruction.
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 2)
+    prior : list of Contour
+        The neighbouring slice's contours (closed ones are used; at least two).
+    scale : Scale
+        The slice's own scale estimate (groups are too small to estimate it).
+    trace_params, topology_params : optional
+
+    Returns
+    -------
+    list of Contour, or None when the prior does not fit
+    """
+    pts = validate_points(points)
+    rings_prior = [c for c in prior if c.closed and len(c.points) >= 3]
+    if len(rings_prior) < 2 or len(pts) < 3:
+        return None
+    step = 0.5 * scale.delta
+    tp = dataclasses.replace(
+        trace_params or TraceParams(), delta=scale.delta, noise=scale.noise, radius=scale.radius
+    )
+    band = max(2.0 * scale.noise, scale.delta)
+    guides: list[tuple[np.ndarray, bool]] = [(c.points, True) for c in rings_prior]
+    label = None
+    for _ in range(3):
+        # assign every point to the nearest guide curve: the prior first, then what each
+        # group traced (a neighbour's contour may be smaller or shifted; the traces of
+        # the groups are where the curves of this slice are)
+        dense = [densify(p, closed=c, step=step) for p, c in guides]
+        owner = np.concatenate([np.full(len(d), g) for g, d in enumerate(dense)])
+        _, near = cKDTree(np.vstack(dense)).query(pts)
+        new_label = owner[near]
+        if label is not None and np.array_equal(new_label, label):
+            break
+        label = new_label
+        rings, ok = [], True
+        for g in range(len(rings_prior)):
+            sub = pts[label == g]
+            if len(sub) < 3:
+                ok = False
+                continue
+            tr = trace(sub, params=tp)
+            ig = integrate(
+                [f.points for f in tr.fragments],
+                radius=scale.radius,
+                band=band,
+                params=topology_params,
+                points=sub,
+            )
+            # one closed contour per group; open leftovers (a few points of the other
+            # curve where the bands overlap) are dropped, the caller checks that the
+            # points stay explained
+            closed = [c for c in ig.contours if c.closed]
+            if len(closed) == 1:
+                rings.append(closed[0].points)
+            else:
+                ok = False
+            if ig.contours:  # the longest trace guides the next assignment
+                c = max(ig.contours, key=lambda c: polyline_length(c.points, closed=c.closed))
+                guides[g] = (c.points, c.closed)
+        if ok:
+            contours = nest(rings)
+            return None if check_manifold(contours) else contours
+    return None
+
+
+def fill_missing(stack: Stack) -> Stack:
+    """Insert a slice where the z spacing shows a gap of exactly one slice.
+
+    The new slice's points are the points of slices i−1 and i+1 projected onto its plane
+    (the paper's Hand experiment, Sect. 4.1): a doubly noisy sample.
+
+    Parameters
+    ----------
+    stack : Stack
+
+    Returns
+    -------
+    Stack
+        With the filled slices marked ``filled=True``.
+    """
+    z = stack.z
+    if len(z) < 3:
+        return stack
+    h = float(np.median(np.diff(z)))
+    out = [stack.slices[0]]
+    for a, b in zip(stack.slices, stack.slices[1:], strict=False):
+        gap = b.z - a.z
+        if abs(gap - 2 * h) <= 0.25 * h:
+            pts = np.unique(np.vstack([a.points, b.points]), axis=0)
+            zm = 0.5 * (a.z + b.z)
+            out.append(
+                Slice(
+                    pts,
+                    zm,
+                    f"filled from {a.stem} and {b.stem}",
+                    f"filled_{a.stem}_{b.stem}",
+                    len(pts),
+                    0,
+                    filled=True,
+                )
+            )
+        out.append(b)
+    return Stack(out, np.array([s.z for s in out]), stack.errors)
+
+
+def material_region(contours: list[Contour]) -> object | None:
+    """Return the even-odd material region of a slice's closed contours (None without any).
+
+    Parameters
+    ----------
+    contours : list of Contour
+
+    Returns
+    -------
+    shapely geometry or None
+        The reference of ``split=auto`` for a neighbouring slice.
+
+    Examples
+    --------
+    >>> sq = np.array([[0.0, 0], [4, 0], [4, 4], [0, 4]])
+    >>> material_region([Contour(sq, closed=True), Contour(sq / 4 + 1, closed=True)]).area
+    15.0
+    """
+    import shapely
+
+    polys = [shapely.Polygon(c.points) for c in contours if c.closed and len(c.points) >= 3]
+    if not polys:
+        return None
+    geom = None
+    for p in polys:  # even-odd: symmetric difference of the regions
+        p = p if p.is_valid else shapely.make_valid(p)
+        geom = p if geom is None else shapely.symmetric_difference(geom, p)
+    return geom
+
+
+def _explained(points: np.ndarray, contours: list[Contour], band: float) -> float:
+    """Fraction of the points within ``band`` of the contours."""
+    if not contours or not len(points):
+        return 0.0
+    curves = [(c.points, c.closed) for c in contours]
+    return float(near_curves(points, curves, within=band, step=0.5 * band).mean())
+
+
+def _pair_job(args: tuple) -> bool:
+    """One_to_one of two slices' contours (runs in a worker)."""
+    from .loft import one_to_one
+
+    a, b, dz = args
+    return one_to_one(a, b, dz=dz)
+
+
+def _prior_job(args: tuple) -> tuple[list[Contour] | None, list[bool], float]:
+    """One repair attempt (runs in a worker): slice k again with neighbour j as prior.
+
+    Returns the contours (None when the prior does not fit), their consistency with each
+    of the slice's neighbours, and the fraction of the slice's points they explain.
+    """
+    from .loft import one_to_one
+
+    points, prior, scale, tp, gp, neighbours, band = args
+    cs = reconstruct_with_prior(points, prior, scale, trace_params=tp, topology_params=gp)
+    if cs is None:
+        return None, [], 0.0
+    return cs, [one_to_one(cs, nb, dz=dz) for nb, dz in neighbours], _explained(points, cs, band)
+
+
+def repair_from_neighbours(
+    slices: list[Slice],
+    results: list[dict],
+    tp: TraceParams,
+    gp: TopologyParams,
+    *,
+    map_fn: Callable[[Callable, Iterable], Iterable] | None = None,
+    progress: Callable[..., Iterable] | None = None,
+) -> None:
+    """Re-reconstruct slices that break the stack's continuity, with a neighbour as prior.
+
+    A slice is consistent with a neighbour when their contours correspond one to one
+    (:func:`ellipca_cli.loft.one_to_one`). A slice consistent with fewer of its
+    neighbours than it has is reconstructed again with each inconsistent neighbour's
+    contours as the prior (:func:`reconstruct_with_prior`); the new
+    contours replace the old ones only if they are consistent with more neighbours (or
+    with as many, separating more contours) and explain the slice's points as well
+    (within 2 %). Where the topology really changes between two slices (a branching)
+    the prior's groups do not form single closed curves and nothing changes.
+
+    Each pass tries every inconsistent slice against the stack as it was at the start of
+    the pass (the attempts are independent jobs for ``map_fn``, a process pool's map)
+    and then applies the accepted ones; passes repeat while a slice changes (a slice is
+    repaired at most twice), so a repaired slice serves as the prior of the next one and
+    a run of bad slices is repaired from its ends inwards. Deterministic and independent
+    of the worker count. Updates ``results`` in place; a repaired slice gets
+    ``repaired_from`` (the neighbour's index) and ``contours_before``.
+
+    Parameters
+    ----------
+    slices : list of Slice
+    results : list of dict
+        The pipeline's per-slice results (``ok``, ``contours``, ``stats``, ...), in slice
+        order; updated in place.
+    tp, gp : TraceParams, TopologyParams
+    map_fn : callable, optional
+        ``map_fn(fn, jobs)``: the results of ``fn`` over ``jobs``, in order (the builtin
+        ``map`` by default; a process pool's map in the pipeline).
+    progress : callable, optional
+        ``progress(iterable, total=..., desc=...)``: wraps the repair attempts' results
+        (a progress bar in the pipeline; nothing by default).
+    """
+    n = len(results)
+    show = progress or _no_progress
+    zs = [s.z for s in slices]
+    run = map_fn or map
+    consistent: dict[tuple[int, int], bool] = {}
+
+    def nbrs(k: int) -> list[int]:
+        return [j for j in (k - 1, k + 1) if 0 <= j < n and results[j]["ok"]]
+
+    times: dict[int, int] = {}  # how often each slice was repaired (at most twice)
+    tried: set[tuple[int, int, int, int]] = set()  # (k, j, times[k], times[j]) attempted
+    for _ in range(n):  # a run of L bad slices is repaired from its ends in L passes
+        pairs = [
+            (k, k + 1)
+            for k in range(n - 1)
+            if results[k]["ok"] and results[k + 1]["ok"] and (k, k + 1) not in consistent
+        ]
+        jobs = [(results[a]["contours"], results[b]["contours"], zs[b] - zs[a]) for a, b in pairs]
+        consistent.update(zip(pairs, run(_pair_job, jobs), strict=True))
+
+        def ok_with(k: int, j: int) -> bool:
+            return consistent[(min(j, k), max(j, k))]
+
+        todo = [
+            k
+            for k in range(n)
+            if results[k]["ok"] and times.get(k, 0) < 2 and not all(ok_with(k, j) for j in nbrs(k))
+        ]
+        attempts, jobs = [], []
+        for k in todo:
+            st = results[k]["stats"]
+            scale = Scale(st["delta"], st["noise"], st["radius"], 0.0, st["delta"])
+            band = max(2.0 * st["noise"], st["delta"])
+            neighbours = [(results[i]["contours"], abs(zs[i] - zs[k])) for i in nbrs(k)]
+            for j in nbrs(k):
+                key = (k, j, times.get(k, 0), times.get(j, 0))
+                if not ok_with(k, j) and key not in tried:  # (same inputs, same outcome)
+                    tried.add(key)
+                    attempts.append((k, j))
+                    jobs.append(
+                        (slices[k].points, results[j]["contours"], scale, tp, gp, neighbours, band)
+                    )
+        outcomes = list(show(run(_prior_job, jobs), total=len(jobs), desc="repair"))
+        best: dict[int, tuple] = {}
+        for (k, j), (cs, cons, expl) in zip(attempts, outcomes, strict=True):
+            if cs is None:
+                continue
+            r = results[k]
+            js = nbrs(k)
+            score0 = sum(ok_with(k, i) for i in js)
+            score = sum(cons)
+            st = r["stats"]
+            band = max(2.0 * st["noise"], st["delta"])
+            # more consistent neighbours, or as many and a finer separation: each group
+            # closing on its own is the points' evidence for the split (two neighbouring
+            # slices merged the same way tie otherwise)
+            n_new, n_old = len(cs), sum(1 for c in r["contours"] if c.closed)
+            if not (score > score0 or (score == score0 and n_new > n_old)):
+                continue
+            if expl < _explained(slices[k].points, r["contours"], band) - 0.02:
+                continue
+            if k not in best or (score, n_new) > best[k][0]:
+                best[k] = ((score, n_new), j, cs)
+        for k in sorted(best):
+            _, j, cs = best[k]
+            r = results[k]
+            log.info("slice %s reconstructed again with slice %s as prior", k, j)
+            times[k] = times.get(k, 0) + 1
+            r.setdefault("contours_before", sum(1 for c in r["contours"] if c.closed))
+            r.update(
+                contours=cs,
+                csv=format_contours_csv(cs, slices[k].z),
+                repaired_from=j,
+                crossings=[],
+                trace=None,  # the first trace's fragments no longer describe the contours
+            )
+            r["stats"] = {
+                **r["stats"],
+                "contours_closed": sum(1 for c in cs if c.closed),
+                "contours_open": sum(1 for c in cs if not c.closed),
+            }
+            for key in [key for key in consistent if k in key]:
+                del consistent[key]
+        if not best:
+            break

@@ -1,0 +1,43 @@
+"""Integration of traced fragments into a 1-manifold (paper, "Integration of PL fragments").
+
+The stages, one module each, in the order :func:`integrate` runs them:
+
+- :mod:`~ellipca_cli.topology.curves`: the working curve type ``(vertices, closed)``
+  and small helpers shared by the stages.
+- :mod:`~ellipca_cli.topology.join`: fragment ends that meet are joined (Fig. 4(c));
+  short gaps left at sharp notches are bridged.
+- :mod:`~ellipca_cli.topology.cleanup`: stretches traced twice, spurs, the final guard
+  and the 1-manifold check.
+- :mod:`~ellipca_cli.topology.crossings`: crossings found and split through an arc
+  graph (Fig. 4(d)).
+- :mod:`~ellipca_cli.topology.integrate`: the whole integration, orientation and
+  nesting, and the per-slice entry points :func:`reconstruct_slice` and
+  :func:`reconstruct`.
+
+The stack-level reconstruction with a neighbouring slice as a prior lives in
+:mod:`ellipca_cli.stack`.
+"""
+
+from .cleanup import check_manifold, drop_redundant
+from .crossings import Arc, ArcGraph, Crossing, find_crossings, resolve_crossings
+from .curves import Curve
+from .integrate import IntegrationResult, SliceResult, integrate, reconstruct, reconstruct_slice
+from .join import close_gaps, join_fragments
+
+__all__ = [
+    "Arc",
+    "ArcGraph",
+    "Crossing",
+    "Curve",
+    "IntegrationResult",
+    "SliceResult",
+    "check_manifold",
+    "close_gaps",
+    "drop_redundant",
+    "find_crossings",
+    "integrate",
+    "join_fragments",
+    "reconstruct",
+    "reconstruct_slice",
+    "resolve_crossings",
+]

@@ -1,0 +1,238 @@
+"""The whole integration of one slice, and the per-slice entry points.
+
+:func:`integrate` runs the stages in order, each O(M log M) in the number M of fragment
+vertices:
+
+1. **Join** (:func:`~ellipca_cli.topology.join.join_fragments`, Fig. 4(c)).
+2. **Stretches traced twice** (:func:`~ellipca_cli.topology.cleanup.drop_redundant`),
+   after which the trimmed pieces are joined again.
+3. **Crossings** (:func:`~ellipca_cli.topology.crossings.resolve_crossings`, Fig. 4(d)).
+4. **Gaps** (:func:`~ellipca_cli.topology.join.close_gaps`) and **spurs**.
+5. **Clean-up**: open curves shorter than ``min_open_length`` R and closed curves with a
+   perimeter under ``min_closed_length`` R are dropped (counted in the stats with the
+   points they covered), then the final guard.
+6. **Orientation and nesting** by even-odd depth (:func:`ellipca_cli.contour.nest`).
+
+:func:`reconstruct_slice` traces a slice (Algorithm 1) and integrates it, keeping every
+intermediate result; :func:`reconstruct` returns only the contours.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..contour import Contour, nest, polyline_length, signed_area
+from ..errors import InvariantError
+from ..geometry import near_curves
+from ..params import TopologyParams, TraceParams, is_strict, split_kwargs
+from ..trace import TraceResult, trace, validate_points
+from .cleanup import _drop_spurs, _guard, check_manifold, drop_redundant
+from .crossings import Crossing, resolve_crossings
+from .curves import Curve, _drop_close_duplicates
+from .join import close_gaps, join_fragments
+
+__all__ = ["IntegrationResult", "SliceResult", "integrate", "reconstruct", "reconstruct_slice"]
+
+
+@dataclass(frozen=True, eq=False)
+class IntegrationResult:
+    """Contours of one slice and the integration statistics."""
+
+    contours: list[Contour]
+    crossings: list[Crossing]
+    stats: dict = field(default_factory=dict)
+
+
+def integrate(
+    fragments: list[np.ndarray],
+    *,
+    radius: float,
+    band: float,
+    params: TopologyParams | None = None,
+    reference: object | None = None,
+    points: np.ndarray | None = None,
+) -> IntegrationResult:
+    """Turn traced fragments into pairwise disjoint simple contours (a 1-manifold).
+
+    Parameters
+    ----------
+    fragments : list of ndarray of shape (M, 2)
+    radius : float
+        Support radius R of the tracer (input units): the unit of every threshold.
+    band : float
+        Half-width of the noise band (input units): redundancy tolerance.
+    params : TopologyParams, optional
+    reference : shapely geometry, optional
+        Material region of the neighbouring slices for ``split=auto``.
+    points : ndarray of shape (N, 2), optional
+        The slice's points, to count how many a dropped piece covered.
+
+    Returns
+    -------
+    IntegrationResult
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    >>> ring = np.column_stack([np.cos(t), np.sin(t)]) * 10
+    >>> res = integrate([ring[:25], ring[24:]], radius=1.0, band=0.5)
+    >>> [(c.closed, c.depth) for c in res.contours]
+    [(True, 0)]
+    """
+    prm = params or TopologyParams()
+    R = float(radius)
+    curves = join_fragments(fragments, R, prm)
+    n_joined = len(curves)
+    curves, n_redundant = drop_redundant(curves, max(0.5 * band, 0.25 * R), R)
+    if n_redundant:
+        # trimmed pieces may now meet end to end
+        closed_first = [p for p, c in curves if c]
+        rejoined = join_fragments([p for p, c in curves if not c], R, prm)
+        curves = [(p, True) for p in closed_first] + rejoined
+    curves, crossings = resolve_crossings(curves, split=prm.split, R=R, reference=reference)
+    curves, n_gap = close_gaps(curves, R)
+    n_spur = 0
+    if points is not None and len(points):
+        curves, n_spur = _drop_spurs(curves, np.asarray(points, dtype=np.float64), band, R)
+    kept: list[Curve] = []
+    dropped_len: list[np.ndarray] = []
+    for p, c in curves:
+        p = _drop_close_duplicates(p, closed=c)
+        length = polyline_length(p, closed=c)
+        if c and (len(p) < 3 or length < prm.min_closed_length * R or abs(signed_area(p)) == 0):
+            dropped_len.append(p)
+            continue
+        if not c and (len(p) < 2 or length < prm.min_open_length * R):
+            dropped_len.append(p)
+            continue
+        kept.append((p, c))
+    kept, n_guard = _guard(kept)
+    closed = [p for p, c in kept if c]
+    opened = [p for p, c in kept if not c]
+    contours = nest(closed, open_curves=opened)
+    covered = 0
+    if points is not None and dropped_len and len(points):
+        covered = int(
+            near_curves(
+                points, [(p, False) for p in dropped_len], within=max(band, 0.25 * R), step=0.25 * R
+            ).sum()
+        )
+    stats = {
+        "fragments": len(fragments),
+        "joined_curves": n_joined,
+        "redundant_dropped": n_redundant,
+        "crossings_split": len(crossings),
+        "gaps_closed": n_gap,
+        "spurs_dropped": n_spur,
+        "short_dropped": len(dropped_len),
+        "short_dropped_points": covered,
+        "guard_dropped": n_guard,
+        "contours_closed": len(closed),
+        "contours_open": len(opened),
+    }
+    if is_strict():
+        problems = check_manifold(contours)
+        if problems:
+            raise InvariantError("integration produced a non-manifold: " + "; ".join(problems))
+    return IntegrationResult(contours, crossings, stats)
+
+
+@dataclass(frozen=True, eq=False)
+class SliceResult:
+    """Everything known about one reconstructed slice.
+
+    Attributes
+    ----------
+    contours : list of Contour
+    trace : TraceResult
+        Fragments (with the support used at every vertex) and tracer statistics.
+    integration : IntegrationResult
+    """
+
+    contours: list[Contour]
+    trace: TraceResult
+    integration: IntegrationResult
+
+    @property
+    def stats(self) -> dict:
+        """Tracer and integration statistics merged, plus the scale estimate."""
+        s = dict(self.trace.stats)
+        s.update(self.integration.stats)
+        sc = self.trace.scale
+        s.update(
+            delta=sc.delta, noise=sc.noise, radius=sc.radius, lower_bound=self.trace.lower_bound
+        )
+        return s
+
+
+def reconstruct_slice(
+    points: np.ndarray,
+    *,
+    reference: object | None = None,
+    trace_params: TraceParams | None = None,
+    topology_params: TopologyParams | None = None,
+    trace_result: TraceResult | None = None,
+) -> SliceResult:
+    """Trace and integrate one slice, keeping every intermediate result.
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 2)
+    reference : shapely geometry, optional
+        Material region of neighbouring slices, for ``split=auto``.
+    trace_params, topology_params : optional
+    trace_result : TraceResult, optional
+        Reuse fragments already traced (the pipeline's second, neighbour-aware pass).
+
+    Returns
+    -------
+    SliceResult
+    """
+    tr = trace_result if trace_result is not None else trace(points, params=trace_params)
+    sc = tr.scale
+    pts = validate_points(points)
+    ig = integrate(
+        [f.points for f in tr.fragments],
+        radius=sc.radius,
+        band=max(2.0 * sc.noise, sc.delta),
+        params=topology_params,
+        reference=reference,
+        points=pts,
+    )
+    return SliceResult(ig.contours, tr, ig)
+
+
+def reconstruct(points: np.ndarray, **params: object) -> list[Contour]:
+    """Reconstruct the curves of one noisy planar slice sample as a 1-manifold.
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, 2)
+        Unorganised noisy sample (any order).
+    **params
+        Fields of :class:`~ellipca_cli.params.TraceParams` and
+        :class:`~ellipca_cli.params.TopologyParams` (``radius``, ``split``, ...), each
+        with an automatic default.
+
+    Returns
+    -------
+    list of Contour
+        Simple, pairwise disjoint curves; closed ones oriented by nesting depth.
+
+    Raises
+    ------
+    InputError
+        For malformed points or an unknown or invalid parameter.
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    >>> rings = [np.column_stack([np.cos(t), np.sin(t)]) * r for r in (60.0, 30.0)]
+    >>> cs = reconstruct(np.vstack(rings))
+    >>> [(c.closed, c.depth, c.area > 0) for c in cs]
+    [(True, 0, True), (True, 1, False)]
+    """
+    tp, gp = split_kwargs(dict(params))
+    return reconstruct_slice(points, trace_params=tp, topology_params=gp).contours
