@@ -8,19 +8,21 @@ depend on the units of the input.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from .errors import InputError
 
 __all__ = [
     "CapMode",
+    "ClosureTuning",
     "LoftMethod",
     "LoftParams",
     "NoiseModel",
     "SplitMode",
     "TopologyParams",
     "TraceParams",
+    "TraceTuning",
     "is_strict",
     "set_strict",
 ]
@@ -129,6 +131,45 @@ def _check_positive(obj: Any, *names: str, allow_none: bool = True) -> None:
 
 
 @dataclass(frozen=True)
+class TraceTuning:
+    """Heuristic constants of the tracer's local scale and gap crossing.
+
+    Lengths in units of the local spacing along the curve (``sp``, tracked from the
+    supports the tracer accepts) or of the slice's support radius R0; angles in degrees.
+
+    Attributes
+    ----------
+    max_radius_factor : float
+        The local support radius may grow to this many times the slice's R0, where the
+        sample is sparser than the slice's typical spacing: samples that mix densities
+        10:1 need a support about that much wider in the sparse stretch (8.0).
+    gap_reach : float
+        How far ahead (sp, plus one support) a trace looks for the sample to resume
+        before calling a dead end: points at uniformly random positions leave gaps of
+        about ln N spacings, ≈ 6 for 500 points (8.0).
+    gap_cone_deg : float
+        The resumed sample must lie within this angle of the tangent: a curve of
+        curvature radius r bends by about g/(2r) over a gap g, 30° at g = r (30).
+    gap_radius : float
+        After a jump across a gap of g, the support radius is at least this many times
+        g, so that the sparse stretch puts a few points in it (1.5).
+    ellipse_max_gap : float
+        An ellipse support whose points leave an empty stretch longer than this (R)
+        along its trend is not a clear tangent: it spans the mouth of a slot (1.0).
+    turn_reach : float
+        No jump when a few points lie within this many R of the end beside the trend
+        (off the noise band, not behind): the curve turns there, it has no gap (1.5).
+    """
+
+    max_radius_factor: float = 8.0
+    gap_reach: float = 8.0
+    gap_cone_deg: float = 30.0
+    gap_radius: float = 1.5
+    turn_reach: float = 1.5
+    ellipse_max_gap: float = 1.0
+
+
+@dataclass(frozen=True)
 class TraceParams:
     """Parameters of the ellipse-PCA tracer (Algorithm 1). ``None`` means estimated.
 
@@ -155,7 +196,10 @@ class TraceParams:
     max_turn_deg : float
         A new tangent turning more than this from the last reliable one is not clear.
     adaptive : bool
-        Adapt R along the curve to the local density and thickness (clamped to [0.5, 2]×).
+        Adapt R along the curve to the local density and thickness (within
+        [0.5, ``tuning.max_radius_factor``] × R0).
+    tuning : TraceTuning
+        The tracer's heuristic constants (documented there).
     """
 
     delta: float | None = None
@@ -166,6 +210,7 @@ class TraceParams:
     max_trials: int = 10
     max_turn_deg: float = 60.0
     adaptive: bool = True
+    tuning: TraceTuning = field(default_factory=TraceTuning)
 
     def __post_init__(self) -> None:
         _check_positive(self, "delta", "radius", "step")
@@ -177,6 +222,80 @@ class TraceParams:
             raise InputError(f"lower_bound must be in (0, 1), got {self.lower_bound!r}")
         if not (0 < self.step <= 1):
             raise InputError(f"step must be in (0, 1] (fraction of the radius), got {self.step}")
+
+
+@dataclass(frozen=True)
+class ClosureTuning:
+    """Heuristic constants of the closure stage (:mod:`ellipca_cli.closure`).
+
+    Lengths are in units of the local spacing along the curve (``sp``, measured at each
+    end from the points behind it) or of the support radius R (itself ≥ 5 spacings and
+    ≥ 3.5 noise half-widths); angles in degrees. None is tuned to one shape: each says
+    what it stands for.
+
+    Attributes
+    ----------
+    tangent_reach : float
+        An end's tangent is the chord over this much arc (R) behind it: one support,
+        the length over which the tracer itself averaged (1.0).
+    max_gap : float
+        Longest stretch of a bridge with no sample point near it (sp). Points at
+        uniformly random positions leave gaps of about ln N spacings (≈ 6 for 500
+        points); 8 crosses those and never an empty stretch twice as long (8.0).
+    support_spacings : float
+        A bridge point is supported when a sample point lies within the noise band or
+        this many local spacings of it, whichever is larger (1.0).
+    corner_reach : float
+        Longest arm of a corner bridge, from each end to the corner (R). The tracer
+        stops within about one support of a corner, sooner at sharp ones where the two
+        sides' bands merge (3.0).
+    corner_overshoot : float
+        A trace may run past a corner before it stops, by up to this much (R): the
+        corner vertex then replaces the overshooting vertices (0.75).
+    corner_min_deg, corner_max_deg : float
+        Interior angles a corner bridge may have: the 30°–150° corners of CAD sections,
+        with a margin for the noise of the end tangents (20, 170).
+    max_end_turn_deg : float
+        A smooth or straight bridge may not turn more than this away from an end's
+        tangent: a continuing curve does not turn more within a gap (60).
+    turn_cost : float
+        Cost of one radian of turning at the ends of a bridge, in spacings of length (4).
+    gap_cost : float
+        Extra cost per spacing of unsupported bridge length (2).
+    loop_length_ratio : float
+        A bridge that closes a chain of curves into a loop must be shorter than the
+        chain by this factor: an arc is not bent shut across its opening (3).
+    self_gap_fraction : float
+        A curve's two ends are paired only when their gap is at most this fraction of
+        its length (0.35): the same rule, for a single curve, before any other test.
+    min_loop_length : float
+        A curve shorter than this (R) is not closed on itself when closure is forced:
+        it is a spur, not a section (2.0, as ``TopologyParams.min_closed_length``).
+    small_min_points : int
+        Fewest points a compact cluster needs to get an ellipse of its own (8).
+    small_extent : float
+        A cluster whose points all lie within this distance of its centroid (R) is too
+        small for the tracer: it gets its PCA ellipse (2.5).
+    small_min_aspect : float
+        Clusters thinner than this (minor/major axis) are strokes, not sections (0.2).
+    """
+
+    tangent_reach: float = 1.0
+    max_gap: float = 8.0
+    support_spacings: float = 1.0
+    corner_reach: float = 3.0
+    corner_overshoot: float = 0.75
+    corner_min_deg: float = 20.0
+    corner_max_deg: float = 170.0
+    max_end_turn_deg: float = 60.0
+    turn_cost: float = 4.0
+    gap_cost: float = 2.0
+    loop_length_ratio: float = 3.0
+    self_gap_fraction: float = 0.35
+    min_loop_length: float = 2.0
+    small_min_points: int = 8
+    small_extent: float = 2.5
+    small_min_aspect: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -199,6 +318,8 @@ class TopologyParams:
         Every curve must close (a slice of a stack of closed sections): free ends are
         paired and bridged, and a curve that still cannot close is reported with where
         and why. Default False (open curves are kept as they are).
+    closure : ClosureTuning
+        Heuristic constants of the closure stage (documented there).
     """
 
     split: SplitMode = SplitMode.AUTO
@@ -207,6 +328,7 @@ class TopologyParams:
     min_open_length: float = 3.0
     min_closed_length: float = 2.0
     closed: bool = False
+    closure: ClosureTuning = field(default_factory=ClosureTuning)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "split", SplitMode.parse(self.split, name="split"))

@@ -110,6 +110,8 @@ def reconstruct_with_prior(
                 band=band,
                 params=topology_params,
                 points=sub,
+                delta=scale.delta,
+                noise=scale.noise,
             )
             # one closed contour per group; open leftovers (a few points of the other
             # curve where the bands overlap) are dropped, the caller checks that the

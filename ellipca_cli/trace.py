@@ -159,6 +159,9 @@ class _Tracer:
         self.band = max(2.0 * w, 1.0)
         self.cos_turn = math.cos(math.radians(prm.max_turn_deg))
         self.cos_par = math.cos(math.radians(25.0))
+        self.tn = prm.tuning
+        self.cos_cone = math.cos(math.radians(self.tn.gap_cone_deg))
+        self.R_max = self.tn.max_radius_factor * R
         self.retrace_steps = math.ceil(6.0 / prm.step)
         self.min_pts = 3
         self.acc_incl = 0
@@ -218,6 +221,7 @@ class _Tracer:
         out: list[tuple] = []
         pos = 0.0
         parallel_run = 0
+        sp = 1.0  # local spacing along the curve (units of δ), from the accepted disks
         jumped = False
         reason = _BUDGET
         max_trials = prm.max_trials
@@ -234,20 +238,23 @@ class _Tracer:
             proj = Dq @ (vx, vy)
             pmax = float(proj.max()) if len(proj) else 0.0
             if len(idx) < self.min_pts or (not jumped and pmax < 0.3 * R):
-                # a sampling gap or the end of an open curve: look one radius further once
-                # before declaring a dead end (Poisson-like samples have gaps of several δ)
-                jx, jy = tx + R * vx, ty + R * vy
-                jdx = np.asarray(tree.query_ball_point((jx, jy), R), dtype=np.int64)
-                self.acc_incl += len(jdx)
-                QJ = P[jdx]
-                if len(jdx) >= self.min_pts and not _empty_ahead(QJ, jx, jy, vx, vy, R):
-                    lam += R
-                    tx, ty, idx, Q = jx, jy, jdx, QJ
+                # a sampling gap, a drop in density or the end of an open curve: look
+                # for the sample resuming ahead, within a cone about the tangent
+                hop = self._resume(px, py, vx, vy, R, sp, frag, sign * pos)
+                if hop is not None:
+                    tx, ty, g = hop
+                    lam = g
+                    # a gap of g spacings in a sparse stretch: the support must hold
+                    # several points there, so it grows with the gap (within R_max)
+                    R = min(max(R, self.tn.gap_radius * g), self.R_max)
+                    idx = np.asarray(tree.query_ball_point((tx, ty), R), dtype=np.int64)
+                    self.acc_incl += len(idx)
+                    Q = P[idx]
                     Dq = Q - (tx, ty)
                     proj = Dq @ (vx, vy)
-                    pmax = float(proj.max())
+                    pmax = float(proj.max()) if len(proj) else 0.0
                     jumped = True
-                elif len(idx) < self.min_pts:
+                if len(idx) < self.min_pts:
                     reason = _DEAD
                     break
             else:
@@ -280,6 +287,8 @@ class _Tracer:
                     cx, cy = cx + tx, cy + ty
                     focal = d
                     clear = rho >= self.lb and abs(ux * vx + uy * vy) >= self.cos_turn
+                    if clear and self._straddles_gap(Dq[inside], ux, uy, R):
+                        clear = False
                 if not clear:
                     self.trials_hist[min(trials, max_trials)] += 1
                     reason = _UNCLEAR
@@ -348,11 +357,59 @@ class _Tracer:
                 and trials == 1
                 and 0.35 <= np.count_nonzero(proj > 0.0) / len(proj) <= 0.65
             ):
+                # local scale: R follows the local spacing (2R/k for a disk across the
+                # band) and thickness, as the global estimate does for the whole slice
                 k = len(Qs)
+                sp = 0.7 * sp + 0.3 * (2.0 * R / k)
                 r_t = max(5.0 * 2.0 * R / k, 3.5 * math.sqrt(3.0 * lam2), 2.5)
-                r_t = min(max(r_t, 0.5 * self.R0), 2.0 * self.R0)
+                r_t = min(max(r_t, 0.5 * self.R0), self.R_max)
                 R = 0.7 * R + 0.3 * r_t
         return out, reason
+
+    def _straddles_gap(self, D: np.ndarray, ux: float, uy: float, R: float) -> bool:
+        """Whether an ellipse's points along its trend leave an empty stretch over R long.
+
+        The ellipse exists to cross a crossing, where the branch runs on through it. At
+        the mouth of a slot or a T-junction the disk sees the walls and the ellipse
+        lines up the two edges on either side of an empty mouth: crossing it would cut
+        the slot off. Random gaps of R (≥ 5 spacings) are rare (e⁻⁵ of the gaps).
+        """
+        t = np.sort(D @ (ux, uy))
+        return len(t) >= 2 and float(np.diff(t).max()) > self.tn.ellipse_max_gap * R
+
+    def _resume(
+        self, px: float, py: float, vx: float, vy: float, R: float, sp: float, frag: int, pos: float
+    ) -> tuple[float, float, float] | None:
+        """Where the sample resumes ahead of (p, v) across a gap: (x, y, distance) or None.
+
+        Candidates are the points within ``gap_reach`` local spacings (plus one support)
+        of p, at least 0.3 R ahead along v and within ``gap_cone_deg`` of it; points
+        this fragment marked in the last 4 R are behind it, not ahead. The nearest
+        candidate is where the curve continues; none means a true end.
+        """
+        tn, P = self.tn, self.P
+        reach = tn.gap_reach * max(sp, 1.0) + R
+        cand = np.asarray(self.tree.query_ball_point((px, py), reach), dtype=np.int64)
+        self.acc_incl += len(cand)
+        if len(cand) == 0:
+            return None
+        D = P[cand] - (px, py)
+        along = D @ (vx, vy)
+        dist = np.hypot(D[:, 0], D[:, 1])
+        # the curve turns here (a corner, the mouth of a slot) when points beside the
+        # trend, not ahead along it, are near: then the end is a corner for the closure
+        # to bridge, not a gap to jump (jumping would cut across the slot's mouth)
+        across = np.abs(D @ (-vy, vx))
+        turn = (dist <= tn.turn_reach * R) & (along >= -0.3 * R) & (across > self.band)
+        if np.count_nonzero(turn) >= self.min_pts:
+            return None
+        ok = (along >= 0.3 * R) & (along >= dist * self.cos_cone)
+        mine = self.used[cand] & (self.used_frag[cand] == frag)
+        ok &= ~(mine & (np.abs(self.used_pos[cand] - pos) <= 4.0 * self.R0))
+        if not ok.any():
+            return None
+        j = int(np.flatnonzero(ok)[np.argmin(dist[ok])])
+        return float(P[cand[j], 0]), float(P[cand[j], 1]), float(along[j])
 
     def seed(self, i: int) -> tuple[float, float, float, float] | None:
         """Disk PCA at point i; a seed (p, v) when clearly linear and mostly unused."""
@@ -382,11 +439,6 @@ class _ScaledTree:
     def query_ball_point(self, x: tuple[float, float], r: float) -> list[int]:
         u = self._unit
         return self._tree.query_ball_point((x[0] * u, x[1] * u), r * u)
-
-
-def _empty_ahead(Q: np.ndarray, tx: float, ty: float, vx: float, vy: float, R: float) -> bool:
-    """No sample point lies more than 0.3 R ahead of the support centre."""
-    return bool(((Q[:, 0] - tx) * vx + (Q[:, 1] - ty) * vy).max() < 0.3 * R)
 
 
 def _unique_rows(p: np.ndarray) -> np.ndarray:

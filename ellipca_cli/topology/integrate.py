@@ -7,11 +7,17 @@ vertices:
 2. **Stretches traced twice** (:func:`~ellipca_cli.topology.cleanup.drop_redundant`),
    after which the trimmed pieces are joined again.
 3. **Crossings** (:func:`~ellipca_cli.topology.crossings.resolve_crossings`, Fig. 4(d)).
-4. **Gaps** (:func:`~ellipca_cli.topology.join.close_gaps`) and **spurs**.
-5. **Clean-up**: open curves shorter than ``min_open_length`` R and closed curves with a
+4. **Spurs** (:func:`~ellipca_cli.topology.cleanup._drop_spurs`): open pieces whose
+   points other curves already explain.
+5. **Closure** (:func:`~ellipca_cli.topology.closure.close_curves`): free ends are
+   paired globally and bridged (corner, smooth or straight) where the sample supports
+   the bridge; with ``closed=True`` every curve must close, and one that cannot is
+   reported with where and why.
+6. **Clean-up**: open curves shorter than ``min_open_length`` R and closed curves with a
    perimeter under ``min_closed_length`` R are dropped (counted in the stats with the
-   points they covered), then the final guard.
-6. **Orientation and nesting** by even-odd depth (:func:`ellipca_cli.contour.nest`).
+   points they covered); compact clusters too small to trace get their ellipse
+   (:func:`~ellipca_cli.topology.closure.fit_small_sections`); then the final guard.
+7. **Orientation and nesting** by even-odd depth (:func:`ellipca_cli.contour.nest`).
 
 :func:`reconstruct_slice` traces a slice (Algorithm 1) and integrates it, keeping every
 intermediate result; :func:`reconstruct` returns only the contours.
@@ -29,20 +35,33 @@ from ..geometry import near_curves
 from ..params import TopologyParams, TraceParams, is_strict, split_kwargs
 from ..trace import TraceResult, trace, validate_points
 from .cleanup import _drop_spurs, _guard, check_manifold, drop_redundant
+from .closure import OpenEnd, close_curves, fit_small_sections
 from .crossings import Crossing, resolve_crossings
 from .curves import Curve, _drop_close_duplicates
-from .join import close_gaps, join_fragments
+from .join import join_fragments
 
 __all__ = ["IntegrationResult", "SliceResult", "integrate", "reconstruct", "reconstruct_slice"]
 
 
 @dataclass(frozen=True, eq=False)
 class IntegrationResult:
-    """Contours of one slice and the integration statistics."""
+    """Contours of one slice and the integration statistics.
+
+    Attributes
+    ----------
+    contours : list of Contour
+    crossings : list of Crossing
+        Every crossing that was split, where, and by which rule.
+    stats : dict
+        Counts of each stage (see :func:`integrate`).
+    unclosed : list of OpenEnd
+        Curves left open although closure was requested, with their ends and why.
+    """
 
     contours: list[Contour]
     crossings: list[Crossing]
     stats: dict = field(default_factory=dict)
+    unclosed: list[OpenEnd] = field(default_factory=list)
 
 
 def integrate(
@@ -53,6 +72,8 @@ def integrate(
     params: TopologyParams | None = None,
     reference: object | None = None,
     points: np.ndarray | None = None,
+    delta: float | None = None,
+    noise: float | None = None,
 ) -> IntegrationResult:
     """Turn traced fragments into pairwise disjoint simple contours (a 1-manifold).
 
@@ -67,7 +88,11 @@ def integrate(
     reference : shapely geometry, optional
         Material region of the neighbouring slices for ``split=auto``.
     points : ndarray of shape (N, 2), optional
-        The slice's points, to count how many a dropped piece covered.
+        The slice's points: bridges must be supported by them, small clusters of them
+        get an ellipse, and dropped pieces are counted by the points they covered.
+    delta, noise : float, optional
+        Sampling interval δ and noise half-width of the slice (input units); default
+        R/5 and band/2.
 
     Returns
     -------
@@ -92,10 +117,22 @@ def integrate(
         rejoined = join_fragments([p for p, c in curves if not c], R, prm)
         curves = [(p, True) for p in closed_first] + rejoined
     curves, crossings = resolve_crossings(curves, split=prm.split, R=R, reference=reference)
-    curves, n_gap = close_gaps(curves, R)
+    pts = (
+        np.zeros((0, 2)) if points is None else np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    )
     n_spur = 0
-    if points is not None and len(points):
-        curves, n_spur = _drop_spurs(curves, np.asarray(points, dtype=np.float64), band, R)
+    if len(pts):
+        curves, n_spur = _drop_spurs(curves, pts, band, R)
+    closure = close_curves(
+        curves,
+        pts,
+        radius=R,
+        band=band,
+        delta=delta if delta is not None else 0.2 * R,
+        closed=prm.closed,
+        tuning=prm.closure,
+    )
+    curves = closure.curves
     kept: list[Curve] = []
     dropped_len: list[np.ndarray] = []
     for p, c in curves:
@@ -108,6 +145,11 @@ def integrate(
             dropped_len.append(p)
             continue
         kept.append((p, c))
+    n_small = 0
+    if len(pts):
+        kept, n_small = fit_small_sections(
+            kept, pts, radius=R, noise=0.5 * band if noise is None else noise, tuning=prm.closure
+        )
     kept, n_guard = _guard(kept)
     closed = [p for p, c in kept if c]
     opened = [p for p, c in kept if not c]
@@ -124,8 +166,11 @@ def integrate(
         "joined_curves": n_joined,
         "redundant_dropped": n_redundant,
         "crossings_split": len(crossings),
-        "gaps_closed": n_gap,
+        "gaps_closed": sum(closure.kinds.values()),
+        "bridges": dict(closure.kinds),
         "spurs_dropped": n_spur,
+        "small_sections": n_small,
+        "unclosed": len(closure.unclosed),
         "short_dropped": len(dropped_len),
         "short_dropped_points": covered,
         "guard_dropped": n_guard,
@@ -136,7 +181,7 @@ def integrate(
         problems = check_manifold(contours)
         if problems:
             raise InvariantError("integration produced a non-manifold: " + "; ".join(problems))
-    return IntegrationResult(contours, crossings, stats)
+    return IntegrationResult(contours, crossings, stats, list(closure.unclosed))
 
 
 @dataclass(frozen=True, eq=False)
@@ -200,6 +245,8 @@ def reconstruct_slice(
         params=topology_params,
         reference=reference,
         points=pts,
+        delta=sc.delta,
+        noise=sc.noise,
     )
     return SliceResult(ig.contours, tr, ig)
 
