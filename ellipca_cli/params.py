@@ -154,8 +154,9 @@ class TraceTuning:
         After a jump across a gap of g, the support radius is at least this many times
         g, so that the sparse stretch puts a few points in it (1.5).
     ellipse_max_gap : float
-        An ellipse support whose points leave an empty stretch longer than this (R)
-        along its trend is not a clear tangent: it spans the mouth of a slot (1.0).
+        A support (disk or ellipse) whose points leave an empty stretch longer than
+        this (R) along its trend is not a clear tangent: it spans the mouth of a
+        slot (1.0).
     turn_reach : float
         No jump when a few points lie within this many R of the end beside the trend
         (off the noise band, not behind): the curve turns there, it has no gap (1.5).

@@ -138,6 +138,7 @@ def validate_points(points: object, *, name: str = "points") -> np.ndarray:
 
 
 _DEAD, _UNCLEAR, _RETRACE, _LOOP, _BUDGET = "dead_end", "unclear", "retrace", "loop", "budget"
+_K_SPACING = 8  # neighbours behind a point's local spacing estimate
 
 
 class _Tracer:
@@ -212,16 +213,25 @@ class _Tracer:
         self.used_dir[sel] = (ux, uy)
 
     def run_direction(
-        self, px: float, py: float, vx: float, vy: float, frag: int, sign: float
+        self,
+        px: float,
+        py: float,
+        vx: float,
+        vy: float,
+        frag: int,
+        sign: float,
+        R: float,
+        sp: float,
     ) -> tuple[list[tuple], str]:
-        """Trace from (p, v) until the fragment ends; returns vertex records and the reason."""
+        """Trace from (p, v) until the fragment ends; returns vertex records and the reason.
+
+        R and sp are the support radius and the local spacing at the seed (units of δ).
+        """
         prm, P, tree = self.prm, self.P, self.tree
-        R = self.R0
         sx, sy, svx, svy = px, py, vx, vy  # the seed: where a loop closes
         out: list[tuple] = []
         pos = 0.0
         parallel_run = 0
-        sp = 1.0  # local spacing along the curve (units of δ), from the accepted disks
         jumped = False
         reason = _BUDGET
         max_trials = prm.max_trials
@@ -265,6 +275,8 @@ class _Tracer:
             focal = 0.0
             Qs, ids, inside = Q, idx, None
             clear = rho >= self.lb and abs(ux * vx + uy * vy) >= self.cos_turn
+            if clear and self._straddles_gap(Dq, cx - tx, cy - ty, ux, uy, R):
+                clear = False
             if not clear:
                 d_prev = 0.0
                 while trials < max_trials and not clear:
@@ -279,7 +291,7 @@ class _Tracer:
                         + np.hypot(Dq[:, 0] + hx, Dq[:, 1] + hy)
                     ) <= 2.0 * R
                     trials += 1
-                    if inside.sum() < max(self.min_pts, 0.25 * R):
+                    if inside.sum() < max(self.min_pts, 0.25 * R / sp):
                         rho = 0.0
                         continue
                     Qs, ids = Q[inside], idx[inside]
@@ -287,7 +299,7 @@ class _Tracer:
                     cx, cy = cx + tx, cy + ty
                     focal = d
                     clear = rho >= self.lb and abs(ux * vx + uy * vy) >= self.cos_turn
-                    if clear and self._straddles_gap(Dq[inside], ux, uy, R):
+                    if clear and self._straddles_gap(Dq[inside], cx - tx, cy - ty, ux, uy, R):
                         clear = False
                 if not clear:
                     self.trials_hist[min(trials, max_trials)] += 1
@@ -366,15 +378,21 @@ class _Tracer:
                 R = 0.7 * R + 0.3 * r_t
         return out, reason
 
-    def _straddles_gap(self, D: np.ndarray, ux: float, uy: float, R: float) -> bool:
-        """Whether an ellipse's points along its trend leave an empty stretch over R long.
+    def _straddles_gap(
+        self, D: np.ndarray, mx: float, my: float, ux: float, uy: float, R: float
+    ) -> bool:
+        """Whether a support's points along its trend leave an empty stretch over R long.
 
-        The ellipse exists to cross a crossing, where the branch runs on through it. At
-        the mouth of a slot or a T-junction the disk sees the walls and the ellipse
-        lines up the two edges on either side of an empty mouth: crossing it would cut
-        the slot off. Random gaps of R (≥ 5 spacings) are rare (e⁻⁵ of the gaps).
+        D are the support's points and (mx, my) their mean, relative to its centre; only
+        the points within the noise band of the trend line count. At the mouth of a slot
+        or a T-junction a support sees the two edges on either side of the empty mouth
+        (and the walls below them, off the band): following that trend would cut the
+        slot off. A support through a crossing, or along a curve, sees the branch run
+        on. Random gaps of R (≥ 5 spacings) are rare (about e⁻⁵ of the gaps), and the
+        closure bridges them.
         """
-        t = np.sort(D @ (ux, uy))
+        off = np.abs((D[:, 0] - mx) * -uy + (D[:, 1] - my) * ux)
+        t = np.sort(D[off <= self.band] @ (ux, uy))
         return len(t) >= 2 and float(np.diff(t).max()) > self.tn.ellipse_max_gap * R
 
     def _resume(
@@ -411,14 +429,21 @@ class _Tracer:
         j = int(np.flatnonzero(ok)[np.argmin(dist[ok])])
         return float(P[cand[j], 0]), float(P[cand[j], 1]), float(along[j])
 
-    def seed(self, i: int) -> tuple[float, float, float, float] | None:
-        """Disk PCA at point i; a seed (p, v) when clearly linear and mostly unused."""
-        P, tree, R = self.P, self.tree, self.R0
+    def seed(self, i: int) -> tuple[float, float, float, float, float, float] | None:
+        """Disk PCA at point i; a seed (p, v, R, sp) when clearly linear and mostly unused.
+
+        The disk follows the local spacing at i (from its nearest neighbours): where the
+        sample is sparser than the slice's typical spacing the disk widens, so that a
+        sparse stretch seeds at all.
+        """
+        P, tree = self.P, self.tree
+        sp = max(1.0, float(self.sp_point[i]))
+        R = min(max(self.R0, 5.0 * sp), self.R_max)
         px, py = P[i]
         for _ in range(2):
             idx = np.asarray(tree.query_ball_point((px, py), R), dtype=np.int64)
             self.acc_incl += len(idx)
-            if len(idx) < max(self.min_pts, 0.4 * R):
+            if len(idx) < max(self.min_pts, 0.4 * R / sp):
                 return None
             if np.count_nonzero(self.used[idx]) > 0.3 * len(idx):
                 return None
@@ -426,7 +451,7 @@ class _Tracer:
             px, py = px + mx, py + my
         if rho < self.seed_lb:
             return None
-        return px, py, ux, uy
+        return px, py, ux, uy, R, sp
 
 
 class _ScaledTree:
@@ -533,6 +558,11 @@ def trace(
     R = max(sc.radius / unit, 1.5)
     lb = _lower_bound(sc, params)
     tr = _Tracer(P, tree, R, sc.noise / unit, lb, params)
+    # local spacing at every point (units of δ): a disk through the band holding k
+    # neighbours spans about 2 r_k along the curve, so the spacing is 2 r_k / k
+    k_nn = min(_K_SPACING + 1, n)
+    dk, _ = tree0.query(pts - centre, k=k_nn)
+    tr.sp_point = 2.0 * dk[:, -1] / (k_nn - 1) / unit
     tr.seed_lb = min(0.99, max(lb, 1.0 - 1.5 * (1.0 - sc.rho_typical)))
     considered = np.zeros(n, dtype=bool)
     fragments: list[Fragment] = []
@@ -549,18 +579,18 @@ def trace(
             if s is None:
                 continue
             nseeds += 1
-            px, py, ux, uy = s
+            px, py, ux, uy, Rs, sps = s
             fid = len(fragments)
-            near = np.asarray(tree.query_ball_point((px, py), R), dtype=np.int64)
+            near = np.asarray(tree.query_ball_point((px, py), Rs), dtype=np.int64)
             Qn = P[near]
             in_band = np.abs((Qn[:, 0] - px) * -uy + (Qn[:, 1] - py) * ux) <= tr.band
             tr._mark(near, in_band, ux, uy, fid, 0.0)
-            fwd, r1 = tr.run_direction(px, py, ux, uy, fid, 1.0)
+            fwd, r1 = tr.run_direction(px, py, ux, uy, fid, 1.0, Rs, sps)
             if r1 == _LOOP:  # the forward direction came round: nothing left behind
                 bwd, r2 = [], _LOOP
             else:
-                bwd, r2 = tr.run_direction(px, py, -ux, -uy, fid, -1.0)
-            recs = [*bwd[::-1], (px, py, 1.0, 0.0, R, px, py, ux, uy), *fwd]
+                bwd, r2 = tr.run_direction(px, py, -ux, -uy, fid, -1.0, Rs, sps)
+            recs = [*bwd[::-1], (px, py, 1.0, 0.0, Rs, px, py, ux, uy), *fwd]
             a = np.asarray(recs, dtype=np.float64)
             for r in (r1, r2):
                 reasons[r] = reasons.get(r, 0) + 1
