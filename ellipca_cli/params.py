@@ -279,6 +279,13 @@ class ClosureTuning:
         small for the tracer: it gets its PCA ellipse (2.5).
     small_min_aspect : float
         Clusters thinner than this (minor/major axis) are strokes, not sections (0.2).
+    small_min_sectors : int
+        An unexplained cluster is a loop when its points lie in at least this many of
+        12 sectors round its ellipse: a loop touching another curve loses one or two
+        sectors to it, a stroke or a scatter holds far fewer (9).
+    small_keep : float
+        A loop kept clear of the other curves must keep this fraction of its ellipse's
+        area; less means it belongs to them (0.6).
     """
 
     tangent_reach: float = 1.0
@@ -297,6 +304,8 @@ class ClosureTuning:
     small_min_points: int = 8
     small_extent: float = 2.5
     small_min_aspect: float = 0.2
+    small_min_sectors: int = 9
+    small_keep: float = 0.6
 
 
 @dataclass(frozen=True)

@@ -640,6 +640,7 @@ def fit_small_sections(
     *,
     radius: float,
     noise: float,
+    band: float | None = None,
     tuning: ClosureTuning | None = None,
 ) -> tuple[list[Curve], int]:
     """Give each compact cluster of points a small closed contour: the ellipse of its PCA.
@@ -655,12 +656,17 @@ def fit_small_sections(
     short stroke of points, not a section) or with fewer than ``small_min_points``
     points is left as it is.
 
+    With ``band`` given, compact rings of the points that no curve explains (loops
+    tighter than the support) also get their ellipse, clear of the other curves.
+
     Parameters
     ----------
     curves : list of (ndarray, bool)
     points : ndarray of shape (N, 2)
     radius, noise : float
         Support radius and noise half-width (input units).
+    band : float, optional
+        Half-width of the noise band (input units); enables the unexplained rings.
     tuning : ClosureTuning, optional
 
     Returns
@@ -713,5 +719,66 @@ def fit_small_sections(
         if clash:
             continue
         out = [*keep, (ell, True)]
+        added += 1
+    if band is not None and out:
+        out, n_loops = _unexplained_loops(out, pts, R, band, noise, tn)
+        added += n_loops
+    return out, added
+
+
+def _unexplained_loops(
+    curves: list[Curve], pts: np.ndarray, R: float, band: float, noise: float, tn: ClosureTuning
+) -> tuple[list[Curve], int]:
+    """Fit a loop to each compact ring of points that no curve explains.
+
+    A loop tighter than the support (the inner loop of a limaçon under heavy noise: the
+    support must be wider than the noise band, and the band nearly fills the loop) is
+    never seeded, so its points stay unexplained beside the curve it touches. A compact
+    cluster of them (extent ≤ ``small_extent`` R, at least ``small_min_points``) that
+    lies on an ellipse (median residual within the band, points all round it:
+    ``small_min_sectors`` of 12 sectors) gets that ellipse, kept clear of the other
+    curves by a quarter of the band; it must keep most of its area (``small_keep``).
+    """
+    import shapely
+    from scipy.sparse.csgraph import connected_components
+
+    free = ~near_curves(pts, curves, within=band, step=0.5 * band)
+    q = pts[free]
+    if len(q) < tn.small_min_points:
+        return curves, 0
+    tree = cKDTree(q)
+    graph = tree.sparse_distance_matrix(tree, 0.5 * R, output_type="coo_matrix")
+    ncomp, lab = connected_components(graph, directed=False)
+    sizes = np.bincount(lab, minlength=ncomp)
+    out = list(curves)
+    added = 0
+    for c in np.flatnonzero(sizes >= tn.small_min_points).tolist():
+        sub = q[lab == c]
+        ctr = sub.mean(axis=0)
+        if float(np.hypot(*(sub - ctr).T).max()) > tn.small_extent * R:
+            continue
+        ell = _ellipse(sub, noise, tn)
+        if ell is None:
+            continue
+        poly = shapely.Polygon(ell)
+        # a ring, not a scatter: points near the ellipse, all round it
+        ring = shapely.LinearRing(ell)
+        resid = shapely.distance(shapely.points(sub), ring)
+        ang = np.arctan2(*(sub - np.asarray(poly.centroid.coords[0])).T[::-1])
+        sectors = np.unique(np.floor((ang + np.pi) / (2 * np.pi) * 12).astype(int) % 12)
+        if float(np.median(resid)) > band or len(sectors) < tn.small_min_sectors:
+            continue
+        others = [
+            shapely.LinearRing(p) if cl and len(p) >= 3 else shapely.LineString(p) for p, cl in out
+        ]
+        clear = poly.difference(shapely.union_all(others).buffer(0.25 * band))
+        parts = [g for g in getattr(clear, "geoms", [clear]) if g.geom_type == "Polygon"]
+        if not parts:
+            continue
+        big = max(parts, key=lambda g: g.area)
+        if big.area < tn.small_keep * poly.area:
+            continue
+        rim = np.asarray(big.exterior.coords)[:-1]
+        out.append((rim, True))
         added += 1
     return out, added

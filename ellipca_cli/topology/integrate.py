@@ -148,7 +148,12 @@ def integrate(
     n_small = 0
     if len(pts):
         kept, n_small = fit_small_sections(
-            kept, pts, radius=R, noise=0.5 * band if noise is None else noise, tuning=prm.closure
+            kept,
+            pts,
+            radius=R,
+            noise=0.5 * band if noise is None else noise,
+            band=band,
+            tuning=prm.closure,
         )
     kept, n_guard = _guard(kept)
     closed = [p for p, c in kept if c]
