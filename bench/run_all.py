@@ -366,7 +366,20 @@ def section_suite(quick):
             o_h = np.median([x[1] for x in ours if x[0]] or [np.nan])
             b_h = np.median([x[1] for x in base if x[0]] or [np.nan])
             o_h_goal = np.mean([x[1] <= k + 1 for x in ours if x[0]] or [0])
-            rows.append([k, m, f"{o_ok:.0%}", f"{b_ok:.0%}", f2(o_h), f2(b_h), f"{o_h_goal:.0%}"])
+            # issue 11's geometric criterion: topology right and Hausdorff ≤ (K + 3) δn
+            o_geo = np.mean([x[0] and x[1] <= k + 3 for x in ours])
+            rows.append(
+                [
+                    k,
+                    m,
+                    f"{o_ok:.0%}",
+                    f"{b_ok:.0%}",
+                    f2(o_h),
+                    f2(b_h),
+                    f"{o_h_goal:.0%}",
+                    f"{o_geo:.0%}",
+                ]
+            )
             goal = 0.95 if k <= 4 else 0.90
             goal_rows.append((k, m, o_ok, goal))
     missed = [f"{k}δn {m}: {o:.0%} (goal {g:.0%})" for k, m, o, g in goal_rows if o < g]
@@ -378,7 +391,9 @@ def section_suite(quick):
             "Topology ok: right number of curves with the right closed/open flags, output a "
             "1-manifold (any left/right splitting of a true self-intersection counts). "
             "Hausdorff to the true curves in δn, median over the correct cases; the last "
-            "column is the share of correct cases within the goal (noise amplitude + δn)."
+            "column but one is the share of correct cases within noise amplitude + δn; the "
+            "last is issue 11's geometric criterion: topology ok and Hausdorff ≤ (K + 3) δn, "
+            "over all cases."
         ),
         "",
         table(
@@ -390,6 +405,7 @@ def section_suite(quick):
                 "ours: Hausdorff/δn",
                 "baseline: Hausdorff/δn",
                 "ours: H ≤ K+1",
+                "ours: topology ok and H ≤ (K+3)δn",
             ],
             rows,
         ),
@@ -795,12 +811,47 @@ def section_stacks(quick):
     return md
 
 
+# ---------------------------------------------------------------- 8. real sampling
+
+
+def section_real(quick, seed_base):
+    """Slices sampled as real data is: bench/corpus.py, scored by bench/real_sampling.py."""
+    import real_sampling
+
+    seeds = 5 if quick else 20
+    mesh_seeds = 1 if quick else 2
+    ts = time.perf_counter()
+    cases, results = real_sampling.run(
+        seeds=seeds, mesh_seeds=mesh_seeds, seed_base=seed_base, quick=quick, workers=2
+    )
+    fig = FIG / "real_sampling.png"
+    real_sampling.figure(cases, results, fig)
+    return real_sampling.markdown(
+        cases,
+        results,
+        seed_base=seed_base,
+        seeds=seeds,
+        mesh_seeds=mesh_seeds,
+        quick=quick,
+        figure=str(fig.relative_to(ROOT)),
+        seconds=time.perf_counter() - ts,
+    )
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default="BENCHMARKS.md")
     ap.add_argument("--only", nargs="*", default=None)
+    ap.add_argument(
+        "--seed-base",
+        type=int,
+        default=None,
+        help="first seed of section 8 (default: today's date, YYYYMMDD: fresh seeds)",
+    )
     a = ap.parse_args(argv)
+    seed_base = int(time.strftime("%Y%m%d")) if a.seed_base is None else a.seed_base
+    print(f"section 8 seed base {seed_base} (repeat with --seed-base {seed_base})", file=sys.stderr)
     global FIG
     if a.quick:  # a quick look must not overwrite the figures of the last full run
         FIG = FIG / "quick"
@@ -831,6 +882,7 @@ def main(argv=None):
         "loft": section_loft,
         "pipeline": section_pipeline,
         "stacks": section_stacks,
+        "real": lambda quick: section_real(quick, seed_base),
     }
     for key, fn in sections.items():
         if a.only and key not in a.only:

@@ -1,4 +1,9 @@
-"""The 2D test-curve suite: topology pass rate and Hausdorff/δn per noise level."""
+"""The 2D test-curve suite: topology pass rate and Hausdorff/δn per noise level.
+
+Two pass rates per noise level K: the topology criterion (right closed/open counts and a
+1-manifold) and issue 11's geometric one (the topology right AND the two-sided Hausdorff
+distance to the true curves ≤ (K + 3) δn).
+"""
 
 from __future__ import annotations
 
@@ -26,12 +31,16 @@ def run_case(name, noise, model, seed, fn=reconstruct):
     manifold = not check_manifold(cs)
     ok = counts in cv.accept and manifold
     hd = curve_hausdorff(cs, cv.curves, step=0.25)
+    # issue 11: right topology AND two-sided Hausdorff ≤ (noise + 3) δn (δn = 1 here), so a
+    # "right count" of one curve made of a few chords does not pass
+    geo_ok = ok and hd <= noise + 3.0
     return {
         "case": name,
         "noise": noise,
         "model": model,
         "seed": seed,
         "ok": ok,
+        "geo_ok": geo_ok,
         "counts": counts,
         "manifold": manifold,
         "hausdorff": hd,
@@ -59,13 +68,21 @@ def main(argv=None):
                         print("FAIL", r, file=sys.stderr)
     for k, rs in by_noise.items():
         ok = np.mean([r["ok"] for r in rs])
+        geo = np.mean([r["geo_ok"] for r in rs])
         hd = np.median([r["hausdorff"] for r in rs if r["ok"]] or [np.nan])
-        print(f"noise {k}: pass {ok:.2%}  median H {hd:.2f}")
+        print(
+            f"noise {k}: pass {ok:.2%} (topology)  {geo:.2%} (topology and H ≤ {k + 3:g} δn)"
+            f"  median H {hd:.2f}"
+        )
         fails = defaultdict(int)
+        geo_fails = defaultdict(int)
         for r in rs:
             if not r["ok"]:
                 fails[r["case"]] += 1
+            elif not r["geo_ok"]:
+                geo_fails[r["case"]] += 1
         print("   fails:", dict(fails))
+        print("   right topology, Hausdorff too large:", dict(geo_fails))
 
 
 if __name__ == "__main__":

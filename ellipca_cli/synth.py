@@ -13,6 +13,10 @@ as in the paper's Figs. 14–16; the noise *amplitude* is ``a = K δn``):
 Points are placed along each true curve at arc-length spacing δn with a uniform jitter of
 ±δn/4 (a nominal sampling interval, not a Poisson process). Outliers are drawn uniformly
 in the bounding box of the slice's curves, enlarged by 10 %.
+
+:func:`sample_random_positions` samples as real data does instead: independent uniformly
+random arc positions (so gaps of several spacings occur), an optional piecewise-constant
+density along the curve, and noise across the curve given as an absolute half-width.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ __all__ = [
     "model_slices",
     "resample",
     "sample_contours",
+    "sample_random_positions",
     "true_mesh",
     "write_synthetic_stack",
 ]
@@ -117,6 +122,130 @@ def sample_contours(
         pad = 0.1 * (hi - lo)
         pts_all = np.vstack([pts_all, rng.uniform(lo - pad, hi + pad, (k, 2))])
     return pts_all
+
+
+def _density_cdf(density: object) -> tuple[np.ndarray, np.ndarray]:
+    """Breakpoints (arc fractions) and CDF values of a piecewise-constant density."""
+    pieces = [] if density is None else list(density)  # type: ignore[call-overload]
+    cuts, weights = [0.0], []
+    for k, piece in enumerate(sorted(pieces)):
+        try:
+            f0, f1, ratio = (float(v) for v in piece)
+        except (TypeError, ValueError) as err:
+            raise InputError(
+                f"density[{k}] must be a (start, end, ratio) triple, got {piece!r}"
+            ) from err
+        if not (cuts[-1] <= f0 < f1 <= 1.0) or not ratio > 0:
+            raise InputError(
+                "density pieces must satisfy 0 ≤ start < end ≤ 1, not overlap, and have "
+                f"ratio > 0; got {piece!r}"
+            )
+        if f0 > cuts[-1]:
+            cuts.append(f0)
+            weights.append(1.0)
+        cuts.append(f1)
+        weights.append(ratio)
+    if cuts[-1] < 1.0:
+        cuts.append(1.0)
+        weights.append(1.0)
+    mass = np.diff(cuts) * np.asarray(weights)
+    return np.asarray(cuts), np.concatenate([[0.0], np.cumsum(mass) / mass.sum()])
+
+
+def sample_random_positions(
+    curves: list[tuple[np.ndarray, bool]],
+    *,
+    spacing: float = 1.0,
+    density: list[tuple[float, float, float]] | None = None,
+    half_width: float = 0.0,
+    noise_model: NoiseModel | str = NoiseModel.UNIFORM,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Sample curves at independent, uniformly random arc positions, as real data is.
+
+    Unlike :func:`sample_contours` (a nominal interval with a small jitter), the positions
+    are independent draws, so gaps of several spacings occur (the largest of ``n`` gaps
+    is about ``spacing · ln n``). Each curve gets ``round(length / spacing)`` points (at
+    least 3), so ``spacing`` is the mean sample spacing along the curve, whatever the
+    density profile.
+
+    Parameters
+    ----------
+    curves : list of (ndarray of shape (M, 2), bool)
+        True polylines and their closed flags. They are used as given (not resampled):
+        polygon corners stay exact, and smooth curves should be passed densely.
+    spacing : float
+        Mean arc-length spacing of the samples.
+    density : list of (float, float, float), optional
+        Piecewise-constant relative density along each curve: ``(start, end, ratio)``
+        over arc fractions in [0, 1] measured from the first vertex, not overlapping;
+        the density is 1 elsewhere. ``[(0.0, 0.3, 10.0)]`` puts 10 times as many points
+        per unit length on the first 30 % of each curve as on the rest.
+    half_width : float
+        Noise across the curve, in input units. ``uniform``: each point moves along the
+        normal of its segment by ``U(-half_width, half_width)``, so every point lies
+        within ``half_width`` of the curve. ``gaussian``: by ``N(0, half_width / 2)``
+        along that normal (95 % within ``half_width``).
+    noise_model : NoiseModel or str
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    ndarray of shape (N, 2)
+        The points of all curves, each curve's in the (random) order drawn.
+
+    Raises
+    ------
+    InputError
+        For a malformed curve, ``spacing ≤ 0``, ``half_width < 0`` or a bad density.
+
+    Examples
+    --------
+    >>> sq = np.array([[0.0, 0.0], [40.0, 0.0], [40.0, 40.0], [0.0, 40.0]])
+    >>> p = sample_random_positions(
+    ...     [(sq, True)], half_width=0.5, density=[(0.0, 0.25, 3.0)],
+    ...     rng=np.random.default_rng(0))
+    >>> len(p)  # perimeter 160 at a mean spacing of 1
+    160
+    >>> bottom = (p[:, 1] < 1) & (p[:, 0] > 1) & (p[:, 0] < 39)  # the dense quarter
+    >>> bool(60 < bottom.sum() < 90)  # 3 / (3 + 1 + 1 + 1) of the points, less corners
+    True
+    >>> d = np.minimum.reduce([p[:, 0], p[:, 1], 40 - p[:, 0], 40 - p[:, 1]])
+    >>> bool(np.abs(d).max() <= 0.5)
+    True
+    """
+    model = NoiseModel.parse(noise_model, name="noise_model")
+    if not spacing > 0 or not half_width >= 0:
+        raise InputError(f"need spacing > 0 and half_width ≥ 0, got {spacing!r}, {half_width!r}")
+    cuts, cdf = _density_cdf(density)
+    out = []
+    for k, (pts, closed) in enumerate(curves):
+        p = np.asarray(pts, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 2 or len(p) < 2:
+            raise InputError(f"curves[{k}] must be an (M, 2) array with M ≥ 2, got {p.shape}")
+        q = np.vstack([p, p[:1]]) if closed else p
+        seg = np.diff(q, axis=0)
+        seg_len = np.linalg.norm(seg, axis=1)
+        s = np.concatenate([[0.0], np.cumsum(seg_len)])
+        total = s[-1]
+        if not total > 0:
+            raise InputError(f"curves[{k}] has zero length")
+        n = max(round(total / spacing), 3)
+        # inverse CDF of the piecewise-constant density, in arc fractions
+        t = np.interp(rng.uniform(0.0, 1.0, n), cdf, cuts) * total
+        i = np.clip(np.searchsorted(s, t, side="right") - 1, 0, len(seg) - 1)
+        u = (t - s[i]) / np.maximum(seg_len[i], 1e-300)
+        xy = q[i] + seg[i] * u[:, None]
+        # the normal of the point's own segment: exact across a polygon's corners, where
+        # a vertex normal would push points off the band
+        tang = seg[i] / np.maximum(seg_len[i], 1e-300)[:, None]
+        nrm = np.column_stack([-tang[:, 1], tang[:, 0]])
+        if model is NoiseModel.UNIFORM:
+            off = rng.uniform(-half_width, half_width, n)
+        else:
+            off = rng.normal(0.0, half_width / 2.0, n)
+        out.append(xy + nrm * off[:, None])
+    return np.vstack(out) if out else np.zeros((0, 2))
 
 
 # ---------------------------------------------------------------- 2D test curves
