@@ -17,6 +17,9 @@ from scipy.spatial import cKDTree
 
 __all__ = ["Scale", "estimate_scale", "pca", "pca_batch", "rho_rotate_regress"]
 
+_K_START = 8  # neighbours behind the spacing at which the search for R starts
+_GROWTH_STEPS = 24  # R grows by 1.25× a step from there: up to 200× the start
+
 
 def pca(points: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     """PCA of a planar point set: ``[ρ, p, v] = pca(S)`` of Algorithm 1.
@@ -230,10 +233,17 @@ def estimate_scale(
     sample = order[np.linspace(0, n - 1, min(n, max_samples)).astype(np.int64)]
     sp = pts[sample]
     # median nearest-neighbour distance over the subsample (all points when n ≤ 1000)
-    dd, _ = tree.query(sp, k=2)
+    kq = min(n, _K_START + 1)
+    dd, _ = tree.query(sp, k=kq)
     nn = float(np.median(dd[:, 1]))
     if nn <= 0:
         nn = float(np.mean(dd[:, 1])) or 1.0
+    # where the search for R starts: the median spacing 2 r_k / k of the k nearest
+    # neighbours, or the nearest-neighbour distance when larger. Near-duplicate points
+    # (a mesh's vertices from several levels projected onto one plane, a dense band
+    # beside sparse stretches) make the nearest neighbour far closer than the spacing
+    # along the curve; the k-th neighbour is not fooled by a pair.
+    start = max(nn, float(np.median(2.0 * dd[:, -1] / (kq - 1)))) if kq > 2 else nn
     stree = cKDTree(sp)
 
     def measure(r: float) -> tuple[float, float, float, float] | None:
@@ -254,17 +264,17 @@ def estimate_scale(
         r = float(radius)
         m = measure(r)
     else:
-        # grow R geometrically from 3 nearest-neighbour spacings and keep the first R
+        # grow R geometrically from 3 spacings (see `start`) and keep the first R
         # that is consistent, R ≥ max(5δ, 3.5 w) measured at R itself. Growing further
         # would let disks reach neighbouring curves, inflating w, and with it R, without
         # bound (nearly touching curves, nested contours).
         # If ρ̃ (the median linearity of the disks) peaks and falls before R becomes
         # consistent, the curves are closer than the noise allows at that ratio: take the
         # peak, the scale at which the sample looks most like curves.
-        r0 = 3.0 * (delta if delta is not None else nn)
+        r0 = 3.0 * (delta if delta is not None else start)
         m, r = None, r0
         peak: tuple[float, tuple[float, float, float, float], float] | None = None
-        for j in range(16):
+        for j in range(_GROWTH_STEPS):
             rj = r0 * 1.25**j
             mj = measure(rj)
             if mj is None:

@@ -168,8 +168,9 @@ class _Support:
         """Longest stretch (arc length) of the bridge farther than tol from every free point.
 
         Free points are those no curve explains; within R of the bridge's own ends the
-        points belong to the two curves it joins, and count as support there. A bridge
-        along a stretch another curve already explains is thereby unsupported.
+        points belong to the two curves it joins, and every point counts as support
+        there. A bridge along a stretch another curve already explains is thereby
+        unsupported.
         """
         if self.free_tree is None:
             return float(polyline_length(bridge, closed=False))
@@ -181,7 +182,10 @@ class _Support:
         arc = np.concatenate([[0.0], np.cumsum(seg)])[i] + seg[i] * t
         d, _ = self.free_tree.query(s, distance_upper_bound=tol)
         near_end = (np.hypot(*(s - bridge[0]).T) <= R) | (np.hypot(*(s - bridge[-1]).T) <= R)
-        far = ~np.isfinite(d) & ~near_end
+        far = ~np.isfinite(d)
+        if near_end.any():
+            d_all, _ = self.tree.query(s[near_end], distance_upper_bound=tol)
+            far[near_end] = ~np.isfinite(d_all)
         if not far.any():
             return 0.0
         # longest run of consecutive far samples, measured in arc length
@@ -591,13 +595,16 @@ def _self_close_reason(
 def _ellipse(sub: np.ndarray, noise: float, tn: ClosureTuning) -> np.ndarray | None:
     """Fit a closed 24-gon on the ellipse through a small cluster (None: a stroke, not a loop).
 
-    The direct least-squares fit of scikit-image's EllipseModel (Halir and Flusser) uses
-    where the points are, not how they are spread along the loop, so random positions do
-    not bias it; it is kept when its axes agree within 2× with those of the cluster's
-    moments (an ellipse of semi-axes a ≥ b sampled evenly, with noise of half-width w,
-    has covariance eigenvalues a²/2 + w²/3 and b²/2 + w²/3), which are used otherwise.
+    Three candidates, and the one nearest the points (median distance) wins: the direct
+    least-squares ellipse of scikit-image's EllipseModel (Halir and Flusser), the
+    least-squares circle of its CircleModel (steadier on a few noisy points of a round
+    section), and the ellipse of the cluster's moments (an ellipse of semi-axes a ≥ b
+    sampled evenly, with noise of half-width w, has covariance eigenvalues a²/2 + w²/3
+    and b²/2 + w²/3). The fits use where the points are, the moments also how they are
+    spread along the loop, which random positions make uneven. The cluster is centred
+    and scaled first, so the fits are scale-invariant.
     """
-    from skimage.measure import EllipseModel
+    import shapely
 
     ctr = sub.mean(axis=0)
     d = sub - ctr
@@ -607,31 +614,65 @@ def _ellipse(sub: np.ndarray, noise: float, tn: ClosureTuning) -> np.ndarray | N
         return None
     th = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
     scale = float(ab[1])
-    x = (sub - ctr) / scale  # centred and scaled: the fit is scale-invariant
+    x = d / scale
+    ref = ab / scale
+    cands = [np.cos(th)[:, None] * ref[1] * vec[:, 1] + np.sin(th)[:, None] * ref[0] * vec[:, 0]]
+    for fit in (_fit_ellipse, _fit_circle):
+        c = fit(x, th)
+        # a fit far from the moments' size or centre is a degenerate conic, not a loop
+        if c is not None:
+            r = np.hypot(*(c - c.mean(axis=0)).T)
+            if (
+                np.hypot(*c.mean(axis=0)) <= 0.5
+                and 0.5 * ref[0] <= r.min()
+                and r.max() <= 2.0 * ref[1]
+            ):
+                cands.append(c)
+    pts = shapely.points(x)
+    err = [float(np.median(shapely.distance(pts, shapely.LinearRing(c)))) for c in cands]
+    return ctr + scale * cands[int(np.argmin(err))]
+
+
+def _fit_ellipse(x: np.ndarray, th: np.ndarray) -> np.ndarray | None:
+    """Direct least-squares ellipse through x, as a polygon at angles th (None: failed)."""
+    from skimage.measure import EllipseModel
+
     if hasattr(EllipseModel, "from_estimate"):
         model = EllipseModel.from_estimate(x)
-        ok = bool(model)
-        if ok:
-            (xc, yc), (a, b), theta = model.center, model.axis_lengths, model.theta
+        if not model:
+            return None
+        (xc, yc), (a, b), theta = model.center, model.axis_lengths, model.theta
     else:  # scikit-image < 0.26
         model = EllipseModel()
-        ok = bool(model.estimate(x))
-        if ok:
-            xc, yc, a, b, theta = model.params
-    if ok:
-        xc, yc, a, b, theta = float(xc), float(yc), float(a), float(b), float(theta)
-        axes = sorted((abs(a), abs(b)))
-        ref = ab / scale
-        if (
-            np.all(np.isfinite([xc, yc, a, b, theta]))
-            and 0.5 <= axes[0] / max(ref[0], 1e-12) <= 2.0
-            and 0.5 <= axes[1] / ref[1] <= 2.0
-            and np.hypot(xc, yc) <= 0.5
-        ):
-            c, s = np.cos(theta), np.sin(theta)
-            loc = np.column_stack([a * np.cos(th), b * np.sin(th)])
-            return ctr + scale * (np.array([xc, yc]) + loc @ np.array([[c, s], [-s, c]]))
-    return ctr + np.cos(th)[:, None] * ab[1] * vec[:, 1] + np.sin(th)[:, None] * ab[0] * vec[:, 0]
+        if not model.estimate(x):
+            return None
+        xc, yc, a, b, theta = model.params
+    vals = np.array([xc, yc, a, b, theta], dtype=np.float64)
+    if not np.all(np.isfinite(vals)):
+        return None
+    c, s = np.cos(vals[4]), np.sin(vals[4])
+    loc = np.column_stack([vals[2] * np.cos(th), vals[3] * np.sin(th)])
+    return vals[:2] + loc @ np.array([[c, s], [-s, c]])
+
+
+def _fit_circle(x: np.ndarray, th: np.ndarray) -> np.ndarray | None:
+    """Least-squares circle through x, as a polygon at angles th (None: failed)."""
+    from skimage.measure import CircleModel
+
+    if hasattr(CircleModel, "from_estimate"):
+        model = CircleModel.from_estimate(x)
+        if not model:
+            return None
+        (xc, yc), r = model.center, model.radius
+    else:  # scikit-image < 0.26
+        model = CircleModel()
+        if not model.estimate(x):
+            return None
+        xc, yc, r = model.params
+    vals = np.array([xc, yc, r], dtype=np.float64)
+    if not np.all(np.isfinite(vals)) or vals[2] <= 0:
+        return None
+    return vals[:2] + vals[2] * np.column_stack([np.cos(th), np.sin(th)])
 
 
 def fit_small_sections(
@@ -692,6 +733,9 @@ def fit_small_sections(
         return curves, 0
     R = float(radius)
     tree = cKDTree(pts)
+    # linked at one support: the gaps of a few dozen points at random positions (under
+    # heavy noise too) do not split a section; sections closer than R are beyond what
+    # the support can tell apart anyway
     graph = tree.sparse_distance_matrix(tree, R, output_type="coo_matrix")
     ncomp, lab = connected_components(graph, directed=False)
     sizes = np.bincount(lab, minlength=ncomp)

@@ -376,24 +376,61 @@ def resolve_crossings(
     if len(X) == 0:
         return curves, []
     graph = ArcGraph.from_crossings(curves, X)
-    pairs: list[tuple[HalfEdge, HalfEdge, np.ndarray]] = []
-    crossings: list[Crossing] = []
     eps = 1e-3 * R
+    choice: list[tuple[str, str]] = []
+    geo = []
     for k in range(len(X)):
         h = graph.half_edges(k)
         d = {name: graph.direction(e) for name, e in h.items()}  # outgoing directions
         ta, tb = -d["ai"], -d["bi"]  # travel directions of branches a and b at the node
         x = graph.points[k]
-        rule, reason = _choose(split, ta, tb, d, x, R, reference)
-        if rule == "left":
-            names = (("ai", "bo"), ("bi", "ao"))
-        else:
-            names = (("ai", "bi"), ("ao", "bo"))
-        for h1, h2 in names:
-            others = [d[n] for n in d if n not in (h1, h2)]
-            pairs.append((h[h1], h[h2], x + eps * _sector_bisector(d[h1], d[h2], others)))
-        crossings.append(Crossing((float(x[0]), float(x[1])), rule, reason))
-    return graph.linked(pairs).passes(), crossings
+        choice.append(_choose(split, ta, tb, d, x, R, reference))
+        geo.append((h, d, x))
+
+    def link(choice):
+        pairs: list[tuple[HalfEdge, HalfEdge, np.ndarray]] = []
+        pulled = []
+        for (rule, _), (h, d, x) in zip(choice, geo, strict=True):
+            names = (("ai", "bo"), ("bi", "ao")) if rule == "left" else (("ai", "bi"), ("ao", "bo"))
+            pp = []
+            for h1, h2 in names:
+                others = [d[n] for n in d if n not in (h1, h2)]
+                q = x + eps * _sector_bisector(d[h1], d[h2], others)
+                pairs.append((h[h1], h[h2], q))
+                pp.append(q)
+            pulled.append(pp)
+        return graph.linked(pairs).passes(), pulled
+
+    out, pulled = link(choice)
+    # A curve whose two passes through one node belong to one ring touches itself
+    # there: the even-odd region of a self-crossing curve has its lobes as rings of
+    # their own (a figure-eight's two lobes, a limaçon's inner loop, the petals of a
+    # curve crossing itself three times). Such a node is split the other way, which
+    # parts the ring in two; repeated until no ring passes through a node twice.
+    # Shallow crossings (two curves nearly touching, or the two walls of a slot) and
+    # crossings the neighbouring slices decided keep their rule.
+    for _ in range(len(X)):
+        owner = {}
+        for c_id, (p, _) in enumerate(out):
+            for v in map(tuple, p):
+                owner[v] = c_id
+        flip = [
+            k
+            for k, (q1, q2) in enumerate(pulled)
+            if choice[k][1] in ("smaller_turn",)
+            and owner.get(tuple(q1), -1) == owner.get(tuple(q2), -2)
+        ]
+        if not flip:
+            break
+        k = flip[0]  # one at a time: a flip can change which rings others lie on
+        rule = "right" if choice[k][0] == "left" else "left"
+        choice[k] = (rule, "split_loop")
+        out, pulled = link(choice)
+    crossings = [
+        Crossing((float(x[0]), float(x[1])), rule, reason)
+        for (rule, reason), (_, _, x) in zip(choice, geo, strict=True)
+    ]
+    return out, crossings
 
 
 def _sector_bisector(d1: np.ndarray, d2: np.ndarray, others: list[np.ndarray]) -> np.ndarray:
@@ -417,6 +454,14 @@ def _choose(
     R: float,
     reference: object | None,
 ) -> tuple[str, str]:
+    """Pick the reconnection at one crossing, and say why.
+
+    ``requested`` (a fixed rule); ``neighbours`` (the reference region of the adjacent
+    slices connects one pair of opposite sectors and not the other); ``bounce`` (a
+    shallow crossing is two curves nearly touching: they part); ``smaller_turn``
+    otherwise, which :func:`resolve_crossings` turns into ``split_loop`` where it would
+    leave a ring through the node twice.
+    """
     if split is SplitMode.LEFT:
         return "left", "requested"
     if split is SplitMode.RIGHT:

@@ -116,10 +116,23 @@ def integrate(
         closed_first = [p for p, c in curves if c]
         rejoined = join_fragments([p for p, c in curves if not c], R, prm)
         curves = [(p, True) for p in closed_first] + rejoined
-    curves, crossings = resolve_crossings(curves, split=prm.split, R=R, reference=reference)
     pts = (
         np.zeros((0, 2)) if points is None else np.asarray(points, dtype=np.float64).reshape(-1, 2)
     )
+    # ends the sample plainly continues are bridged before the crossings are split, so
+    # that a self-crossing loop is whole when its crossings are (a ring must not pass
+    # through one node twice: see resolve_crossings)
+    early = close_curves(
+        curves,
+        pts,
+        radius=R,
+        band=band,
+        delta=delta if delta is not None else 0.2 * R,
+        closed=False,
+        tuning=prm.closure,
+    )
+    curves = early.curves
+    curves, crossings = resolve_crossings(curves, split=prm.split, R=R, reference=reference)
     n_spur = 0
     if len(pts):
         curves, n_spur = _drop_spurs(curves, pts, band, R)
@@ -171,8 +184,8 @@ def integrate(
         "joined_curves": n_joined,
         "redundant_dropped": n_redundant,
         "crossings_split": len(crossings),
-        "gaps_closed": sum(closure.kinds.values()),
-        "bridges": dict(closure.kinds),
+        "gaps_closed": sum(closure.kinds.values()) + sum(early.kinds.values()),
+        "bridges": {k: closure.kinds[k] + early.kinds[k] for k in closure.kinds},
         "spurs_dropped": n_spur,
         "small_sections": n_small,
         "unclosed": len(closure.unclosed),
