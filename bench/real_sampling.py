@@ -48,6 +48,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import sys
+import textwrap
 import time
 from collections import Counter, defaultdict
 from dataclasses import dataclass
@@ -415,7 +416,7 @@ def figure(
         return
     ncol = 4
     nrow = (len(picks) + ncol - 1) // ncol
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.4 * ncol, 5.0 * nrow + 0.8), squeeze=False)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.4 * ncol, 5.3 * nrow + 0.8), squeeze=False)
     for ax in axes.ravel()[len(picks) :]:
         ax.axis("off")
 
@@ -440,10 +441,13 @@ def figure(
                 ax.plot(*p[[0, -1]].T, "o", color="tab:orange", ms=4, zorder=5)
         src = c.meta.get("source") or c.meta.get("shape", "")
         extra = f" {c.meta['sampling']}" if "sampling" in c.meta else ""
+        verdicts = [
+            textwrap.fill(f"{who} {'right' if sc.right else 'wrong: ' + sc.reason}", 62)
+            for who, sc in (("ours", so), ("hull", sh))
+        ]
         ax.set_title(
             f"{c.family}: {src}{extra} (seed {c.seed} #{c.index}, N={len(c.points)})\n"
-            f"ours {'right' if so.right else 'wrong: ' + so.reason[:38]}\n"
-            f"hull {'right' if sh.right else 'wrong: ' + sh.reason[:38]}",
+            + "\n".join(verdicts),
             fontsize=8,
         )
         ax.set_aspect("equal", adjustable="datalim")
