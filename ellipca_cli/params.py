@@ -142,7 +142,8 @@ class TraceTuning:
     max_radius_factor : float
         The local support radius may grow to this many times the slice's R0, where the
         sample is sparser than the slice's typical spacing: samples that mix densities
-        10:1 need a support about that much wider in the sparse stretch (8.0).
+        10:1 need a support about that much wider in the sparse stretch, and a mesh's
+        vertices (dense round holes, bare straight edges) mix them 50:1 (64.0).
     gap_reach : float
         How far ahead (sp, plus one support) a trace looks for the sample to resume
         before calling a dead end: points at uniformly random positions leave gaps of
@@ -162,7 +163,7 @@ class TraceTuning:
         (off the noise band, not behind): the curve turns there, it has no gap (1.5).
     """
 
-    max_radius_factor: float = 8.0
+    max_radius_factor: float = 64.0
     gap_reach: float = 8.0
     gap_cone_deg: float = 30.0
     gap_radius: float = 1.5

@@ -195,7 +195,7 @@ def estimate_scale(
 
     δ is the spacing of points along the curve: the number of points n in a disk of radius
     R centred on the band gives δ ≈ 2R/n. The noise half-width is √(3 λ2) of those disks
-    (exact for a uniform band). R starts at 5× the median nearest-neighbour distance and
+    (exact for a uniform band). R starts at 3 spacings (of the 8 nearest neighbours) and
     is iterated to R = max(5 δ, 3.5 w), so the disk always spans several band widths.
     The estimate uses an evenly spaced subsample in lexicographic order, so it does not
     depend on the input order.
