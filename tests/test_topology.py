@@ -12,7 +12,6 @@ from ellipca_cli.stack import reconstruct_with_prior
 from ellipca_cli.synth import CURVES, sample_contours
 from ellipca_cli.topology import (
     check_manifold,
-    close_gaps,
     find_crossings,
     integrate,
     join_fragments,
@@ -43,44 +42,6 @@ def _notched_ring(gap_deg, n=200, r=30.0):
     t = np.linspace(np.radians(gap_deg / 2), 2 * np.pi - np.radians(gap_deg / 2), n)
     rad = r - 12.0 * np.exp(-(((t - np.pi) % (2 * np.pi) - np.pi) ** 2) / 0.02)
     return np.column_stack([rad * np.cos(t), rad * np.sin(t)])
-
-
-def test_close_gaps_closes_a_notch_the_tangent_join_leaves_open():
-    p = _notched_ring(6.0)
-    gap = np.hypot(*(p[-1] - p[0]))
-    # the ends' tangents are far apart: join_fragments refuses them
-    assert join_fragments([p], 2.0, TopologyParams())[0][1] is False
-    out, n = close_gaps([(p, False)], R=1.5 * gap)
-    assert n == 1 and out[0][1] is True
-    assert check_manifold([Contour(out[0][0], closed=True)]) == []
-    # beyond one radius it stays open
-    out, n = close_gaps([(p, False)], R=0.5 * gap)
-    assert n == 0 and out[0][1] is False
-
-
-def test_close_gaps_bridges_two_curves_but_never_across_a_third():
-    p = _notched_ring(6.0)
-    a, b = p[:100], p[101:]
-    out, n = close_gaps([(a, False), (b, False)], R=5.0)
-    assert n == 2 and [c for _, c in out] == [True]
-    # a short arc whose ends are near is not bent into a loop (length < 4 R) ...
-    arc = ring(r=1.0, n=30)[:27]
-    out, n = close_gaps([(arc, False)], R=2.0)
-    assert n == 0
-    # ... nor a wide-open one (gap > 15 % of its length), however long
-    arc = ring(r=10.0, n=60)[:46]
-    assert np.hypot(*(arc[-1] - arc[0])) < 1.5 * 10.0
-    out, n = close_gaps([(arc, False)], R=10.0)
-    assert n == 0
-    # a nearly closed loop of a few radii closes (a sparse circle traced coarsely)
-    arc = ring(r=10.0, n=12)[:12]
-    out, n = close_gaps([(arc, False)], R=12.0)
-    assert n == 1 and out[0][1] is True
-    # a wall between the ends blocks the bridge
-    mid = 0.5 * (p[0] + p[-1])
-    wall = mid + np.array([[-12.0, 0.0], [12.0, 0.0]])  # its own ends are far
-    out, n = close_gaps([(p, False), (wall, False)], R=1.5 * np.hypot(*(p[-1] - p[0])))
-    assert n == 0
 
 
 def test_a_loop_whose_ends_run_along_each_other_closes():

@@ -4,8 +4,10 @@ The stages, one module each, in the order :func:`integrate` runs them:
 
 - :mod:`~ellipca_cli.topology.curves`: the working curve type ``(vertices, closed)``
   and small helpers shared by the stages.
-- :mod:`~ellipca_cli.topology.join`: fragment ends that meet are joined (Fig. 4(c));
-  short gaps left at sharp notches are bridged.
+- :mod:`~ellipca_cli.topology.join`: fragment ends that meet are joined (Fig. 4(c)).
+- :mod:`~ellipca_cli.topology.closure`: free ends paired globally and bridged where the
+  sample supports it (gaps, corners, slot bottoms); forced closure for stacks; small
+  sections and loops tighter than the support fitted.
 - :mod:`~ellipca_cli.topology.cleanup`: stretches traced twice, spurs, the final guard
   and the 1-manifold check.
 - :mod:`~ellipca_cli.topology.crossings`: crossings found and split through an arc
@@ -22,7 +24,7 @@ from .cleanup import check_manifold, drop_redundant
 from .crossings import Arc, ArcGraph, Crossing, find_crossings, resolve_crossings
 from .curves import Curve
 from .integrate import IntegrationResult, SliceResult, integrate, reconstruct, reconstruct_slice
-from .join import close_gaps, join_fragments
+from .join import join_fragments
 
 __all__ = [
     "Arc",
@@ -32,7 +34,6 @@ __all__ = [
     "IntegrationResult",
     "SliceResult",
     "check_manifold",
-    "close_gaps",
     "drop_redundant",
     "find_crossings",
     "integrate",

@@ -5,9 +5,8 @@ greedily by distance; a fragment whose two ends meet is closed. Vertices of the 
 end that double back over the other fragment are trimmed, so a stretch traced twice is
 kept once (:func:`join_fragments`, O(M log M) in the number M of fragment vertices).
 
-After the crossings are split, short gaps left between free ends (at sharp notches,
-where the end tangents disagree) are bridged when the bridge crosses no curve
-(:func:`close_gaps`).
+Gaps the join leaves (sharp corners, sampling gaps, ends whose tangents disagree) are
+paired and bridged by :mod:`~ellipca_cli.topology.closure`, with the sample's support.
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ from ..contour import polyline_length
 from ..params import TopologyParams
 from .curves import Curve, _drop_close_duplicates, _unit
 
-__all__ = ["close_gaps", "join_fragments"]
+__all__ = ["join_fragments"]
 
 
 def _end_tangent(p: np.ndarray, at_start: bool, R: float) -> np.ndarray:
@@ -181,86 +180,3 @@ def join_fragments(frags: list[np.ndarray], R: float, prm: TopologyParams) -> li
         if not seen[i]:
             out.append(walk(i))
     return [(_drop_close_duplicates(p, closed=c), c) for p, c in out]
-
-
-def close_gaps(curves: list[Curve], R: float) -> tuple[list[Curve], int]:
-    """Bridge the short gaps left between free ends of open curves.
-
-    The join of :func:`join_fragments` needs the end tangents to agree; at a sharp notch
-    (a saddle of the sectioned surface, where the curve turns by more than the join angle
-    within one support) the tracer stops on both sides with tangents far apart, and the
-    curve is left open with a gap shorter than one support radius. Here free ends within
-    R of each other are bridged, the closest pair first, when the bridge crosses no curve;
-    a curve's own two ends (within 1.5 R: a tight loop's last steps may be cut) only when
-    it is at least 4 R long and the gap at most 15 % of its length (a short or widely open
-    arc is not bent into a loop), and the loop is simple.
-
-    Returns the curves and the number of bridges.
-    """
-    import shapely
-
-    closed = [cv for cv in curves if cv[1]]
-    opened = [p for p, c in curves if not c and len(p) >= 2]
-    n = 0
-    while opened:
-        # end e is the start (e < m) or the end of curve e % m; pairs from a KD-tree
-        m_ = len(opened)
-        ends = np.array([p[0] for p in opened] + [p[-1] for p in opened])
-        cand = []
-        for e, f in cKDTree(ends).query_pairs(1.5 * R, output_type="ndarray").tolist():
-            i, j = sorted((e % m_, f % m_))
-            ei, ej = (0 if e < m_ else -1), (0 if f < m_ else -1)
-            if (e % m_) != i:
-                ei, ej = ej, ei
-            if i == j and len(opened[i]) < 4:
-                continue
-            d = float(np.hypot(*(ends[e] - ends[f])))
-            # a curve's own ends: up to 1.5 R (a tight loop whose last doubled steps
-            # were cut off ends about one step short); two curves' ends: up to R
-            if i == j or d <= R:
-                cand.append((d, i, ei, j, ej))
-        if not cand:
-            break
-        others = [
-            shapely.LinearRing(p) if len(p) >= 3 else shapely.LineString(p) for p, _ in closed
-        ] + [shapely.LineString(p) for p in opened]
-        done = False
-        for gap, i, ei, j, ej in sorted(cand):
-            p, q = opened[i], opened[j]
-            if i == j:
-                length = polyline_length(p, closed=False)
-                if length < 4.0 * R or gap > 0.15 * length:
-                    continue
-            seg = shapely.LineString([p[ei], q[ej]])
-            # the bridge may touch only the two curves it joins, at its ends
-            hit = False
-            for k, g in enumerate(others):
-                if not seg.intersects(g):
-                    continue
-                m = k - len(closed)
-                if m in (i, j):
-                    inner = p[1:-1] if m == i else q[1:-1]
-                    if len(inner) >= 2 and seg.intersects(shapely.LineString(inner)):
-                        hit = True
-                        break
-                    continue
-                hit = True
-                break
-            if hit:
-                continue
-            if i == j:
-                if not shapely.LinearRing(p).is_simple:
-                    continue
-                closed.append((_drop_close_duplicates(p, closed=True), True))
-                del opened[i]
-            else:
-                a_ = p if ei == -1 else p[::-1]
-                b_ = q if ej == 0 else q[::-1]
-                merged = np.vstack([a_, b_])
-                opened = [o for k, o in enumerate(opened) if k not in (i, j)] + [merged]
-            n += 1
-            done = True
-            break
-        if not done:
-            break
-    return closed + [(p, False) for p in opened], n
