@@ -6,6 +6,7 @@ Exit codes: 0 success; 1 internal error; 2 bad input or usage; 3 some slices fai
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import sys
@@ -122,7 +123,13 @@ def _params(kw: dict):
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="ellipca")
 @click.option("-v", "--verbose", count=True, help="More log output on stderr.")
-@click.option("-q", "--quiet", is_flag=True, help="No progress bars or warnings.")
+@click.option(
+    "-q",
+    "--quiet",
+    is_flag=True,
+    help="No progress bars or log messages (failed slices and curves left open are "
+    "still reported).",
+)
 @click.pass_context
 def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
     """Noisy planar slice samples to 1-manifold contours and watertight meshes."""
@@ -221,17 +228,27 @@ def synth(name, out, slices, spacing, noise, noise_model, outliers, seed, no_mes
     help="Also write a figure (PNG) of points, supports and contours.",
 )
 @click.option("--z", "z_level", type=float, default=None, help="z of a 2-column file [default: 0].")
+@click.option(
+    "--closed",
+    is_flag=True,
+    help="Close every curve, as for a slice of a stack of closed sections: free ends are "
+    "paired and bridged where the sample supports it, and a curve that still cannot "
+    "close is reported on stderr with its end points and why [default: open curves "
+    "are kept open].",
+)
 @click.option("--force", is_flag=True, help="Replace existing output files.")
 @_trace_options
-def contours(slice_file, out, plot, z_level, force, **kw):
+def contours(slice_file, out, plot, z_level, closed, force, **kw):
     """Reconstruct the contours of one slice file."""
     from .io import read_slice, write_contours_csv
+    from .pipeline import describe_unclosed, unclosed_entries
     from .topology import reconstruct_slice
 
     for p in (out, plot):
         if p is not None and p.exists() and not force:
             raise InputError(f"{p}: exists; use --force to replace it")
     tp, gp = _params(kw)
+    gp = dataclasses.replace(gp, closed=closed)
     s = read_slice(slice_file)
     res = reconstruct_slice(s.points, trace_params=tp, topology_params=gp)
     z = s.z if s.z is not None else (z_level or 0.0)
@@ -254,6 +271,11 @@ def contours(slice_file, out, plot, z_level, force, **kw):
         f"δ={st['delta']:.4g} noise={st['noise']:.4g}",
         err=True,
     )
+    unclosed = unclosed_entries(res.integration.unclosed)
+    if unclosed:
+        click.echo(
+            f"ellipca: slice {slice_file} (z={z:g}): {describe_unclosed(unclosed)}", err=True
+        )
 
 
 @main.command()
@@ -327,7 +349,13 @@ def loft(contours_dir, out, method, caps, proximity, force):
 @click.option("--strict", is_flag=True, help="Stop at the first failed slice (exit 3).")
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
-@click.option("-q", "--quiet", "quiet_run", is_flag=True, help="No progress bars or messages.")
+@click.option(
+    "-q",
+    "--quiet",
+    "quiet_run",
+    is_flag=True,
+    help="No progress bars or summary (failed slices and curves left open are still reported).",
+)
 @click.option(
     "--z-spacing",
     type=click.FloatRange(min=0, min_open=True),
@@ -368,9 +396,15 @@ def run(
     z_tolerance,
     **kw,
 ):
-    """Reconstruct a stack of slice files: contours, a mesh, a report (and plots)."""
+    """Reconstruct a stack of slice files: contours, a mesh, a report (and plots).
+
+    Every slice is reconstructed as closed sections: free ends are paired and bridged
+    where the sample supports it. A curve that still cannot close is listed in
+    report.json (``unclosed``: end points and reason) and on stderr; a slice fails only
+    when it has no closed contour.
+    """
     from .params import LoftParams
-    from .pipeline import run_stack
+    from .pipeline import describe_unclosed, run_stack
 
     tp, gp = _params(kw)
     quiet = ctx.obj["quiet"] or quiet_run
@@ -414,7 +448,13 @@ def run(
             f"euler={m.get('euler_number')} in {rep['seconds']['total']:.2f}s",
             err=True,
         )
-        for s in rep["slices"]:
-            if s["status"] == "failed":
-                click.echo(f"ellipca: slice failed: {s['file']}: {s['error']}", err=True)
+    # outcomes, not progress: shown under -q too
+    for s in rep["slices"]:
+        if s["status"] == "failed":
+            click.echo(f"ellipca: slice failed: {s['file']}: {s['error']}", err=True)
+        elif s.get("unclosed"):
+            click.echo(
+                f"ellipca: slice {s['file']} (z={s['z']:g}): {describe_unclosed(s['unclosed'])}",
+                err=True,
+            )
     sys.exit(outcome.exit_code)

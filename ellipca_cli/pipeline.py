@@ -1,7 +1,11 @@
 """A stack end to end: read, reconstruct slices in parallel, loft, write, report.
 
 Per-slice reconstruction runs in a process pool (or on a Dask cluster) and comes back in
-slice order, so the output does not depend on the worker count. ``split=auto`` then
+slice order, so the output does not depend on the worker count. A stack is made of closed
+sections, so every slice is reconstructed with ``TopologyParams.closed`` set: free ends
+are paired and bridged, and a curve that still cannot close is reported per slice with
+its end coordinates and the reason (``unclosed`` in report.json). A slice fails only
+when it has no closed contour at all. ``split=auto`` then
 re-integrates, in the parent, every slice that had crossings, with its neighbours'
 material as the reference (integration only: fragments are reused). Then a slice whose
 contours do not correspond one to one with a neighbour's is reconstructed again with that
@@ -17,6 +21,7 @@ but a mesh was written (or ``strict`` stopped at the first failure); 2 bad input
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import os
 import platform
@@ -42,10 +47,21 @@ from .io import (
 )
 from .params import LoftParams, SplitMode, TopologyParams, TraceParams
 from .stack import fill_missing, material_region, repair_from_neighbours
+from .topology.closure import OpenEnd
 
-__all__ = ["RunOutcome", "fill_missing", "reconstruct_stack", "run_stack"]
+__all__ = [
+    "RunOutcome",
+    "describe_unclosed",
+    "fill_missing",
+    "reconstruct_stack",
+    "run_stack",
+    "unclosed_entries",
+]
 
 log = logging.getLogger(__name__)
+
+# open curves named one by one in a message; the rest are counted
+_UNCLOSED_SHOWN = 3
 
 # errors a single slice may raise without taking down the stack (the job boundary);
 # anything else is a bug and propagates (exit 1)
@@ -66,6 +82,67 @@ class RunOutcome:
     exit_code: int
     contours: list[list[Contour]] = field(default_factory=list)
     z: np.ndarray | None = None
+
+
+def unclosed_entries(unclosed: Iterable[OpenEnd]) -> list[dict[str, Any]]:
+    """Return the curves left open as report.json entries.
+
+    Parameters
+    ----------
+    unclosed : iterable of OpenEnd
+        From :attr:`ellipca_cli.topology.IntegrationResult.unclosed`.
+
+    Returns
+    -------
+    list of dict
+        ``{"start": [x, y], "end": [x, y], "reason": str}`` per curve: the end points in
+        input units, in the slice's own frame (z is the slice's).
+
+    Examples
+    --------
+    >>> unclosed_entries([OpenEnd((0.0, 1.0), (2.5, 1.0), "not_simple")])
+    [{'start': [0.0, 1.0], 'end': [2.5, 1.0], 'reason': 'not_simple'}]
+    """
+    return [
+        {"start": [float(v) for v in o.start], "end": [float(v) for v in o.end], "reason": o.reason}
+        for o in unclosed
+    ]
+
+
+def describe_unclosed(entries: list[dict[str, Any]], *, shown: int = _UNCLOSED_SHOWN) -> str:
+    """Say in one line where the open curves of a slice are and why they stayed open.
+
+    Parameters
+    ----------
+    entries : list of dict
+        As from :func:`unclosed_entries` (report.json's ``unclosed``).
+    shown : int
+        The first this many curves are named; the others are counted.
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> e = unclosed_entries([OpenEnd((0.0, 1.0), (2.5, 1.0), "not_simple")])
+    >>> describe_unclosed(e)
+    '1 curve left open from (0, 1) to (2.5, 1): not_simple'
+    >>> describe_unclosed(e * 5)  # doctest: +NORMALIZE_WHITESPACE
+    '5 curves left open: from (0, 1) to (2.5, 1): not_simple; from (0, 1) to (2.5, 1):
+    not_simple; from (0, 1) to (2.5, 1): not_simple; and 2 more'
+    """
+
+    def one(e: dict[str, Any]) -> str:
+        (x0, y0), (x1, y1) = e["start"], e["end"]
+        return f"from ({x0:g}, {y0:g}) to ({x1:g}, {y1:g}): {e['reason']}"
+
+    if len(entries) == 1:
+        return f"1 curve left open {one(entries[0])}"
+    parts = [one(e) for e in entries[:shown]]
+    if len(entries) > shown:
+        parts.append(f"and {len(entries) - shown} more")
+    return f"{len(entries)} curves left open: " + "; ".join(parts)
 
 
 def _progress(iterable: Iterable, *, total: int, desc: str, enabled: bool) -> Iterable:
@@ -105,6 +182,7 @@ def _slice_job(args: tuple) -> dict:
         "csv": format_contours_csv(res.contours, z),
         "stats": res.stats,
         "crossings": res.integration.crossings,
+        "unclosed": list(res.integration.unclosed),
         "trace": res.trace if keep_trace else None,
         "trace_for_auto": res.trace if res.integration.stats["crossings_split"] else None,
         "seconds": time.perf_counter() - t0,
@@ -193,6 +271,11 @@ def reconstruct_stack(
 ) -> list[dict]:
     """Reconstruct every slice; results in slice order (see :func:`_slice_job`).
 
+    The slices of a stack are closed sections: they are reconstructed with
+    ``closed=True`` whatever ``topology_params.closed`` says, and each result's
+    ``unclosed`` lists the curves that still could not close
+    (:class:`~ellipca_cli.topology.closure.OpenEnd`).
+
     With ``repair``, slices that do not correspond one to one with a neighbour are
     reconstructed again with that neighbour as a prior
     (:func:`ellipca_cli.stack.repair_from_neighbours`).
@@ -201,12 +284,13 @@ def reconstruct_stack(
     reading and reconstruction); without it a pool of ``workers`` is started here. With
     a Dask ``scheduler`` the slices go to the cluster and the repair runs here.
     """
+    gp = dataclasses.replace(topology_params, closed=True)
     with contextlib.ExitStack() as scope:
         ex = executor
         if ex is None and not scheduler:
             ex = scope.enter_context(_local_pool(workers))
         return _reconstruct_stack(
-            slices, trace_params, topology_params, scheduler, progress, keep_traces, ex, repair
+            slices, trace_params, gp, scheduler, progress, keep_traces, ex, repair
         )
 
 
@@ -249,6 +333,7 @@ def _reconstruct_stack(
                 csv=format_contours_csv(res.contours, slices[k].z),
                 stats=res.stats,
                 crossings=res.integration.crossings,
+                unclosed=list(res.integration.unclosed),
             )
     for r in results:
         r.pop("trace_for_auto", None)
@@ -303,6 +388,9 @@ def run_stack(
     outdir : path-like
         Output folder: ``contours/*.csv``, ``mesh.<fmt>``, ``report.json``, ``plots/``.
     trace_params, topology_params, loft_params : optional
+        ``topology_params.closed`` is set: every slice is reconstructed as closed
+        sections, and the curves that cannot close are listed per slice in the report
+        (``unclosed``: end points and reason).
     mesh_format : {"stl", "ply", "obj", "off", "glb"}
     workers : int, optional
         Process-pool size (default: CPU count).
@@ -333,7 +421,8 @@ def run_stack(
         Bad input or usage (exit 2).
     """
     tp = trace_params or TraceParams()
-    gp = topology_params or TopologyParams()
+    # a stack is closed sections (and the report shows the parameters in effect)
+    gp = dataclasses.replace(topology_params or TopologyParams(), closed=True)
     lp = loft_params or LoftParams()
     fmt = mesh_format.lower().lstrip(".")
     if fmt not in ("stl", "ply", "obj", "off", "glb"):
@@ -437,8 +526,14 @@ def _run(
             "filled": s.filled,
             "seconds": round(r["seconds"], 4),
         }
+        unclosed = unclosed_entries(r.get("unclosed", ()))
+        if r["ok"]:
+            entry["unclosed"] = unclosed
         if r["ok"] and not any(c.closed for c in r["contours"]):
-            r = {**r, "ok": False, "error": "ReconstructionError: no closed contour"}
+            # a slice fails only without any closed contour (a curve left open beside
+            # a closed one is reported, not fatal); the message says where and why
+            why = f"; {describe_unclosed(unclosed)}" if unclosed else ""
+            r = {**r, "ok": False, "error": f"ReconstructionError: no closed contour{why}"}
             results[k] = r
         if r["ok"]:
             st = r["stats"]

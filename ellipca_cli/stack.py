@@ -60,7 +60,11 @@ def reconstruct_with_prior(
     closed contour (open leftovers are dropped) and the contours together are a
     1-manifold. Groups whose
     points make no single closed curve (a genuine change of topology between the slices)
-    return None, and the caller keeps its own reconstruction.
+    return None, and the caller keeps its own reconstruction. The groups' curves are
+    closed only where the sample supports it: a group is not a section but a part of one,
+    and forcing it shut (``TopologyParams.closed``) would chord each arc of a genuine
+    merge into a section of its own, so that a prior that does not fit would seem to.
+    Every contour returned is closed, so the repair keeps the stack's closed sections.
 
     Parameters
     ----------
@@ -70,6 +74,7 @@ def reconstruct_with_prior(
     scale : Scale
         The slice's own scale estimate (groups are too small to estimate it).
     trace_params, topology_params : optional
+        ``topology_params.closed`` is ignored (see above).
 
     Returns
     -------
@@ -83,6 +88,8 @@ def reconstruct_with_prior(
     tp = dataclasses.replace(
         trace_params or TraceParams(), delta=scale.delta, noise=scale.noise, radius=scale.radius
     )
+    # the pipeline passes the stack's closed=True; a group must not be forced shut
+    gp = dataclasses.replace(topology_params or TopologyParams(), closed=False)
     band = max(2.0 * scale.noise, scale.delta)
     guides: list[tuple[np.ndarray, bool]] = [(c.points, True) for c in rings_prior]
     label = None
@@ -108,7 +115,7 @@ def reconstruct_with_prior(
                 [f.points for f in tr.fragments],
                 radius=scale.radius,
                 band=band,
-                params=topology_params,
+                params=gp,
                 points=sub,
                 delta=scale.delta,
                 noise=scale.noise,
@@ -257,7 +264,8 @@ def repair_from_neighbours(
     repaired at most twice), so a repaired slice serves as the prior of the next one and
     a run of bad slices is repaired from its ends inwards. Deterministic and independent
     of the worker count. Updates ``results`` in place; a repaired slice gets
-    ``repaired_from`` (the neighbour's index) and ``contours_before``.
+    ``repaired_from`` (the neighbour's index) and ``contours_before``, and an empty
+    ``unclosed`` (its new contours are all closed).
 
     Parameters
     ----------
@@ -347,6 +355,7 @@ def repair_from_neighbours(
                 csv=format_contours_csv(cs, slices[k].z),
                 repaired_from=j,
                 crossings=[],
+                unclosed=[],  # every contour of an accepted repair is closed
                 trace=None,  # the first trace's fragments no longer describe the contours
             )
             r["stats"] = {

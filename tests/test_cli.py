@@ -1,14 +1,53 @@
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
+import shapely
 from click.testing import CliRunner
 
 from ellipca_cli import __version__
 from ellipca_cli.cli import main
 from ellipca_cli.io import read_contours_csv
+from ellipca_cli.synth import sample_random_positions
 
 from .conftest import noisy_ring
+
+# "ellipca: slice FILE (z=Z): 1 curve left open from (x, y) to (x, y): REASON"
+NUM = r"(-?[\d.]+(?:e[-+]?\d+)?)"
+OPEN_LINE = re.compile(
+    rf"ellipca: slice (\S+) \(z=(\S+)\): 1 curve left open "
+    rf"from \({NUM}, {NUM}\) to \({NUM}, {NUM}\): (\w+)"
+)
+# an open zig-zag far from the origin: the chord between its ends, (200, 0) and
+# (240, 0), crosses its middle, so forced closure cannot close it on itself
+ZIGZAG = np.array([[0.0, 0], [10, 12], [20, -12], [30, 12], [40, 0]]) + np.array([200.0, 0.0])
+ZIGZAG_ENDS = ZIGZAG[[0, -1]]
+
+
+def half_circle_points(seed, r=20.0):
+    """A half circle (an open arc) sampled at random positions, so with gaps."""
+    t = np.linspace(0, np.pi, 400)
+    arc = np.column_stack([np.cos(t), np.sin(t)]) * r
+    return sample_random_positions(
+        [(arc, False)], spacing=0.5, half_width=0.2, rng=np.random.default_rng(seed)
+    )
+
+
+def zigzag_points(seed):
+    return sample_random_positions(
+        [(ZIGZAG, False)], spacing=0.2, half_width=0.1, rng=np.random.default_rng(seed)
+    )
+
+
+def assert_ends_are_zigzag_ends(start, end, tol=2.0):
+    """The reported ends are the zig-zag's two ends (either way round), within tol."""
+    got = np.array([start, end])
+    d = np.minimum(
+        np.hypot(*(got - ZIGZAG_ENDS).T).max(), np.hypot(*(got[::-1] - ZIGZAG_ENDS).T).max()
+    )
+    assert d <= tol, (start, end)
 
 
 @pytest.fixture
@@ -100,3 +139,52 @@ def test_interrupt_exits_130_and_leaves_nothing(runner, tmp_path, monkeypatch):
     assert r.exit_code == 130 and "interrupted" in r.output
     assert not out.exists()
     assert [p.name for p in tmp_path.iterdir()] == []
+
+
+def test_contours_help_documents_closed(runner):
+    r = runner.invoke(main, ["contours", "--help"])
+    assert r.exit_code == 0
+    assert "--closed" in r.output and "Close every curve" in r.output
+
+
+def test_contours_keeps_an_open_arc_open_unless_closed(runner, tmp_path, monkeypatch):
+    # click's isolated_filesystem is deprecated (warnings are errors): the same, by hand
+    monkeypatch.chdir(tmp_path)
+    np.savetxt("arc.xyz", half_circle_points(seed=1))
+    r = runner.invoke(main, ["contours", "arc.xyz", "-o", "open.csv", "--z", "1.5"])
+    assert r.exit_code == 0, r.output
+    cs, z = read_contours_csv(Path("open.csv"))
+    assert z == 1.5 and [c.closed for c in cs] == [False]
+    assert "0 closed, 1 open contours" in r.stderr and "left open" not in r.stderr
+
+    r = runner.invoke(main, ["contours", "arc.xyz", "-o", "closed.csv", "--closed"])
+    assert r.exit_code == 0, r.output
+    cs, _ = read_contours_csv(Path("closed.csv"))
+    # the chord closes a half circle into a simple ring: the half disc, matched by the
+    # issue's rule for a right section (area IoU ≥ 0.9)
+    assert [c.closed for c in cs] == [True]
+    t = np.linspace(0, np.pi, 200)
+    half_disc = shapely.Polygon(np.column_stack([np.cos(t), np.sin(t)]) * 20.0)
+    got = shapely.Polygon(cs[0].points)
+    assert got.intersection(half_disc).area / got.union(half_disc).area >= 0.9
+    assert "1 closed, 0 open contours" in r.stderr and "left open" not in r.stderr
+
+
+def test_contours_closed_says_where_and_why_a_curve_stays_open(runner, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    np.savetxt("zig.xyz", zigzag_points(seed=2))
+    r = runner.invoke(main, ["contours", "zig.xyz", "-o", "open.csv"])
+    assert r.exit_code == 0, r.output
+    assert "left open" not in r.stderr  # nothing was asked to close
+
+    # a warning, not progress: -q does not hide it
+    r = runner.invoke(main, ["-q", "contours", "zig.xyz", "-o", "c.csv", "--closed"])
+    assert r.exit_code == 0, r.output
+    cs, _ = read_contours_csv(Path("c.csv"))
+    assert [c.closed for c in cs] == [False]  # kept, as the open curve it is
+    lines = [m for m in map(OPEN_LINE.search, r.stderr.splitlines()) if m]
+    assert len(lines) == 1, r.stderr
+    m = lines[0]
+    assert m.group(1) == "zig.xyz" and m.group(2) == "0" and m.group(7) == "not_simple"
+    x0, y0, x1, y1 = map(float, m.group(3, 4, 5, 6))
+    assert_ends_are_zigzag_ends((x0, y0), (x1, y1))

@@ -6,8 +6,13 @@ import pytest
 from click.testing import CliRunner
 
 from ellipca_cli.cli import main
-from ellipca_cli.io import read_contours_csv
-from ellipca_cli.synth import write_synthetic_stack
+from ellipca_cli.io import Slice, read_contours_csv
+from ellipca_cli.params import TopologyParams, TraceParams
+from ellipca_cli.pipeline import describe_unclosed, reconstruct_stack, unclosed_entries
+from ellipca_cli.synth import sample_random_positions, write_synthetic_stack
+from ellipca_cli.topology.closure import OpenEnd
+
+from .test_cli import OPEN_LINE, assert_ends_are_zigzag_ends, half_circle_points, zigzag_points
 
 
 @pytest.fixture(scope="module")
@@ -136,3 +141,119 @@ def test_dask_local_cluster(small_stack, tmp_path):
         assert len(a) == len(b)
         for ca, cb in zip(a, b, strict=True):
             np.testing.assert_array_equal(ca.points, cb.points)
+
+
+def random_position_stack(folder, n=6, seed=7, extra=None):
+    """Slices of an ellipse growing with z, 300 points at random arc positions each.
+
+    Random positions leave gaps of several mean spacings (the issue's failing case:
+    ``no closed contour`` on a few slices in 100). ``extra`` maps a slice index to
+    ``("add", points)`` (added to its sample) or ``("replace", points)`` (its sample).
+    Returns the largest angular gap of the ellipse samples, in mean spacings.
+    """
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    folder.mkdir()
+    largest = 0.0
+    for k in range(n):
+        a, b = 10.0 + 0.4 * k, 8.0 + 0.3 * k
+        truth = np.column_stack([a * np.cos(t), b * np.sin(t)])
+        pts = sample_random_positions(
+            [(truth, True)], spacing=2 * np.pi * 10 / 300, half_width=0.3, rng=rng
+        )
+        ang = np.sort(np.arctan2(pts[:, 1] / b, pts[:, 0] / a))
+        gaps = np.diff(np.concatenate([ang, ang[:1] + 2 * np.pi]))
+        largest = max(largest, float(gaps.max() * len(pts) / (2 * np.pi)))
+        kind, more = (extra or {}).get(k, (None, None))
+        if kind == "add":
+            pts = np.vstack([pts, more])
+        elif kind == "replace":
+            pts = more
+        np.savetxt(folder / f"s{k}.xyz", np.column_stack([pts, np.full(len(pts), float(k))]))
+    return largest
+
+
+def test_run_closes_every_slice_sampled_at_random_positions(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    largest_gap = random_position_stack(tmp_path / "in")
+    assert largest_gap > 4  # the sample really has gaps
+    r = run(["in", "-o", "out", "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    rep = read_report(tmp_path / "out")
+    assert rep["summary"] == {"slices": 6, "ok": 6, "failed": 0}
+    assert rep["parameters"]["topology"]["closed"] is True  # a stack is closed sections
+    assert all(s["unclosed"] == [] for s in rep["slices"])
+    for k in range(6):
+        cs, z = read_contours_csv(tmp_path / "out" / "contours" / f"s{k}.csv")
+        assert z == k and [c.closed for c in cs] == [True]
+    assert rep["mesh"]["watertight"] and rep["mesh"]["bodies"] == 1
+    assert "left open" not in r.stderr and "failed" not in r.stderr
+
+
+def test_run_reports_a_curve_that_cannot_close(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    random_position_stack(tmp_path / "in", extra={2: ("add", zigzag_points(seed=3))})
+    r = run(["in", "-o", "out", "--workers", "1", "-q"])
+    # the slice keeps its closed contour: one curve left open does not fail it
+    assert r.exit_code == 0, r.output
+    rep = read_report(tmp_path / "out")
+    assert rep["summary"] == {"slices": 6, "ok": 6, "failed": 0}
+    assert len(list((tmp_path / "out" / "contours").glob("*.csv"))) == 6
+    by_stem = {s["stem"]: s for s in rep["slices"]}
+    assert all(by_stem[f"s{k}"]["unclosed"] == [] for k in (0, 1, 3, 4, 5))
+    (entry,) = by_stem["s2"]["unclosed"]
+    assert sorted(entry) == ["end", "reason", "start"] and entry["reason"] == "not_simple"
+    assert_ends_are_zigzag_ends(entry["start"], entry["end"])
+    cs, _ = read_contours_csv(tmp_path / "out" / "contours" / "s2.csv")
+    assert sorted(c.closed for c in cs) == [False, True]
+    assert rep["mesh"]["watertight"] and rep["mesh"]["bodies"] == 1
+    # on stderr under -q (a warning, not progress), the same coordinates as the report
+    lines = [m for m in map(OPEN_LINE.search, r.stderr.splitlines()) if m]
+    assert len(lines) == 1, r.stderr
+    m = lines[0]
+    assert m.group(1).endswith("s2.xyz") and m.group(2) == "2" and m.group(7) == "not_simple"
+    x0, y0, x1, y1 = map(float, m.group(3, 4, 5, 6))
+    np.testing.assert_allclose([x0, y0, x1, y1], [*entry["start"], *entry["end"]], rtol=1e-5)
+    assert "slices ok" not in r.stderr  # the summary is what -q hides
+
+
+def test_run_fails_a_slice_without_closed_contour_and_says_where(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    random_position_stack(tmp_path / "in", extra={2: ("replace", zigzag_points(seed=4))})
+    r = run(["in", "-o", "out", "--workers", "1", "--json", "-q"])
+    assert r.exit_code == 3, r.output
+    assert json.loads(r.stdout.strip().splitlines()[-1])["failed_slices"] == ["s2"]
+    rep = read_report(tmp_path / "out")
+    (bad,) = [s for s in rep["slices"] if s["status"] == "failed"]
+    assert bad["stem"] == "s2"
+    prefix = "ReconstructionError: no closed contour; 1 curve left open from ("
+    assert bad["error"].startswith(prefix) and bad["error"].endswith("): not_simple")
+    (entry,) = bad["unclosed"]
+    assert_ends_are_zigzag_ends(entry["start"], entry["end"])
+    assert f"ellipca: slice failed: {bad['file']}: {bad['error']}" in r.stderr
+    written = sorted(p.name for p in (tmp_path / "out" / "contours").iterdir())
+    assert written == ["s0.csv", "s1.csv", "s3.csv", "s4.csv", "s5.csv"]
+    assert rep["mesh"]["watertight"]  # lofted across the gap
+
+
+def test_reconstruct_stack_closes_whatever_the_params_say():
+    pts = half_circle_points(seed=5)
+    slices = [Slice(pts, 0.0, "arc", "arc", len(pts), 0)]
+    (res,) = reconstruct_stack(
+        slices, trace_params=TraceParams(), topology_params=TopologyParams(closed=False)
+    )
+    assert res["ok"] and [c.closed for c in res["contours"]] == [True]
+    assert res["unclosed"] == []
+
+
+def test_describe_unclosed_names_the_first_few_and_counts_the_rest():
+    ends = [OpenEnd((float(k), 0.5), (float(k), 2.0), f"r{k}") for k in range(5)]
+    entries = unclosed_entries(ends)
+    assert entries[1] == {"start": [1.0, 0.5], "end": [1.0, 2.0], "reason": "r1"}
+    msg = describe_unclosed(entries)
+    assert msg == (
+        "5 curves left open: from (0, 0.5) to (0, 2): r0; from (1, 0.5) to (1, 2): r1; "
+        "from (2, 0.5) to (2, 2): r2; and 2 more"
+    )
+    assert describe_unclosed(entries[:3]).endswith("from (2, 0.5) to (2, 2): r2")
+    assert describe_unclosed(entries[:1]) == "1 curve left open from (0, 0.5) to (0, 2): r0"
