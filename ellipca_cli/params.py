@@ -158,6 +158,10 @@ class TraceTuning:
         A support (disk or ellipse) whose points leave an empty stretch longer than
         this (R) along its trend is not a clear tangent: it spans the mouth of a
         slot (1.0).
+    band_gap : float
+        Two bands in one support are parted by an empty stretch across the tangent
+        wider than this fraction of the noise band (2 w): the points of one band lie
+        far closer together than that (0.5).
     turn_reach : float
         No jump when a few points lie within this many R of the end beside the trend
         (off the noise band, not behind): the curve turns there, it has no gap (1.5).
@@ -168,6 +172,7 @@ class TraceTuning:
     gap_cone_deg: float = 30.0
     gap_radius: float = 1.5
     turn_reach: float = 1.5
+    band_gap: float = 1.0
     ellipse_max_gap: float = 1.0
 
 

@@ -39,6 +39,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import InputError
+from .geometry import near_curves
 from .params import TraceParams
 from .pca import Scale, estimate_scale
 
@@ -269,6 +270,12 @@ class _Tracer:
                     break
             else:
                 jumped = False
+            own = self._own_band(Dq, vx, vy)
+            if own is not None:
+                # two parallel bands in the support (the walls of a slot, a neck): keep
+                # the one the trace is on rather than averaging them down the middle
+                idx, Q, Dq, proj = idx[own], Q[own], Dq[own], proj[own]
+                pmax = float(proj.max())
             rho, cx, cy, ux, uy, lam2 = self._pca(Dq)
             cx, cy = cx + tx, cy + ty
             trials = 1
@@ -377,6 +384,42 @@ class _Tracer:
                 r_t = min(max(r_t, 0.5 * self.R0), self.R_max)
                 R = 0.7 * R + 0.3 * r_t
         return out, reason
+
+    def _own_band(self, D: np.ndarray, vx: float, vy: float) -> np.ndarray | None:
+        """Mask of the support's points in the band the trace is on, when it sees two.
+
+        D are the points relative to the predicted position p_t, v the last tangent. The
+        offsets across v are sorted; an empty stretch wider than half the noise band
+        (``band_gap`` × band) between them parts two bands, and the one holding the
+        point nearest the trace's line is kept, when both bands run the length of the
+        support. One band (however curved, or crossed transversally by another branch,
+        whose offsets run on without a gap) gives None.
+        """
+        off = D[:, 0] * -vy + D[:, 1] * vx
+        if len(off) < 2 * self.min_pts:
+            return None
+        order = np.argsort(off)
+        o = off[order]
+        cut = np.flatnonzero(np.diff(o) > self.tn.band_gap * self.band)
+        if len(cut) == 0:
+            return None
+        j = int(np.argmin(np.abs(o)))
+        lo = int(cut[cut < j].max()) + 1 if np.any(cut < j) else 0
+        hi = int(cut[cut >= j].min()) + 1 if np.any(cut >= j) else len(o)
+        if hi - lo < self.min_pts or hi - lo == len(o):
+            return None
+        keep = np.zeros(len(off), dtype=bool)
+        keep[order[lo:hi]] = True
+        # parallel bands run the length of the support, both of them; a curved band
+        # under a sparse sample only looks parted (its middle near the line, its ends
+        # off it), and its near part covers only the middle of the support
+        t = D[:, 0] * vx + D[:, 1] * vy
+        R = float(np.hypot(D[:, 0], D[:, 1]).max())
+        for part in (keep, ~keep):
+            tp = t[part]
+            if len(tp) < self.min_pts or tp.min() > -0.5 * R or tp.max() < 0.5 * R:
+                return None
+        return keep
 
     def _straddles_gap(
         self, D: np.ndarray, mx: float, my: float, ux: float, uy: float, R: float
@@ -613,14 +656,20 @@ def trace(
     # curves nearly touch it also marks the other curve's points, which then never seed.
     # Points farther than 3/4 of the band from every trace are released and seeded again.
     if traced:
-        from .metrics import near_curves
-
         near = near_curves(P, [(t, False) for t in traced], within=0.75 * tr.band, step=0.5)
         lost = np.flatnonzero(~near & tr.used)
         if len(lost) >= max(3, 0.4 * R):
             tr.used[lost] = False
             considered[lost] = False
             seed_pass(lost)
+    # Third pass: the seed bound follows the slice's typical ρ, which straight edges make
+    # nearly 1; a tight bend elsewhere (a small hole of a CAD part) never reaches it.
+    # Points still unused seed again with the step's own Lower_Bound.
+    rest = np.flatnonzero(~tr.used)
+    if len(rest) >= max(3, 0.4 * R) and tr.seed_lb > lb:
+        tr.seed_lb = lb
+        considered[rest] = False
+        seed_pass(rest)
     used = int(tr.used.sum())
     stats = {
         "n_points": n,

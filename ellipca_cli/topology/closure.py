@@ -59,10 +59,11 @@ class OpenEnd:
     start, end : tuple of float
         The curve's end points (input units).
     reason : str
-        Why no bridge was drawn: ``no_partner`` (no other end within reach whose bridge
-        the sample supports), ``not_simple`` (the chord would make the ring cross
-        itself), ``crosses`` (the chord would cross another curve) or ``too_short``
-        (the curve is too short to be a closed section).
+        Why no bridge was drawn: ``not_simple`` (the chord between its ends would make
+        the ring cross itself), ``crosses`` (the chord would cross another curve),
+        ``sliver`` (the ring would be thinner than the noise band: a stretch traced
+        there and back) or ``too_short`` (the curve is too short to be a closed
+        section).
     """
 
     start: tuple[float, float]
@@ -304,8 +305,15 @@ def close_curves(
     R = float(radius)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     sup = _Support(pts, band, delta, curves)
-    done: list[Curve] = [cv for cv in curves if cv[1]]
+    done: list[Curve] = []
     opened = [np.asarray(p, dtype=np.float64) for p, c in curves if not c and len(p) >= 2]
+    for p, c in curves:
+        if c:
+            if _is_sliver(p, band):
+                # a stretch traced out and back, closed on itself: it is the stretch
+                opened.append(_sliver_side(p))
+            else:
+                done.append((p, c))
     bridges: list[np.ndarray] = []
     kinds = {"overlap": 0, "corner": 0, "smooth": 0, "chord": 0, "self": 0}
     opened = _overlaps(opened, done, band, R, kinds)
@@ -384,7 +392,12 @@ def close_curves(
         geoms += [shapely.LineString(p) for p in opened]
         still: list[np.ndarray] = []
         for k, p in enumerate(opened):
-            reason = _self_close_reason(p, n0 + k, geoms, R, tn)
+            reason = _self_close_reason(p, n0 + k, geoms, R, band, tn)
+            if reason == "not_simple":
+                # the ends may hook past each other: cut up to one support of each
+                q = _trim_hooks(p, R)
+                if q is not None:
+                    p, reason = q, _self_close_reason(q, n0 + k, geoms, R, band, tn)
             if reason is None:
                 done.append((p, True))
                 kinds["self"] += 1
@@ -469,6 +482,9 @@ def _best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index):
         return None
     if i == j and gap > tn.self_gap_fraction * lens[i]:
         return None
+    if gap <= 1e-6 * R:
+        # the ends meet (two sides traced up to the same corner vertex): a join
+        return 0.0, "chord", np.vstack([a, b]), 0, 0
     tol = max(sup.band, tn.support_spacings * sp)
     qa = opened[i] if e % 2 else opened[i][::-1]  # ordered towards end e
     qb = opened[j] if f % 2 else opened[j][::-1]
@@ -574,8 +590,65 @@ def _assemble(
     return out
 
 
+def _trim_hooks(p: np.ndarray, R: float) -> np.ndarray | None:
+    """Cut the fewest end vertices (within R of arc each) that let the curve close simply.
+
+    A trace's last steps can curl past the other end (a dead end's vertex placed at the
+    support's far point, a tangent turned by the last support), so the chord between
+    the ends crosses the curve near them; cutting the curl makes the ring simple.
+    """
+    import shapely
+
+    seg = np.hypot(*np.diff(p, axis=0).T)
+    head = int(np.searchsorted(np.cumsum(seg), R)) + 1
+    tail = int(np.searchsorted(np.cumsum(seg[::-1]), R)) + 1
+    for total in range(1, head + tail + 1):
+        for a in range(max(0, total - tail), min(head, total) + 1):
+            b = total - a
+            q = p[a : len(p) - b]
+            if len(q) >= 4 and shapely.LinearRing(q).is_simple:
+                return q
+    return None
+
+
+def _is_sliver(p: np.ndarray, band: float) -> bool:
+    """Whether a closed ring is thinner than the noise band or its own steps.
+
+    Its mean width 2A/L (the radius, for a circle) is compared with the noise band and
+    with its median edge: a loop of the sample is wider than both (the tracer steps
+    half a support, and loops tighter than a support are fitted, not traced); a
+    thinner ring is one stretch traced there and back (two directions from a seed, a
+    retrace closed on itself).
+    """
+    import shapely
+
+    from ..contour import signed_area
+
+    L = polyline_length(p, closed=True)
+    if L <= 0 or len(p) < 3 or not shapely.LinearRing(p).is_simple:
+        return False  # a self-crossing ring's signed area says nothing of its width
+    step = float(np.median(np.hypot(*np.diff(np.vstack([p, p[:1]]), axis=0).T)))
+    return 2.0 * abs(signed_area(p)) / L < max(band, step)
+
+
+def _sliver_side(p: np.ndarray) -> np.ndarray:
+    """One side of a sliver ring, from one tip to the other (the stretch it doubles)."""
+    from scipy.spatial.distance import pdist, squareform
+
+    q = p[:: max(1, len(p) // 200)] if len(p) > 200 else p
+    d = squareform(pdist(q))
+    i, j = np.unravel_index(int(np.argmax(d)), d.shape)
+    a = int(np.argmin(np.hypot(*(p - q[i]).T)))
+    b = int(np.argmin(np.hypot(*(p - q[j]).T)))
+    a, b = min(a, b), max(a, b)
+    one, other = p[a : b + 1], np.vstack([p[b:], p[: a + 1]])
+    return (
+        one if polyline_length(one, closed=False) >= polyline_length(other, closed=False) else other
+    )
+
+
 def _self_close_reason(
-    p: np.ndarray, k: int, geoms: list, R: float, tn: ClosureTuning
+    p: np.ndarray, k: int, geoms: list, R: float, band: float, tn: ClosureTuning
 ) -> str | None:
     """Why curve p cannot be closed by a chord between its ends (None: it can)."""
     import shapely
@@ -585,6 +658,8 @@ def _self_close_reason(
     ring = shapely.LinearRing(p)
     if not ring.is_simple:
         return "not_simple"
+    if _is_sliver(p, band):
+        return "sliver"
     chord = shapely.LineString(_shrink(np.vstack([p[-1], p[0]])))
     for m, g in enumerate(geoms):
         if m != k and g.intersects(chord):
