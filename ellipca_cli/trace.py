@@ -398,6 +398,9 @@ class _Tracer:
         off = D[:, 0] * -vy + D[:, 1] * vx
         if len(off) < 2 * self.min_pts:
             return None
+        # two bands parted by more than the gap, each a band wide, span over twice it
+        if float(off.max() - off.min()) <= 2.0 * self.tn.band_gap * self.band:
+            return None
         order = np.argsort(off)
         o = off[order]
         cut = np.flatnonzero(np.diff(o) > self.tn.band_gap * self.band)
@@ -434,9 +437,19 @@ class _Tracer:
         on. Random gaps of R (≥ 5 spacings) are rare (about e⁻⁵ of the gaps), and the
         closure bridges them.
         """
-        off = np.abs((D[:, 0] - mx) * -uy + (D[:, 1] - my) * ux)
-        t = np.sort(D[off <= self.band] @ (ux, uy))
-        return len(t) >= 2 and float(np.diff(t).max()) > self.tn.ellipse_max_gap * R
+        g = self.tn.ellipse_max_gap * R
+        h = 0.5 * g
+        t = D @ (ux, uy)
+        t = t[np.abs(D @ (-uy, ux) - (mx * -uy + my * ux)) <= self.band]
+        if t.size < 2:
+            return False
+        # an empty stretch longer than g inside [-R, R] covers [-g/2, 0] or [0, g/2]
+        # whole (g ≥ R): an in-band point in each of those settles it without a sort
+        near = t[np.abs(t) < h]
+        if np.count_nonzero(near < 0.0) and np.count_nonzero(near > 0.0):
+            return False
+        t.sort()
+        return float(np.diff(t).max()) > g
 
     def _resume(
         self, px: float, py: float, vx: float, vy: float, R: float, sp: float, frag: int, pos: float
