@@ -15,14 +15,13 @@ from .errors import InputError
 
 __all__ = [
     "CapMode",
-    "ClosureTuning",
     "LoftMethod",
     "LoftParams",
     "NoiseModel",
     "SplitMode",
     "TopologyParams",
     "TraceParams",
-    "TraceTuning",
+    "Tuning",
     "is_strict",
     "set_strict",
 ]
@@ -131,14 +130,20 @@ def _check_positive(obj: Any, *names: str, allow_none: bool = True) -> None:
 
 
 @dataclass(frozen=True)
-class TraceTuning:
-    """Heuristic constants of the tracer's local scale and gap crossing.
+class Tuning:
+    """Every heuristic constant of the tracer and the integration, named and documented.
 
-    Lengths in units of the local spacing along the curve (``sp``, tracked from the
-    supports the tracer accepts) or of the slice's support radius R0; angles in degrees.
+    Lengths are in units of the local spacing along the curve (``sp``: tracked by the
+    tracer from the supports it accepts, measured by the closure at each end from the
+    points behind it), of the noise band, or of the support radius R (itself ≥ 5
+    spacings and ≥ 3.5 noise half-widths); angles in degrees. None is set to make one
+    shape pass: each says what it stands for. The tracer reads the first group, the
+    integration the others; both parameter sets carry the same instance.
 
     Attributes
     ----------
+    Tracer: local scale and gaps
+
     max_radius_factor : float
         The local support radius may grow to this many times the slice's R0, where the
         sample is sparser than the slice's typical spacing: samples that mix densities
@@ -165,83 +170,21 @@ class TraceTuning:
     turn_reach : float
         No jump when a few points lie within this many R of the end beside the trend
         (off the noise band, not behind): the curve turns there, it has no gap (1.5).
-    """
 
-    max_radius_factor: float = 64.0
-    gap_reach: float = 8.0
-    gap_cone_deg: float = 30.0
-    gap_radius: float = 1.5
-    turn_reach: float = 1.5
-    band_gap: float = 1.0
-    ellipse_max_gap: float = 1.0
+    Integration: crossings and clean-up
 
+    shallow_crossing_deg : float
+        Branches crossing within this angle of parallel are two curves nearly
+        touching, which the noise made cross: they bounce apart (30).
+    spur_explained : float
+        An open piece is a spur, and goes, when at least this fraction of the points
+        near it are also near another curve (0.9).
+    spur_max_length : float
+        Only open pieces shorter than this (R) can be spurs: a trace down the middle
+        of a shallow crossing is a few supports long (6.0).
 
-@dataclass(frozen=True)
-class TraceParams:
-    """Parameters of the ellipse-PCA tracer (Algorithm 1). ``None`` means estimated.
+    Closure: pairing free ends, small sections
 
-    Attributes
-    ----------
-    delta : float or None
-        Effective sampling interval δ along the curve (input units). Default: estimated
-        from nearest-neighbour spacing and local point counts.
-    noise : float or None
-        Noise half-width (input units). Default: estimated from local PCA thickness.
-    radius : float or None
-        Support radius R (disk radius, and semi-major axis α of the ellipse). Default
-        ``max(5 δ, 3.5 noise)``: the paper's α = 5δ, widened so the support stays several
-        times thicker than the noise band (with the paper's r = noise + δ the disk is
-        as wide as the band and ρ carries no information at 3δn and above).
-    step : float
-        Step λ along the tangent, as a fraction of R (default 0.5).
-    lower_bound : float or None
-        Lower_Bound on ρ for a clear tangent. Default: the ρ of a support twice as thick
-        (relative to its length) as a typical clean disk of the sample, clipped to
-        [0.3, 0.97] (see :func:`ellipca_cli.trace._lower_bound`).
-    max_trials : int
-        Max_Trials: at most this many support regions per step (1 disk + flattenings), ≤ 10.
-    max_turn_deg : float
-        A new tangent turning more than this from the last reliable one is not clear.
-    adaptive : bool
-        Adapt R along the curve to the local density and thickness (within
-        [0.5, ``tuning.max_radius_factor``] × R0).
-    tuning : TraceTuning
-        The tracer's heuristic constants (documented there).
-    """
-
-    delta: float | None = None
-    noise: float | None = None
-    radius: float | None = None
-    step: float = 0.5
-    lower_bound: float | None = None
-    max_trials: int = 10
-    max_turn_deg: float = 60.0
-    adaptive: bool = True
-    tuning: TraceTuning = field(default_factory=TraceTuning)
-
-    def __post_init__(self) -> None:
-        _check_positive(self, "delta", "radius", "step")
-        if self.noise is not None and not (isinstance(self.noise, int | float) and self.noise >= 0):
-            raise InputError(f"noise must be a number ≥ 0, got {self.noise!r}")
-        if not (isinstance(self.max_trials, int) and 1 <= self.max_trials <= 10):
-            raise InputError(f"max_trials must be an integer in 1..10, got {self.max_trials!r}")
-        if self.lower_bound is not None and not (0 < self.lower_bound < 1):
-            raise InputError(f"lower_bound must be in (0, 1), got {self.lower_bound!r}")
-        if not (0 < self.step <= 1):
-            raise InputError(f"step must be in (0, 1] (fraction of the radius), got {self.step}")
-
-
-@dataclass(frozen=True)
-class ClosureTuning:
-    """Heuristic constants of the closure stage (:mod:`ellipca_cli.closure`).
-
-    Lengths are in units of the local spacing along the curve (``sp``, measured at each
-    end from the points behind it) or of the support radius R (itself ≥ 5 spacings and
-    ≥ 3.5 noise half-widths); angles in degrees. None is tuned to one shape: each says
-    what it stands for.
-
-    Attributes
-    ----------
     tangent_reach : float
         An end's tangent is the chord over this much arc (R) behind it: one support,
         the length over which the tracer itself averaged (1.0).
@@ -294,6 +237,13 @@ class ClosureTuning:
         area; less means it belongs to them (0.6).
     """
 
+    max_radius_factor: float = 64.0
+    gap_reach: float = 8.0
+    gap_cone_deg: float = 30.0
+    gap_radius: float = 1.5
+    turn_reach: float = 1.5
+    band_gap: float = 1.0
+    ellipse_max_gap: float = 1.0
     tangent_reach: float = 1.0
     max_gap: float = 8.0
     support_spacings: float = 1.0
@@ -312,6 +262,64 @@ class ClosureTuning:
     small_min_aspect: float = 0.2
     small_min_sectors: int = 9
     small_keep: float = 0.6
+    shallow_crossing_deg: float = 30.0
+    spur_explained: float = 0.9
+    spur_max_length: float = 6.0
+
+
+@dataclass(frozen=True)
+class TraceParams:
+    """Parameters of the ellipse-PCA tracer (Algorithm 1). ``None`` means estimated.
+
+    Attributes
+    ----------
+    delta : float or None
+        Effective sampling interval δ along the curve (input units). Default: estimated
+        from nearest-neighbour spacing and local point counts.
+    noise : float or None
+        Noise half-width (input units). Default: estimated from local PCA thickness.
+    radius : float or None
+        Support radius R (disk radius, and semi-major axis α of the ellipse). Default
+        ``max(5 δ, 3.5 noise)``: the paper's α = 5δ, widened so the support stays several
+        times thicker than the noise band (with the paper's r = noise + δ the disk is
+        as wide as the band and ρ carries no information at 3δn and above).
+    step : float
+        Step λ along the tangent, as a fraction of R (default 0.5).
+    lower_bound : float or None
+        Lower_Bound on ρ for a clear tangent. Default: the ρ of a support twice as thick
+        (relative to its length) as a typical clean disk of the sample, clipped to
+        [0.3, 0.97] (see :func:`ellipca_cli.trace._lower_bound`).
+    max_trials : int
+        Max_Trials: at most this many support regions per step (1 disk + flattenings), ≤ 10.
+    max_turn_deg : float
+        A new tangent turning more than this from the last reliable one is not clear.
+    adaptive : bool
+        Adapt R along the curve to the local density and thickness (within
+        [0.5, ``tuning.max_radius_factor``] × R0).
+    tuning : Tuning
+        The heuristic constants (documented there).
+    """
+
+    delta: float | None = None
+    noise: float | None = None
+    radius: float | None = None
+    step: float = 0.5
+    lower_bound: float | None = None
+    max_trials: int = 10
+    max_turn_deg: float = 60.0
+    adaptive: bool = True
+    tuning: Tuning = field(default_factory=Tuning)
+
+    def __post_init__(self) -> None:
+        _check_positive(self, "delta", "radius", "step")
+        if self.noise is not None and not (isinstance(self.noise, int | float) and self.noise >= 0):
+            raise InputError(f"noise must be a number ≥ 0, got {self.noise!r}")
+        if not (isinstance(self.max_trials, int) and 1 <= self.max_trials <= 10):
+            raise InputError(f"max_trials must be an integer in 1..10, got {self.max_trials!r}")
+        if self.lower_bound is not None and not (0 < self.lower_bound < 1):
+            raise InputError(f"lower_bound must be in (0, 1), got {self.lower_bound!r}")
+        if not (0 < self.step <= 1):
+            raise InputError(f"step must be in (0, 1] (fraction of the radius), got {self.step}")
 
 
 @dataclass(frozen=True)
@@ -334,8 +342,8 @@ class TopologyParams:
         Every curve must close (a slice of a stack of closed sections): free ends are
         paired and bridged, and a curve that still cannot close is reported with where
         and why. Default False (open curves are kept as they are).
-    closure : ClosureTuning
-        Heuristic constants of the closure stage (documented there).
+    tuning : Tuning
+        The heuristic constants (documented there).
     """
 
     split: SplitMode = SplitMode.AUTO
@@ -344,7 +352,7 @@ class TopologyParams:
     min_open_length: float = 3.0
     min_closed_length: float = 2.0
     closed: bool = False
-    closure: ClosureTuning = field(default_factory=ClosureTuning)
+    tuning: Tuning = field(default_factory=Tuning)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "split", SplitMode.parse(self.split, name="split"))

@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 
 from ..contour import Contour, polyline_length
 from ..geometry import densify
+from ..params import Tuning
 from .curves import Curve
 
 __all__ = ["check_manifold", "drop_redundant"]
@@ -107,17 +108,19 @@ def _split_runs(
 
 
 def _drop_spurs(
-    curves: list[Curve], points: np.ndarray, band: float, R: float
+    curves: list[Curve], points: np.ndarray, band: float, R: float, tuning: Tuning | None = None
 ) -> tuple[list[Curve], int]:
     """Drop open pieces that explain no point the other curves do not explain.
 
     Where two branches cross at a shallow angle their noise bands overlap over several
     radii, and a trace may run down the middle of the overlap: after the crossing is
     split it is left as a short open piece beside the two true branches. A piece is
-    dropped, the shortest first, when at least 90 % of the points within ``band`` of it
-    are also within ``band`` of another curve that stays. Only open pieces shorter than
-    6 R are considered; closed contours are never dropped here.
+    dropped, the shortest first, when at least ``spur_explained`` (90 %) of the points
+    within ``band`` of it are also within ``band`` of another curve that stays. Only
+    open pieces shorter than ``spur_max_length`` (6 R) are considered; closed contours
+    are never dropped here.
     """
+    tn = tuning or Tuning()
     if len(curves) < 2:
         return curves, 0
     tree = cKDTree(points)
@@ -134,9 +137,9 @@ def _drop_spurs(
     dropped = 0
     for k in sorted(range(len(curves)), key=lambda k: (lens[k], k)):
         p, c = curves[k]
-        if c or lens[k] >= 6.0 * R or not len(covers[k]):
+        if c or lens[k] >= tn.spur_max_length * R or not len(covers[k]):
             continue
-        if np.mean(count[covers[k]] >= 2) >= 0.9:
+        if np.mean(count[covers[k]] >= 2) >= tn.spur_explained:
             alive[k] = False
             count[covers[k]] -= 1
             dropped += 1

@@ -19,7 +19,7 @@ bridge, no stretch longer than ``max_gap`` local spacings lies farther than the 
 band from every sample point. So a bridge is never drawn across empty space to an
 unrelated curve. The cost of a bridge is its length in local spacings, plus the
 unsupported length and the turning at its ends, each in the units of
-:class:`~ellipca_cli.params.ClosureTuning`. Feasible pairs are taken cheapest first
+:class:`~ellipca_cli.params.Tuning`. Feasible pairs are taken cheapest first
 (a pair whose ends are already taken waits for the next pass), which for the handful of
 ends a slice has is the minimum-cost matching in all but contrived cases.
 
@@ -43,7 +43,7 @@ from scipy.spatial import cKDTree
 
 from ..contour import polyline_length
 from ..geometry import near_curves
-from ..params import ClosureTuning
+from ..params import Tuning
 
 __all__ = ["ClosureResult", "OpenEnd", "close_curves", "fit_small_sections"]
 
@@ -226,7 +226,7 @@ def _bridges(
     tb: np.ndarray,
     R: float,
     band: float,
-    tn: ClosureTuning,
+    tn: Tuning,
 ) -> list[tuple[str, np.ndarray, int, int]]:
     """Candidate bridges between the ends of qa and qb (each ordered towards its end).
 
@@ -260,7 +260,7 @@ def close_curves(
     band: float,
     delta: float,
     closed: bool,
-    tuning: ClosureTuning | None = None,
+    tuning: Tuning | None = None,
 ) -> ClosureResult:
     """Pair free ends and bridge them where the sample supports it (module docstring).
 
@@ -279,7 +279,7 @@ def close_curves(
     closed : bool
         Every curve must close: open curves left without a partner are closed on
         themselves where that makes a simple ring, or reported.
-    tuning : ClosureTuning, optional
+    tuning : Tuning, optional
 
     Returns
     -------
@@ -301,7 +301,7 @@ def close_curves(
     """
     import shapely
 
-    tn = tuning or ClosureTuning()
+    tn = tuning or Tuning()
     R = float(radius)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     sup = _Support(pts, band, delta, curves)
@@ -648,7 +648,7 @@ def _sliver_side(p: np.ndarray) -> np.ndarray:
 
 
 def _self_close_reason(
-    p: np.ndarray, k: int, geoms: list, R: float, band: float, tn: ClosureTuning
+    p: np.ndarray, k: int, geoms: list, R: float, band: float, tn: Tuning
 ) -> str | None:
     """Why curve p cannot be closed by a chord between its ends (None: it can)."""
     import shapely
@@ -667,7 +667,7 @@ def _self_close_reason(
     return None
 
 
-def _ellipse(sub: np.ndarray, noise: float, tn: ClosureTuning) -> np.ndarray | None:
+def _ellipse(sub: np.ndarray, noise: float, tn: Tuning) -> np.ndarray | None:
     """Fit a closed 24-gon on the ellipse through a small cluster (None: a stroke, not a loop).
 
     Three candidates, and the one nearest the points (median distance) wins: the direct
@@ -757,7 +757,7 @@ def fit_small_sections(
     radius: float,
     noise: float,
     band: float | None = None,
-    tuning: ClosureTuning | None = None,
+    tuning: Tuning | None = None,
 ) -> tuple[list[Curve], int]:
     """Give each compact cluster of points a small closed contour: the ellipse of its PCA.
 
@@ -783,7 +783,7 @@ def fit_small_sections(
         Support radius and noise half-width (input units).
     band : float, optional
         Half-width of the noise band (input units); enables the unexplained rings.
-    tuning : ClosureTuning, optional
+    tuning : Tuning, optional
 
     Returns
     -------
@@ -802,7 +802,7 @@ def fit_small_sections(
     import shapely
     from scipy.sparse.csgraph import connected_components
 
-    tn = tuning or ClosureTuning()
+    tn = tuning or Tuning()
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     if len(pts) < tn.small_min_points:
         return curves, 0
@@ -846,7 +846,7 @@ def fit_small_sections(
 
 
 def _unexplained_loops(
-    curves: list[Curve], pts: np.ndarray, R: float, band: float, noise: float, tn: ClosureTuning
+    curves: list[Curve], pts: np.ndarray, R: float, band: float, noise: float, tn: Tuning
 ) -> tuple[list[Curve], int]:
     """Fit a loop to each compact ring of points that no curve explains.
 

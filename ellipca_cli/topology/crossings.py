@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..contour import signed_area
-from ..params import SplitMode
+from ..params import SplitMode, Tuning
 from .curves import Curve, _unit
 
 __all__ = ["Arc", "ArcGraph", "Crossing", "HalfEdge", "find_crossings", "resolve_crossings"]
@@ -345,6 +345,7 @@ def resolve_crossings(
     split: SplitMode,
     R: float,
     reference: object | None = None,
+    tuning: Tuning | None = None,
 ) -> tuple[list[Curve], list[Crossing]]:
     """Reconnect the half-branches at every crossing so that no two curves cross.
 
@@ -357,6 +358,8 @@ def resolve_crossings(
         at 0.75 R.
     reference : shapely geometry, optional
         Material region of the neighbouring slices, consulted by ``auto``.
+    tuning : Tuning, optional
+        ``shallow_crossing_deg`` is read from it.
 
     Returns
     -------
@@ -376,6 +379,7 @@ def resolve_crossings(
     if len(X) == 0:
         return curves, []
     graph = ArcGraph.from_crossings(curves, X)
+    tn = tuning or Tuning()
     eps = 1e-3 * R
     choice: list[tuple[str, str]] = []
     geo = []
@@ -384,7 +388,9 @@ def resolve_crossings(
         d = {name: graph.direction(e) for name, e in h.items()}  # outgoing directions
         ta, tb = -d["ai"], -d["bi"]  # travel directions of branches a and b at the node
         x = graph.points[k]
-        choice.append(_choose(split, ta, tb, d, x, R, reference))
+        choice.append(
+            _choose(split, ta, tb, d, x, R, reference, shallow_deg=tn.shallow_crossing_deg)
+        )
         geo.append((h, d, x))
 
     def link(choice):
@@ -453,6 +459,8 @@ def _choose(
     x: np.ndarray,
     R: float,
     reference: object | None,
+    *,
+    shallow_deg: float = 30.0,
 ) -> tuple[str, str]:
     """Pick the reconnection at one crossing, and say why.
 
@@ -466,9 +474,10 @@ def _choose(
         return "left", "requested"
     if split is SplitMode.RIGHT:
         return "right", "requested"
-    # a shallow crossing (branches within 30° of parallel) is two curves nearly touching,
-    # which the tracer's noise made cross: they bounce, whatever the neighbours say
-    shallow = abs(float(ta @ tb)) >= math.cos(math.radians(30.0))
+    # a shallow crossing (branches within shallow_deg of parallel) is two curves nearly
+    # touching, which the tracer's noise made cross: they bounce, whatever the
+    # neighbours say
+    shallow = abs(float(ta @ tb)) >= math.cos(math.radians(shallow_deg))
     if reference is not None and not shallow:
         import shapely
 

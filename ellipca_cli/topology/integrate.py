@@ -129,13 +129,15 @@ def integrate(
         band=band,
         delta=delta if delta is not None else 0.2 * R,
         closed=False,
-        tuning=prm.closure,
+        tuning=prm.tuning,
     )
     curves = early.curves
-    curves, crossings = resolve_crossings(curves, split=prm.split, R=R, reference=reference)
+    curves, crossings = resolve_crossings(
+        curves, split=prm.split, R=R, reference=reference, tuning=prm.tuning
+    )
     n_spur = 0
     if len(pts):
-        curves, n_spur = _drop_spurs(curves, pts, band, R)
+        curves, n_spur = _drop_spurs(curves, pts, band, R, prm.tuning)
     closure = close_curves(
         curves,
         pts,
@@ -143,7 +145,7 @@ def integrate(
         band=band,
         delta=delta if delta is not None else 0.2 * R,
         closed=prm.closed,
-        tuning=prm.closure,
+        tuning=prm.tuning,
     )
     curves = closure.curves
     kept: list[Curve] = []
@@ -166,7 +168,7 @@ def integrate(
             radius=R,
             noise=0.5 * band if noise is None else noise,
             band=band,
-            tuning=prm.closure,
+            tuning=prm.tuning,
         )
     kept, n_guard = _guard(kept)
     closed = [p for p, c in kept if c]
