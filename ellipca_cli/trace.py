@@ -142,6 +142,45 @@ _DEAD, _UNCLEAR, _RETRACE, _LOOP, _BUDGET = "dead_end", "unclear", "retrace", "l
 _K_SPACING = 8  # neighbours behind a point's local spacing estimate
 
 
+@dataclass(slots=True)
+class _Support:
+    """One support region's points: indices, coordinates, relative to p_t, along v."""
+
+    tx: float
+    ty: float
+    idx: np.ndarray
+    Q: np.ndarray
+    D: np.ndarray
+    proj: np.ndarray
+    pmax: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.pmax = float(self.proj.max()) if len(self.proj) else 0.0
+
+    def subset(self, mask: np.ndarray) -> _Support:
+        """Restrict the support to the points of ``mask``."""
+        return _Support(
+            self.tx, self.ty, self.idx[mask], self.Q[mask], self.D[mask], self.proj[mask]
+        )
+
+
+@dataclass(slots=True)
+class _Fit:
+    """The clear tangent of a step: ρ, centroid, direction, λ2 and the support used."""
+
+    rho: float
+    cx: float
+    cy: float
+    ux: float
+    uy: float
+    lam2: float
+    trials: int
+    focal: float
+    inside: np.ndarray | None
+    Qs: np.ndarray
+    ids: np.ndarray
+
+
 class _Tracer:
     """State of one run of Algorithm 1 in normalised units (δ = 1)."""
 
@@ -227,141 +266,73 @@ class _Tracer:
         """Trace from (p, v) until the fragment ends; returns vertex records and the reason.
 
         R and sp are the support radius and the local spacing at the seed (units of δ).
+        Each step: gather the support ahead (:meth:`_gather`), cross a gap if the sample
+        stops (:meth:`_across_gap`), keep the trace's own band (:meth:`_own_band`), fit
+        the tangent with disk → ellipse supports (:meth:`_fit`), stop at a dead end or a
+        retrace (:meth:`_runs_parallel`), re-centre and mark (:meth:`_recentre`), and
+        follow the local scale (:meth:`_adapt`).
         """
-        prm, P, tree = self.prm, self.P, self.tree
+        prm = self.prm
         sx, sy, svx, svy = px, py, vx, vy  # the seed: where a loop closes
         out: list[tuple] = []
         pos = 0.0
         parallel_run = 0
         jumped = False
         reason = _BUDGET
-        max_trials = prm.max_trials
         # a direction never runs longer than twice the length the whole sample can cover
-        cap = self.steps + math.ceil(2.0 * len(P) / (prm.step * self.R0)) + 10
+        cap = self.steps + math.ceil(2.0 * len(self.P) / (prm.step * self.R0)) + 10
         while self.steps < min(self.budget, cap):
             self.steps += 1
             lam = prm.step * R
-            tx, ty = px + lam * vx, py + lam * vy
-            idx = np.asarray(tree.query_ball_point((tx, ty), R), dtype=np.int64)
-            self.acc_incl += len(idx)
-            Q = P[idx]
-            Dq = Q - (tx, ty)  # support points relative to p_t (reused below)
-            proj = Dq @ (vx, vy)
-            pmax = float(proj.max()) if len(proj) else 0.0
-            if len(idx) < self.min_pts or (not jumped and pmax < 0.3 * R):
-                # a sampling gap, a drop in density or the end of an open curve: look
-                # for the sample resuming ahead, within a cone about the tangent
-                hop = self._resume(px, py, vx, vy, R, sp, frag, sign * pos)
+            sup = self._gather(px + lam * vx, py + lam * vy, vx, vy, R)
+            if len(sup.idx) < self.min_pts or (not jumped and sup.pmax < 0.3 * R):
+                # a sampling gap, a drop in density or the end of an open curve
+                hop = self._across_gap(px, py, vx, vy, R, sp, frag, sign * pos)
                 if hop is not None:
-                    tx, ty, g = hop
-                    lam = g
-                    # a gap of g spacings in a sparse stretch: the support must hold
-                    # several points there, so it grows with the gap (within R_max)
-                    R = min(max(R, self.tn.gap_radius * g), self.R_max)
-                    idx = np.asarray(tree.query_ball_point((tx, ty), R), dtype=np.int64)
-                    self.acc_incl += len(idx)
-                    Q = P[idx]
-                    Dq = Q - (tx, ty)
-                    proj = Dq @ (vx, vy)
-                    pmax = float(proj.max()) if len(proj) else 0.0
+                    sup, lam, R = hop
                     jumped = True
-                if len(idx) < self.min_pts:
+                if len(sup.idx) < self.min_pts:
                     reason = _DEAD
                     break
             else:
                 jumped = False
-            own = self._own_band(Dq, vx, vy)
+            own = self._own_band(sup.D, vx, vy)
             if own is not None:
                 # two parallel bands in the support (the walls of a slot, a neck): keep
                 # the one the trace is on rather than averaging them down the middle
-                idx, Q, Dq, proj = idx[own], Q[own], Dq[own], proj[own]
-                pmax = float(proj.max())
-            rho, cx, cy, ux, uy, lam2 = self._pca(Dq)
-            cx, cy = cx + tx, cy + ty
-            trials = 1
-            focal = 0.0
-            Qs, ids, inside = Q, idx, None
-            clear = rho >= self.lb and abs(ux * vx + uy * vy) >= self.cos_turn
-            if clear and self._straddles_gap(Dq, cx - tx, cy - ty, ux, uy, R):
-                clear = False
-            if not clear:
-                d_prev = 0.0
-                while trials < max_trials and not clear:
-                    d = max(2.0 * R * (1.0 - rho * rho), d_prev + 2.0 * R / max_trials)
-                    d = min(d, self.d_max(R))
-                    d_prev = d
-                    h = 0.5 * d
-                    hx, hy = h * vx, h * vy  # foci p_t ± (d/2) v
-                    self.acc_incl += len(Q)
-                    inside = (
-                        np.hypot(Dq[:, 0] - hx, Dq[:, 1] - hy)
-                        + np.hypot(Dq[:, 0] + hx, Dq[:, 1] + hy)
-                    ) <= 2.0 * R
-                    trials += 1
-                    if inside.sum() < max(self.min_pts, 0.25 * R / sp):
-                        rho = 0.0
-                        continue
-                    Qs, ids = Q[inside], idx[inside]
-                    rho, cx, cy, ux, uy, lam2 = self._pca(Dq[inside])
-                    cx, cy = cx + tx, cy + ty
-                    focal = d
-                    clear = rho >= self.lb and abs(ux * vx + uy * vy) >= self.cos_turn
-                    if clear and self._straddles_gap(Dq[inside], cx - tx, cy - ty, ux, uy, R):
-                        clear = False
-                if not clear:
-                    self.trials_hist[min(trials, max_trials)] += 1
-                    reason = _UNCLEAR
-                    break
-                self.ellipse_steps += 1
-            self.trials_hist[trials] += 1
-            if ux * vx + uy * vy < 0.0:
-                ux, uy = -ux, -uy
+                sup = sup.subset(own)
+            fit = self._fit(sup, vx, vy, R, sp)
+            if fit is None:
+                reason = _UNCLEAR
+                break
+            ux, uy = fit.ux, fit.uy
             # dead end: nothing of the disk lies ahead (tested on the disk, not on a thin
             # ellipse, which a small lateral offset can make miss the curve ahead)
-            if pmax < 0.3 * R:
-                t = (Qs[:, 0] - cx) * ux + (Qs[:, 1] - cy) * uy
+            if sup.pmax < 0.3 * R:
+                t = (fit.Qs[:, 0] - fit.cx) * ux + (fit.Qs[:, 1] - fit.cy) * uy
                 tmax = float(t.max())
                 if tmax > 0:
-                    out.append((cx + tmax * ux, cy + tmax * uy, rho, focal, R, tx, ty, vx, vy))
+                    end = (fit.cx + tmax * ux, fit.cy + tmax * uy)
+                    out.append((*end, fit.rho, fit.focal, R, sup.tx, sup.ty, vx, vy))
                 reason = _DEAD
                 break
             # running onto an already traced stretch in parallel (not a transversal crossing)
-            u_mask = self.used[ids]
-            if u_mask.any():
-                uid = ids[u_mask]
-                fr = self.used_frag[uid]
-                far = (fr != frag) | (np.abs(self.used_pos[uid] - sign * pos) > 4.0 * self.R0)
-                par = np.abs(self.used_dir[uid] @ (ux, uy)) >= self.cos_par
-                hit = far & par
-                if hit.sum() > 0.6 * len(ids):
-                    parallel_run += 1
-                    own = np.count_nonzero(fr[hit] == frag) * 2 > hit.sum()
-                    # closing onto the own start is unambiguous after two steps; onto
-                    # another fragment allow a run of 6 R, more than the overlap of two
-                    # curves that nearly touch, before calling it a retrace
-                    if parallel_run >= (2 if own else self.retrace_steps):
-                        reason = _LOOP if own else _RETRACE
-                        del out[max(0, len(out) - (parallel_run - 1)) :]  # the doubled run
-                        break
-                else:
-                    parallel_run = 0
-            else:
+            hit = self._runs_parallel(fit.ids, ux, uy, frag, sign * pos)
+            if hit is None:
                 parallel_run = 0
-            # re-centre across the trend: keep the progress along v, move across it
-            nx, ny = -uy, ux
-            off = (Dq if inside is None else Dq[inside]) @ (nx, ny)
-            near = np.abs(off) <= self.band
-            # re-centre on the points within the noise band of the predicted position:
-            # a second branch alongside (a near self-intersection) must not drag the
-            # tracer into the gap
-            k_near = np.count_nonzero(near)
-            o = float(off[near].sum()) / k_near if k_near >= 3 else float(off.sum()) / len(off)
-            px, py = tx + o * nx, ty + o * ny
+            else:
+                parallel_run += 1
+                # closing onto the own start is unambiguous after two steps; onto
+                # another fragment allow a run of 6 R, more than the overlap of two
+                # curves that nearly touch, before calling it a retrace
+                if parallel_run >= (2 if hit else self.retrace_steps):
+                    reason = _LOOP if hit else _RETRACE
+                    del out[max(0, len(out) - (parallel_run - 1)) :]  # the doubled run
+                    break
+            px, py = self._recentre(sup, fit, frag, sign * (pos + lam))
             vx, vy = ux, uy
             pos += lam
-            # offsets from the new vertex along the same normal: off − o
-            self._mark(ids, np.abs(off - o) <= self.band, ux, uy, frag, sign * pos)
-            out.append((px, py, rho, focal, R, tx, ty, vx, vy))
+            out.append((px, py, fit.rho, fit.focal, R, sup.tx, sup.ty, vx, vy))
             # back at the seed, heading the way it left: the loop is closed (on a tight
             # curve the marked points' tangents turn too fast for the parallel test)
             if (
@@ -373,17 +344,127 @@ class _Tracer:
                 break
             if (
                 prm.adaptive
-                and trials == 1
-                and 0.35 <= np.count_nonzero(proj > 0.0) / len(proj) <= 0.65
+                and fit.trials == 1
+                and 0.35 <= np.count_nonzero(sup.proj > 0.0) / len(sup.proj) <= 0.65
             ):
-                # local scale: R follows the local spacing (2R/k for a disk across the
-                # band) and thickness, as the global estimate does for the whole slice
-                k = len(Qs)
-                sp = 0.7 * sp + 0.3 * (2.0 * R / k)
-                r_t = max(5.0 * 2.0 * R / k, 3.5 * math.sqrt(3.0 * lam2), 2.5)
-                r_t = min(max(r_t, 0.5 * self.R0), self.R_max)
-                R = 0.7 * R + 0.3 * r_t
+                R, sp = self._adapt(R, sp, len(fit.Qs), fit.lam2)
         return out, reason
+
+    def _gather(self, tx: float, ty: float, vx: float, vy: float, R: float) -> _Support:
+        """Gather the support S ∩ B(p_t, R), relative to p_t, with projections along v."""
+        idx = np.asarray(self.tree.query_ball_point((tx, ty), R), dtype=np.int64)
+        self.acc_incl += len(idx)
+        Q = self.P[idx]
+        D = Q - (tx, ty)
+        return _Support(tx, ty, idx, Q, D, D @ (vx, vy))
+
+    def _across_gap(
+        self, px: float, py: float, vx: float, vy: float, R: float, sp: float, frag: int, pos: float
+    ) -> tuple[_Support, float, float] | None:
+        """Find the support where the sample resumes ahead, its step and radius (None: an end).
+
+        A gap of g spacings in a sparse stretch: the support must hold several points
+        there, so it grows with the gap (within R_max).
+        """
+        hop = self._resume(px, py, vx, vy, R, sp, frag, pos)
+        if hop is None:
+            return None
+        tx, ty, g = hop
+        R = min(max(R, self.tn.gap_radius * g), self.R_max)
+        return self._gather(tx, ty, vx, vy, R), g, R
+
+    def _fit(self, sup: _Support, vx: float, vy: float, R: float, sp: float) -> _Fit | None:
+        """PCA of the disk, flattened into ellipses along v while unclear (Sect. 3.3).
+
+        Returns None when no support of Max_Trials gives a clear tangent (ρ ≥ Lower_Bound,
+        within the turn limit, not straddling an empty mouth).
+        """
+        max_trials = self.prm.max_trials
+        D, Q, idx = sup.D, sup.Q, sup.idx
+        rho, cx, cy, ux, uy, lam2 = self._pca(D)
+        trials, focal = 1, 0.0
+        Qs, ids, inside = Q, idx, None
+        clear = rho >= self.lb and abs(ux * vx + uy * vy) >= self.cos_turn
+        if clear and self._straddles_gap(D, cx, cy, ux, uy, R):
+            clear = False
+        if not clear:
+            d_prev = 0.0
+            while trials < max_trials and not clear:
+                d = max(2.0 * R * (1.0 - rho * rho), d_prev + 2.0 * R / max_trials)
+                d = min(d, self.d_max(R))
+                d_prev = d
+                h = 0.5 * d
+                hx, hy = h * vx, h * vy  # foci p_t ± (d/2) v
+                self.acc_incl += len(Q)
+                inside = (
+                    np.hypot(D[:, 0] - hx, D[:, 1] - hy) + np.hypot(D[:, 0] + hx, D[:, 1] + hy)
+                ) <= 2.0 * R
+                trials += 1
+                if inside.sum() < max(self.min_pts, 0.25 * R / sp):
+                    rho = 0.0
+                    continue
+                Qs, ids = Q[inside], idx[inside]
+                rho, cx, cy, ux, uy, lam2 = self._pca(D[inside])
+                focal = d
+                clear = rho >= self.lb and abs(ux * vx + uy * vy) >= self.cos_turn
+                if clear and self._straddles_gap(D[inside], cx, cy, ux, uy, R):
+                    clear = False
+            if not clear:
+                self.trials_hist[min(trials, max_trials)] += 1
+                return None
+            self.ellipse_steps += 1
+        self.trials_hist[trials] += 1
+        if ux * vx + uy * vy < 0.0:
+            ux, uy = -ux, -uy
+        return _Fit(rho, cx + sup.tx, cy + sup.ty, ux, uy, lam2, trials, focal, inside, Qs, ids)
+
+    def _runs_parallel(
+        self, ids: np.ndarray, ux: float, uy: float, frag: int, pos: float
+    ) -> bool | None:
+        """Whether the support runs along an already traced stretch (not across it).
+
+        None: it does not (fewer than 60 % of its points were marked, far along the
+        fragment or by another one, with a tangent within 25°); True: mostly this
+        fragment's own start (a loop); False: another fragment's (a retrace).
+        """
+        u_mask = self.used[ids]
+        if not u_mask.any():
+            return None
+        uid = ids[u_mask]
+        fr = self.used_frag[uid]
+        far = (fr != frag) | (np.abs(self.used_pos[uid] - pos) > 4.0 * self.R0)
+        par = np.abs(self.used_dir[uid] @ (ux, uy)) >= self.cos_par
+        hit = far & par
+        if hit.sum() <= 0.6 * len(ids):
+            return None
+        return bool(np.count_nonzero(fr[hit] == frag) * 2 > hit.sum())
+
+    def _recentre(self, sup: _Support, fit: _Fit, frag: int, pos: float) -> tuple[float, float]:
+        """Move p_t across the trend onto its band (the new vertex); mark the band used.
+
+        Re-centred on the points within the noise band of the predicted position: a
+        second branch alongside (a near self-intersection) must not drag the tracer
+        into the gap. The progress along v is kept.
+        """
+        nx, ny = -fit.uy, fit.ux
+        off = (sup.D if fit.inside is None else sup.D[fit.inside]) @ (nx, ny)
+        near = np.abs(off) <= self.band
+        k_near = np.count_nonzero(near)
+        o = float(off[near].sum()) / k_near if k_near >= 3 else float(off.sum()) / len(off)
+        # offsets from the new vertex along the same normal: off − o
+        self._mark(fit.ids, np.abs(off - o) <= self.band, fit.ux, fit.uy, frag, pos)
+        return sup.tx + o * nx, sup.ty + o * ny
+
+    def _adapt(self, R: float, sp: float, k: int, lam2: float) -> tuple[float, float]:
+        """Local scale: R follows the local spacing (2R/k across the band) and thickness.
+
+        As the global estimate does for the whole slice, R ≥ max(5 sp, 3.5 w), within
+        [0.5 R0, R_max] and smoothed over a few steps.
+        """
+        sp = 0.7 * sp + 0.3 * (2.0 * R / k)
+        r_t = max(5.0 * 2.0 * R / k, 3.5 * math.sqrt(3.0 * lam2), 2.5)
+        r_t = min(max(r_t, 0.5 * self.R0), self.R_max)
+        return 0.7 * R + 0.3 * r_t, sp
 
     def _own_band(self, D: np.ndarray, vx: float, vy: float) -> np.ndarray | None:
         """Mask of the support's points in the band the trace is on, when it sees two.
