@@ -6,8 +6,11 @@ The stages, one module each, in the order :func:`integrate` runs them:
   and small helpers shared by the stages.
 - :mod:`~ellipca_cli.topology.join`: fragment ends that meet are joined (Fig. 4(c)).
 - :mod:`~ellipca_cli.topology.closure`: free ends paired globally and bridged where the
-  sample supports it (gaps, corners, slot bottoms); forced closure for stacks; small
-  sections and loops tighter than the support fitted.
+  sample supports it (gaps, corners, slot bottoms); forced closure for stacks, with
+  what stays open reported (:class:`OpenEnd`). The bridges' shapes, support and cost
+  are in :mod:`~ellipca_cli.topology.bridges`.
+- :mod:`~ellipca_cli.topology.sections`: sections too small to trace, and loops
+  tighter than the support, get fitted loops.
 - :mod:`~ellipca_cli.topology.cleanup`: stretches traced twice, spurs, the final guard
   and the 1-manifold check.
 - :mod:`~ellipca_cli.topology.crossings`: crossings found and split through an arc
@@ -21,21 +24,27 @@ The stack-level reconstruction with a neighbouring slice as a prior lives in
 """
 
 from .cleanup import check_manifold, drop_redundant
+from .closure import ClosureResult, OpenEnd, close_curves
 from .crossings import Arc, ArcGraph, Crossing, find_crossings, resolve_crossings
 from .curves import Curve
 from .integrate import IntegrationResult, SliceResult, integrate, reconstruct, reconstruct_slice
 from .join import join_fragments
+from .sections import fit_small_sections
 
 __all__ = [
     "Arc",
     "ArcGraph",
+    "ClosureResult",
     "Crossing",
     "Curve",
     "IntegrationResult",
+    "OpenEnd",
     "SliceResult",
     "check_manifold",
+    "close_curves",
     "drop_redundant",
     "find_crossings",
+    "fit_small_sections",
     "integrate",
     "join_fragments",
     "reconstruct",

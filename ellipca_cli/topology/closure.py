@@ -28,26 +28,24 @@ close: an open curve whose ends found no partner is closed on itself by a chord 
 the resulting ring is simple and crosses nothing; one that still cannot close is
 reported with where its ends are and why (:class:`OpenEnd`).
 
-Finally, compact clusters of points that no curve explains and that are too small for a
-support to trace (the tip of a finger, the end of a bone) get the ellipse of their PCA
-as a small closed contour (:func:`fit_small_sections`).
+The bridges themselves (shapes, support, cost) are in
+:mod:`~ellipca_cli.topology.bridges`; sections too small to trace in
+:mod:`~ellipca_cli.topology.sections`.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ..contour import polyline_length
-from ..geometry import near_curves
 from ..params import Tuning
+from .bridges import BridgeSupport, _shrink, best_bridge, end_frame
+from .curves import Curve, _unit
 
-__all__ = ["ClosureResult", "OpenEnd", "close_curves", "fit_small_sections"]
-
-Curve = tuple[np.ndarray, bool]
+__all__ = ["ClosureResult", "OpenEnd", "close_curves"]
 
 
 @dataclass(frozen=True)
@@ -90,166 +88,6 @@ class ClosureResult:
     bridges: list[np.ndarray]
     kinds: dict[str, int]
     unclosed: list[OpenEnd]
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    n = float(np.hypot(v[0], v[1]))
-    return v / n if n > 0 else np.array([1.0, 0.0])
-
-
-def _end_frame(p: np.ndarray, at_start: bool, reach: float) -> tuple[np.ndarray, np.ndarray]:
-    """End point and outward unit tangent, from the vertex about ``reach`` inside.
-
-    A chord over ``reach`` of arc length averages the vertex noise of the last steps.
-    """
-    q = p if not at_start else p[::-1]
-    seg = np.hypot(*np.diff(q[::-1], axis=0).T)  # from the end inwards
-    arc = np.cumsum(seg)
-    k = int(np.searchsorted(arc, reach)) + 1
-    k = min(max(k, 1), len(q) - 1)
-    return q[-1].copy(), _unit(q[-1] - q[-1 - k])
-
-
-def _hermite(a: np.ndarray, ta: np.ndarray, b: np.ndarray, tb: np.ndarray, n: int) -> np.ndarray:
-    """Cubic Hermite curve from a (leaving along ta) to b (arriving along -tb)."""
-    L = float(np.hypot(*(b - a)))
-    s = np.linspace(0.0, 1.0, n + 2)[1:-1, None]
-    h00 = 2 * s**3 - 3 * s**2 + 1
-    h10 = s**3 - 2 * s**2 + s
-    h01 = -2 * s**3 + 3 * s**2
-    h11 = s**3 - s**2
-    return h00 * a + h10 * L * ta + h01 * b + h11 * L * (-tb)
-
-
-def _corner(
-    a: np.ndarray, ta: np.ndarray, b: np.ndarray, tb: np.ndarray, *, overshoot: float
-) -> tuple[np.ndarray, float, float] | None:
-    """Intersection of the lines a + s ta and b + u tb, with s and u (≥ −overshoot)."""
-    den = ta[0] * (-tb[1]) - ta[1] * (-tb[0])
-    if abs(den) < 1e-9:
-        return None
-    g = b - a
-    s = (g[0] * (-tb[1]) - g[1] * (-tb[0])) / den
-    u = (ta[0] * g[1] - ta[1] * g[0]) / den
-    if s < -overshoot or u < -overshoot or (s <= 0 and u <= 0):
-        return None
-    return a + s * ta, float(s), float(u)
-
-
-def _turn(u: np.ndarray, v: np.ndarray) -> float:
-    """Angle (radians) between unit vectors u and v."""
-    return math.acos(max(-1.0, min(1.0, float(u @ v))))
-
-
-class _Support:
-    """Local spacing and point support of bridges, from a cKDTree over the sample."""
-
-    def __init__(self, points: np.ndarray, band: float, delta: float, curves: list[Curve]) -> None:
-        self.points = points
-        self.tree = cKDTree(points) if len(points) else None
-        self.band = band
-        self.delta = delta
-        free = points
-        if len(points) and curves:
-            free = points[~near_curves(points, curves, within=band, step=0.5 * band)]
-        self.free_tree = cKDTree(free) if len(free) else None
-
-    def spacing(self, x: np.ndarray, t: np.ndarray, R: float) -> float:
-        """Local spacing along the curve behind an end: R / (points within R, behind)."""
-        if self.tree is None:
-            return self.delta
-        idx = self.tree.query_ball_point(x, R)
-        if not idx:
-            return self.delta
-        behind = (self.points[idx] - x) @ t <= 0.0
-        n = int(np.count_nonzero(behind))
-        return max(R / max(n, 1), 0.25 * self.delta)
-
-    def unsupported(self, bridge: np.ndarray, h: float, tol: float, R: float) -> float:
-        """Longest stretch (arc length) of the bridge farther than tol from every free point.
-
-        Free points are those no curve explains; within R of the bridge's own ends the
-        points belong to the two curves it joins, and every point counts as support
-        there. A bridge along a stretch another curve already explains is thereby
-        unsupported.
-        """
-        if self.free_tree is None:
-            return float(polyline_length(bridge, closed=False))
-        seg = np.hypot(*np.diff(bridge, axis=0).T)
-        n = np.maximum(np.ceil(seg / h).astype(np.int64), 1)
-        t = np.concatenate([np.arange(k) / k for k in n])
-        i = np.repeat(np.arange(len(seg)), n)
-        s = bridge[i] + (bridge[i + 1] - bridge[i]) * t[:, None]
-        arc = np.concatenate([[0.0], np.cumsum(seg)])[i] + seg[i] * t
-        d, _ = self.free_tree.query(s, distance_upper_bound=tol)
-        near_end = (np.hypot(*(s - bridge[0]).T) <= R) | (np.hypot(*(s - bridge[-1]).T) <= R)
-        far = ~np.isfinite(d)
-        if near_end.any():
-            d_all, _ = self.tree.query(s[near_end], distance_upper_bound=tol)
-            far[near_end] = ~np.isfinite(d_all)
-        if not far.any():
-            return 0.0
-        # longest run of consecutive far samples, measured in arc length
-        best, start = 0.0, None
-        for k in range(len(far)):
-            if far[k] and start is None:
-                start = k
-            if start is not None and (not far[k] or k == len(far) - 1):
-                stop = k if far[k] else k - 1
-                best = max(best, arc[stop] - arc[start] + h)
-                start = None
-        return float(best)
-
-
-def _cut_back(q: np.ndarray, x: np.ndarray, t: np.ndarray, limit: float) -> int:
-    """How many end vertices of q (ordered towards its end) lie beyond x along t.
-
-    A trace may overshoot a corner by up to about half a support before it stops; those
-    vertices go, so that the corner vertex replaces them. None may lie more than
-    ``limit`` beyond x (-1 when one does), and two vertices always stay.
-    """
-    k = 0
-    while k < len(q) - 2:
-        beyond = float((q[-1 - k] - x) @ t)
-        if beyond <= 0.0:
-            break
-        if beyond > limit:
-            return -1
-        k += 1
-    return k
-
-
-def _bridges(
-    qa: np.ndarray,
-    ta: np.ndarray,
-    qb: np.ndarray,
-    tb: np.ndarray,
-    R: float,
-    band: float,
-    tn: Tuning,
-) -> list[tuple[str, np.ndarray, int, int]]:
-    """Candidate bridges between the ends of qa and qb (each ordered towards its end).
-
-    Returns (kind, vertices from end to end, vertices cut from qa's end, from qb's end).
-    """
-    a, b = qa[-1], qb[-1]
-    out: list[tuple[str, np.ndarray, int, int]] = []
-    gap = float(np.hypot(*(b - a)))
-    c = _corner(a, ta, b, tb, overshoot=tn.corner_overshoot * R)
-    if c is not None:
-        x, s, u = c
-        inner = _turn(-ta, -tb)  # interior angle at the corner between the two sides
-        lo, hi = math.radians(tn.corner_min_deg), math.radians(tn.corner_max_deg)
-        if lo <= inner <= hi and max(s, u) <= tn.corner_reach * R:
-            ka = _cut_back(qa, x, ta, tn.corner_overshoot * R + band) if s < 0 else 0
-            kb = _cut_back(qb, x, tb, tn.corner_overshoot * R + band) if u < 0 else 0
-            if ka >= 0 and kb >= 0:
-                a2, b2 = qa[len(qa) - 1 - ka], qb[len(qb) - 1 - kb]
-                out.append(("corner", np.vstack([a2, x, b2]), ka, kb))
-    n = max(2, math.ceil(gap / (0.25 * R)))
-    out.append(("smooth", np.vstack([a, _hermite(a, ta, b, tb, n), b]), 0, 0))
-    out.append(("chord", np.vstack([a, b]), 0, 0))
-    return out
 
 
 def close_curves(
@@ -304,7 +142,7 @@ def close_curves(
     tn = tuning or Tuning()
     R = float(radius)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    sup = _Support(pts, band, delta, curves)
+    sup = BridgeSupport(pts, band, delta, curves)
     done: list[Curve] = []
     opened = [np.asarray(p, dtype=np.float64) for p, c in curves if not c and len(p) >= 2]
     for p, c in curves:
@@ -320,9 +158,7 @@ def close_curves(
     m = len(opened)
     if m:
         # end e: curve e // 2, its start (e even) or its end (e odd)
-        frames = [
-            _end_frame(opened[e // 2], e % 2 == 0, tn.tangent_reach * R) for e in range(2 * m)
-        ]
+        frames = [end_frame(opened[e // 2], e % 2 == 0, tn.tangent_reach * R) for e in range(2 * m)]
         X = np.array([f[0] for f in frames])
         T = np.array([f[1] for f in frames])
         lens = np.array([polyline_length(p, closed=False) for p in opened])
@@ -337,7 +173,7 @@ def close_curves(
             i, j = e // 2, f // 2
             if i == j and len(opened[i]) < 3:
                 continue
-            best = _best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index)
+            best = best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index)
             if best is not None:
                 cand.append((best[0], e, f, *best[1:]))
         cand.sort(key=lambda c: (c[0], c[1], c[2]))
@@ -465,91 +301,6 @@ def _close_overlap(p: np.ndarray, band: float, R: float) -> np.ndarray | None:
     return None
 
 
-def _shrink(br: np.ndarray) -> np.ndarray:
-    """Return the bridge less a hair at each end (its end points touch the joined curves)."""
-    d = br[-1] - br[0]
-    return np.vstack([br[0] + 1e-6 * d, br[-1] - 1e-6 * d])
-
-
-def _best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index):
-    """Cheapest feasible bridge between ends e and f: (cost, kind, vertices, cuts) or None."""
-    i, j = e // 2, f // 2
-    a, b = X[e], X[f]
-    ta, tb = T[e], T[f]
-    gap = float(np.hypot(*(b - a)))
-    sp = max(spacing[e], spacing[f])
-    if gap > tn.max_gap * sp + tn.corner_reach * R:
-        return None
-    if i == j and gap > tn.self_gap_fraction * lens[i]:
-        return None
-    if gap <= 1e-6 * R:
-        # the ends meet (two sides traced up to the same corner vertex): a join
-        return 0.0, "chord", np.vstack([a, b]), 0, 0
-    tol = max(sup.band, tn.support_spacings * sp)
-    qa = opened[i] if e % 2 else opened[i][::-1]  # ordered towards end e
-    qb = opened[j] if f % 2 else opened[j][::-1]
-    best = None
-    for kind, br, ka, kb in _bridges(qa, ta, qb, tb, R, sup.band, tn):
-        seg = np.diff(br, axis=0)
-        L = float(np.hypot(*seg.T).sum())
-        if L <= 0:
-            continue
-        # turning where the bridge leaves and enters: a corner bridge leaves along the
-        # tangents by construction; the others must not turn more than a curve can
-        t0, t1 = _unit(seg[0]), _unit(seg[-1])
-        turn_a, turn_b = _turn(ta, t0), _turn(-tb, t1)
-        if kind != "corner" and max(turn_a, turn_b) > math.radians(tn.max_end_turn_deg):
-            continue
-        gap_len = sup.unsupported(br, 0.5 * min(sp, tol), tol, R)
-        if gap_len > tn.max_gap * sp:
-            continue
-        if _hits(br, i, j, ka, kb, e, f, opened, index):
-            continue
-        cost = L / sp + tn.turn_cost * (turn_a + turn_b) + tn.gap_cost * gap_len / sp
-        if best is None or cost < best[0]:
-            best = (cost, kind, br, ka, kb)
-    return best
-
-
-def _hits(br, i, j, ka, kb, e, f, opened, index) -> bool:
-    """Whether the bridge touches any curve except the two it joins, at their ends."""
-    import shapely
-
-    inner = _open_line(br)
-    for k in index.query(inner, predicate="intersects").tolist():
-        if k < len(opened) and k in (i, j):
-            q = opened[k]
-            # the joined curve without its end vertex (and what the bridge cuts off)
-            # (the bridge's own interior stops short of its end points, so the
-            # segments at the joined ends count: a bridge that doubles back over one
-            # of them hits it)
-            lo, hi = 0, len(q)
-            for end, cut in ((e, ka), (f, kb)):
-                if end // 2 == k:
-                    if end % 2:
-                        hi = min(hi, len(q) - cut)
-                    else:
-                        lo = max(lo, cut)
-            own = q[lo:hi]
-            if len(own) >= 2 and inner.intersects(shapely.LineString(own)):
-                return True
-            continue
-        return True
-    return False
-
-
-def _open_line(br: np.ndarray):
-    """Return the open interior of a bridge as a shapely geometry (end points excluded)."""
-    import shapely
-
-    if len(br) > 2:
-        d0 = br[1] - br[0]
-        d1 = br[-2] - br[-1]
-        q = np.vstack([br[0] + 1e-6 * d0, br[1:-1], br[-1] + 1e-6 * d1])
-        return shapely.LineString(q)
-    return shapely.LineString(_shrink(br))
-
-
 def _assemble(
     opened: list[np.ndarray],
     partner: np.ndarray,
@@ -665,239 +416,3 @@ def _self_close_reason(
         if m != k and g.intersects(chord):
             return "crosses"
     return None
-
-
-def _ellipse(sub: np.ndarray, noise: float, tn: Tuning) -> np.ndarray | None:
-    """Fit a closed 24-gon on the ellipse through a small cluster (None: a stroke, not a loop).
-
-    Three candidates, and the one nearest the points (median distance) wins: the direct
-    least-squares ellipse of scikit-image's EllipseModel (Halir and Flusser), the
-    least-squares circle of its CircleModel (steadier on a few noisy points of a round
-    section), and the ellipse of the cluster's moments (an ellipse of semi-axes a ≥ b
-    sampled evenly, with noise of half-width w, has covariance eigenvalues a²/2 + w²/3
-    and b²/2 + w²/3). The fits use where the points are, the moments also how they are
-    spread along the loop, which random positions make uneven. The cluster is centred
-    and scaled first, so the fits are scale-invariant.
-    """
-    import shapely
-
-    ctr = sub.mean(axis=0)
-    d = sub - ctr
-    lam, vec = np.linalg.eigh(d.T @ d / len(sub))  # ascending: minor axis first
-    ab = np.sqrt(np.maximum(2.0 * (lam - noise * noise / 3.0), 0.0))
-    if ab[1] <= 0 or ab[0] < tn.small_min_aspect * ab[1]:
-        return None
-    th = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
-    scale = float(ab[1])
-    x = d / scale
-    ref = ab / scale
-    cands = [np.cos(th)[:, None] * ref[1] * vec[:, 1] + np.sin(th)[:, None] * ref[0] * vec[:, 0]]
-    for fit in (_fit_ellipse, _fit_circle):
-        c = fit(x, th)
-        # a fit far from the moments' size or centre is a degenerate conic, not a loop
-        if c is not None:
-            r = np.hypot(*(c - c.mean(axis=0)).T)
-            if (
-                np.hypot(*c.mean(axis=0)) <= 0.5
-                and 0.5 * ref[0] <= r.min()
-                and r.max() <= 2.0 * ref[1]
-            ):
-                cands.append(c)
-    pts = shapely.points(x)
-    err = [float(np.median(shapely.distance(pts, shapely.LinearRing(c)))) for c in cands]
-    return ctr + scale * cands[int(np.argmin(err))]
-
-
-def _fit_ellipse(x: np.ndarray, th: np.ndarray) -> np.ndarray | None:
-    """Direct least-squares ellipse through x, as a polygon at angles th (None: failed)."""
-    from skimage.measure import EllipseModel
-
-    if hasattr(EllipseModel, "from_estimate"):
-        model = EllipseModel.from_estimate(x)
-        if not model:
-            return None
-        (xc, yc), (a, b), theta = model.center, model.axis_lengths, model.theta
-    else:  # scikit-image < 0.26
-        model = EllipseModel()
-        if not model.estimate(x):
-            return None
-        xc, yc, a, b, theta = model.params
-    vals = np.array([xc, yc, a, b, theta], dtype=np.float64)
-    if not np.all(np.isfinite(vals)):
-        return None
-    c, s = np.cos(vals[4]), np.sin(vals[4])
-    loc = np.column_stack([vals[2] * np.cos(th), vals[3] * np.sin(th)])
-    return vals[:2] + loc @ np.array([[c, s], [-s, c]])
-
-
-def _fit_circle(x: np.ndarray, th: np.ndarray) -> np.ndarray | None:
-    """Least-squares circle through x, as a polygon at angles th (None: failed)."""
-    from skimage.measure import CircleModel
-
-    if hasattr(CircleModel, "from_estimate"):
-        model = CircleModel.from_estimate(x)
-        if not model:
-            return None
-        (xc, yc), r = model.center, model.radius
-    else:  # scikit-image < 0.26
-        model = CircleModel()
-        if not model.estimate(x):
-            return None
-        xc, yc, r = model.params
-    vals = np.array([xc, yc, r], dtype=np.float64)
-    if not np.all(np.isfinite(vals)) or vals[2] <= 0:
-        return None
-    return vals[:2] + vals[2] * np.column_stack([np.cos(th), np.sin(th)])
-
-
-def fit_small_sections(
-    curves: list[Curve],
-    points: np.ndarray,
-    *,
-    radius: float,
-    noise: float,
-    band: float | None = None,
-    tuning: Tuning | None = None,
-) -> tuple[list[Curve], int]:
-    """Give each compact cluster of points a small closed contour: the ellipse of its PCA.
-
-    A cluster is a connected component of the points at linking distance R. One whose
-    extent (largest distance from its centroid) is at most ``small_extent`` R is too
-    small for a support to trace well: a support of radius R on a loop of radius r ≲ 2R
-    cuts its bends by R²/(6r) and may not close at all. Its points' covariance has
-    eigenvalues λ1 ≥ λ2, and points spread evenly over an ellipse of semi-axes a ≥ b
-    with noise of half-width w have λ1 = a²/2 + w²/3 (likewise b), so the contour is the
-    ellipse with a = √(2 (λ1 − w²/3)), sampled by 24 vertices. It replaces whatever
-    curves the trace made of the cluster. A cluster thinner than ``small_min_aspect`` (a
-    short stroke of points, not a section) or with fewer than ``small_min_points``
-    points is left as it is.
-
-    With ``band`` given, compact rings of the points that no curve explains (loops
-    tighter than the support) also get their ellipse, clear of the other curves.
-
-    Parameters
-    ----------
-    curves : list of (ndarray, bool)
-    points : ndarray of shape (N, 2)
-    radius, noise : float
-        Support radius and noise half-width (input units).
-    band : float, optional
-        Half-width of the noise band (input units); enables the unexplained rings.
-    tuning : Tuning, optional
-
-    Returns
-    -------
-    curves : list of (ndarray, bool)
-    added : int
-        Number of ellipses fitted.
-
-    Examples
-    --------
-    >>> t = np.random.default_rng(0).uniform(0, 2 * np.pi, 30)
-    >>> dot = np.column_stack([np.cos(t), np.sin(t)]) * 2.0
-    >>> out, n = fit_small_sections([], dot, radius=2.0, noise=0.0)
-    >>> n, out[0][1], bool(np.abs(np.hypot(*out[0][0].T) - 2).max() < 0.25)
-    (1, True, True)
-    """
-    import shapely
-    from scipy.sparse.csgraph import connected_components
-
-    tn = tuning or Tuning()
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if len(pts) < tn.small_min_points:
-        return curves, 0
-    R = float(radius)
-    tree = cKDTree(pts)
-    # linked at one support: the gaps of a few dozen points at random positions (under
-    # heavy noise too) do not split a section; sections closer than R are beyond what
-    # the support can tell apart anyway
-    graph = tree.sparse_distance_matrix(tree, R, output_type="coo_matrix")
-    ncomp, lab = connected_components(graph, directed=False)
-    sizes = np.bincount(lab, minlength=ncomp)
-    out = list(curves)
-    added = 0
-    for c in np.flatnonzero(sizes >= tn.small_min_points).tolist():
-        sub = pts[lab == c]
-        ctr = sub.mean(axis=0)
-        d = sub - ctr
-        if float(np.hypot(*d.T).max()) > tn.small_extent * R:
-            continue
-        ell = _ellipse(sub, noise, tn)
-        if ell is None:
-            continue
-        hull = shapely.MultiPoint(sub).convex_hull.buffer(R)
-        keep, clash = [], False
-        for p, cl in out:
-            g = shapely.LinearRing(p) if cl and len(p) >= 3 else shapely.LineString(p)
-            if hull.covers(g):
-                continue  # the trace's own attempt at this cluster
-            if g.intersects(shapely.Polygon(ell)):
-                clash = True  # another curve runs through: not an isolated section
-                break
-            keep.append((p, cl))
-        if clash:
-            continue
-        out = [*keep, (ell, True)]
-        added += 1
-    if band is not None and out:
-        out, n_loops = _unexplained_loops(out, pts, R, band, noise, tn)
-        added += n_loops
-    return out, added
-
-
-def _unexplained_loops(
-    curves: list[Curve], pts: np.ndarray, R: float, band: float, noise: float, tn: Tuning
-) -> tuple[list[Curve], int]:
-    """Fit a loop to each compact ring of points that no curve explains.
-
-    A loop tighter than the support (the inner loop of a limaçon under heavy noise: the
-    support must be wider than the noise band, and the band nearly fills the loop) is
-    never seeded, so its points stay unexplained beside the curve it touches. A compact
-    cluster of them (extent ≤ ``small_extent`` R, at least ``small_min_points``) that
-    lies on an ellipse (median residual within the band, points all round it:
-    ``small_min_sectors`` of 12 sectors) gets that ellipse, kept clear of the other
-    curves by a quarter of the band; it must keep most of its area (``small_keep``).
-    """
-    import shapely
-    from scipy.sparse.csgraph import connected_components
-
-    free = ~near_curves(pts, curves, within=band, step=0.5 * band)
-    q = pts[free]
-    if len(q) < tn.small_min_points:
-        return curves, 0
-    tree = cKDTree(q)
-    graph = tree.sparse_distance_matrix(tree, 0.5 * R, output_type="coo_matrix")
-    ncomp, lab = connected_components(graph, directed=False)
-    sizes = np.bincount(lab, minlength=ncomp)
-    out = list(curves)
-    added = 0
-    for c in np.flatnonzero(sizes >= tn.small_min_points).tolist():
-        sub = q[lab == c]
-        ctr = sub.mean(axis=0)
-        if float(np.hypot(*(sub - ctr).T).max()) > tn.small_extent * R:
-            continue
-        ell = _ellipse(sub, noise, tn)
-        if ell is None:
-            continue
-        poly = shapely.Polygon(ell)
-        # a ring, not a scatter: points near the ellipse, all round it
-        ring = shapely.LinearRing(ell)
-        resid = shapely.distance(shapely.points(sub), ring)
-        ang = np.arctan2(*(sub - np.asarray(poly.centroid.coords[0])).T[::-1])
-        sectors = np.unique(np.floor((ang + np.pi) / (2 * np.pi) * 12).astype(int) % 12)
-        if float(np.median(resid)) > band or len(sectors) < tn.small_min_sectors:
-            continue
-        others = [
-            shapely.LinearRing(p) if cl and len(p) >= 3 else shapely.LineString(p) for p, cl in out
-        ]
-        clear = poly.difference(shapely.union_all(others).buffer(0.25 * band))
-        parts = [g for g in getattr(clear, "geoms", [clear]) if g.geom_type == "Polygon"]
-        if not parts:
-            continue
-        big = max(parts, key=lambda g: g.area)
-        if big.area < tn.small_keep * poly.area:
-            continue
-        rim = np.asarray(big.exterior.coords)[:-1]
-        out.append((rim, True))
-        added += 1
-    return out, added

@@ -16,7 +16,7 @@ vertices:
 6. **Clean-up**: open curves shorter than ``min_open_length`` R and closed curves with a
    perimeter under ``min_closed_length`` R are dropped (counted in the stats with the
    points they covered); compact clusters too small to trace get their ellipse
-   (:func:`~ellipca_cli.topology.closure.fit_small_sections`); then the final guard.
+   (:func:`~ellipca_cli.topology.sections.fit_small_sections`); then the final guard.
 7. **Orientation and nesting** by even-odd depth (:func:`ellipca_cli.contour.nest`).
 
 :func:`reconstruct_slice` traces a slice (Algorithm 1) and integrates it, keeping every
@@ -35,10 +35,11 @@ from ..geometry import near_curves
 from ..params import TopologyParams, TraceParams, is_strict, split_kwargs
 from ..trace import TraceResult, trace, validate_points
 from .cleanup import _drop_spurs, _guard, check_manifold, drop_redundant
-from .closure import OpenEnd, close_curves, fit_small_sections
+from .closure import OpenEnd, close_curves
 from .crossings import Crossing, resolve_crossings
 from .curves import Curve, _drop_close_duplicates
 from .join import join_fragments
+from .sections import fit_small_sections
 
 __all__ = ["IntegrationResult", "SliceResult", "integrate", "reconstruct", "reconstruct_slice"]
 

@@ -1,0 +1,256 @@
+"""Sections too small to trace: compact clusters and loops tighter than the support.
+
+A cluster of points whose extent is at most ``small_extent`` R is too small for a
+support of radius R to trace well (it cuts the bends by R²/(6r), and may not close at
+all): :func:`fit_small_sections` gives it the best of three fitted loops (direct
+least-squares ellipse, least-squares circle, the moments' ellipse). Rings of points
+that no curve explains (the inner loop of a limaçon under heavy noise, which no
+support narrower than the band can see) get theirs, kept clear of the other curves.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..geometry import near_curves
+from ..params import Tuning
+from .curves import Curve
+
+__all__ = ["fit_small_sections"]
+
+
+def _ellipse(sub: np.ndarray, noise: float, tn: Tuning) -> np.ndarray | None:
+    """Fit a closed 24-gon on the ellipse through a small cluster (None: a stroke, not a loop).
+
+    Three candidates, and the one nearest the points (median distance) wins: the direct
+    least-squares ellipse of scikit-image's EllipseModel (Halir and Flusser), the
+    least-squares circle of its CircleModel (steadier on a few noisy points of a round
+    section), and the ellipse of the cluster's moments (an ellipse of semi-axes a ≥ b
+    sampled evenly, with noise of half-width w, has covariance eigenvalues a²/2 + w²/3
+    and b²/2 + w²/3). The fits use where the points are, the moments also how they are
+    spread along the loop, which random positions make uneven. The cluster is centred
+    and scaled first, so the fits are scale-invariant.
+    """
+    import shapely
+
+    ctr = sub.mean(axis=0)
+    d = sub - ctr
+    lam, vec = np.linalg.eigh(d.T @ d / len(sub))  # ascending: minor axis first
+    ab = np.sqrt(np.maximum(2.0 * (lam - noise * noise / 3.0), 0.0))
+    if ab[1] <= 0 or ab[0] < tn.small_min_aspect * ab[1]:
+        return None
+    th = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+    scale = float(ab[1])
+    x = d / scale
+    ref = ab / scale
+    cands = [np.cos(th)[:, None] * ref[1] * vec[:, 1] + np.sin(th)[:, None] * ref[0] * vec[:, 0]]
+    for fit in (_fit_ellipse, _fit_circle):
+        c = fit(x, th)
+        # a fit far from the moments' size or centre is a degenerate conic, not a loop
+        if c is not None:
+            r = np.hypot(*(c - c.mean(axis=0)).T)
+            if (
+                np.hypot(*c.mean(axis=0)) <= 0.5
+                and 0.5 * ref[0] <= r.min()
+                and r.max() <= 2.0 * ref[1]
+            ):
+                cands.append(c)
+    pts = shapely.points(x)
+    err = [float(np.median(shapely.distance(pts, shapely.LinearRing(c)))) for c in cands]
+    return ctr + scale * cands[int(np.argmin(err))]
+
+
+def _fit_ellipse(x: np.ndarray, th: np.ndarray) -> np.ndarray | None:
+    """Direct least-squares ellipse through x, as a polygon at angles th (None: failed)."""
+    from skimage.measure import EllipseModel
+
+    if hasattr(EllipseModel, "from_estimate"):
+        model = EllipseModel.from_estimate(x)
+        if not model:
+            return None
+        (xc, yc), (a, b), theta = model.center, model.axis_lengths, model.theta
+    else:  # scikit-image < 0.26
+        model = EllipseModel()
+        if not model.estimate(x):
+            return None
+        xc, yc, a, b, theta = model.params
+    vals = np.array([xc, yc, a, b, theta], dtype=np.float64)
+    if not np.all(np.isfinite(vals)):
+        return None
+    c, s = np.cos(vals[4]), np.sin(vals[4])
+    loc = np.column_stack([vals[2] * np.cos(th), vals[3] * np.sin(th)])
+    return vals[:2] + loc @ np.array([[c, s], [-s, c]])
+
+
+def _fit_circle(x: np.ndarray, th: np.ndarray) -> np.ndarray | None:
+    """Least-squares circle through x, as a polygon at angles th (None: failed)."""
+    from skimage.measure import CircleModel
+
+    if hasattr(CircleModel, "from_estimate"):
+        model = CircleModel.from_estimate(x)
+        if not model:
+            return None
+        (xc, yc), r = model.center, model.radius
+    else:  # scikit-image < 0.26
+        model = CircleModel()
+        if not model.estimate(x):
+            return None
+        xc, yc, r = model.params
+    vals = np.array([xc, yc, r], dtype=np.float64)
+    if not np.all(np.isfinite(vals)) or vals[2] <= 0:
+        return None
+    return vals[:2] + vals[2] * np.column_stack([np.cos(th), np.sin(th)])
+
+
+def fit_small_sections(
+    curves: list[Curve],
+    points: np.ndarray,
+    *,
+    radius: float,
+    noise: float,
+    band: float | None = None,
+    tuning: Tuning | None = None,
+) -> tuple[list[Curve], int]:
+    """Give each compact cluster of points a small closed contour: the ellipse of its PCA.
+
+    A cluster is a connected component of the points at linking distance R. One whose
+    extent (largest distance from its centroid) is at most ``small_extent`` R is too
+    small for a support to trace well: a support of radius R on a loop of radius r ≲ 2R
+    cuts its bends by R²/(6r) and may not close at all. Its points' covariance has
+    eigenvalues λ1 ≥ λ2, and points spread evenly over an ellipse of semi-axes a ≥ b
+    with noise of half-width w have λ1 = a²/2 + w²/3 (likewise b), so the contour is the
+    ellipse with a = √(2 (λ1 − w²/3)), sampled by 24 vertices. It replaces whatever
+    curves the trace made of the cluster. A cluster thinner than ``small_min_aspect`` (a
+    short stroke of points, not a section) or with fewer than ``small_min_points``
+    points is left as it is.
+
+    With ``band`` given, compact rings of the points that no curve explains (loops
+    tighter than the support) also get their ellipse, clear of the other curves.
+
+    Parameters
+    ----------
+    curves : list of (ndarray, bool)
+    points : ndarray of shape (N, 2)
+    radius, noise : float
+        Support radius and noise half-width (input units).
+    band : float, optional
+        Half-width of the noise band (input units); enables the unexplained rings.
+    tuning : Tuning, optional
+
+    Returns
+    -------
+    curves : list of (ndarray, bool)
+    added : int
+        Number of ellipses fitted.
+
+    Examples
+    --------
+    >>> t = np.random.default_rng(0).uniform(0, 2 * np.pi, 30)
+    >>> dot = np.column_stack([np.cos(t), np.sin(t)]) * 2.0
+    >>> out, n = fit_small_sections([], dot, radius=2.0, noise=0.0)
+    >>> n, out[0][1], bool(np.abs(np.hypot(*out[0][0].T) - 2).max() < 0.25)
+    (1, True, True)
+    """
+    import shapely
+    from scipy.sparse.csgraph import connected_components
+
+    tn = tuning or Tuning()
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(pts) < tn.small_min_points:
+        return curves, 0
+    R = float(radius)
+    tree = cKDTree(pts)
+    # linked at one support: the gaps of a few dozen points at random positions (under
+    # heavy noise too) do not split a section; sections closer than R are beyond what
+    # the support can tell apart anyway
+    graph = tree.sparse_distance_matrix(tree, R, output_type="coo_matrix")
+    ncomp, lab = connected_components(graph, directed=False)
+    sizes = np.bincount(lab, minlength=ncomp)
+    out = list(curves)
+    added = 0
+    for c in np.flatnonzero(sizes >= tn.small_min_points).tolist():
+        sub = pts[lab == c]
+        ctr = sub.mean(axis=0)
+        d = sub - ctr
+        if float(np.hypot(*d.T).max()) > tn.small_extent * R:
+            continue
+        ell = _ellipse(sub, noise, tn)
+        if ell is None:
+            continue
+        hull = shapely.MultiPoint(sub).convex_hull.buffer(R)
+        keep, clash = [], False
+        for p, cl in out:
+            g = shapely.LinearRing(p) if cl and len(p) >= 3 else shapely.LineString(p)
+            if hull.covers(g):
+                continue  # the trace's own attempt at this cluster
+            if g.intersects(shapely.Polygon(ell)):
+                clash = True  # another curve runs through: not an isolated section
+                break
+            keep.append((p, cl))
+        if clash:
+            continue
+        out = [*keep, (ell, True)]
+        added += 1
+    if band is not None and out:
+        out, n_loops = _unexplained_loops(out, pts, R, band, noise, tn)
+        added += n_loops
+    return out, added
+
+
+def _unexplained_loops(
+    curves: list[Curve], pts: np.ndarray, R: float, band: float, noise: float, tn: Tuning
+) -> tuple[list[Curve], int]:
+    """Fit a loop to each compact ring of points that no curve explains.
+
+    A loop tighter than the support (the inner loop of a limaçon under heavy noise: the
+    support must be wider than the noise band, and the band nearly fills the loop) is
+    never seeded, so its points stay unexplained beside the curve it touches. A compact
+    cluster of them (extent ≤ ``small_extent`` R, at least ``small_min_points``) that
+    lies on an ellipse (median residual within the band, points all round it:
+    ``small_min_sectors`` of 12 sectors) gets that ellipse, kept clear of the other
+    curves by a quarter of the band; it must keep most of its area (``small_keep``).
+    """
+    import shapely
+    from scipy.sparse.csgraph import connected_components
+
+    free = ~near_curves(pts, curves, within=band, step=0.5 * band)
+    q = pts[free]
+    if len(q) < tn.small_min_points:
+        return curves, 0
+    tree = cKDTree(q)
+    graph = tree.sparse_distance_matrix(tree, 0.5 * R, output_type="coo_matrix")
+    ncomp, lab = connected_components(graph, directed=False)
+    sizes = np.bincount(lab, minlength=ncomp)
+    out = list(curves)
+    added = 0
+    for c in np.flatnonzero(sizes >= tn.small_min_points).tolist():
+        sub = q[lab == c]
+        ctr = sub.mean(axis=0)
+        if float(np.hypot(*(sub - ctr).T).max()) > tn.small_extent * R:
+            continue
+        ell = _ellipse(sub, noise, tn)
+        if ell is None:
+            continue
+        poly = shapely.Polygon(ell)
+        # a ring, not a scatter: points near the ellipse, all round it
+        ring = shapely.LinearRing(ell)
+        resid = shapely.distance(shapely.points(sub), ring)
+        ang = np.arctan2(*(sub - np.asarray(poly.centroid.coords[0])).T[::-1])
+        sectors = np.unique(np.floor((ang + np.pi) / (2 * np.pi) * 12).astype(int) % 12)
+        if float(np.median(resid)) > band or len(sectors) < tn.small_min_sectors:
+            continue
+        others = [
+            shapely.LinearRing(p) if cl and len(p) >= 3 else shapely.LineString(p) for p, cl in out
+        ]
+        clear = poly.difference(shapely.union_all(others).buffer(0.25 * band))
+        parts = [g for g in getattr(clear, "geoms", [clear]) if g.geom_type == "Polygon"]
+        if not parts:
+            continue
+        big = max(parts, key=lambda g: g.area)
+        if big.area < tn.small_keep * poly.area:
+            continue
+        rim = np.asarray(big.exterior.coords)[:-1]
+        out.append((rim, True))
+        added += 1
+    return out, added
