@@ -192,6 +192,10 @@ class Tuning:
         Longest stretch of a bridge with no sample point near it (sp). Points at
         uniformly random positions leave gaps of about ln N spacings (≈ 6 for 500
         points); 8 crosses those and never an empty stretch twice as long (8.0).
+    free_gap : float
+        A smooth or straight bridge with an unsupported stretch longer than this (sp)
+        must head where it goes: the other end within ``gap_cone_deg`` of both end
+        tangents. Shorter holes are the ordinary spacing of a random sample (2.0).
     support_spacings : float
         A bridge point is supported when a sample point lies within the noise band or
         this many local spacings of it, whichever is larger (1.0).
@@ -246,6 +250,7 @@ class Tuning:
     ellipse_max_gap: float = 1.0
     tangent_reach: float = 1.0
     max_gap: float = 8.0
+    free_gap: float = 2.0
     support_spacings: float = 1.0
     corner_reach: float = 3.0
     corner_overshoot: float = 0.75

@@ -218,6 +218,12 @@ def best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index):
         gap_len = sup.unsupported(br, 0.5 * min(sp, tol), tol, R)
         if gap_len > tn.max_gap * sp:
             continue
+        if kind != "corner" and gap_len > tn.free_gap * sp:
+            # across empty space only where the continuation is evident: the other end
+            # lies ahead along both tangents (a Hermite leaves along them whatever)
+            chord = _unit(b - a)
+            if max(_turn(ta, chord), _turn(-tb, chord)) > math.radians(tn.gap_cone_deg):
+                continue
         if _hits(br, i, j, ka, kb, e, f, opened, index):
             continue
         cost = L / sp + tn.turn_cost * (turn_a + turn_b) + tn.gap_cost * gap_len / sp
