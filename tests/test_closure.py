@@ -1,0 +1,446 @@
+"""The closure stage (issue 11): which free ends are bridged, how, and what stays open.
+
+The curves handed to :func:`close_curves` stand in for the tracer's output: true curves
+cut where a trace stops (at a corner, a gap, a slot bottom), with vertices half a
+support apart and a small jitter, as a trace's local PCA centres have. The sample is
+drawn at random arc positions along the true curves, with noise of half-width ``HW``.
+Units: the mean sample spacing is 1, the support radius ``R`` 5 (the tracer's 5 δ) and
+the noise band ``BAND`` 1 (``max(2 noise, δ)``, as the integration passes it).
+"""
+
+import numpy as np
+import pytest
+import shapely
+
+from ellipca_cli.contour import Contour
+from ellipca_cli.metrics import curve_hausdorff, densify
+from ellipca_cli.synth import sample_random_positions
+from ellipca_cli.topology import (
+    OpenEnd,
+    check_manifold,
+    close_curves,
+    fit_small_sections,
+    join_fragments,
+)
+
+R, BAND, DELTA, HW = 5.0, 1.0, 1.0, 0.5
+
+
+def _trace(poly, rng, *, closed=False, step=R / 2, jitter=0.1):
+    """A traced polyline along ``poly``: vertices at most ``step`` apart, jittered."""
+    p = densify(np.asarray(poly, dtype=np.float64), closed=closed, step=step)
+    if closed:
+        p = p[:-1]
+    return p + rng.uniform(-jitter, jitter, p.shape)
+
+
+def _sample(curves, rng, *, hw=HW, spacing=1.0, density=None):
+    return sample_random_positions(curves, spacing=spacing, density=density, half_width=hw, rng=rng)
+
+
+def _close(curves, points, *, closed=False):
+    return close_curves(curves, points, radius=R, band=BAND, delta=DELTA, closed=closed)
+
+
+def _circle(r, n=720, t0=0.0, t1=2 * np.pi, endpoint=False, c=(0.0, 0.0)):
+    t = np.linspace(t0, t1, n, endpoint=endpoint)
+    return np.column_stack([c[0] + r * np.cos(t), c[1] + r * np.sin(t)])
+
+
+def _closed_curves(res):
+    return [p for p, c in res.curves if c]
+
+
+def _disjoint_and_simple(curves):
+    geoms = [shapely.LinearRing(p) if c else shapely.LineString(p) for p, c in curves]
+    assert all(g.is_simple for g in geoms)
+    for i in range(len(geoms)):
+        for j in range(i):
+            assert not geoms[i].intersects(geoms[j])
+
+
+# ---------------------------------------------------------------- corners
+
+
+def _corner_polygon(theta, convex, L=40.0):
+    """Counter-clockwise ring whose first vertex (the origin) is a corner of θ degrees.
+
+    Convex: a triangle with the apex θ. Concave: a plate with a V notch θ wide, whose
+    bottom (interior angle 360° − θ) is the corner.
+    """
+    h = np.radians(theta) / 2
+    d1, d2 = L * np.array([np.sin(h), np.cos(h)]), L * np.array([-np.sin(h), np.cos(h)])
+    if convex:
+        ring = [(0.0, 0.0), d1, d2]
+    else:
+        ring = [(0.0, 0.0), d2, (d2[0], -L), (d1[0], -L), d1]
+    ring = np.array(ring, dtype=np.float64)
+    assert shapely.LinearRing(ring).is_ccw
+    return ring
+
+
+def _cut_at_corner(ring, stop_before, *, overshoot=0.0):
+    """The ring traced from ``stop_before`` after its corner round to ``stop_before`` before.
+
+    With ``overshoot`` the trace's last stretch runs past the corner by that much, along
+    the line of the side it came down.
+    """
+    a, b = ring[1] - ring[0], ring[-1] - ring[0]
+    a, b = a / np.hypot(*a), b / np.hypot(*b)
+    start = stop_before * a
+    end = -overshoot * b if overshoot else stop_before * b
+    return np.vstack([start, ring[1:], end])
+
+
+_HEAD = "2767497"  # today's code when the figures of the xfail marks were measured
+
+
+def _miss(figure):
+    return f"measured on {_HEAD}: {figure} (issue 11)"
+
+
+# the nearest vertex of the closed curve to the true corner where today's code cuts the
+# corner with a smooth bridge instead of a corner one
+_SMOOTHED = {
+    (30, True): (4.29, 4.20, 4.21),
+    (30, False): (4.20, 4.19, 4.26),
+    (60, True): (3.25, 3.24, 3.31),
+    (60, False): (None, 3.21, 3.19),
+    (90, False): (None, 2.44, 2.35),
+    (120, True): (1.50, None, None),
+    (120, False): (1.37, None, None),
+    (150, True): (None, None, 0.92),
+}
+CORNER_XFAIL = {
+    (t, cv, k): _miss(f"a smooth bridge cuts the corner, nearest vertex {d} from it")
+    for (t, cv), ds in _SMOOTHED.items()
+    for k, d in enumerate(ds)
+    if d is not None
+}
+
+
+@pytest.mark.parametrize(
+    ("theta", "convex", "seed"),
+    [
+        pytest.param(
+            t,
+            cv,
+            k,
+            id=f"{t}-{'convex' if cv else 'concave'}-{k}",
+            marks=[pytest.mark.xfail(strict=True, reason=CORNER_XFAIL[(t, cv, k)])]
+            if (t, cv, k) in CORNER_XFAIL
+            else [],
+        )
+        for t in (30, 60, 90, 120, 150)
+        for cv in (True, False)
+        for k in range(3)
+    ],
+)
+def test_corner_bridge_lands_its_vertex_within_the_noise_of_the_true_corner(theta, convex, seed):
+    # the trace stopped one support before the corner on both sides
+    rng = np.random.default_rng([theta, convex, seed])
+    ring = _corner_polygon(theta, convex)
+    pts = _sample([(ring, True)], rng)
+    trace = _trace(_cut_at_corner(ring, R), rng)
+    res = _close([(trace, False)], pts)
+    closed = _closed_curves(res)
+    assert len(closed) == 1 and len(res.curves) == 1, res.kinds
+    d = float(np.hypot(*closed[0].T).min())  # the true corner is the origin
+    assert d <= HW, f"nearest vertex {d:.2f} from the corner ({res.kinds})"
+    _disjoint_and_simple(res.curves)
+
+
+@pytest.mark.parametrize("convex", [True, False], ids=["convex", "concave"])
+def test_a_trace_that_overshoots_a_corner_is_cut_back_to_it(convex):
+    # a trace may run past a corner by up to about half a support before it stops
+    rng = np.random.default_rng(7)
+    ring = _corner_polygon(90, convex)
+    pts = _sample([(ring, True)], rng)
+    trace = _trace(_cut_at_corner(ring, R, overshoot=0.4 * R), rng, step=R / 4)
+    res = _close([(trace, False)], pts)
+    closed = _closed_curves(res)
+    assert len(closed) == 1 and res.kinds["corner"] == 1
+    assert float(np.hypot(*closed[0].T).min()) <= HW
+    # nothing of the overshoot is left beyond the corner (the sides meet at 90°, so
+    # near the corner nothing else lies beyond it along that side's line)
+    near = closed[0][np.hypot(*closed[0].T) <= 2 * R]
+    beyond = near @ (-(ring[-1] - ring[0]) / np.hypot(*(ring[-1] - ring[0])))
+    assert beyond.max() <= HW
+    _disjoint_and_simple(res.curves)
+
+
+def _notched_ring(gap_deg, n=75, r=30.0):
+    """A ring whose two ends meet at a sharp inward notch (a saddle's V), gap_deg apart."""
+    t = np.linspace(np.radians(gap_deg / 2), 2 * np.pi - np.radians(gap_deg / 2), n)
+    rad = r - 12.0 * np.exp(-(((t - np.pi) % (2 * np.pi) - np.pi) ** 2) / 0.02)
+    return np.column_stack([rad * np.cos(t), rad * np.sin(t)])
+
+
+def _notched_sample(rng):
+    t = np.linspace(0, 2 * np.pi, 4000, endpoint=False)
+    rad = 30.0 - 12.0 * np.exp(-(((t - np.pi) % (2 * np.pi) - np.pi) ** 2) / 0.02)
+    return _sample([(np.column_stack([rad * np.cos(t), rad * np.sin(t)]), True)], rng)
+
+
+def test_a_notch_the_tangent_join_leaves_open_closes():
+    # (was test_close_gaps_closes_a_notch_the_tangent_join_leaves_open)
+    rng = np.random.default_rng(3)
+    p = _notched_ring(6.0)
+    # the ends' tangents are far apart: join_fragments refuses them
+    assert join_fragments([p], R, _topology())[0][1] is False
+    res = _close([(p, False)], _notched_sample(rng))
+    closed = _closed_curves(res)
+    assert len(closed) == 1 and len(res.curves) == 1
+    assert check_manifold([Contour(closed[0], closed=True)]) == []
+
+
+def _topology():
+    from ellipca_cli.params import TopologyParams
+
+    return TopologyParams()
+
+
+# ---------------------------------------------------------------- gaps
+
+
+def test_a_gap_on_a_smooth_curve_is_bridged_where_the_sample_resumes_ahead():
+    # the trace stopped at both sides of a stretch of 6 spacings without a point
+    rng = np.random.default_rng(11)
+    circle = _circle(30.0, 4000)
+    f = 6.0 / (2 * np.pi * 30.0)
+    pts = _sample([(circle, True)], rng, density=[(0.0, f, 1e-9)])
+    arc = _circle(30.0, 200, 2 * np.pi * f, 2 * np.pi, endpoint=True)
+    res = _close([(_trace(arc, rng), False)], pts)
+    closed = _closed_curves(res)
+    assert len(closed) == 1 and len(res.curves) == 1
+    assert res.kinds["smooth"] + res.kinds["chord"] + res.kinds["corner"] == 1
+    hd = curve_hausdorff([Contour(closed[0], closed=True)], [(circle, True)], step=0.5)
+    assert hd <= HW
+
+
+def test_a_gap_far_wider_than_the_spacing_is_not_bridged():
+    # the same circle, 20 spacings empty: that is not a gap in the sample but its end
+    rng = np.random.default_rng(12)
+    circle = _circle(30.0, 4000)
+    f = 20.0 / (2 * np.pi * 30.0)
+    pts = _sample([(circle, True)], rng, density=[(0.0, f, 1e-9)])
+    arc = _circle(30.0, 200, 2 * np.pi * f, 2 * np.pi, endpoint=True)
+    res = _close([(_trace(arc, rng), False)], pts)
+    assert [c for _, c in res.curves] == [False] and not res.bridges
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_two_arcs_facing_each_other_across_empty_space_stay_unbridged(seed):
+    # two unrelated straight arcs, their tangents in line, facing each other across 12
+    # spacings with no point between: the cheapest bridge there is, and it has no support
+    rng = np.random.default_rng([13, seed])
+    left = np.array([[-46.0, 0.0], [-6.0, 0.0]])
+    right = np.array([[6.0, 0.0], [46.0, 0.0]])
+    pts = _sample([(left, False), (right, False)], rng)
+    curves = [(_trace(left, rng), False), (_trace(right, rng), False)]
+    res = _close(curves, pts)
+    assert [c for _, c in res.curves] == [False, False] and not res.bridges
+    # where the sample resumes across the same stretch, the two are one curve
+    filled = np.vstack([pts, _sample([(np.array([[-6.0, 0.0], [6.0, 0.0]]), False)], rng)])
+    res = _close(curves, filled)
+    assert [c for _, c in res.curves] == [False] and len(res.bridges) == 1
+
+
+# ---------------------------------------------------------------- third curves
+
+
+def _halves_and_wall(rng):
+    p = _notched_ring(6.0)
+    a, b = p[:37], p[39:]
+    mid = 0.5 * (a[-1] + b[0])
+    u = mid / np.hypot(*mid)
+    wall = mid + np.outer([-8.0, 8.0], u)  # across the gap, its own ends 8 from theirs
+    return a, b, wall, _notched_sample(rng), _sample([(wall, False)], rng)
+
+
+def test_two_curves_bridge_into_one_ring():
+    # (was test_close_gaps_bridges_two_curves_but_never_across_a_third)
+    a, b, _, pts, _ = _halves_and_wall(np.random.default_rng(21))
+    res = _close([(a, False), (b, False)], pts)
+    assert len(res.bridges) == 2 and [c for _, c in res.curves] == [True]
+    _disjoint_and_simple(res.curves)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=_miss(
+        "the ring's two ends are bridged to the wall's ends (smooth bridges of about 9 "
+        "across empty space): one closed curve running along the wall"
+    ),
+)
+def test_a_wall_between_two_ends_blocks_their_bridge_and_is_bridged_to_nothing():
+    # (the second half of the old test): a third curve lies across the gap between the
+    # halves; they still join at the notch, and stay open
+    a, b, wall, pts, wall_pts = _halves_and_wall(np.random.default_rng(21))
+    res = _close([(a, False), (b, False), (wall, False)], np.vstack([pts, wall_pts]))
+    assert [c for _, c in res.curves] == [False, False], res.kinds
+    assert any(np.array_equal(p, wall) for p, _ in res.curves)
+    _disjoint_and_simple(res.curves)
+
+
+def test_a_bridge_never_crosses_a_closed_third_curve():
+    # a small ring sits across a gap in a traced circle: the gap's points are there, but
+    # the only bridges would cross the ring
+    rng = np.random.default_rng(22)
+    circle = _circle(30.0, 4000)
+    ring = _circle(2.5, 60, c=(30.0, 0.0))
+    pts = _sample([(circle, True), (ring, True)], rng)
+    arc = _circle(30.0, 200, 0.12, 2 * np.pi - 0.12, endpoint=True)
+    res = _close([(_trace(arc, rng), False), (ring, True)], pts)
+    assert sorted(c for _, c in res.curves) == [False, True]
+    _disjoint_and_simple(res.curves)
+
+
+# ---------------------------------------------------------------- loops
+
+
+def test_a_short_arc_is_not_bent_into_a_loop():
+    # three quarters of a circle of radius R / 2 (length < 4 R), its ends 0.7 R apart
+    # across an opening of 14 spacings with no point: a hook, not a section
+    rng = np.random.default_rng(31)
+    arc = _circle(R / 2, 200, 0.0, 0.75 * 2 * np.pi, endpoint=True)
+    pts = _sample([(arc, False)], rng, hw=0.05, spacing=0.25)
+    res = _close([(_trace(arc, rng, step=R / 4, jitter=0.02), False)], pts)
+    assert [c for _, c in res.curves] == [False] and not res.bridges
+
+
+def test_a_wide_open_arc_is_not_bent_shut():
+    # two thirds of a circle: its opening (26 spacings, 40 % of its length) is empty
+    rng = np.random.default_rng(32)
+    arc = _circle(15.0, 400, 0.0, 2 * np.pi * 2 / 3, endpoint=True)
+    pts = _sample([(arc, False)], rng)
+    res = _close([(_trace(arc, rng), False)], pts)
+    assert [c for _, c in res.curves] == [False] and not res.bridges
+
+
+def test_a_nearly_closed_loop_of_a_few_supports_closes():
+    # a sparse circle traced coarsely: all but one edge of a 12-gon of radius 2 R
+    rng = np.random.default_rng(33)
+    poly = _circle(2 * R, 12)
+    pts = _sample([(_circle(2 * R, 2000), True)], rng)
+    res = _close([(poly, False)], pts)
+    assert [c for _, c in res.curves] == [True]
+
+
+def test_overlapping_loop_ends_close_into_a_simple_ring():
+    # two directions traced from one seed ran past each other by 12 spacings: the end
+    # lies in the noise band of the start, heading the same way
+    rng = np.random.default_rng(41)
+    circle = _circle(30.0, 4000)
+    t = np.linspace(0.0, 2 * np.pi + 0.4, 200)
+    r = np.where(t > 2 * np.pi, 30.3, 30.0)
+    p = np.column_stack([r * np.cos(t), r * np.sin(t)])
+    res = _close([(p, False)], _sample([(circle, True)], rng))
+    closed = _closed_curves(res)
+    assert len(closed) == 1 and len(res.curves) == 1
+    assert shapely.LinearRing(closed[0]).is_simple
+    # the doubled stretch is gone: one turn round the circle
+    length = shapely.LinearRing(closed[0]).length
+    assert length == pytest.approx(2 * np.pi * 30.0, rel=0.02)
+    assert curve_hausdorff([Contour(closed[0], closed=True)], [(circle, True)], step=0.5) <= HW
+
+
+# ---------------------------------------------------------------- forced closure
+
+
+def _ends_reported(end, p):
+    """The OpenEnd names the curve's two ends (within one support: a hook may be cut)."""
+    got = np.array([end.start, end.end])
+    want = np.array([p[0], p[-1]])
+    d = min(np.hypot(*(got - want).T).max(), np.hypot(*(got - want[::-1]).T).max())
+    return d <= R
+
+
+def test_forced_closure_closes_an_open_curve_on_itself_where_it_can():
+    rng = np.random.default_rng(51)
+    arc = _circle(15.0, 400, 0.0, 2 * np.pi * 2 / 3, endpoint=True)
+    res = _close([(_trace(arc, rng), False)], _sample([(arc, False)], rng), closed=True)
+    assert [c for _, c in res.curves] == [True] and res.unclosed == []
+    assert res.kinds["self"] == 1
+
+
+def test_forced_closure_reports_a_curve_too_short_to_be_a_section():
+    rng = np.random.default_rng(52)
+    stroke = np.array([[0.0, 0.0], [1.5 * R, 0.0]])
+    p = _trace(stroke, rng)
+    res = _close([(p, False)], _sample([(stroke, False)], rng), closed=True)
+    assert [c for _, c in res.curves] == [False]
+    assert len(res.unclosed) == 1 and isinstance(res.unclosed[0], OpenEnd)
+    assert res.unclosed[0].reason == "too_short"
+    assert _ends_reported(res.unclosed[0], p)
+
+
+def test_forced_closure_reports_a_curve_whose_chord_would_cross_it():
+    # a Z: the chord between its ends crosses its own diagonal
+    rng = np.random.default_rng(53)
+    z = np.array([[0.0, 0.0], [30.0, 0.0], [0.0, 10.0], [30.0, 10.0]])
+    p = _trace(z, rng)
+    res = _close([(p, False)], _sample([(z, False)], rng), closed=True)
+    assert [c for _, c in res.curves] == [False]
+    assert [e.reason for e in res.unclosed] == ["not_simple"]
+    assert _ends_reported(res.unclosed[0], p)
+
+
+def test_forced_closure_reports_a_chord_that_would_cross_another_curve():
+    # three quarters of a circle; a small closed ring sits across its opening
+    rng = np.random.default_rng(54)
+    arc = _circle(15.0, 400, 0.0, 1.5 * np.pi, endpoint=True)
+    ring = _circle(3.0, 60, c=(7.5, -7.5))
+    p = _trace(arc, rng)
+    pts = _sample([(arc, False), (ring, True)], rng)
+    res = _close([(p, False), (ring, True)], pts, closed=True)
+    assert sorted(c for _, c in res.curves) == [False, True]
+    assert [e.reason for e in res.unclosed] == ["crosses"]
+    assert _ends_reported(res.unclosed[0], p)
+    _disjoint_and_simple(res.curves)
+
+
+# ---------------------------------------------------------------- small sections
+
+
+def _iou(a, b):
+    a, b = shapely.Polygon(a), shapely.Polygon(b)
+    return a.intersection(b).area / a.union(b).area
+
+
+@pytest.mark.parametrize(("r", "n", "noise"), [(2.0, 20, 0.1), (3.5, 30, 0.2), (5.0, 45, 0.25)])
+@pytest.mark.parametrize("seed", range(3))
+def test_a_compact_cluster_gets_an_ellipse_close_to_the_true_small_circle(r, n, noise, seed):
+    # a few dozen points round a loop too small for a support (noise a fraction of r)
+    rng = np.random.default_rng([61, seed])
+    circle = _circle(r, 2000, c=(40.0, -25.0))
+    a = noise * r
+    pts = _sample([(circle, True)], rng, hw=a, spacing=2 * np.pi * r / n)
+    radius = max(5 * 2 * np.pi * r / n, 3.5 * a)  # the tracer's R for such a cluster
+    out, added = fit_small_sections([], pts, radius=radius, noise=a)
+    assert added == 1 and len(out) == 1 and out[0][1] is True
+    assert _iou(out[0][0], circle) >= 0.9
+
+
+def test_a_compact_cluster_beside_a_normal_curve_is_not_dropped():
+    rng = np.random.default_rng(62)
+    big = _circle(25.0, 4000)
+    small = _circle(3.0, 2000, c=(45.0, 0.0))
+    pts = np.vstack(
+        [_sample([(big, True)], rng), _sample([(small, True)], rng, hw=0.45, spacing=0.6)]
+    )
+    traced = (_trace(big, rng, closed=True), True)
+    out, added = fit_small_sections([traced], pts, radius=R, noise=HW)
+    assert added == 1 and len(out) == 2 and all(c for _, c in out)
+    assert any(p is traced[0] for p, _ in out)  # the normal curve is kept as it was
+    ell = next(p for p, _ in out if p is not traced[0])
+    assert _iou(ell, small) >= 0.9
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_short_stroke_of_points_gets_no_ellipse(seed):
+    rng = np.random.default_rng([63, seed])
+    stroke = np.array([[0.0, 0.0], [10.0, 0.0]])
+    pts = _sample([(stroke, False)], rng, hw=0.2, spacing=1 / 3)
+    out, added = fit_small_sections([], pts, radius=R, noise=0.2)
+    assert added == 0 and out == []
