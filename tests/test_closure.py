@@ -92,30 +92,34 @@ def _cut_at_corner(ring, stop_before, *, overshoot=0.0):
     return np.vstack([start, ring[1:], end])
 
 
-_HEAD = "2767497"  # today's code when the figures of the xfail marks were measured
+_HEAD = "70dff52"  # today's code when the figures of the xfail marks were measured
 
 
 def _miss(figure):
     return f"measured on {_HEAD}: {figure} (issue 11)"
 
 
-# the nearest vertex of the closed curve to the true corner where today's code cuts the
-# corner with a smooth bridge instead of a corner one
-_SMOOTHED = {
-    (30, True): (4.29, 4.20, 4.21),
-    (30, False): (4.20, 4.19, 4.26),
-    (60, True): (3.25, 3.24, 3.31),
-    (60, False): (None, 3.21, 3.19),
-    (90, False): (None, 2.44, 2.35),
-    (120, True): (1.50, None, None),
-    (120, False): (1.37, None, None),
-    (150, True): (None, None, 0.92),
+# where today's code misses: the nearest vertex of the closed curve to the true corner
+# (a smooth bridge cuts the corner, but for the one corner bridge marked)
+_MISSED = {
+    (30, True, 0): "a corner bridge's vertex 0.54",
+    (30, True, 1): 4.20,
+    (30, True, 2): 4.21,
+    (30, False, 0): 4.20,
+    (30, False, 2): 4.26,
+    (60, True, 1): 3.24,
+    (60, True, 2): 3.31,
+    (60, False, 1): 3.21,
+    (60, False, 2): 3.19,
+    (90, False, 1): 2.44,
+    (120, True, 0): 1.50,
+    (150, True, 2): 0.92,
 }
 CORNER_XFAIL = {
-    (t, cv, k): _miss(f"a smooth bridge cuts the corner, nearest vertex {d} from it")
-    for (t, cv), ds in _SMOOTHED.items()
-    for k, d in enumerate(ds)
-    if d is not None
+    key: _miss(
+        f"{d} from the corner" if isinstance(d, str) else f"a smooth bridge, vertex {d} from it"
+    )
+    for key, d in _MISSED.items()
 }
 
 
