@@ -225,6 +225,25 @@ class Tuning:
     min_loop_length : float
         A curve shorter than this (R) is not closed on itself when closure is forced:
         it is a spur, not a section (2.0, as ``TopologyParams.min_closed_length``).
+    corner_turn_deg : float
+        A traced curve whose direction turns by at least this between the stretches
+        ``corner_side_near``–``corner_side_far`` R behind and ahead of a point may have
+        rounded a corner there: the 150° corners of CAD sections turn by 30°, read
+        with the noise of the stretches (20).
+    corner_side_near, corner_side_far : float
+        Where the two sides of a rounded corner are read (R): beyond the support that
+        rounded it, over four supports, whose points fix each side's line well enough
+        to place the corner within the noise (1.0, 5.0).
+    corner_side_rms : float
+        Each side's points must lie on a line, their RMS distance across it under this
+        fraction of the noise band (uniform noise of half-width w gives w/√3, about
+        0.3 band) (0.5).
+    corner_model_ratio : float
+        The two lines meeting at the corner must fit the points round it with an RMS
+        residual under this fraction of the least-squares circle's: a bend is an arc,
+        which the circle fits as well as the noise allows (0.7).
+    corner_reach_curve : float
+        The corner lies within this many R of the rounded curve (1.5).
     small_min_points : int
         Fewest points a compact cluster needs to get an ellipse of its own (8).
     small_extent : float
@@ -262,6 +281,12 @@ class Tuning:
     loop_length_ratio: float = 3.0
     self_gap_fraction: float = 0.35
     min_loop_length: float = 2.0
+    corner_turn_deg: float = 20.0
+    corner_side_near: float = 1.0
+    corner_side_far: float = 5.0
+    corner_side_rms: float = 0.5
+    corner_model_ratio: float = 0.7
+    corner_reach_curve: float = 1.5
     small_min_points: int = 8
     small_extent: float = 2.5
     small_min_aspect: float = 0.2

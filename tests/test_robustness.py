@@ -41,8 +41,8 @@ SEEDS = range(5)
 _HEAD = "70dff52"  # today's code when the figures of the xfail marks were measured
 
 
-def _miss(figure):
-    return f"measured on {_HEAD}: {figure} (issue 11)"
+def _miss(figure, head=_HEAD):
+    return f"measured on {head}: {figure} (issue 11)"
 
 
 def _reconstruct(points):
@@ -175,19 +175,20 @@ def _corner_slice(shape, seed):
 CORNER_CASES = [(s, k) for s in CORNER_SHAPES for k in SEEDS]
 CORNER_XFAIL = {("notch_concave_30", 2): _miss("1 open curve")}
 # worst distance from a true corner to the nearest contour vertex, seeds 0–4 (noise hw)
-_CORNER_WORST = {
-    "triangle_30": (2.5, 1.8, 5.0, 5.5, 1.7),
-    "square_90": (2.8, 4.6, 2.4, 3.4, 4.2),
-    "hexagon_120": (4.5, 3.3, 5.4, 4.4, 2.9),
+_CORNER_WORST = {  # measured with the corner sharpening (topology/corners.py)
+    "triangle_30": (0.7, 0.6, 5.0, 1.5, 0.9),
+    "square_90": (1.1, 0.9, 0.8, 0.7, 0.9),
+    "hexagon_120": (0.8, 1.0, 0.8, 4.4, 0.9),
     "dodecagon_150": (8.4, 7.7, 4.2, 5.0, 4.6),
     "L_concave_90": (1.9, 5.9, 3.2, 3.6, 4.2),
-    "star_concave_125": (3.1, 4.2, 5.2, 4.4, 8.1),
-    "notch_concave_30": (2.5, 3.4, 35.0, 4.8, 3.8),
+    "star_concave_125": (3.1, 3.0, 5.2, 4.4, 8.1),
+    "notch_concave_30": (3.2, 3.4, 35.0, 3.9, 3.0),
 }
 CORNER_VERTEX_XFAIL = {
-    (shape, k): _miss(f"a corner's nearest vertex {w} noise half-widths away")
+    (shape, k): _miss(f"a corner's nearest vertex {w} noise half-widths away", "the corner commit")
     for shape, worst in _CORNER_WORST.items()
     for k, w in enumerate(worst)
+    if w > 1.0
 }
 
 

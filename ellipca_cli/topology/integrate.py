@@ -36,6 +36,7 @@ from ..params import TopologyParams, TraceParams, is_strict, split_kwargs
 from ..trace import TraceResult, trace, validate_points
 from .cleanup import _drop_spurs, _guard, check_manifold, drop_redundant
 from .closure import OpenEnd, close_curves
+from .corners import sharpen_corners
 from .crossings import Crossing, resolve_crossings
 from .curves import Curve, _drop_close_duplicates
 from .join import join_fragments
@@ -161,8 +162,9 @@ def integrate(
             dropped_len.append(p)
             continue
         kept.append((p, c))
-    n_small = 0
+    n_small = n_corner = 0
     if len(pts):
+        kept, n_corner = sharpen_corners(kept, pts, radius=R, band=band, tuning=prm.tuning)
         kept, n_small = fit_small_sections(
             kept,
             pts,
@@ -191,6 +193,7 @@ def integrate(
         "bridges": {k: closure.kinds[k] + early.kinds[k] for k in closure.kinds},
         "spurs_dropped": n_spur,
         "small_sections": n_small,
+        "corners_sharpened": n_corner,
         "unclosed": len(closure.unclosed),
         "short_dropped": len(dropped_len),
         "short_dropped_points": covered,
