@@ -165,8 +165,9 @@ class Tuning:
         slot (1.0).
     band_gap : float
         Two bands in one support are parted by an empty stretch across the tangent
-        wider than this fraction of the noise band (2 w): the points of one band lie
-        far closer together than that (0.5).
+        wider than this many noise bands: the points of one band lie far closer
+        together than that, and the walls of a slot 2–4 noise widths wide leave a
+        band or more of empty space between them (1.0).
     turn_reach : float
         No jump when a few points lie within this many R of the end beside the trend
         (off the noise band, not behind): the curve turns there, it has no gap (1.5).

@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 __all__ = ["Scale", "estimate_scale", "pca", "pca_batch", "rho_rotate_regress"]
 
 _K_START = 8  # neighbours behind the spacing at which the search for R starts
-_GROWTH_STEPS = 24  # R grows by 1.25× a step from there: up to 200× the start
+_GROWTH_STEPS = 24  # R grows by 1.25× a step from there: up to 1.25²³ ≈ 170× the start
 
 
 def pca(points: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:

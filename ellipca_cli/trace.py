@@ -470,8 +470,8 @@ class _Tracer:
         """Mask of the support's points in the band the trace is on, when it sees two.
 
         D are the points relative to the predicted position p_t, v the last tangent. The
-        offsets across v are sorted; an empty stretch wider than half the noise band
-        (``band_gap`` × band) between them parts two bands, and the one holding the
+        offsets across v are sorted; an empty stretch wider than ``band_gap`` noise
+        bands between them parts two bands, and the one holding the
         point nearest the trace's line is kept, when both bands run the length of the
         support. One band (however curved, or crossed transversally by another branch,
         whose offsets run on without a gap) gives None.

@@ -9,6 +9,8 @@ The stages, one module each, in the order :func:`integrate` runs them:
   sample supports it (gaps, corners, slot bottoms); forced closure for stacks, with
   what stays open reported (:class:`OpenEnd`). The bridges' shapes, support and cost
   are in :mod:`~ellipca_cli.topology.bridges`.
+- :mod:`~ellipca_cli.topology.corners`: corners the trace rounded are put back where
+  their straight sides meet.
 - :mod:`~ellipca_cli.topology.sections`: sections too small to trace, and loops
   tighter than the support, get fitted loops.
 - :mod:`~ellipca_cli.topology.cleanup`: stretches traced twice, spurs, the final guard
@@ -25,6 +27,7 @@ The stack-level reconstruction with a neighbouring slice as a prior lives in
 
 from .cleanup import check_manifold, drop_redundant
 from .closure import ClosureResult, OpenEnd, close_curves
+from .corners import sharpen_corners
 from .crossings import Arc, ArcGraph, Crossing, find_crossings, resolve_crossings
 from .curves import Curve
 from .integrate import IntegrationResult, SliceResult, integrate, reconstruct, reconstruct_slice
@@ -50,4 +53,5 @@ __all__ = [
     "reconstruct",
     "reconstruct_slice",
     "resolve_crossings",
+    "sharpen_corners",
 ]

@@ -101,7 +101,7 @@ class BridgeSupport:
         there. A bridge along a stretch another curve already explains is thereby
         unsupported.
         """
-        if self.free_tree is None:
+        if self.tree is None:
             return float(polyline_length(bridge, closed=False))
         seg = np.hypot(*np.diff(bridge, axis=0).T)
         n = np.maximum(np.ceil(seg / h).astype(np.int64), 1)
@@ -109,9 +109,12 @@ class BridgeSupport:
         i = np.repeat(np.arange(len(seg)), n)
         s = bridge[i] + (bridge[i + 1] - bridge[i]) * t[:, None]
         arc = np.concatenate([[0.0], np.cumsum(seg)])[i] + seg[i] * t
-        d, _ = self.free_tree.query(s, distance_upper_bound=tol)
+        if self.free_tree is None:  # every point is explained: only the ends can support
+            far = np.ones(len(s), dtype=bool)
+        else:
+            d, _ = self.free_tree.query(s, distance_upper_bound=tol)
+            far = ~np.isfinite(d)
         near_end = (np.hypot(*(s - bridge[0]).T) <= R) | (np.hypot(*(s - bridge[-1]).T) <= R)
-        far = ~np.isfinite(d)
         if near_end.any():
             d_all, _ = self.tree.query(s[near_end], distance_upper_bound=tol)
             far[near_end] = ~np.isfinite(d_all)

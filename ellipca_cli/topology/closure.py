@@ -19,9 +19,10 @@ bridge, no stretch longer than ``max_gap`` local spacings lies farther than the 
 band from every sample point. So a bridge is never drawn across empty space to an
 unrelated curve. The cost of a bridge is its length in local spacings, plus the
 unsupported length and the turning at its ends, each in the units of
-:class:`~ellipca_cli.params.Tuning`. Feasible pairs are taken cheapest first
-(a pair whose ends are already taken waits for the next pass), which for the handful of
-ends a slice has is the minimum-cost matching in all but contrived cases.
+:class:`~ellipca_cli.params.Tuning`. The pairing is greedy over all ends of the slice:
+feasible pairs are taken cheapest first, each end once, and a pair that would cross a
+bridge already taken is skipped. That is not an exact minimum-cost matching; the
+bridges' feasibility rules do most of the work of keeping wrong pairs out.
 
 When the slice belongs to a stack of closed sections (``closed=True``) every curve must
 close: an open curve whose ends found no partner is closed on itself by a chord when
@@ -42,7 +43,7 @@ from scipy.spatial import cKDTree
 
 from ..contour import polyline_length
 from ..params import Tuning
-from .bridges import BridgeSupport, _shrink, best_bridge, end_frame
+from .bridges import BridgeSupport, _open_line, _shrink, best_bridge, end_frame
 from .curves import Curve, _unit
 
 __all__ = ["ClosureResult", "OpenEnd", "close_curves"]
@@ -79,7 +80,8 @@ class ClosureResult:
     bridges : list of ndarray of shape (K, 2)
         Every bridge drawn, from one end to the other (end points included).
     kinds : dict of str to int
-        How many bridges of each kind (``corner``, ``smooth``, ``chord``, ``self``).
+        How many bridges of each kind (``overlap``: loop ends trimmed where they run
+        along each other; ``corner``, ``smooth``, ``chord``; ``self``: a forced chord).
     unclosed : list of OpenEnd
         Curves left open although closure was requested.
     """
@@ -200,7 +202,7 @@ def close_curves(
                 # closing a chain into a loop: it must be long against its bridge
                 if chain_len[ci] < tn.loop_length_ratio * polyline_length(br, closed=False):
                     continue
-            g = shapely.LineString(br[1:-1] if len(br) > 3 else _shrink(br))
+            g = _open_line(br)
             if any(g.intersects(t) for t in taken):
                 continue
             partner[e], partner[f] = f, e

@@ -3,18 +3,19 @@
 The tracer turns a sharp corner of a CAD section the way a support of radius R can: it
 cuts the corner by about a support, or stops short of it. Where the closure bridged the
 stop, the bridge already puts the vertex where the end tangents meet. Where the trace
-went round, :func:`sharpen_corners` finds it: along the curve, resampled every R/4, the
-direction turns by at least ``corner_turn_deg`` between the stretches 1–3 R behind and
-ahead of a point. The two stretches' own sample points (those within the noise band of
-them) must each lie on a line (PCA, thickness under the band): that tells a corner from
-a bend, which is not straight on either side. The corner is the lines' intersection;
+went round, :func:`sharpen_corners` finds it: along the curve, resampled every R/4,
+the direction turns by at least ``corner_turn_deg`` between the stretches
+``corner_side_near``–``corner_side_far`` R (1–5 R) behind and ahead of a point. The
+two stretches' own sample points (those within the noise band of them) must each lie
+on a line (PCA, thickness under the band). The corner is the lines' intersection;
 it must be supported (a sample point within two bands of it: the corner is sampled, the
 outside of a bend is empty), near the curve (within 1.5 R), and the two lines must fit
 the points round it better than a circle does (a bend is an arc). The stretch of the curve
 between the last vertex on the one line and the first on the other gives way to the
 corner vertex, when the result stays simple and crosses no other curve.
 
-O(M log M) in the number M of curve vertices (one cKDTree over the sample).
+One cKDTree over the sample; each corner placed costs one pass over its curve
+(O(M log M) for M vertices), so a curve with C corners costs O(C M log M).
 """
 
 from __future__ import annotations
@@ -158,7 +159,10 @@ def _sharpen_one(p, closed, pts, tree, R, band, tn, others, done):
     # the sharpest first, one per support: neighbouring samples see the same corner
     cand.sort(key=lambda c: (-c[0], c[1]))
     picked: list[tuple] = []
+    placed = np.array(done).reshape(-1, 2)
     for c in cand:
+        if len(placed) and float(np.hypot(*(placed - d[c[1]]).T).min()) <= 2.0 * R:
+            continue  # a corner already placed there
         if all(abs(arc[c[1]] - arc[q[1]]) > R for q in picked):
             picked.append(c)
     for _turn, i, i0, i1, j0, j1 in picked[:16]:

@@ -1,26 +1,31 @@
 """The whole integration of one slice, and the per-slice entry points.
 
-:func:`integrate` runs the stages in order, each O(M log M) in the number M of fragment
-vertices:
+:func:`integrate` runs the stages in order (M fragment vertices, C corners):
 
 1. **Join** (:func:`~ellipca_cli.topology.join.join_fragments`, Fig. 4(c)).
 2. **Stretches traced twice** (:func:`~ellipca_cli.topology.cleanup.drop_redundant`),
    after which the trimmed pieces are joined again.
-3. **Crossings** (:func:`~ellipca_cli.topology.crossings.resolve_crossings`, Fig. 4(d)).
-4. **Spurs** (:func:`~ellipca_cli.topology.cleanup._drop_spurs`): open pieces whose
+3. **Early closure** (:func:`~ellipca_cli.topology.closure.close_curves`, not forced):
+   ends the sample plainly continues are bridged, so that a self-crossing loop is
+   whole when its crossings are split.
+4. **Crossings** (:func:`~ellipca_cli.topology.crossings.resolve_crossings`, Fig. 4(d)).
+5. **Spurs** (:func:`~ellipca_cli.topology.cleanup._drop_spurs`): open pieces whose
    points other curves already explain.
-5. **Closure** (:func:`~ellipca_cli.topology.closure.close_curves`): free ends are
-   paired globally and bridged (corner, smooth or straight) where the sample supports
-   the bridge; with ``closed=True`` every curve must close, and one that cannot is
-   reported with where and why.
-6. **Clean-up**: open curves shorter than ``min_open_length`` R and closed curves with a
+6. **Closure** (:func:`~ellipca_cli.topology.closure.close_curves`): free ends are
+   paired (greedily, cheapest first) and bridged (corner, smooth or straight) where
+   the sample supports the bridge; with ``closed=True`` every curve must close, and
+   one that cannot is reported with where and why.
+7. **Clean-up**: open curves shorter than ``min_open_length`` R and closed curves with a
    perimeter under ``min_closed_length`` R are dropped (counted in the stats with the
-   points they covered); compact clusters too small to trace get their ellipse
+   points they covered); rounded corners are sharpened
+   (:func:`~ellipca_cli.topology.corners.sharpen_corners`, O(C M log M)); compact
+   clusters too small to trace get their fitted loop
    (:func:`~ellipca_cli.topology.sections.fit_small_sections`); then the final guard.
-7. **Orientation and nesting** by even-odd depth (:func:`ellipca_cli.contour.nest`).
+8. **Orientation and nesting** by even-odd depth (:func:`ellipca_cli.contour.nest`).
 
-:func:`reconstruct_slice` traces a slice (Algorithm 1) and integrates it, keeping every
-intermediate result; :func:`reconstruct` returns only the contours.
+Every stage but the corners is O(M log M) (the crossing flips re-walk the arc graph
+once per flip). :func:`reconstruct_slice` traces a slice (Algorithm 1) and integrates
+it, keeping every intermediate result; :func:`reconstruct` returns only the contours.
 """
 
 from __future__ import annotations
@@ -177,6 +182,10 @@ def integrate(
     closed = [p for p, c in kept if c]
     opened = [p for p, c in kept if not c]
     contours = nest(closed, open_curves=opened)
+    # what stays open in the output (a too-short or sliver curve the clean-up dropped
+    # is not reported: it is not there)
+    ends = {(tuple(p[0]), tuple(p[-1])) for p in opened}
+    unclosed = [u for u in closure.unclosed if (u.start, u.end) in ends]
     covered = 0
     if points is not None and dropped_len and len(points):
         covered = int(
@@ -194,7 +203,7 @@ def integrate(
         "spurs_dropped": n_spur,
         "small_sections": n_small,
         "corners_sharpened": n_corner,
-        "unclosed": len(closure.unclosed),
+        "unclosed": len(unclosed),
         "short_dropped": len(dropped_len),
         "short_dropped_points": covered,
         "guard_dropped": n_guard,
@@ -205,7 +214,7 @@ def integrate(
         problems = check_manifold(contours)
         if problems:
             raise InvariantError("integration produced a non-manifold: " + "; ".join(problems))
-    return IntegrationResult(contours, crossings, stats, list(closure.unclosed))
+    return IntegrationResult(contours, crossings, stats, unclosed)
 
 
 @dataclass(frozen=True, eq=False)

@@ -103,6 +103,23 @@ def _fit_circle(x: np.ndarray, th: np.ndarray) -> np.ndarray | None:
     return vals[:2] + vals[2] * np.column_stack([np.cos(th), np.sin(th)])
 
 
+def _components(pts: np.ndarray, link: float) -> tuple[np.ndarray, int, np.ndarray]:
+    """Points in lexicographic order, and their connected components at distance link.
+
+    The order makes the clusters' order (and so which fitted loop is placed first)
+    independent of the input's order.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+    pairs = cKDTree(pts).query_pairs(link, output_type="ndarray")
+    n = len(pts)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    ncomp, lab = connected_components(graph, directed=False)
+    return pts, ncomp, lab
+
+
 def fit_small_sections(
     curves: list[Curve],
     points: np.ndarray,
@@ -112,16 +129,15 @@ def fit_small_sections(
     band: float | None = None,
     tuning: Tuning | None = None,
 ) -> tuple[list[Curve], int]:
-    """Give each compact cluster of points a small closed contour: the ellipse of its PCA.
+    """Give each compact cluster of points a small closed contour: its fitted ellipse.
 
     A cluster is a connected component of the points at linking distance R. One whose
     extent (largest distance from its centroid) is at most ``small_extent`` R is too
     small for a support to trace well: a support of radius R on a loop of radius r ≲ 2R
-    cuts its bends by R²/(6r) and may not close at all. Its points' covariance has
-    eigenvalues λ1 ≥ λ2, and points spread evenly over an ellipse of semi-axes a ≥ b
-    with noise of half-width w have λ1 = a²/2 + w²/3 (likewise b), so the contour is the
-    ellipse with a = √(2 (λ1 − w²/3)), sampled by 24 vertices. It replaces whatever
-    curves the trace made of the cluster. A cluster thinner than ``small_min_aspect`` (a
+    cuts its bends by R²/(6r) and may not close at all. Its contour is the best of the
+    direct least-squares ellipse, the least-squares circle and the ellipse of its
+    moments (:func:`_ellipse`), 24 vertices, and it replaces whatever curves the trace
+    made of the cluster. A cluster thinner than ``small_min_aspect`` (a
     short stroke of points, not a section) or with fewer than ``small_min_points``
     points is left as it is.
 
@@ -153,19 +169,16 @@ def fit_small_sections(
     (1, True, True)
     """
     import shapely
-    from scipy.sparse.csgraph import connected_components
 
     tn = tuning or Tuning()
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     if len(pts) < tn.small_min_points:
         return curves, 0
     R = float(radius)
-    tree = cKDTree(pts)
     # linked at one support: the gaps of a few dozen points at random positions (under
     # heavy noise too) do not split a section; sections closer than R are beyond what
     # the support can tell apart anyway
-    graph = tree.sparse_distance_matrix(tree, R, output_type="coo_matrix")
-    ncomp, lab = connected_components(graph, directed=False)
+    pts, ncomp, lab = _components(pts, R)
     sizes = np.bincount(lab, minlength=ncomp)
     out = list(curves)
     added = 0
@@ -212,15 +225,12 @@ def _unexplained_loops(
     curves by a quarter of the band; it must keep most of its area (``small_keep``).
     """
     import shapely
-    from scipy.sparse.csgraph import connected_components
 
     free = ~near_curves(pts, curves, within=band, step=0.5 * band)
     q = pts[free]
     if len(q) < tn.small_min_points:
         return curves, 0
-    tree = cKDTree(q)
-    graph = tree.sparse_distance_matrix(tree, 0.5 * R, output_type="coo_matrix")
-    ncomp, lab = connected_components(graph, directed=False)
+    q, ncomp, lab = _components(q, 0.5 * R)
     sizes = np.bincount(lab, minlength=ncomp)
     out = list(curves)
     added = 0
