@@ -435,3 +435,21 @@ def test_star_polygons_with_corners_give_one_closed_contour(star):
     poly, hw, model, seed = star
     case, _, _ = _slice([poly], seed, hw, model=model)
     _assert_right(_reconstruct(case.points), case, f"star, noise {hw:.2f}")
+
+
+# ---------------------------------------------------------------- input order
+
+
+@pytest.mark.parametrize(
+    ("family", "index"), [("corners", 0), ("slots", 0), ("tiny", 2), ("density10", 0)]
+)
+def test_the_reconstruction_does_not_depend_on_the_order_of_the_points(family, index):
+    # the closure, the corners and the small sections see the points as given: a
+    # shuffled file must give the same contours (the tracer sorts its own copy)
+    case = [c for c in C.FAMILIES[family](3, quick=True) if c.index == index][0]
+    ref = reconstruct(case.points, closed=True)
+    perm = np.random.default_rng(5).permutation(len(case.points))
+    got = reconstruct(case.points[perm], closed=True)
+    assert [(c.closed, len(c.points)) for c in got] == [(c.closed, len(c.points)) for c in ref]
+    for a, b in zip(got, ref, strict=True):
+        np.testing.assert_allclose(a.points, b.points, rtol=0, atol=1e-9)
