@@ -446,7 +446,7 @@ def test_star_polygons_with_corners_give_one_closed_contour(star):
 def test_the_reconstruction_does_not_depend_on_the_order_of_the_points(family, index):
     # the closure, the corners and the small sections see the points as given: a
     # shuffled file must give the same contours (the tracer sorts its own copy)
-    case = [c for c in C.FAMILIES[family](3, quick=True) if c.index == index][0]
+    case = next(c for c in C.FAMILIES[family](3, quick=True) if c.index == index)
     ref = reconstruct(case.points, closed=True)
     perm = np.random.default_rng(5).permutation(len(case.points))
     got = reconstruct(case.points[perm], closed=True)
