@@ -453,3 +453,15 @@ def test_the_reconstruction_does_not_depend_on_the_order_of_the_points(family, i
     assert [(c.closed, len(c.points)) for c in got] == [(c.closed, len(c.points)) for c in ref]
     for a, b in zip(got, ref, strict=True):
         np.testing.assert_allclose(a.points, b.points, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("stem", ["hand_015", "hand_016"])
+def test_a_closed_slice_keeps_no_open_second_trace_of_its_loops(stem):
+    # five nearly touching finger sections: a second trace across two of them was left
+    # open beside the five closed contours (a 50-unit open curve, reported as unclosed)
+    from ellipca_cli.io import read_slice
+
+    sl = read_slice(Path(__file__).parent.parent / "sample_data" / "hand" / f"{stem}.xyz")
+    cs = reconstruct(sl.points, closed=True)
+    assert [c.closed for c in cs].count(False) == 0
+    assert [c.closed for c in cs].count(True) == 5

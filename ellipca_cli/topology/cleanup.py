@@ -108,7 +108,13 @@ def _split_runs(
 
 
 def _drop_spurs(
-    curves: list[Curve], points: np.ndarray, band: float, R: float, tuning: Tuning | None = None
+    curves: list[Curve],
+    points: np.ndarray,
+    band: float,
+    R: float,
+    tuning: Tuning | None = None,
+    *,
+    any_length: bool = False,
 ) -> tuple[list[Curve], int]:
     """Drop open pieces that explain no point the other curves do not explain.
 
@@ -117,8 +123,10 @@ def _drop_spurs(
     split it is left as a short open piece beside the two true branches. A piece is
     dropped, the shortest first, when at least ``spur_explained`` (90 %) of the points
     within ``band`` of it are also within ``band`` of another curve that stays. Only
-    open pieces shorter than ``spur_max_length`` (6 R) are considered; closed contours
-    are never dropped here.
+    open pieces shorter than ``spur_max_length`` (6 R) are considered (any open piece
+    with ``any_length``: once a stack's slice is closed, an open curve whose points the
+    closed ones explain is a second trace of them); closed contours are never dropped
+    here.
     """
     tn = tuning or Tuning()
     if len(curves) < 2:
@@ -137,7 +145,8 @@ def _drop_spurs(
     dropped = 0
     for k in sorted(range(len(curves)), key=lambda k: (lens[k], k)):
         p, c = curves[k]
-        if c or lens[k] >= tn.spur_max_length * R or not len(covers[k]):
+        too_long = not any_length and lens[k] >= tn.spur_max_length * R
+        if c or too_long or not len(covers[k]):
             continue
         if np.mean(count[covers[k]] >= 2) >= tn.spur_explained:
             alive[k] = False

@@ -155,6 +155,11 @@ def integrate(
         tuning=prm.tuning,
     )
     curves = closure.curves
+    if prm.closed and len(pts) and any(not c for _, c in curves):
+        # what stays open beside closed sections and explains no point of its own is a
+        # second trace of them (across nearly touching loops): it goes
+        curves, n_extra = _drop_spurs(curves, pts, band, R, prm.tuning, any_length=True)
+        n_spur += n_extra
     kept: list[Curve] = []
     dropped_len: list[np.ndarray] = []
     for p, c in curves:
