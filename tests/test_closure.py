@@ -131,7 +131,11 @@ CORNER_XFAIL = {
             cv,
             k,
             id=f"{t}-{'convex' if cv else 'concave'}-{k}",
-            marks=[pytest.mark.xfail(strict=True, reason=CORNER_XFAIL[(t, cv, k)])]
+            marks=[
+                pytest.mark.xfail(
+                    strict=True, raises=AssertionError, reason=CORNER_XFAIL[(t, cv, k)]
+                )
+            ]
             if (t, cv, k) in CORNER_XFAIL
             else [],
         )
@@ -272,6 +276,7 @@ def test_two_curves_bridge_into_one_ring():
 
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,
     reason=_miss(
         "the ring's two ends are bridged to the wall's ends (smooth bridges of about 9 "
         "across empty space): one closed curve running along the wall"

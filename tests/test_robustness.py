@@ -101,7 +101,11 @@ def _params(cases, xfail):
     out = []
     for c in cases:
         key = c if isinstance(c, tuple) else (c,)
-        marks = [pytest.mark.xfail(strict=True, reason=xfail[key])] if key in xfail else []
+        marks = (
+            [pytest.mark.xfail(strict=True, raises=AssertionError, reason=xfail[key])]
+            if key in xfail
+            else []
+        )
         out.append(pytest.param(*key, marks=marks, id="-".join(map(str, key))))
     return out
 
