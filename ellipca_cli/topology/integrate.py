@@ -126,18 +126,22 @@ def integrate(
     pts = (
         np.zeros((0, 2)) if points is None else np.asarray(points, dtype=np.float64).reshape(-1, 2)
     )
+
     # ends the sample plainly continues are bridged before the crossings are split, so
     # that a self-crossing loop is whole when its crossings are (a ring must not pass
     # through one node twice: see resolve_crossings)
-    early = close_curves(
-        curves,
-        pts,
-        radius=R,
-        band=band,
-        delta=delta if delta is not None else 0.2 * R,
-        closed=False,
-        tuning=prm.tuning,
-    )
+    def close(curves: list[Curve], closed: bool):
+        return close_curves(
+            curves,
+            pts,
+            radius=R,
+            band=band,
+            delta=delta if delta is not None else 0.2 * R,
+            closed=closed,
+            tuning=prm.tuning,
+        )
+
+    early = close(curves, False)
     curves = early.curves
     curves, crossings = resolve_crossings(
         curves, split=prm.split, R=R, reference=reference, tuning=prm.tuning
@@ -145,15 +149,7 @@ def integrate(
     n_spur = 0
     if len(pts):
         curves, n_spur = _drop_spurs(curves, pts, band, R, prm.tuning)
-    closure = close_curves(
-        curves,
-        pts,
-        radius=R,
-        band=band,
-        delta=delta if delta is not None else 0.2 * R,
-        closed=prm.closed,
-        tuning=prm.tuning,
-    )
+    closure = close(curves, prm.closed)
     curves = closure.curves
     if prm.closed and len(pts) and any(not c for _, c in curves):
         # what stays open beside closed sections and explains no point of its own is a

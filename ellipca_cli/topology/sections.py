@@ -120,6 +120,23 @@ def _components(pts: np.ndarray, link: float) -> tuple[np.ndarray, int, np.ndarr
     return pts, ncomp, lab
 
 
+def _compact_loops(pts: np.ndarray, link: float, R: float, noise: float, tn: Tuning):
+    """Yield (points, fitted loop) of each cluster at distance ``link`` that is compact.
+
+    Compact: at least ``small_min_points`` points, all within ``small_extent`` R of
+    their centroid, and not a stroke (:func:`_ellipse` gives a loop).
+    """
+    pts, ncomp, lab = _components(pts, link)
+    sizes = np.bincount(lab, minlength=ncomp)
+    for c in np.flatnonzero(sizes >= tn.small_min_points).tolist():
+        sub = pts[lab == c]
+        if float(np.hypot(*(sub - sub.mean(axis=0)).T).max()) > tn.small_extent * R:
+            continue
+        ell = _ellipse(sub, noise, tn)
+        if ell is not None:
+            yield sub, ell
+
+
 def fit_small_sections(
     curves: list[Curve],
     points: np.ndarray,
@@ -178,19 +195,9 @@ def fit_small_sections(
     # linked at one support: the gaps of a few dozen points at random positions (under
     # heavy noise too) do not split a section; sections closer than R are beyond what
     # the support can tell apart anyway
-    pts, ncomp, lab = _components(pts, R)
-    sizes = np.bincount(lab, minlength=ncomp)
     out = list(curves)
     added = 0
-    for c in np.flatnonzero(sizes >= tn.small_min_points).tolist():
-        sub = pts[lab == c]
-        ctr = sub.mean(axis=0)
-        d = sub - ctr
-        if float(np.hypot(*d.T).max()) > tn.small_extent * R:
-            continue
-        ell = _ellipse(sub, noise, tn)
-        if ell is None:
-            continue
+    for sub, ell in _compact_loops(pts, R, R, noise, tn):
         hull = shapely.MultiPoint(sub).convex_hull.buffer(R)
         keep, clash = [], False
         for p, cl in out:
@@ -230,18 +237,9 @@ def _unexplained_loops(
     q = pts[free]
     if len(q) < tn.small_min_points:
         return curves, 0
-    q, ncomp, lab = _components(q, 0.5 * R)
-    sizes = np.bincount(lab, minlength=ncomp)
     out = list(curves)
     added = 0
-    for c in np.flatnonzero(sizes >= tn.small_min_points).tolist():
-        sub = q[lab == c]
-        ctr = sub.mean(axis=0)
-        if float(np.hypot(*(sub - ctr).T).max()) > tn.small_extent * R:
-            continue
-        ell = _ellipse(sub, noise, tn)
-        if ell is None:
-            continue
+    for sub, ell in _compact_loops(q, 0.5 * R, R, noise, tn):
         poly = shapely.Polygon(ell)
         # a ring, not a scatter: points near the ellipse, all round it
         ring = shapely.LinearRing(ell)
