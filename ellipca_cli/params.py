@@ -193,6 +193,12 @@ class Tuning:
         Longest stretch of a bridge with no sample point near it (sp). Points at
         uniformly random positions leave gaps of about ln N spacings (≈ 6 for 500
         points); 8 crosses those and never an empty stretch twice as long (8.0).
+    smooth_min_radius : float
+        Least mean radius of curvature (length over total turning) of a smooth
+        (Hermite) bridge (R): the tracer follows bends as tight as its support, so a
+        gap it stopped at bends less; ends facing the same way across a short gap are
+        two corners round a side shorter than a support, which the sample's own
+        points bridge (1.0).
     free_gap : float
         A smooth or straight bridge with an unsupported stretch longer than this (sp)
         must head where it goes: the other end within ``gap_cone_deg`` of both end
@@ -277,6 +283,7 @@ class Tuning:
     corner_min_deg: float = 20.0
     corner_max_deg: float = 170.0
     max_end_turn_deg: float = 60.0
+    smooth_min_radius: float = 1.0
     turn_cost: float = 4.0
     gap_cost: float = 2.0
     loop_length_ratio: float = 3.0

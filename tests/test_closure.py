@@ -103,14 +103,6 @@ def _miss(figure):
 # (a smooth bridge cuts the corner, but for the one corner bridge marked)
 _MISSED = {
     (30, True, 0): "a corner bridge's vertex 0.54",
-    (30, True, 1): 4.20,
-    (30, True, 2): 4.21,
-    (30, False, 0): 4.20,
-    (30, False, 2): 4.26,
-    (60, True, 1): 3.24,
-    (60, True, 2): 3.31,
-    (60, False, 1): 3.21,
-    (60, False, 2): 3.19,
     (90, False, 1): 2.44,
     (120, True, 0): 1.50,
     (150, True, 2): 0.92,
@@ -174,6 +166,31 @@ def test_a_trace_that_overshoots_a_corner_is_cut_back_to_it(convex):
     near = closed[0][np.hypot(*closed[0].T) <= 2 * R]
     beyond = near @ (-(ring[-1] - ring[0]) / np.hypot(*(ring[-1] - ring[0])))
     assert beyond.max() <= HW
+    _disjoint_and_simple(res.curves)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_side_shorter_than_a_support_between_two_corners_is_bridged_through_its_points(seed):
+    # the narrow end of a bar (6 wide, about one support): the trace cannot turn two
+    # right angles within a support, so it stops at both corners facing the same way;
+    # no corner, Hermite or chord fits there, and the side's own points say where the
+    # curve goes
+    rng = np.random.default_rng([11, seed])
+    bar = np.array([[0.0, 0], [40, 0], [40, 6], [0, 6]])
+    pts = _sample([(bar, True)], rng)
+    trace = _trace(np.array([[40.0, 6], [0, 6], [0, 0], [40, 0]]), rng)
+    res = _close([(trace, False)], pts)
+    closed = _closed_curves(res)
+    assert len(closed) == 1 and len(res.curves) == 1, res.kinds
+    ring = closed[0]
+    for corner in ([40.0, 0.0], [40.0, 6.0]):
+        d = float(np.hypot(*(ring - corner).T).min())
+        assert d <= 2 * HW, f"nearest vertex {d:.2f} from the corner {corner}"
+    # the bridge runs along the short side, within the noise of it
+    side = ring[(ring[:, 0] > 40.0 - R) & (ring[:, 1] > 1.0) & (ring[:, 1] < 5.0)]
+    assert len(side) and np.abs(side[:, 0] - 40.0).max() <= HW + 0.1
+    got, want = shapely.Polygon(ring), shapely.Polygon(bar)
+    assert got.intersection(want).area / got.union(want).area >= 0.95
     _disjoint_and_simple(res.curves)
 
 
@@ -274,14 +291,6 @@ def test_two_curves_bridge_into_one_ring():
     _disjoint_and_simple(res.curves)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason=_miss(
-        "the ring's two ends are bridged to the wall's ends (smooth bridges of about 9 "
-        "across empty space): one closed curve running along the wall"
-    ),
-)
 def test_a_wall_between_two_ends_blocks_their_bridge_and_is_bridged_to_nothing():
     # (the second half of the old test): a third curve lies across the gap between the
     # halves; they still join at the notch, and stay open

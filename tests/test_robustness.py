@@ -185,7 +185,7 @@ _CORNER_WORST = {  # measured with the corner sharpening (topology/corners.py)
     "hexagon_120": (0.8, 1.0, 0.8, 4.4, 0.9),
     "dodecagon_150": (8.4, 7.7, 4.2, 5.0, 4.6),
     "L_concave_90": (1.9, 5.9, 3.2, 3.6, 4.2),
-    "star_concave_125": (1.6, 1.4, 1.0, 1.2, 1.2),
+    "star_concave_125": (1.6, 1.4, 1.0, 1.2, 0.9),
     "notch_concave_30": (3.2, 3.4, 35.0, 3.9, 2.9),
 }
 CORNER_VERTEX_XFAIL = {

@@ -80,6 +80,7 @@ class BridgeSupport:
         free = points
         if len(points) and curves:
             free = points[~near_curves(points, curves, within=band, step=0.5 * band)]
+        self.free = free
         self.free_tree = cKDTree(free) if len(free) else None
 
     def spacing(self, x: np.ndarray, t: np.ndarray, R: float) -> float:
@@ -92,6 +93,50 @@ class BridgeSupport:
         behind = (self.points[idx] - x) @ t <= 0.0
         n = int(np.count_nonzero(behind))
         return max(R / max(n, 1), 0.25 * self.delta)
+
+    def path(self, a: np.ndarray, b: np.ndarray, hop: float, R: float) -> np.ndarray | None:
+        """The path from a to b through the free points that follows the sample (or None).
+
+        Free points are those no curve explains: a stretch the tracer left untraced
+        between two of its ends (a side shorter than a support between two corners, the
+        bottom of a slot) is made of them. The path is the shortest one in the graph of
+        hops no longer than ``hop`` between a, b and the free points near the pair
+        (within R of the disk on a-b), each hop weighted by its squared length, so that
+        it runs through the points rather than past them (a hop from a or b may be as
+        long as R); it exists only when it visits at least one free point.
+        """
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        if self.free_tree is None:
+            return None
+        c = 0.5 * (a + b)
+        idx = self.free_tree.query_ball_point(c, 0.5 * float(np.hypot(*(b - a))) + R)
+        if not idx:
+            return None
+        P = np.vstack([a, b, self.free[np.sort(idx)]])
+        tree = cKDTree(P)
+        ij = tree.query_pairs(hop, output_type="ndarray")
+        # the points within a support of an end are the curve's own (not free): the
+        # first free point may lie up to R from the end vertex (a support's centre)
+        ends = tree.query_ball_point(P[:2], max(hop, R))
+        extra = [(k, int(q)) for k in (0, 1) for q in ends[k] if q >= 2]
+        ij = np.vstack([ij.reshape(-1, 2), np.array(extra, dtype=np.int64).reshape(-1, 2)])
+        ij = np.unique(ij, axis=0)  # (coo_matrix would sum a duplicate edge's weights)
+        if not len(ij):
+            return None
+        w = np.einsum("ij,ij->i", P[ij[:, 0]] - P[ij[:, 1]], P[ij[:, 0]] - P[ij[:, 1]])
+        w = np.maximum(w, 1e-12 * hop * hop)
+        g = coo_matrix((w, (ij[:, 0], ij[:, 1])), shape=(len(P), len(P))).tocsr()
+        dist, pred = dijkstra(g, directed=False, indices=0, return_predecessors=True)
+        if not np.isfinite(dist[1]):
+            return None
+        walk = [1]
+        while walk[-1] != 0:
+            walk.append(int(pred[walk[-1]]))
+        if len(walk) < 3:
+            return None  # the direct hop: the chord
+        return P[walk[::-1]]
 
     def unsupported(self, bridge: np.ndarray, h: float, tol: float, R: float) -> float:
         """Longest stretch (arc length) of the bridge farther than tol from every free point.
@@ -189,8 +234,12 @@ def _shrink(br: np.ndarray) -> np.ndarray:
     return np.vstack([br[0] + 1e-6 * d, br[-1] - 1e-6 * d])
 
 
-def best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index):
-    """Cheapest feasible bridge between ends e and f: (cost, kind, vertices, cuts) or None."""
+def best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index, *, last_resort=False):
+    """Cheapest feasible bridge between ends e and f: (cost, kind, vertices, cuts) or None.
+
+    With ``last_resort`` (the closure every curve of a closed stack needs) two ends
+    closer than a support may also be joined by a chord that turns like a corner.
+    """
     i, j = e // 2, f // 2
     a, b = X[e], X[f]
     ta, tb = T[e], T[f]
@@ -206,33 +255,64 @@ def best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index):
     tol = max(sup.band, tn.support_spacings * sp)
     qa = opened[i] if e % 2 else opened[i][::-1]  # ordered towards end e
     qb = opened[j] if f % 2 else opened[j][::-1]
-    best = None
-    for kind, br, ka, kb in _bridges(qa, ta, qb, tb, R, sup.band, tn):
+    def cost(kind: str, br: np.ndarray, ka: int, kb: int, sharp: bool = False) -> float | None:
         seg = np.diff(br, axis=0)
         L = float(np.hypot(*seg.T).sum())
         if L <= 0:
-            continue
+            return None
         # turning where the bridge leaves and enters: a corner bridge leaves along the
-        # tangents by construction; the others must not turn more than a curve can
+        # tangents by construction; a sharp one (the fall-backs below) may turn at an
+        # end as a corner does; the others must not turn more than a curve can
         t0, t1 = _unit(seg[0]), _unit(seg[-1])
         turn_a, turn_b = _turn(ta, t0), _turn(-tb, t1)
-        if kind != "corner" and max(turn_a, turn_b) > math.radians(tn.max_end_turn_deg):
-            continue
+        limit = 180.0 - tn.corner_min_deg if sharp else tn.max_end_turn_deg
+        if kind != "corner" and max(turn_a, turn_b) > math.radians(limit):
+            return None
+        if kind == "smooth" and L < tn.smooth_min_radius * R * _total_turn(seg):
+            # bending tighter than a support (which the tracer would have followed): a
+            # U-turn within one gap, two corners round a side shorter than a support
+            return None
         gap_len = sup.unsupported(br, 0.5 * min(sp, tol), tol, R)
         if gap_len > tn.max_gap * sp:
-            continue
-        if kind != "corner" and gap_len > tn.free_gap * sp:
+            return None
+        if kind not in ("corner", "path") and gap_len > tn.free_gap * sp:
             # across empty space only where the continuation is evident: the other end
             # lies ahead along both tangents (a Hermite leaves along them whatever)
             chord = _unit(b - a)
             if max(_turn(ta, chord), _turn(-tb, chord)) > math.radians(tn.gap_cone_deg):
-                continue
+                return None
         if _hits(br, i, j, ka, kb, e, f, opened, index):
-            continue
-        cost = L / sp + tn.turn_cost * (turn_a + turn_b) + tn.gap_cost * gap_len / sp
-        if best is None or cost < best[0]:
-            best = (cost, kind, br, ka, kb)
+            return None
+        return L / sp + tn.turn_cost * (turn_a + turn_b) + tn.gap_cost * gap_len / sp
+
+    best = None
+    for kind, br, ka, kb in _bridges(qa, ta, qb, tb, R, sup.band, tn):
+        c = cost(kind, br, ka, kb)
+        if c is not None and (best is None or c < best[0]):
+            best = (c, kind, br, ka, kb)
+    if best is None:
+        # no corner, Hermite or chord fits: follow the untraced points between the
+        # ends (two corners closer than a support, a side the tracer skipped); the
+        # points say where the curve goes, so the path may turn at its ends
+        path = sup.path(a, b, tn.max_gap * sp, R)
+        c = None if path is None else cost("path", path, 0, 0, sharp=True)
+        if c is not None:
+            best = (c, "path", path, 0, 0)
+    if best is None and last_resort and gap <= R:
+        # ends closer than a support: the tracer resolves no direction within R (two
+        # traces stopped either side of a sharp tip), so the chord may turn too
+        br = np.vstack([a, b])
+        c = cost("chord", br, 0, 0, sharp=True)
+        if c is not None:
+            best = (c, "chord", br, 0, 0)
     return best
+
+
+def _total_turn(seg: np.ndarray) -> float:
+    """Total absolute turning (radians) along a polyline given by its segments."""
+    u = seg / np.maximum(np.hypot(*seg.T), 1e-300)[:, None]
+    cos = np.clip(np.einsum("ij,ij->i", u[1:], u[:-1]), -1.0, 1.0)
+    return float(np.arccos(cos).sum())
 
 
 def _hits(br, i, j, ka, kb, e, f, opened, index) -> bool:

@@ -155,7 +155,7 @@ def close_curves(
             else:
                 done.append((p, c))
     bridges: list[np.ndarray] = []
-    kinds = {"overlap": 0, "corner": 0, "smooth": 0, "chord": 0, "self": 0}
+    kinds = {"overlap": 0, "corner": 0, "smooth": 0, "chord": 0, "path": 0, "self": 0}
     opened = _overlaps(opened, done, band, R, kinds)
     m = len(opened)
     if m:
@@ -175,7 +175,9 @@ def close_curves(
             i, j = e // 2, f // 2
             if i == j and len(opened[i]) < 3:
                 continue
-            best = best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index)
+            best = best_bridge(
+                e, f, X, T, spacing, lens, R, sup, tn, opened, index, last_resort=closed
+            )
             if best is not None:
                 cand.append((best[0], e, f, *best[1:]))
         cand.sort(key=lambda c: (c[0], c[1], c[2]))
