@@ -95,7 +95,7 @@ class BridgeSupport:
         return max(R / max(n, 1), 0.25 * self.delta)
 
     def path(self, a: np.ndarray, b: np.ndarray, hop: float, R: float) -> np.ndarray | None:
-        """The path from a to b through the free points that follows the sample (or None).
+        """Return the path from a to b through the free points, following the sample (or None).
 
         Free points are those no curve explains: a stretch the tracer left untraced
         between two of its ends (a side shorter than a support between two corners, the
