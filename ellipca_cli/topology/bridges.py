@@ -255,6 +255,7 @@ def best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index, *, last_re
     tol = max(sup.band, tn.support_spacings * sp)
     qa = opened[i] if e % 2 else opened[i][::-1]  # ordered towards end e
     qb = opened[j] if f % 2 else opened[j][::-1]
+
     def cost(kind: str, br: np.ndarray, ka: int, kb: int, sharp: bool = False) -> float | None:
         seg = np.diff(br, axis=0)
         L = float(np.hypot(*seg.T).sum())
