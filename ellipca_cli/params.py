@@ -199,6 +199,21 @@ class Tuning:
         gap it stopped at bends less; ends facing the same way across a short gap are
         two corners round a side shorter than a support, which the sample's own
         points bridge (1.0).
+    refine_corner_deg : float
+        Refinement leaves a vertex that turns by more than this (degrees), and the
+        vertices within R of it, where they are: a corner (the tracer's vertices half a
+        support apart turn by less than 30° on any bend it follows) (35.0).
+    refine_min_points : int
+        Least number of owned points within R of a vertex for its parabola fit (three
+        coefficients, twice over) (6).
+    refine_window : float
+        A vertex's parabola fits the points its contour owns within this much arc of it
+        either side (R), with Gaussian weights of half that width: the parabola models
+        the bend, so the window can be wider than the tracer's support, which averages
+        the noise of the fit down (2.0).
+    refine_min_loop : float
+        Loops shorter than this (R) stay as they are: a circle of radius R or less is
+        tighter than a support, fitted whole, not traced (2π ≈ 6.28).
     free_gap : float
         A smooth or straight bridge with an unsupported stretch longer than this (sp)
         must head where it goes: the other end within ``gap_cone_deg`` of both end
@@ -284,6 +299,10 @@ class Tuning:
     corner_max_deg: float = 170.0
     max_end_turn_deg: float = 60.0
     smooth_min_radius: float = 1.0
+    refine_corner_deg: float = 35.0
+    refine_min_points: int = 6
+    refine_window: float = 2.0
+    refine_min_loop: float = 6.28
     turn_cost: float = 4.0
     gap_cost: float = 2.0
     loop_length_ratio: float = 3.0
@@ -380,6 +399,10 @@ class TopologyParams:
         Every curve must close (a slice of a stack of closed sections): free ends are
         paired and bridged, and a curve that still cannot close is reported with where
         and why. Default False (open curves are kept as they are).
+    refine : bool
+        Move every final vertex onto a parabola fit of the points its contour owns
+        (:mod:`~ellipca_cli.refine`): contours then sit on the curve, not inside its
+        bends. Default True.
     tuning : Tuning
         The heuristic constants (documented there).
     """
@@ -390,6 +413,7 @@ class TopologyParams:
     min_open_length: float = 3.0
     min_closed_length: float = 2.0
     closed: bool = False
+    refine: bool = True
     tuning: Tuning = field(default_factory=Tuning)
 
     def __post_init__(self) -> None:

@@ -312,7 +312,6 @@ def test_three_crossing_curve_is_kept_at_4dn(seed):
 # ---------------------------------------------------------------- tiny sections
 
 TINY_XFAIL = {
-    (1, 0): _miss("circle, IoU 0.87"),
     (1, 3): _miss("beside a curve, IoU 0.79"),
     (2, 2): _miss("beside a curve, 2 loops unmatched, best IoU 0.84"),
     (4, 0): _miss("circle, IoU 0.87"),

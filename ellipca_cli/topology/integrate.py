@@ -38,6 +38,7 @@ from ..contour import Contour, nest, polyline_length, signed_area
 from ..errors import InvariantError
 from ..geometry import near_curves
 from ..params import TopologyParams, TraceParams, is_strict, split_kwargs
+from ..refine import RefineResult, refine_contours
 from ..trace import TraceResult, trace, validate_points
 from .cleanup import _drop_spurs, _guard, check_manifold, drop_redundant
 from .closure import OpenEnd, close_curves
@@ -63,12 +64,16 @@ class IntegrationResult:
         Counts of each stage (see :func:`integrate`).
     unclosed : list of OpenEnd
         Curves left open although closure was requested, with their ends and why.
+    fitted : tuple of int
+        Indices of the contours that are small sections fitted whole to their points
+        (not traced): refinement leaves them as they are.
     """
 
     contours: list[Contour]
     crossings: list[Crossing]
     stats: dict = field(default_factory=dict)
     unclosed: list[OpenEnd] = field(default_factory=list)
+    fitted: tuple[int, ...] = ()
 
 
 def integrate(
@@ -171,6 +176,7 @@ def integrate(
     n_small = n_corner = 0
     if len(pts):
         kept, n_corner = sharpen_corners(kept, pts, radius=R, band=band, tuning=prm.tuning)
+        before = {id(p) for p, _ in kept}
         kept, n_small = fit_small_sections(
             kept,
             pts,
@@ -179,10 +185,16 @@ def integrate(
             band=band,
             tuning=prm.tuning,
         )
+    else:
+        before = {id(p) for p, _ in kept}
     kept, n_guard = _guard(kept)
     closed = [p for p, c in kept if c]
     opened = [p for p, c in kept if not c]
     contours = nest(closed, open_curves=opened)
+    # the small sections fitted whole (an ellipse, a circle), found again after nesting
+    # by their lexicographically least vertex (kept by any rotation or reversal)
+    fits = {_least(p) for p, c in kept if c and id(p) not in before}
+    fitted = tuple(k for k, c in enumerate(contours) if c.closed and _least(c.points) in fits)
     # what stays open in the output (a too-short or sliver curve the clean-up dropped
     # is not reported: it is not there)
     ends = {(tuple(p[0]), tuple(p[-1])) for p in opened}
@@ -215,7 +227,13 @@ def integrate(
         problems = check_manifold(contours)
         if problems:
             raise InvariantError("integration produced a non-manifold: " + "; ".join(problems))
-    return IntegrationResult(contours, crossings, stats, unclosed)
+    return IntegrationResult(contours, crossings, stats, unclosed, fitted)
+
+
+def _least(p: np.ndarray) -> tuple[float, float]:
+    """Lexicographically least vertex of a ring."""
+    k = np.lexsort((p[:, 1], p[:, 0]))[0]
+    return float(p[k, 0]), float(p[k, 1])
 
 
 @dataclass(frozen=True, eq=False)
@@ -228,11 +246,14 @@ class SliceResult:
     trace : TraceResult
         Fragments (with the support used at every vertex) and tracer statistics.
     integration : IntegrationResult
+    refinement : RefineResult or None
+        What the refinement did (None when it was off); ``contours`` are its output.
     """
 
     contours: list[Contour]
     trace: TraceResult
     integration: IntegrationResult
+    refinement: RefineResult | None = None
 
     @property
     def stats(self) -> dict:
@@ -243,6 +264,12 @@ class SliceResult:
         s.update(
             delta=sc.delta, noise=sc.noise, radius=sc.radius, lower_bound=self.trace.lower_bound
         )
+        if self.refinement is not None:
+            s.update(
+                refine_mean_displacement=self.refinement.mean_displacement,
+                refine_moved=self.refinement.moved,
+                refine_kept=self.refinement.kept,
+            )
         return s
 
 
@@ -282,7 +309,18 @@ def reconstruct_slice(
         delta=sc.delta,
         noise=sc.noise,
     )
-    return SliceResult(ig.contours, tr, ig)
+    gp = topology_params or TopologyParams()
+    if not gp.refine:
+        return SliceResult(ig.contours, tr, ig)
+    rf = refine_contours(
+        ig.contours,
+        pts,
+        radius=sc.radius,
+        band=max(2.0 * sc.noise, sc.delta),
+        fixed=ig.fitted,
+        tuning=gp.tuning,
+    )
+    return SliceResult(rf.contours, tr, ig, rf)
 
 
 def reconstruct(points: np.ndarray, **params: object) -> list[Contour]:

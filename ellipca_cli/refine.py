@@ -1,0 +1,274 @@
+"""Refinement: move each vertex of a final contour onto a local fit of its own points.
+
+The tracer places a vertex at the centroid of a support of radius R. On a curve of
+radius of curvature r that centroid lies about R²/(6 r) towards the centre of curvature,
+so traced contours shrink inside every bend (issue 12). Refinement removes that bias
+with what the tracer did not have: the contour's own ordering.
+
+Every sample point is owned by the contour nearest to it (within twice the noise band;
+farther points are outliers and own nothing). For each vertex p with tangent t (from
+its two neighbours) and normal n, the points that its contour owns within h of arc of p
+(h = ``refine_window`` R: the contour's own ordering says which stretch of the band is
+p's, wherever else the contour passes near) are written in the frame
+(u, w) = ((x − p)·t, (x − p)·n) and fitted, in weighted least squares with Gaussian
+weights of width h/2 in u, by the parabola w = c₀ + c₁u + c₂u². The parabola models the
+curvature, so its value at u = 0 is unbiased to second order where the centroid is not,
+and the window can be wider than the tracer's support, which averages the fit's noise
+down; the vertex moves to p + c₀ n (moving-least-squares style, one pass).
+
+* **Corners stay sharp.** A vertex where the contour turns by more than
+  ``refine_corner_deg`` (a corner placed by the closure or by the corner sharpening),
+  and every vertex within R of arc of one, stays where it is: a parabola cannot model a
+  corner, and the corner vertex is already the two sides' intersection.
+* **Where the fit is not supported, nothing moves**: fewer than ``refine_min_points``
+  owned points, or none on one side of the vertex along the tangent. A loop shorter
+  than ``refine_min_loop`` R is no traced curve but a small section fitted to its
+  points as a whole (an ellipse, :mod:`~ellipca_cli.topology.sections`): it stays.
+* **Topology is checked, not assumed.** A refined contour must stay simple, keep its
+  orientation, and touch no other contour (refined or not); where it would not, half
+  the displacement is tried, then none. No vertex moves farther than the noise band.
+
+Pure: arrays in, arrays out. Constants in :class:`~ellipca_cli.params.Tuning`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .contour import Contour, signed_area
+from .geometry import densify
+from .params import Tuning
+
+__all__ = ["RefineResult", "refine_contours"]
+
+
+@dataclass(frozen=True, eq=False)
+class RefineResult:
+    """Refined contours and what was done.
+
+    Attributes
+    ----------
+    contours : list of Contour
+        Same order, closed flags, depths and parents as the input.
+    mean_displacement : float
+        Mean distance a vertex moved, over all vertices (input units).
+    moved : int
+        Vertices that moved.
+    kept : int
+        Contours left as they were because a refined version broke the topology.
+    """
+
+    contours: list[Contour]
+    mean_displacement: float
+    moved: int
+    kept: int
+
+
+def _frames(p: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return unit tangents, unit normals and turning angles (radians) at the vertices."""
+    if closed:
+        prev, nxt = np.roll(p, 1, axis=0), np.roll(p, -1, axis=0)
+    else:
+        prev = np.vstack([p[:1], p[:-1]])
+        nxt = np.vstack([p[1:], p[-1:]])
+    t = nxt - prev
+    t /= np.maximum(np.hypot(*t.T), 1e-300)[:, None]
+    n = np.column_stack([-t[:, 1], t[:, 0]])
+    a, b = p - prev, nxt - p
+    la, lb = np.hypot(*a.T), np.hypot(*b.T)
+    ok = (la > 0) & (lb > 0)
+    cos = np.ones(len(p))
+    cos[ok] = np.einsum("ij,ij->i", a[ok], b[ok]) / (la[ok] * lb[ok])
+    turn = np.arccos(np.clip(cos, -1.0, 1.0))
+    if not closed:
+        turn[[0, -1]] = 0.0
+    return t, n, turn
+
+
+def _frozen(p: np.ndarray, closed: bool, turn: np.ndarray, R: float, limit: float) -> np.ndarray:
+    """Vertices within R of arc of a corner (a vertex turning by more than limit)."""
+    corner = turn > limit
+    if not corner.any():
+        return corner
+    seg = np.hypot(*np.diff(np.vstack([p, p[:1]]) if closed else p, axis=0).T)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    total = float(arc[-1])
+    s = arc[: len(p)]
+    out = np.zeros(len(p), dtype=bool)
+    for c in np.flatnonzero(corner):
+        d = np.abs(s - s[c])
+        if closed:
+            d = np.minimum(d, total - d)
+        out |= d <= R
+    return out
+
+
+def _arcs(p: np.ndarray, closed: bool) -> tuple[np.ndarray, float]:
+    """Arc position of every vertex of p, and the total length."""
+    q = np.vstack([p, p[:1]]) if closed else p
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(q, axis=0).T))])
+    return arc[: len(p)], float(arc[-1])
+
+
+def _offsets(
+    p: np.ndarray,
+    closed: bool,
+    own: np.ndarray,
+    own_arc: np.ndarray,
+    R: float,
+    band: float,
+    tn: Tuning,
+) -> np.ndarray:
+    """Return the normal displacement of every vertex from the parabola fits (0: stays).
+
+    ``own`` are the points this contour owns and ``own_arc`` the arc position of the
+    nearest place on it: a vertex fits the points owned within R of arc of it (its own
+    stretch of the band, whatever the contour does elsewhere).
+    """
+    t, n, turn = _frames(p, closed)
+    off = np.zeros(len(p))
+    if len(own) < tn.refine_min_points or len(p) < 4:
+        return off
+    frozen = _frozen(p, closed, turn, R, np.radians(tn.refine_corner_deg))
+    s, total = _arcs(p, closed)
+    if closed and total < tn.refine_min_loop * R:
+        return off  # tighter than a support: not traced but fitted to its points whole
+    order = np.argsort(own_arc, kind="stable")
+    arc, pts = own_arc[order], own[order]
+    if closed:  # one more lap either side, so a window may wrap
+        arc = np.concatenate([arc - total, arc, arc + total])
+        pts = np.vstack([pts, pts, pts])
+    h = tn.refine_window * R
+    lo = np.searchsorted(arc, s - h, side="left")
+    hi = np.searchsorted(arc, s + h, side="right")
+    sigma2 = (0.5 * h) ** 2
+    for i in range(len(p)):
+        if frozen[i] or hi[i] - lo[i] < tn.refine_min_points:
+            continue
+        d = pts[lo[i] : hi[i]] - p[i]
+        u, w = d @ t[i], d @ n[i]
+        if np.count_nonzero(u > 0) < 2 or np.count_nonzero(u < 0) < 2:
+            continue
+        wt = np.sqrt(np.exp(-(u * u) / (2.0 * sigma2)))
+        A = np.column_stack([np.ones_like(u), u, u * u]) * wt[:, None]
+        coef, *_ = np.linalg.lstsq(A, w * wt, rcond=None)
+        off[i] = float(np.clip(coef[0], -band, band))
+    return off
+
+
+def _valid(q: np.ndarray, closed: bool, sign: float, others: list) -> bool:
+    import shapely
+
+    if closed:
+        if len(q) < 3 or np.sign(signed_area(q)) != sign:
+            return False
+        g = shapely.LinearRing(q)
+    else:
+        g = shapely.LineString(q)
+    return bool(g.is_simple) and not any(g.intersects(o) for o in others)
+
+
+def refine_contours(
+    contours: list[Contour],
+    points: np.ndarray,
+    *,
+    radius: float,
+    band: float,
+    fixed: tuple[int, ...] = (),
+    tuning: Tuning | None = None,
+) -> RefineResult:
+    """Move contour vertices onto local parabola fits of their own points (module doc).
+
+    Parameters
+    ----------
+    contours : list of Contour
+        Simple, pairwise disjoint contours (the integration's output).
+    points : ndarray of shape (N, 2)
+        The slice's sample.
+    radius : float
+        Support radius R of the tracer (input units): the fit's neighbourhood.
+    band : float
+        Half-width of the noise band (input units): ownership reaches twice this, and
+        no vertex moves farther.
+    fixed : tuple of int
+        Contours that stay as they are (small sections fitted whole); they still own
+        their points.
+    tuning : Tuning, optional
+
+    Returns
+    -------
+    RefineResult
+
+    Examples
+    --------
+    A traced circle sits inside its sample; refinement puts it back on the curve:
+
+    >>> rng = np.random.default_rng(0)
+    >>> a = rng.uniform(0, 2 * np.pi, 2000)
+    >>> pts = np.column_stack([np.cos(a), np.sin(a)]) * (10 + rng.uniform(-0.5, 0.5, 2000))[:, None]
+    >>> t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    >>> inside = Contour(9.6 * np.column_stack([np.cos(t), np.sin(t)]), closed=True)
+    >>> res = refine_contours([inside], pts, radius=3.0, band=1.0)
+    >>> r = np.hypot(*res.contours[0].points.T)
+    >>> bool(abs(r.mean() - 10) < 0.1), res.moved
+    (True, 40)
+    """
+    import shapely
+
+    tn = tuning or Tuning()
+    R, band = float(radius), float(band)
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if not contours or not len(pts) or R <= 0 or band <= 0:
+        return RefineResult(list(contours), 0.0, 0, 0)
+    # ownership: each point goes to the contour nearest to it (via a dense sampling),
+    # at the arc position of the nearest dense sample
+    dense, owner, where = [], [], []
+    for k, c in enumerate(contours):
+        d = densify(c.points, closed=c.closed, step=0.25 * band)
+        seg = np.hypot(*np.diff(d, axis=0).T)
+        dense.append(d)
+        owner.append(np.full(len(d), k))
+        where.append(np.concatenate([[0.0], np.cumsum(seg)]))
+    dist, j = cKDTree(np.vstack(dense)).query(pts, distance_upper_bound=2.0 * band)
+    ok = np.isfinite(dist)
+    own_of = np.full(len(pts), -1)
+    own_of[ok] = np.concatenate(owner)[j[ok]]
+    own_arc = np.zeros(len(pts))
+    own_arc[ok] = np.concatenate(where)[j[ok]]
+
+    geoms = [
+        shapely.LinearRing(c.points) if c.closed else shapely.LineString(c.points) for c in contours
+    ]
+    out: list[Contour] = []
+    moved = kept = 0
+    total = 0.0
+    nvert = 0
+    for k, c in enumerate(contours):
+        p = c.points
+        nvert += len(p)
+        if k in fixed:
+            out.append(c)
+            continue
+        mine = own_of == k
+        off = _offsets(p, c.closed, pts[mine], own_arc[mine], R, band, tn)
+        if not off.any():
+            out.append(c)
+            continue
+        _, n, _ = _frames(p, c.closed)
+        sign = float(np.sign(signed_area(p))) if c.closed else 0.0
+        others = geoms[:k] + geoms[k + 1 :]
+        for scale in (1.0, 0.5):
+            q = p + (scale * off)[:, None] * n
+            if _valid(q, c.closed, sign, others):
+                out.append(Contour(q, c.closed, c.depth, c.parent))
+                geoms[k] = shapely.LinearRing(q) if c.closed else shapely.LineString(q)
+                moved += int(np.count_nonzero(off))
+                total += float(np.abs(scale * off).sum())
+                break
+        else:
+            out.append(c)
+            kept += 1
+    return RefineResult(out, total / max(nvert, 1), moved, kept)

@@ -1,0 +1,101 @@
+"""Refinement (ellipca_cli.refine): contours sit on the curve, corners stay, topology holds."""
+
+import numpy as np
+import shapely
+
+from ellipca_cli.contour import Contour
+from ellipca_cli.params import TopologyParams
+from ellipca_cli.refine import refine_contours
+from ellipca_cli.topology import reconstruct_slice
+
+
+def _ring(r, n=60, c=(0.0, 0.0)):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return np.column_stack([c[0] + r * np.cos(t), c[1] + r * np.sin(t)])
+
+
+def _annulus(rng, r, hw, n):
+    a = rng.uniform(0, 2 * np.pi, n)
+    rad = r + rng.uniform(-hw, hw, n)
+    return np.column_stack([rad * np.cos(a), rad * np.sin(a)])
+
+
+def test_a_contour_inside_its_bend_moves_back_onto_the_curve():
+    # a traced circle shrunk by the support's centroid bias (0.4 inside, radius 10)
+    rng = np.random.default_rng(1)
+    pts = _annulus(rng, 10.0, 0.5, 3000)
+    res = refine_contours([Contour(_ring(9.6), True)], pts, radius=3.0, band=1.0)
+    r = np.hypot(*res.contours[0].points.T)
+    assert abs(r.mean() - 10.0) <= 0.05  # a tenth of the noise half-width
+    assert r.std() <= 0.1
+    assert res.moved == 60 and res.kept == 0 and 0.35 <= res.mean_displacement <= 0.45
+
+
+def test_reconstruction_has_no_bias_inside_bends():
+    # radius 1 sampled by 400 points at random angles, noise ±0.1: without refinement the
+    # contour sits about 0.02 inside (a fifth of the noise); a user needs the bias well
+    # below the noise, here at most a tenth of it
+    bias = {True: [], False: []}
+    for seed in range(8):
+        pts = _annulus(np.random.default_rng([7, seed]), 1.0, 0.1, 400)
+        for on in (True, False):
+            res = reconstruct_slice(pts, topology_params=TopologyParams(closed=True, refine=on))
+            (c,) = res.contours
+            bias[on].append(float(np.mean(np.hypot(*c.points.T) - 1.0)))
+    assert abs(np.mean(bias[True])) <= 0.01, bias[True]
+    assert abs(np.mean(bias[True])) < abs(np.mean(bias[False]))
+
+
+def test_corner_vertices_stay_where_they_are():
+    # a square whose sides' points lie 0.3 outside the contour: the sides move out, the
+    # corner vertices (a right angle) and their neighbours within R stay
+    rng = np.random.default_rng(3)
+    sq = np.array([[0.0, 0], [20, 0], [20, 20], [0, 20]])
+    from ellipca_cli.geometry import densify
+
+    contour = densify(sq, closed=True, step=1.0)[:-1]
+    t = rng.uniform(0, 80, 3000)
+    side = (t // 20).astype(int)
+    u = t % 20
+    base = sq[side] + (sq[(side + 1) % 4] - sq[side]) * (u / 20)[:, None]
+    outward = np.array([[0, -1], [1, 0], [0, 1], [-1, 0]], dtype=float)[side]
+    pts = base + outward * (0.3 + rng.uniform(-0.2, 0.2, len(t)))[:, None]
+    res = refine_contours([Contour(contour, True)], pts, radius=3.0, band=1.0)
+    out = res.contours[0].points
+    for q in sq:
+        k = int(np.argmin(np.hypot(*(contour - q).T)))
+        assert np.allclose(out[k], contour[k])
+    mid = np.flatnonzero(np.abs(contour[:, 0] - 10) < 0.5)  # the middles of the sides
+    moved = np.hypot(*(out[mid] - contour[mid]).T)
+    assert np.all(np.abs(moved - 0.3) <= 0.1)
+
+
+def test_refinement_never_makes_two_contours_touch():
+    # two boxes 0.4 apart whose facing sides' points both lie in the gap's middle: each
+    # side alone would move onto them and the boxes would touch
+    rng = np.random.default_rng(5)
+    lower = np.array([[0.0, -10], [20, -10], [20, 0], [0, 0]])
+    upper = np.array([[0.0, 0.4], [20, 0.4], [20, 10], [0, 10]])
+    from ellipca_cli.geometry import densify
+
+    cs = [Contour(densify(b, closed=True, step=1.0)[:-1], True) for b in (lower, upper)]
+    x = rng.uniform(1, 19, 400)
+    pts = np.column_stack([x, 0.2 + rng.uniform(-0.05, 0.05, 400)])
+    res = refine_contours(cs, pts, radius=3.0, band=1.0)
+    a, b = (shapely.LinearRing(c.points) for c in res.contours)
+    assert a.is_simple and b.is_simple and not a.intersects(b)
+    assert [np.sign(shapely.Polygon(c.points).area) for c in res.contours] == [1.0, 1.0]
+
+
+def test_refinement_is_on_by_default_and_can_be_turned_off():
+    pts = _annulus(np.random.default_rng(9), 5.0, 0.3, 500)
+    on = reconstruct_slice(pts, topology_params=TopologyParams(closed=True))
+    off = reconstruct_slice(pts, topology_params=TopologyParams(closed=True, refine=False))
+    assert off.refinement is None and "refine_mean_displacement" not in off.stats
+    assert on.refinement is not None and on.stats["refine_mean_displacement"] > 0
+    assert [c.points.tolist() for c in off.contours] == [
+        c.points.tolist() for c in off.integration.contours
+    ]
+    # the same traced contour, moved
+    assert len(on.contours) == len(off.contours) == 1
+    assert on.contours[0].n_vertices == off.contours[0].n_vertices
