@@ -109,3 +109,18 @@ def spheres_samples(n=20000, radius=10.0, separation=16.0, seed=0):
     a = a[np.linalg.norm(a - [h, 0, 0], axis=1) >= radius]
     b = b[np.linalg.norm(b - [-h, 0, 0], axis=1) >= radius]
     return np.vstack([a, b])
+
+
+def cassini_oval(gap=2.0, c=60.0, n=8000):
+    """A single closed curve that nearly crosses itself: a Cassini oval with a narrow waist.
+
+    (x² + y²)² − 2c²(x² − y²) = a⁴ − c⁴ with a² = c² + (gap/2)²: the lemniscate's two
+    branches, crossing at 90°, pulled ``gap`` apart at the node, so that a noisy sample
+    of it looks like a sample of a self-intersecting curve (the paper's Fig. 2). Sizes in
+    units of δn = 1; returned as the [(points, closed)] list that ``sample_contours`` takes.
+    """
+    a2 = c * c + (gap / 2) ** 2
+    th = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    c2 = np.cos(2 * th)
+    r = np.sqrt(c * c * c2 + np.sqrt(c**4 * c2**2 + a2 * a2 - c**4))
+    return [(np.column_stack([r * np.cos(th), r * np.sin(th)]), True)]
