@@ -177,16 +177,66 @@ def test_reference_region_picks_the_split():
 finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=40,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+    derandomize=True,
+)
 @given(
     arrays(np.float64, st.tuples(st.integers(0, 300), st.just(2)), elements=finite),
     st.sampled_from([1e-6, 1.0, 1e5]),
 )
 def test_any_input_gives_a_manifold(points, scale):
-    cs = reconstruct(points * scale)
-    assert not check_manifold(cs)
-    for c in cs:
+    # the integration itself yields the manifold: the last-resort guard, which drops
+    # curves until the set is simple and disjoint, has nothing to drop (an empty output
+    # would pass the manifold check; a dropped curve would not pass this one)
+    res = reconstruct_slice(points * scale)
+    assert res.integration.stats["guard_dropped"] == 0
+    assert not check_manifold(res.contours)
+    for c in res.contours:
         assert not c.closed or len(c.points) >= 3
+
+
+@settings(
+    max_examples=12,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+    derandomize=True,
+)
+@given(
+    st.lists(
+        st.tuples(st.floats(12.0, 40.0), st.floats(-0.4, 0.4), st.floats(-0.4, 0.4)),
+        min_size=1,
+        max_size=3,
+    ),
+    st.sampled_from([0.5, 1.0, 2.0]),
+    st.sampled_from([1e-3, 1.0, 1e4]),
+    st.integers(0, 2**31 - 1),
+)
+def test_separate_curves_give_a_manifold_that_explains_every_curve(circles, noise, scale, seed):
+    # circles on a grid of 100 δn cells (radius ≤ 40, jitter ≤ 0.4·(50 − r): at least
+    # 10 δn + 2·noise between any two), so the true curves are disjoint and nothing
+    # should drop; every one must come out as a contour within noise + 1 δn of it
+    truth = []
+    for k, (r, jx, jy) in enumerate(circles):
+        room = 50.0 - r - 5.0
+        cx, cy = 100.0 * k + jx * room, jy * room
+        truth.append((ring(cx, cy, r, n=int(8 * r)), True))
+    rng = np.random.default_rng(seed)
+    pts = sample_contours(truth, spacing=1.0, noise=noise, rng=rng)
+    res = reconstruct_slice(pts[rng.permutation(len(pts))] * scale)
+    assert res.integration.stats["guard_dropped"] == 0
+    assert not check_manifold(res.contours)
+    for p, _ in truth:
+        best = min(
+            (
+                curve_hausdorff([(c.points / scale, c.closed)], [(p, True)], step=0.25)
+                for c in res.contours
+            ),
+            default=np.inf,
+        )
+        assert best <= noise + 1.0
 
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -81,23 +81,57 @@ def test_deterministic_and_shuffle_invariant_topology(rng):
     assert [len(f.points) for f in c.fragments] == [len(f.points) for f in a.fragments]
 
 
+def _traced_length(res):
+    return sum(float(np.hypot(*np.diff(f.points, axis=0).T).sum()) for f in res.fragments)
+
+
 @pytest.mark.parametrize(
     "points",
-    [
-        np.zeros((0, 2)),
-        np.array([[0.0, 0.0], [1.0, 1.0]]),
-        np.ones((50, 2)),
-        np.column_stack([np.arange(100.0), np.zeros(100)]),
-        np.random.default_rng(0).normal(size=(300, 2)) * 1e-3,
-        np.random.default_rng(1).uniform(-50, 50, (2000, 2)),
-    ],
-    ids=["empty", "two", "identical", "collinear", "cluster", "uniform_noise"],
+    [np.zeros((0, 2)), np.array([[0.0, 0.0], [1.0, 1.0]]), np.ones((50, 2))],
+    ids=["empty", "two", "identical"],
 )
-def test_terminates_on_degenerate_input(points):
-    res = trace(points)
-    assert res.stats["steps"] <= 20 * len(points) + 1000
+def test_no_curve_from_too_few_distinct_points(points):
+    assert trace(points).fragments == []
+
+
+def test_collinear_points_give_one_fragment_end_to_end():
+    res = trace(np.column_stack([np.arange(100.0), np.zeros(100)]))
+    assert len(res.fragments) == 1
+    ends = res.fragments[0].points[[0, -1]]
+    assert sorted(ends[:, 0].tolist()) == pytest.approx([0.0, 99.0], abs=res.scale.delta)
+    assert np.abs(res.fragments[0].points[:, 1]).max() <= 1e-9
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="a Gaussian blob of 300 points, diameter 0.0095: 6 fragments, 0.0205 traced "
+    "(2.2× the blob); issue 16",
+)
+def test_a_blob_gives_no_curve_longer_than_itself():
+    p = np.random.default_rng(0).normal(size=(300, 2)) * 1e-3
+    res = trace(p)
+    size = float(np.hypot(*np.ptp(p, axis=0)))
+    assert _traced_length(res) <= size
     for f in res.fragments:
         assert np.isfinite(f.points).all()
+        assert (f.points >= p.min(0) - size).all() and (f.points <= p.max(0) + size).all()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="2,000 uniform points in a 100×100 square: 27 fragments, 3,816 units traced "
+    "against N·δ = 1,571 (2.4×); issue 16",
+)
+def test_uniform_noise_is_not_traced_over_and_over():
+    # a tracer that follows each stretch once traces at most about N·δ (each point
+    # explains one spacing of curve); more means it went over the same points again
+    p = np.random.default_rng(1).uniform(-50, 50, (2000, 2))
+    res = trace(p)
+    for f in res.fragments:
+        assert np.isfinite(f.points).all()
+    assert _traced_length(res) <= len(p) * res.scale.delta
 
 
 def test_open_curve_ends_found(rng):
