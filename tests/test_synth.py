@@ -1,11 +1,19 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from ellipca_cli.errors import InputError
 from ellipca_cli.io import read_contours_csv, read_stack
-from ellipca_cli.synth import CURVES, MODELS, model_slices, sample_contours, write_synthetic_stack
+from ellipca_cli.synth import (
+    CURVES,
+    MODELS,
+    model_slices,
+    sample_contours,
+    true_mesh,
+    write_synthetic_stack,
+)
 
 from .conftest import ring
 
@@ -33,20 +41,37 @@ def test_outliers_and_errors(rng):
         model_slices("heart", np.array([0.0]))
 
 
-def test_curve_suite_is_complete():
-    assert {
-        "circle",
-        "ellipse",
-        "figure_eight",
-        "limacon",
-        "two_circles_crossing",
-        "two_circles_touching",
-        "nested_circles",
-        "sine_arc",
-        "open_self_crossing",
-        "rounded_square",
-        "lines_30deg",
-    } <= set(CURVES)
+CROSSING = {"figure_eight", "limacon", "open_self_crossing", "two_circles_crossing", "lines_30deg"}
+
+
+def test_suite_curves_are_what_their_names_say():
+    import shapely
+
+    assert CROSSING < set(CURVES)
+    for name, cv in CURVES.items():
+        gs = [shapely.LinearRing(p) if c else shapely.LineString(p) for p, c in cv.curves]
+        crossing = any(not g.is_simple for g in gs) or any(
+            a.intersects(b) for i, a in enumerate(gs) for b in gs[i + 1 :]
+        )
+        assert crossing == (name in CROSSING), name
+        counts = (sum(c for _, c in cv.curves), sum(not c for _, c in cv.curves))
+        # a simple truth is its only right answer; a crossing one admits its splittings
+        if crossing:
+            assert counts in cv.accept, name
+        else:
+            assert cv.accept == (counts,), name
+    (a, _), (b, _) = CURVES["two_circles_touching"].curves
+    gap = shapely.distance(shapely.LinearRing(a), shapely.LinearRing(b))
+    assert 1.0 < gap < 2.0  # nearly touching: under the noise band from 1δn on
+    (o, _), (i, _) = CURVES["nested_circles"].curves
+    assert shapely.Polygon(o).contains(shapely.Polygon(i))
+    sparse = CURVES["sparse_circle"].curves[0][0]
+    p = sample_contours([(sparse, True)], rng=np.random.default_rng(0))
+    assert 90 <= len(p) <= 110  # about 100 points
+    (l1, _), (l2, _) = CURVES["lines_30deg"].curves
+    d1, d2 = l1[-1] - l1[0], l2[-1] - l2[0]
+    ang = np.degrees(np.arccos(abs(d1 @ d2) / np.hypot(*d1) / np.hypot(*d2)))
+    assert ang == pytest.approx(30.0, abs=0.01)
 
 
 @pytest.mark.parametrize("name", sorted(MODELS))
@@ -83,17 +108,37 @@ def test_synth_deterministic_and_consistent(tmp_path):
     ).read_bytes()
 
 
-@pytest.mark.parametrize("name", sorted(MODELS))
-def test_committed_sample_data_manifests(name):
-    import trimesh
+@pytest.mark.parametrize(("name", "genus"), [("hand", [0]), ("pelvis", [2]), ("skull", [0, 0])])
+def test_true_meshes_have_the_models_topology(name, genus):
+    # the models as designed: a hand (a sphere's topology), a pelvis of two fused ring
+    # bones (genus 2), a skull shell (outer and inner surface, two spheres)
+    mesh = true_mesh(name)
+    assert mesh.is_watertight and mesh.volume > 0
+    parts = mesh.split(only_watertight=False)
+    assert sorted(round((2 - p.euler_number) / 2) for p in parts) == genus
 
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_committed_sample_data_is_what_the_code_generates(name, tmp_path):
+    # the CI regression runs on sample_data/: it must be the generator's output for the
+    # parameters its manifest states, not a stale copy
     with open(f"sample_data/{name}/manifest.json") as fh:
         man = json.load(fh)
-    mesh = trimesh.load(f"sample_data/{name}/{man['mesh']['path']}", force="mesh", process=False)
-    assert mesh.is_watertight
-    parts = mesh.split(only_watertight=False)
-    genus = sorted(round((2 - p.euler_number) / 2) for p in parts)
-    assert genus == sorted(man["mesh"]["genus"])
-    assert mesh.euler_number == man["mesh"]["euler_number"]
-    expected_genus = {"hand": [0], "pelvis": [2], "skull": [0, 0]}[name]
-    assert genus == expected_genus
+    got = write_synthetic_stack(
+        name,
+        tmp_path / name,
+        slices=man["slices"],
+        spacing=man["delta_n"],
+        noise=man["noise"],
+        noise_model=man["noise_model"],
+        outliers=man["outliers"],
+        seed=man["seed"],
+        with_mesh=False,
+    )
+    assert got["expected_contours"] == man["expected_contours"]
+    assert got["z"] == pytest.approx(man["z"])
+    for f in got["files"]:
+        truth = f"truth/{f.replace('.xyz', '.csv')}"
+        for rel in (f, truth):
+            want = (Path("sample_data") / name / rel).read_bytes()
+            assert (tmp_path / name / rel).read_bytes() == want, rel
