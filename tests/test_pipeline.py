@@ -7,6 +7,7 @@ from click.testing import CliRunner
 
 from ellipca_cli.cli import main
 from ellipca_cli.io import Slice, read_contours_csv
+from ellipca_cli.metrics import best_match_iou, curve_hausdorff
 from ellipca_cli.params import TopologyParams, TraceParams
 from ellipca_cli.pipeline import describe_unclosed, reconstruct_stack, unclosed_entries
 from ellipca_cli.synth import sample_random_positions, write_synthetic_stack
@@ -118,7 +119,13 @@ def test_fill_missing(small_stack, tmp_path):
     assert len(filled) == 1
     zs = [s["z"] for s in rep["slices"]]
     assert len(zs) == 6 and np.allclose(np.diff(zs), np.diff(zs)[0])
-    assert filled[0]["contours_closed"] >= 1
+    # the filled slice is the missing one: its true contours, each matched (IoU ≥ 0.8),
+    # within the doubled noise (two projected slices) plus one spacing
+    got, _ = read_contours_csv(out / "contours" / f"{filled[0]['stem']}.csv")
+    truth, _ = read_contours_csv(d / "truth" / "pelvis_003.csv")
+    assert filled[0]["contours_closed"] == len(truth)
+    assert min(best_match_iou(got, truth)) >= 0.8
+    assert curve_hausdorff(got, truth, step=0.25) <= 2 * 1.0 + 1.0
 
 
 def test_bad_input_and_usage(tmp_path):

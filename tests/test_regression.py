@@ -1,10 +1,19 @@
 """CI regression on the committed synthetic Hand/Pelvis/Skull-like stacks.
 
-Each stack goes through ``ellipca run`` end to end and is compared with its ground
-truth: every slice's contour count, each true contour matched by a reconstructed one
-(area IoU ≥ 0.8), the Hausdorff distance per slice, the mesh's body count and Euler
-number, and the mean distance of the mesh to the true surface. The bounds are the
-figures measured when they were set with some margin (see BENCHMARKS.md).
+Each stack goes through ``ellipca run`` end to end (once per module) and is compared with
+its ground truth. Every bound states what a user of the contours and the mesh needs, not
+the last measured figure plus a margin:
+
+* every slice right: the true number of closed contours, each true contour matched by a
+  reconstructed one with area IoU ≥ 0.8 (no contour made of two fingers);
+* every slice's contours within the noise band plus one spacing of the truth:
+  Hausdorff ≤ noise + 1 δn;
+* the mesh watertight, consistently wound, with the true bodies and Euler number;
+* the mesh no farther from the true surface, on average, than the samples are: mean
+  |SDF| of its vertices ≤ the mean |noise| (half the amplitude of uniform noise).
+
+Where today's code misses a requirement the test is a strict xfail with the measured
+figure (issue 16).
 """
 
 import json
@@ -19,52 +28,88 @@ from ellipca_cli.io import read_contours_csv
 from ellipca_cli.metrics import best_match_iou, curve_hausdorff
 from ellipca_cli.synth import MODELS
 
-# name: (max median / max per-slice Hausdorff in δn, max mean |sdf| of mesh vertices)
-# measured: hand 0.86 / 2.42 / 0.69, pelvis 1.38 / 4.49 / 0.19, skull 0.60 / 1.44 / 0.21
-EXPECT = {
-    "skull": (1.0, 2.5, 0.4),
-    "hand": (1.2, 3.5, 1.0),
-    "pelvis": (1.8, 5.5, 0.4),
-}
+NAMES = ["hand", "pelvis", "skull"]
+_RUNS: dict = {}
+
+
+def _miss(name, figure):
+    return pytest.param(
+        name,
+        marks=pytest.mark.xfail(strict=True, raises=AssertionError, reason=f"{figure}; issue 16"),
+    )
+
+
+@pytest.fixture(scope="module")
+def stack_run(tmp_path_factory):
+    """``ellipca run`` on a committed stack, once per model: (manifest, report, out)."""
+
+    def get(name):
+        if name not in _RUNS:
+            out = tmp_path_factory.mktemp("regression") / name
+            r = CliRunner().invoke(
+                main, ["run", f"sample_data/{name}", "-o", str(out), "-q", "--workers", "2"]
+            )
+            assert r.exit_code == 0, r.output
+            with open(f"sample_data/{name}/manifest.json") as fh:
+                man = json.load(fh)
+            _RUNS[name] = (man, json.loads((out / "report.json").read_text()), out)
+        return _RUNS[name]
+
+    return get
+
+
+def _slice_contours(name, out, s):
+    a, _ = read_contours_csv(out / "contours" / f"{s['stem']}.csv")
+    b, _ = read_contours_csv(f"sample_data/{name}/truth/{s['stem']}.csv")
+    return a, b
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(EXPECT))
-def test_sample_stack_end_to_end(name, tmp_path):
-    max_hd_median, max_hd, max_sdf = EXPECT[name]
-    out = tmp_path / name
-    r = CliRunner().invoke(
-        main, ["run", f"sample_data/{name}", "-o", str(out), "-q", "--workers", "2"]
-    )
-    assert r.exit_code == 0, r.output
-    with open(f"sample_data/{name}/manifest.json") as fh:
-        man = json.load(fh)
-    rep = json.loads((out / "report.json").read_text())
+@pytest.mark.parametrize("name", NAMES)
+def test_every_slice_right_and_the_true_topology(name, stack_run):
+    man, rep, out = stack_run(name)
     got = [s.get("contours_closed") for s in rep["slices"]]
     assert got == man["expected_contours"]
-    hds = []
     for s in rep["slices"]:
         assert s["status"] == "ok", s
-        a, _ = read_contours_csv(out / "contours" / f"{s['stem']}.csv")
-        b, _ = read_contours_csv(f"sample_data/{name}/truth/{s['stem']}.csv")
-        # the right curves, not only the right number: no contour made of two fingers
+        a, b = _slice_contours(name, out, s)
         assert min(best_match_iou(a, b)) >= 0.8, s["stem"]
-        hds.append(curve_hausdorff(a, b, step=0.25))
         if "repaired_from" in s:  # repaired with an adjacent slice as the prior
             k = [t["stem"] for t in rep["slices"]].index(s["stem"])
             nbrs = {rep["slices"][j]["stem"] for j in (k - 1, k + 1) if 0 <= j < len(got)}
             assert s["repaired_from"] in nbrs
-    assert np.median(hds) <= max_hd_median * man["delta_n"]
-    assert max(hds) <= max_hd * man["delta_n"]
     mesh_rep = rep["mesh"]
     assert mesh_rep["watertight"] and mesh_rep["winding_consistent"] and mesh_rep["volume"] > 0
     assert mesh_rep["bodies"] == man["mesh"]["bodies"]
     assert mesh_rep["euler_number"] == man["mesh"]["euler_number"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "name",
+    [
+        _miss("hand", "worst slice Hausdorff 2.09 δn (hand_021; goal 2.0; 1 of 24 over)"),
+        _miss("pelvis", "worst slice Hausdorff 2.50 δn (pelvis_014; goal 2.0; 3 of 16 over)"),
+        "skull",
+    ],
+)
+def test_every_slice_within_noise_plus_one_spacing(name, stack_run):
+    man, rep, out = stack_run(name)
+    bound = (man["noise"] + 1.0) * man["delta_n"]
+    worst = max(curve_hausdorff(*_slice_contours(name, out, s), step=0.25) for s in rep["slices"])
+    assert worst <= bound
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)  # measured mean |SDF|: 0.46, 0.16, 0.21 δn
+def test_mesh_as_close_to_the_surface_as_the_samples(name, stack_run):
+    man, _, out = stack_run(name)
+    assert man["noise_model"] == "uniform"  # mean |noise| = amplitude / 2
     mesh = trimesh.load(out / "mesh.stl", force="mesh")
-    # distance to the true surface: |SDF| at the mesh vertices (the models' SDFs are
-    # exact or, for the ellipsoids, within a few per cent near the surface)
+    # |SDF| at the mesh vertices (the models' SDFs are exact or, for the ellipsoids,
+    # within a few per cent near the surface)
     err = np.abs(MODELS[name].sdf(*mesh.vertices.T)).mean()
-    assert err <= max_sdf
+    assert err <= 0.5 * man["noise"] * man["delta_n"]
 
 
 @pytest.mark.slow
