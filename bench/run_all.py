@@ -19,6 +19,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from baseline_paper import reconstruct_paper, trace_paper
 from common import (
+    cassini_oval,
     machine,
     peak_rss_of,
     spheres_samples,
@@ -26,7 +27,9 @@ from common import (
     timed,
     torus_samples,
 )
+from readme_figures import update_readme
 
+from ellipca_cli.contour import Contour
 from ellipca_cli.metrics import best_match_iou, curve_hausdorff, topology_counts
 from ellipca_cli.synth import (
     CURVES,
@@ -79,8 +82,12 @@ def run_ours(pts):
     return r, dt
 
 
-def paper_experiment(name, model, z, noises, seeds):
-    truth = slice_case(model, z)
+def as_contours(curves):
+    """The baseline's (points, closed) curves as Contours, for the shared metrics."""
+    return [Contour(p, closed=c) for p, c in curves]
+
+
+def paper_experiment(name, truth, noises, seeds):
     rows, figs = [], []
     acc = {"ours_incl": [], "ours_dec": [], "base_incl": [], "base_dec": []}
     for k in noises:
@@ -106,6 +113,7 @@ def paper_experiment(name, model, z, noises, seeds):
             t0 = time.perf_counter()
             bc, bfr, bst = reconstruct_paper(pts, delta=1.0, noise=float(k))
             bdt = time.perf_counter() - t0
+            bc = as_contours(bc)
             bok = topology_counts(bc) == (len(truth), 0) and not check_manifold(bc)
             res["base"].append(
                 (
@@ -181,8 +189,13 @@ def paper_experiment(name, model, z, noises, seeds):
         ax.set_title(f"ours after integration: {len(r.contours)} contours", fontsize=9)
         ax = row[2]
         for f in bfr:
-            ax.plot(f[:, 0], f[:, 1], "-", lw=1)
-        ax.set_title(f"paper baseline: {len(bfr)} PL curves, {len(bc)} contours", fontsize=9)
+            ax.plot(f[:, 0], f[:, 1], ":", lw=0.8, c="0.3")
+        for c in bc:
+            q = np.vstack([c.points, c.points[:1]]) if c.closed else c.points
+            ax.plot(q[:, 0], q[:, 1], "-", lw=1.2)
+        ax.set_title(
+            f"paper baseline: {len(bfr)} PL curves (dotted), {len(bc)} contours", fontsize=9
+        )
     fig.tight_layout()
     fig.savefig(FIG / f"{name}_noise.png")
     p.close(fig)
@@ -204,14 +217,40 @@ def section_paper(quick):
         "accesses: decimation",
     ]
     pel_noise = [1, 2, 3, 4, 5, 6]
-    rows, acc_p = paper_experiment("pelvis", "pelvis", -7.8, pel_noise, seeds)
+    rows, acc_c = paper_experiment("cassini", cassini_oval(gap=2.0), [1, 2, 3, 4], seeds)
+    cas_ok = ", ".join(
+        f"ours {o}, baseline {b} at {k}δn"
+        for o, b, k in zip(acc_c["ours_ok"], acc_c["base_ok"], [1, 2, 3, 4], strict=True)
+    )
+    md += [
+        "### A single nearly self-intersecting curve (paper Figs. 2 and 14)",
+        "",
+        (
+            "A Cassini oval whose two lobes come within 2δn of each other at the waist (the "
+            "lemniscate's crossing pulled apart), 1–4 δn: the case where the paper fits one "
+            f"PL curve to the whole sample. Medians over {seeds} seeds (uniform noise). "
+            "`topology ok`: one or two closed contours (either splitting of the near "
+            "crossing), as a 1-manifold."
+        ),
+        "",
+        table(hdr, rows),
+        "",
+        f"Topology ok: {cas_ok}.",
+        "",
+        "![cassini](docs/bench/cassini_noise.png)",
+        "",
+    ]
+    rows, acc_p = paper_experiment("pelvis", slice_case("pelvis", -7.8), pel_noise, seeds)
     md += [
         "### Pelvis-like contour (paper Fig. 14)",
         "",
         (
             "Slice z = −7.8 of the pelvis model: an outer contour whose concave corners come "
             f"within a few δn of two holes. Medians over {seeds} seeds (uniform noise). "
-            "`topology ok`: the 3 true contours, closed, as a 1-manifold."
+            "`topology ok`: the 3 true contours, closed, as a 1-manifold. The holes are "
+            "12.5 δn from the outer contour: the baseline's support semi-axis α = 5δ = "
+            "5(1 + K) δn (paper Sect. 3.2) reaches across from 2δn on, which no open choice "
+            "of Algorithm 1 changes (bench/baseline_paper.py)."
         ),
         "",
         table(hdr, rows),
@@ -219,7 +258,7 @@ def section_paper(quick):
         "![pelvis](docs/bench/pelvis_noise.png)",
         "",
     ]
-    rows, acc_s = paper_experiment("skull", "skull", 8.0, [1, 3, 6], seeds)
+    rows, acc_s = paper_experiment("skull", slice_case("skull", 8.0), [1, 3, 6], seeds)
     md += [
         "### Skull-like contour (paper Figs. 15–16)",
         "",
@@ -359,6 +398,7 @@ def section_suite(quick):
                         fails[name] = fails.get(name, 0) + 1
                     amp = k  # amplitude K δn in both models
                     bc, _, _ = reconstruct_paper(pts, delta=1.0, noise=float(amp))
+                    bc = as_contours(bc)
                     bok = topology_counts(bc) in cv.accept and not check_manifold(bc)
                     base.append((bok, curve_hausdorff(bc, cv.curves, step=0.25)))
             o_ok = np.mean([x[0] for x in ours])
@@ -870,8 +910,10 @@ def main(argv=None):
         "",
         (
             "Every number below comes from that run; comparisons are ratios measured in the "
-            "same run. The baseline is `bench/baseline_paper.py`, Algorithm 1 as published "
-            "(brute-force inclusion tests, α = 5δ, r = noise + δ, given δ and noise)."
+            "same run. The baseline is `bench/baseline_paper.py`, the paper's Algorithm 1 at "
+            "its best: brute-force inclusion tests, α = 5δ, r = noise + δn, Max_Trials = 10, "
+            "given δn and noise, and every choice the paper leaves open made in its favour "
+            "(documented in that module)."
         ),
         "",
     ]
@@ -891,7 +933,12 @@ def main(argv=None):
         parts += fn(a.quick)
         print(f"{key}: {time.perf_counter() - ts:.1f}s", file=sys.stderr)
     parts += [f"Total benchmark time: {time.perf_counter() - t0:.0f} s.", ""]
-    (ROOT / a.out).write_text("\n".join(parts))
+    out = ROOT / a.out
+    out.write_text("\n".join(parts))
+    # the README's figure block comes from the same run, and only from a full one
+    if not a.only and not a.quick and out.resolve() == (ROOT / "BENCHMARKS.md").resolve():
+        update_readme(out, ROOT / "README.md")
+        print("README.md figure block rewritten", file=sys.stderr)
 
 
 if __name__ == "__main__":
