@@ -33,8 +33,8 @@ Left open by the paper, chosen in its favour
   pelvis-like slice of BENCHMARKS §1, at 1–4 δn, 3 seeds each: 27, 27, 25, 27 and 20 of
   36 right; 0.6 has the smallest Hausdorff distance of the three that tie). A straight
   band of half-width K δn in a support of semi-axis α = 5(1 + K) δn has ρ ≥ 0.92, the
-  star-shaped set at a crossing ρ ≲ 0.5; the lower bound also has to pass curved stretches
-  where the support is large against the curvature radius.
+  star-shaped set at a right-angle crossing ρ ≈ 0; the lower bound also has to pass
+  curved stretches, where the support is large against the radius of curvature.
 * λ, the step of line 15: α / 2 (``STEP``), so that consecutive supports overlap by half
   and no stretch of curve is skipped.
 * A support of fewer than 3 points has no trend (ρ = 0, and the next ellipse is the disk
@@ -60,11 +60,12 @@ Left open by the paper, chosen in its favour
 * The stop of the whole run (Sect. 4: "when most of the points (near 100%) have been
   considered"): when no candidate is left, which can only find more curves.
 * Integration (Sect. 3.5, Fig. 4): (1) ends closer than δ_s are joined, closest pair
-  first (a curve's two ends close it); δ_s = 2α (``JOIN``), the gap decimation leaves
-  between two fragments of one curve; (2) every crossing is split with the left rule
-  (the paper's convention, Fig. 4(d)): the incoming branch continues along the other
-  branch's outgoing one, which keeps directions and never makes a new crossing at the
-  node; then curves shorter than 2α (shorter than one support: noise) are dropped.
+  first (a curve's own two ends close it when it is at least 2δ_s long); δ_s = 2α
+  (``JOIN``), the gap decimation leaves between two fragments of one curve; (2) every
+  crossing is split with the left rule (the paper's convention, Fig. 4(d)): the incoming
+  branch continues along the other branch's outgoing one, which keeps directions and
+  never makes a new crossing at the node; then curves shorter than 2α (shorter than one
+  support: noise) are dropped.
 
 δn and the noise amplitude are given (the paper takes them from the device): the
 benchmarks pass the true nominal δn and the true noise amplitude.
@@ -75,8 +76,8 @@ With these choices it reconstructs a circle (clean to 4δn) and the nearly
 self-intersecting Cassini oval at 1–4 δn (tests/test_baseline_paper.py). It fails the
 pelvis-like slice of BENCHMARKS §1 from 2δn on, and no open choice above changes that:
 the holes there are 12.5 δn from the outer contour, and α = 5δ = 5(1 + K) δn is 15 δn at
-2δn, so a support centred on one boundary takes in the other (the paper's own Nyquist
-condition, δ below half the smallest detail, fails there from 2δn). The other reading of
+2δn, so a support centred on one boundary takes in the other (although δ = 3δn meets the
+paper's Nyquist condition, δ below half the smallest detail). The other reading of
 δ (α = 5δn, ``alpha_of_noise=False``) keeps the supports small but then holds a band as
 wide as it is long from 3δn on (ρ ≈ 0.2 at 4δn) and fails the circle. The figure is
 docs/bench/pelvis_noise.png (right column) from ``make bench``.
