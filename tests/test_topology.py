@@ -103,7 +103,7 @@ def test_limacon_with_inner_loop():
     cs = reconstruct(p)
     assert topology_counts(cs) in cv.accept
     assert not check_manifold(cs)
-    assert curve_hausdorff(cs, cv.curves, step=0.25) < 1.0 + 2.0
+    assert curve_hausdorff(cs, cv.curves, step=0.25) <= 1.0 + 1.0  # noise + 1 δn
 
 
 def test_two_circles_crossing_twice():
@@ -280,7 +280,7 @@ def test_prior_separates_curves_the_tracer_merges(seed):
     cs = reconstruct_with_prior(pts, prior, res.trace.scale)
     assert cs is not None and topology_counts(cs) == (3, 0)
     assert check_manifold(cs) == []
-    assert curve_hausdorff(cs, curves, step=0.25) < 2.5  # noise 1 + δ
+    assert curve_hausdorff(cs, curves, step=0.25) <= 1.0 + 1.0  # noise + 1 δn
 
 
 def test_prior_that_does_not_fit_is_refused():
