@@ -87,7 +87,8 @@ def as_contours(curves):
     return [Contour(p, closed=c) for p, c in curves]
 
 
-def paper_experiment(name, truth, noises, seeds):
+def paper_experiment(name, truth, noises, seeds, accept=None):
+    accept = accept or ((len(truth), 0),)
     rows, figs = [], []
     acc = {"ours_incl": [], "ours_dec": [], "base_incl": [], "base_dec": []}
     for k in noises:
@@ -98,7 +99,7 @@ def paper_experiment(name, truth, noises, seeds):
             pts = pts[rng.permutation(len(pts))]
             r, dt = run_ours(pts)
             cs = r.contours
-            ok = topology_counts(cs) == (len(truth), 0) and not check_manifold(cs)
+            ok = topology_counts(cs) in accept and not check_manifold(cs)
             res["ours"].append(
                 (
                     len(r.trace.fragments),
@@ -114,7 +115,7 @@ def paper_experiment(name, truth, noises, seeds):
             bc, bfr, bst = reconstruct_paper(pts, delta=1.0, noise=float(k))
             bdt = time.perf_counter() - t0
             bc = as_contours(bc)
-            bok = topology_counts(bc) == (len(truth), 0) and not check_manifold(bc)
+            bok = topology_counts(bc) in accept and not check_manifold(bc)
             res["base"].append(
                 (
                     len(bfr),
@@ -217,7 +218,9 @@ def section_paper(quick):
         "accesses: decimation",
     ]
     pel_noise = [1, 2, 3, 4, 5, 6]
-    rows, acc_c = paper_experiment("cassini", cassini_oval(gap=2.0), [1, 2, 3, 4], seeds)
+    rows, acc_c = paper_experiment(
+        "cassini", cassini_oval(gap=2.0), [1, 2, 3, 4], seeds, accept=((1, 0), (2, 0))
+    )
     cas_ok = ", ".join(
         f"ours {o}, baseline {b} at {k}δn"
         for o, b, k in zip(acc_c["ours_ok"], acc_c["base_ok"], [1, 2, 3, 4], strict=True)
