@@ -56,7 +56,10 @@ Left open by the paper, chosen in its favour
   any support has covered, or that was refused, is not tried again. New seeds are looked
   for after both halves of a seed are traced (the listing looks after each half; looking
   between the halves could seed on the stretch the second half is about to trace).
-  Points of a seed's support are decimated with its curve.
+  Points of a seed's support are decimated with its curve. Ranking the candidates costs
+  N inclusion tests of N points once; they are counted with the inclusion tests (and
+  alone in ``point_accesses_seed_ranking``): on a slice of a few hundred points they
+  are most of them.
 * The stop of the whole run (Sect. 4: "when most of the points (near 100%) have been
   considered"): when no candidate is left, which can only find more curves.
 * Integration (Sect. 3.5, Fig. 4): (1) ends closer than δ_s are joined, closest pair
@@ -128,6 +131,7 @@ class _Tracer:
         self.covered = np.zeros(self.n, dtype=bool)  # inside some support
         self.acc_incl = 0
         self.acc_dec = 0
+        self.acc_rank = 0
         self.why = []  # why each half stopped (stats["stops"])
 
     def _in_disk(self, idx, c, rad):
@@ -200,6 +204,7 @@ class _Tracer:
 
     def seeds(self):
         """Candidates for lines 3 and 30: disk ρ on the whole sample, best first."""
+        self.acc_rank = self.n * self.n
         rho = np.zeros(self.n)
         for i in range(self.n):
             m = self._in_disk(np.arange(self.n), self.S[i], self.r)
@@ -277,6 +282,7 @@ def trace_paper(
     return frags, {
         "point_accesses_inclusion": T.acc_incl,
         "point_accesses_decimation": T.acc_dec,
+        "point_accesses_seed_ranking": T.acc_rank,
         "fragments": len(frags),
         "alpha": T.alpha,
         "stops": dict(Counter(T.why)),
