@@ -303,6 +303,12 @@ def section_paper(quick):
     md += [
         "### Point accesses against noise (paper Fig. 18)",
         "",
+        (
+            "The baseline's inclusion accesses include the N² of its seed ranking (every "
+            "point's disk tested once, best tangents first; bench/baseline_paper.py), most of "
+            "them on these slices of 600–1,300 points."
+        ),
+        "",
         "![accesses](docs/bench/point_accesses.png)",
         "",
     ]
