@@ -306,7 +306,7 @@ def section_paper(quick):
         (
             "The baseline's inclusion accesses include the N² of its seed ranking (every "
             "point's disk tested once, best tangents first; bench/baseline_paper.py), most of "
-            "them on these slices of 600–1,300 points."
+            "them on these slices of 440–920 points."
         ),
         "",
         "![accesses](docs/bench/point_accesses.png)",
