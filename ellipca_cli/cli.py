@@ -7,6 +7,7 @@ Exit codes: 0 success; 1 internal error; 2 bad input or usage; 3 some slices fai
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import sys
@@ -103,6 +104,148 @@ def _loft_options(f):
     return click.option(
         "--method", type=click.Choice(["tile", "sdf"]), default="tile", show_default=True
     )(f)
+
+
+class _Floats(click.ParamType):
+    """Comma-separated floats, a fixed number of them (``--range -5,5``)."""
+
+    def __init__(self, n: int, metavar: str) -> None:
+        self.n = n
+        self.name = metavar
+
+    def get_metavar(self, param, *args) -> str:
+        return self.name
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        try:
+            out = tuple(float(v) for v in str(value).split(","))
+        except ValueError:
+            out = ()
+        if len(out) != self.n:
+            self.fail(f"expected {self.n} comma-separated numbers ({self.name}), got {value!r}")
+        return out
+
+
+def _slice_options(prefix: str):
+    """Add the slicing options of ``slice`` (``prefix=""``) and ``run`` (``"slice-"``)."""
+    pre = f"--{prefix}"
+    key = prefix.replace("-", "_")
+
+    def deco(f):
+        opts = [
+            click.option(
+                f"{pre}axis",
+                f"{key}axis",
+                type=click.Choice(["x", "y", "z", "auto"]),
+                default="z",
+                show_default=True,
+                help="Normal of the planes: a world axis, or auto (the axis of largest extent).",
+            ),
+            click.option(
+                f"{pre}normal",
+                f"{key}normal",
+                type=_Floats(3, "NX,NY,NZ"),
+                default=None,
+                help="Normal of the planes in any direction (instead of the axis).",
+            ),
+            click.option(
+                f"{pre}spacing",
+                f"{key}spacing",
+                type=click.FloatRange(min=0, min_open=True),
+                default=None,
+                help="Distance H between planes (or give the count).",
+            ),
+            click.option(
+                f"{pre}count",
+                f"{key}count",
+                type=click.IntRange(1, None),
+                default=None,
+                help="Number of planes, spread over the range (or give the spacing).",
+            ),
+            click.option(
+                f"{pre}thickness",
+                f"{key}thickness",
+                type=click.FloatRange(min=0, min_open=True),
+                default=None,
+                help="Slab thickness T around each plane [default: 1.5 × the cloud's median "
+                "nearest-neighbour spacing, estimated and printed].",
+            ),
+            click.option(
+                f"{pre}range",
+                f"{key}range",
+                type=_Floats(2, "A,B"),
+                default=None,
+                help="First and last plane levels along the normal, in input units "
+                "[default: the cloud's extent, planes kept off its tips].",
+            ),
+        ]
+        for o in reversed(opts):
+            f = o(f)
+        return f
+
+    return deco
+
+
+def _columns_option(f):
+    return click.option(
+        "--columns",
+        type=str,
+        default=None,
+        help="Columns of text files: header names or 1-based numbers, x,y[,z] in this "
+        "order (e.g. 1,2,3 or East,North,Height) [default: the header's x, y, z; other "
+        "columns are ignored].",
+    )(f)
+
+
+def _slice_params(kw: dict, prefix: str = ""):
+    from .slicing import SliceParams
+
+    v = {k: kw.pop(f"{prefix}{k}") for k in ("axis", "normal", "spacing", "count", "thickness")}
+    rng = kw.pop(f"{prefix}range")
+    opt = f"--{prefix.replace('_', '-')}"
+    if v["spacing"] is None and v["count"] is None:
+        raise click.UsageError(
+            f"give the distance between planes ({opt}spacing H) or their number ({opt}count N)"
+        )
+    if v["spacing"] is not None and v["count"] is not None:
+        raise click.UsageError(f"{opt}spacing and {opt}count exclude each other")
+    return SliceParams(range=rng, **v)
+
+
+def _bar(enabled: bool):
+    """Return a ``progress(iterable, desc)`` callback drawing tqdm bars on stderr."""
+    from tqdm import tqdm
+
+    def show(it, desc):
+        return tqdm(it, desc=desc, disable=not enabled, file=sys.stderr, leave=False)
+
+    return show
+
+
+def _describe_slicing(rec: dict) -> str:
+    planes = rec["planes"]
+    written = sum(1 for p in planes if p["file"])
+    t = rec["thickness"]
+    how = (
+        f"1.5 × the median nearest-neighbour spacing {rec['nn_spacing']:.4g}, estimated"
+        if rec["thickness_estimated"]
+        else "given"
+    )
+    axis = (
+        rec["axis"]
+        if rec["axis"] != "normal"
+        else "normal " + ",".join(f"{c:.4g}" for c in rec["frame"]["normal"])
+    )
+    lv = [p["level"] for p in planes]
+    empty = len(planes) - written
+    return (
+        f"{rec['source']['path']}: {rec['source']['points']} points; {len(planes)} planes "
+        f"along {axis}, {rec['spacing']:.4g} apart, from {lv[0]:.6g} to {lv[-1]:.6g}; "
+        f"thickness {t:.4g} ({how}); {written} slice files"
+        + (f" ({empty} slabs with fewer than 3 points skipped)" if empty else "")
+    )
 
 
 def _params(kw: dict):
@@ -309,6 +452,44 @@ def loft(contours_dir, out, method, caps, proximity, force):
     )
 
 
+@main.command("slice")
+@click.argument("cloud", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--out",
+    type=click.Path(file_okay=False, path_type=Path),
+    required=True,
+    help="Output folder: one slice file per slab, and slicing.json.",
+)
+@_slice_options("")
+@_columns_option
+@click.option("--force", is_flag=True, help="Replace an existing output folder.")
+@click.pass_context
+def slice_(ctx, cloud, out, columns, force, **kw):
+    """Cut a 3D point cloud into a stack of slices for ``ellipca run``.
+
+    CLOUD is .xyz/.txt/.csv, .npy (N, 3), .ply, .las/.laz (with the extra 'las'), or a
+    mesh (.stl .obj .off .glb, whose vertices are used). Each slab of the given
+    thickness around a plane is projected onto the plane and written to OUT as one
+    file, in the slice frame (u v w); OUT/slicing.json records the frame, the planes,
+    the thickness and the source, so that ``ellipca run OUT`` puts its contours and
+    mesh back on the cloud.
+    """
+    from .clouds import slice_cloud_file
+    from .tables import parse_columns
+
+    params = _slice_params(kw)
+    try:
+        cols = parse_columns(columns)
+    except ValueError as err:
+        raise click.BadParameter(str(err), param_hint="--columns") from None
+    show = _bar(not ctx.obj["quiet"] and sys.stderr.isatty())
+    rec = slice_cloud_file(cloud, out, params, columns=cols, force=force, progress=show)
+    if rec["source"]["note"]:
+        click.echo(f"ellipca: note: {rec['source']['note']}", err=True)
+    click.echo(f"{_describe_slicing(rec)}; wrote {out}", err=True)
+
+
 @main.command()
 @click.argument("input_", metavar="INPUT", type=str)
 @click.option(
@@ -372,6 +553,8 @@ def loft(contours_dir, out, method, caps, proximity, force):
     default=None,
     help="Allowed z variation within a slice [default: 1e-3 of the spacing].",
 )
+@_columns_option
+@_slice_options("slice-")
 @_trace_options
 @click.pass_context
 def run(
@@ -394,6 +577,7 @@ def run(
     z_spacing,
     z0,
     z_tolerance,
+    columns,
     **kw,
 ):
     """Reconstruct a stack of slice files: contours, a mesh, a report (and plots).
@@ -402,17 +586,46 @@ def run(
     where the sample supports it. A curve that still cannot close is listed in
     report.json (``unclosed``: end points and reason) and on stderr; a slice fails only
     when it has no closed contour.
+
+    INPUT may also be a 3D point cloud (as for ``ellipca slice``) with
+    --slice-spacing H or --slice-count N: it is sliced into OUT/slices, then run, and
+    the contours and mesh are written in the cloud's coordinates (as for a folder
+    made by ``ellipca slice``, whose slicing.json is read).
     """
     from .params import LoftParams
-    from .pipeline import describe_unclosed, run_stack
+    from .pipeline import describe_unclosed, run_cloud, run_stack
+    from .tables import parse_columns
 
+    try:
+        cols = parse_columns(columns)
+    except ValueError as err:
+        raise click.BadParameter(str(err), param_hint="--columns") from None
+    sliced = kw["slice_spacing"] is not None or kw["slice_count"] is not None
+    others = [
+        f"--slice-{k}"
+        for k in ("axis", "normal", "thickness", "range")
+        if ctx.get_parameter_source(f"slice_{k}") is click.core.ParameterSource.COMMANDLINE
+    ]
+    slicing = _slice_params(kw, "slice_") if sliced else None
+    if not sliced:
+        for k in ("axis", "normal", "spacing", "count", "thickness", "range"):
+            kw.pop(f"slice_{k}")
+        if others:
+            raise click.UsageError(
+                f"{', '.join(others)} slice a cloud: give --slice-spacing H or --slice-count N"
+            )
     tp, gp = _params(kw)
     quiet = ctx.obj["quiet"] or quiet_run
     if quiet_run:
         logging.getLogger().setLevel(logging.ERROR)
-    outcome = run_stack(
+    if slicing is not None:
+        runner = functools.partial(run_cloud, slicing=slicing, force=force)
+    else:
+        runner = functools.partial(run_stack, force=force)
+    outcome = runner(
         input_,
         out,
+        columns=cols,
         trace_params=tp,
         topology_params=gp,
         loft_params=LoftParams(method=method, caps=caps, proximity=proximity),
@@ -423,7 +636,6 @@ def run(
         fill=fill_missing,
         repair=repair,
         strict=strict,
-        force=force,
         progress=not quiet and sys.stderr.isatty(),
         z_spacing=z_spacing,
         z0=z0,

@@ -17,6 +17,7 @@ Three columns: z must be constant within ``z_tolerance`` in the file.
 from __future__ import annotations
 
 import contextlib
+import functools
 import glob as _glob
 import itertools
 import json
@@ -33,9 +34,12 @@ import numpy as np
 
 from .contour import Contour
 from .errors import InputError, SliceFileError
+from .slicing import Frame
+from .tables import parse_rows, sniff_layout
 
 __all__ = [
     "SLICE_EXTENSIONS",
+    "SLICING_JSON",
     "Slice",
     "Stack",
     "atomic_dir",
@@ -45,6 +49,7 @@ __all__ = [
     "read_contours_csv",
     "read_contours_dir",
     "read_slice",
+    "read_slicing_json",
     "read_stack",
     "write_contours_csv",
     "write_json",
@@ -53,6 +58,15 @@ __all__ = [
 
 SLICE_EXTENSIONS = (".xyz", ".txt", ".csv", ".npy")
 MESH_EXTENSIONS = (".stl", ".ply", ".obj", ".off", ".glb")
+# the file beside slice files that gives their frame (written by ``ellipca slice``)
+SLICING_JSON = "slicing.json"
+# extensions of 3D clouds that are not slice files (see ellipca_cli.clouds)
+_CLOUD_ONLY_EXTENSIONS = (".ply", ".las", ".laz", ".stl", ".obj", ".off", ".glb")
+# lines read to sniff a text file's layout
+_HEAD_LINES = 1000
+# a single x,y,z file whose z levels hold fewer points than this, on median, is a 3D
+# cloud rather than a stack (a slice needs 3 points; a real stack has hundreds a level)
+_CLOUD_POINTS_PER_LEVEL = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,11 +111,16 @@ class Stack:
         Strictly increasing levels.
     errors : list of (stem, z or None, SliceFileError)
         Files that could not be read when reading with ``on_error="collect"``.
+    frame : Frame or None
+        The slice frame from the folder's ``slicing.json``: points and z are slice
+        coordinates (u, v, w), and ``frame.to_world`` maps them onto the source.
+        None: slice coordinates are world coordinates.
     """
 
     slices: list[Slice]
     z: np.ndarray
     errors: list[tuple[str, float | None, SliceFileError]] = field(default_factory=list)
+    frame: Frame | None = None
 
 
 def natural_key(name: str) -> tuple:
@@ -124,138 +143,9 @@ def natural_key(name: str) -> tuple:
     return tuple((0, int(p), p) if p.isdigit() else (1, 0, p.lower()) for p in parts)
 
 
-_FLOAT_RE = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
-
-
-def _parse_text(path: Path, text: str, sep: str | None) -> tuple[np.ndarray, list[int]]:
-    """Parse rows of floats, reporting the first bad line. Returns (values, line numbers).
-
-    A well-formed file takes numpy's fast path; any problem sends it through the
-    line-by-line parser, which finds the first bad line for the message.
-    """
-    fast = _parse_fast(text, sep)
-    if fast is not None:
-        return fast
-    return _parse_slow(path, text, sep)
-
-
-_BLANK_LINE = re.compile(r"\n[ \t\r\f\v]*\n")  # a blank line after the first
-
-
-def _parse_fast(text: str, sep: str | None) -> tuple[np.ndarray, list[int]] | None:
-    import io as _io
-    import warnings
-
-    lines = text.splitlines()
-    body_end = text.rstrip()
-    first = body_end.split("\n", 1)[0]
-    if "#" not in text and first.strip() and _BLANK_LINE.search(body_end) is None:
-        # every line up to the trailing blank ones holds data (the usual case)
-        data_lines = list(range(1, len(body_end.splitlines()) + 1))
-    else:
-        data_lines = [i for i, ln in enumerate(lines, start=1) if ln.split("#", 1)[0].strip()]
-    if not data_lines:
-        return None
-    skip = 0
-    order = None
-    if sep == ",":
-        first = lines[data_lines[0] - 1].split("#", 1)[0]
-        names = [f.strip().lower() for f in first.split(",")]
-        if not all(_is_float(f) for f in names):
-            if sorted(names) not in (["x", "y"], ["x", "y", "z"]):
-                return None
-            order = [names.index(c) for c in ("x", "y", "z")[: len(names)]]
-            data_lines = data_lines[1:]
-            skip = 1
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")
-            body = "\n".join(lines[i - 1] for i in data_lines) if skip else text
-            arr = np.loadtxt(
-                _io.StringIO(body), comments="#", delimiter=sep, ndmin=2, dtype=np.float64
-            )
-    except (ValueError, UserWarning):
-        return None
-    if arr.shape[0] != len(data_lines) or arr.shape[1] not in (2, 3):
-        return None
-    if not np.isfinite(arr).all():
-        return None
-    if order is not None:
-        arr = arr[:, order]
-    return arr, data_lines
-
-
-def _parse_slow(path: Path, text: str, sep: str | None) -> tuple[np.ndarray, list[int]]:
-    rows: list[list[float]] = []
-    linenos: list[int] = []
-    ncols: int | None = None
-    header_cols: list[str] | None = None
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        fields_ = [f.strip() for f in line.split(sep)] if sep else line.split()
-        if (
-            sep == ","
-            and not rows
-            and header_cols is None
-            and any(
-                not _FLOAT_RE.match(f) and f.lower() not in ("nan", "inf", "-inf", "+inf")
-                for f in fields_
-            )
-        ):
-            names = [f.lower() for f in fields_]
-            if sorted(names) in (["x", "y"], ["x", "y", "z"]):
-                header_cols = names
-                continue
-            raise SliceFileError(
-                str(path), f"header must name the columns x,y or x,y,z; found {line!r}", line=lineno
-            )
-        if ncols is None:
-            ncols = len(fields_)
-            if ncols not in (2, 3):
-                raise SliceFileError(
-                    str(path), f"expected 2 or 3 columns (x y [z]), found {ncols}", line=lineno
-                )
-            if header_cols is not None and len(header_cols) != ncols:
-                raise SliceFileError(
-                    str(path),
-                    f"header names {len(header_cols)} columns but the row has {ncols}",
-                    line=lineno,
-                )
-        elif len(fields_) != ncols:
-            raise SliceFileError(
-                str(path),
-                f"expected {ncols} columns as on the first row, found {len(fields_)}",
-                line=lineno,
-            )
-        try:
-            vals = [float(f) for f in fields_]
-        except ValueError:
-            bad = next(f for f in fields_ if not _is_float(f))
-            raise SliceFileError(str(path), f"non-numeric field {bad!r}", line=lineno) from None
-        if not all(np.isfinite(vals)):
-            raise SliceFileError(str(path), f"non-finite value in {line!r}", line=lineno)
-        rows.append(vals)
-        linenos.append(lineno)
-    if not rows:
-        raise SliceFileError(str(path), "no data rows (empty file)")
-    arr = np.asarray(rows, dtype=np.float64)
-    if header_cols is not None:
-        order = [header_cols.index(c) for c in ("x", "y", "z")[: arr.shape[1]]]
-        arr = arr[:, order]
-    return arr, linenos
-
-
-def _is_float(s: str) -> bool:
-    try:
-        float(s)
-    except ValueError:
-        return False
-    return True
-
-
-def _load_array(path: Path) -> tuple[np.ndarray, list[int] | None]:
+def _load_array(
+    path: Path, columns: Sequence[str] | None = None
+) -> tuple[np.ndarray, np.ndarray | None]:
     ext = path.suffix.lower()
     if ext not in SLICE_EXTENSIONS:
         raise SliceFileError(
@@ -287,19 +177,39 @@ def _load_array(path: Path) -> tuple[np.ndarray, list[int] | None]:
         if len(arr) == 0:
             raise SliceFileError(str(path), "no data rows (empty array)")
         return arr, linenos
-    return _parse_text(path, text, "," if ext == ".csv" else None)
+    return _parse_text(path, text, columns)
 
 
-def _try_load(path: Path) -> tuple[np.ndarray, list[int] | None] | SliceFileError:
+def _parse_text(
+    path: Path, text: str, columns: Sequence[str] | None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Rows x, y[, z] of a delimited text file (see :mod:`ellipca_cli.tables`)."""
+    lines = text.splitlines()
+    layout = sniff_layout(
+        str(path),
+        list(enumerate(lines[:_HEAD_LINES], start=1)),
+        want=("x", "y"),
+        optional=("z",),
+        columns=columns,
+    )
+    arr, linenos = parse_rows(str(path), lines, 1, layout, linenos=True)
+    if len(arr) == 0:
+        raise SliceFileError(str(path), "no data rows (empty file)")
+    return arr, linenos
+
+
+def _try_load(
+    path: Path, columns: Sequence[str] | None = None
+) -> tuple[np.ndarray, np.ndarray | None] | SliceFileError:
     """_load_array, with a bad file's error returned instead of raised (for map)."""
     try:
-        return _load_array(path)
+        return _load_array(path, columns)
     except SliceFileError as err:
         return err
 
 
 def _z_of(
-    path: Path, arr: np.ndarray, linenos: list[int] | None, tol: float | None
+    path: Path, arr: np.ndarray, linenos: np.ndarray | None, tol: float | None
 ) -> float | None:
     if arr.shape[1] == 2:
         return None
@@ -312,14 +222,26 @@ def _z_of(
     dev = np.abs(z - zmed)
     i = int(np.argmax(dev))
     if dev[i] > tol:
-        line = linenos[i] if linenos is not None else i + 1
+        line = int(linenos[i]) if linenos is not None else i + 1
+        spread = float(np.ptp(z))
         raise SliceFileError(
             str(path),
-            f"slice is not planar: z = {z[i]:g} differs from the slice's z = {zmed:g} by "
-            f"{dev[i]:.3g} > z tolerance {tol:.3g}",
+            f"slice is not planar: z spreads over {spread:.3g} (from {z.min():g} to "
+            f"{z.max():g}); z = {z[i]:g} differs from the slice's z = {zmed:g} by "
+            f"{dev[i]:.3g} > z tolerance {tol:.3g}. If the file is one slice, allow the "
+            f"spread with --z-tolerance {_round_up(spread)}; if it is a 3D point cloud, "
+            f"cut it into slices with `ellipca slice`",
             line=line,
         )
     return zmed
+
+
+def _round_up(x: float) -> str:
+    """Return a round number a little above x, for a suggested tolerance (0.042 -> 0.05)."""
+    if x <= 0:
+        return "0"
+    e = 10.0 ** np.floor(np.log10(x))
+    return f"{np.ceil(x / e * 1.0000001) * e:.2g}"
 
 
 def _dedupe(points: np.ndarray) -> tuple[np.ndarray, int]:
@@ -342,7 +264,12 @@ def _make_slice(path: Path, pts: np.ndarray, z: float | None, stem: str, source:
     return Slice(uniq, z, source, stem, len(pts), ndup)
 
 
-def read_slice(path: str | os.PathLike, *, z_tolerance: float | None = None) -> Slice:
+def read_slice(
+    path: str | os.PathLike,
+    *,
+    z_tolerance: float | None = None,
+    columns: Sequence[str] | None = None,
+) -> Slice:
     r"""Read one slice file.
 
     Parameters
@@ -350,6 +277,10 @@ def read_slice(path: str | os.PathLike, *, z_tolerance: float | None = None) -> 
     path : path-like
     z_tolerance : float, optional
         Largest allowed deviation of z within the file (3-column files).
+    columns : sequence of str, optional
+        Text files: names or 1-based numbers of the x, y[, z] columns (for a file
+        without a header, or with other names); by default a header naming x, y (and
+        z) picks them and other columns are ignored.
 
     Returns
     -------
@@ -369,9 +300,58 @@ def read_slice(path: str | os.PathLike, *, z_tolerance: float | None = None) -> 
     ((3, 2), 5.0, 1)
     """
     p = Path(path)
-    arr, linenos = _load_array(p)
+    arr, linenos = _load_array(p, columns)
     z = _z_of(p, arr, linenos, z_tolerance)
     return _make_slice(p, arr[:, :2], z, p.stem, str(p))
+
+
+def read_slicing_json(folder: str | os.PathLike) -> tuple[Frame, str] | None:
+    """Return the frame of a folder of slices, from its ``slicing.json`` (None without one).
+
+    ``coordinates`` in the file says how the slice files are written: ``"slice"``
+    (u, v, w in the frame, as ``ellipca slice`` writes them) or ``"world"`` (x, y, z of
+    a tilted stack, each file in one plane of normal ``frame.normal``). A hand-written
+    file needs only ``{"coordinates": "world", "frame": {"normal": [nx, ny, nz]}}``.
+
+    Parameters
+    ----------
+    folder : path-like
+
+    Returns
+    -------
+    (Frame, str) or None
+
+    Raises
+    ------
+    InputError
+        On a malformed file, naming it.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> text = '{"coordinates": "world", "frame": {"normal": [1, 0, 0]}}'
+    >>> _ = (d / "slicing.json").write_text(text)
+    >>> f, coords = read_slicing_json(d); f.normal.tolist(), coords
+    ([1.0, 0.0, 0.0], 'world')
+    """
+    p = Path(folder) / SLICING_JSON
+    if not p.is_file():
+        return None
+    try:
+        d = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise InputError(f"{p}: cannot read the slicing file: {err}") from err
+    if not isinstance(d, dict) or "frame" not in d:
+        raise InputError(f"{p}: expected a JSON object with a 'frame'")
+    coords = d.get("coordinates", "slice")
+    if coords not in ("slice", "world"):
+        raise InputError(f"{p}: 'coordinates' must be 'slice' or 'world', got {coords!r}")
+    try:
+        frame = Frame.from_dict(d["frame"])
+    except InputError as err:
+        raise InputError(f"{p}: {err}") from err
+    return frame, coords
 
 
 def _resolve_inputs(
@@ -389,6 +369,12 @@ def _resolve_inputs(
             raise InputError(f"{p}: no slice files ({', '.join(SLICE_EXTENSIONS)}) in this folder")
         return sorted(files, key=lambda f: natural_key(f.name)), False
     if p.is_file():
+        if p.suffix.lower() in _CLOUD_ONLY_EXTENSIONS:
+            raise InputError(
+                f"{p}: a {p.suffix} file is a 3D point cloud or mesh, not a stack of slices; "
+                f"cut it into slices with `ellipca slice {p} -o DIR`, or slice and run in "
+                f"one go with `ellipca run {p} -o OUT --slice-spacing H`"
+            )
         return [p], True
     if any(ch in s for ch in "*?["):
         files = [Path(f) for f in _glob.glob(s) if Path(f).is_file()]
@@ -406,6 +392,7 @@ def read_stack(
     z_tolerance: float | None = None,
     on_error: str = "raise",
     map_fn: Callable | None = None,
+    columns: Sequence[str] | None = None,
 ) -> Stack:
     r"""Read a stack: a folder, a glob pattern, a list of files, or one stacked file.
 
@@ -423,6 +410,12 @@ def read_stack(
     map_fn : callable, optional
         ``map``-like function used to parse the files (e.g. a process pool's ``map``);
         the built-in ``map`` by default. The result does not depend on it.
+    columns : sequence of str, optional
+        Names or 1-based numbers of the x, y[, z] columns of text files
+        (:func:`read_slice`).
+
+    A folder with a ``slicing.json`` (:func:`read_slicing_json`) gives the stack its
+    frame (:attr:`Stack.frame`); files in world coordinates are mapped into it.
 
     Returns
     -------
@@ -448,17 +441,25 @@ def read_stack(
         raise InputError(f"z_spacing must be positive, got {z_spacing}")
     files, single = _resolve_inputs(source)
     if single:
-        return _read_stacked_file(files[0], z_tolerance=z_tolerance)
+        return _read_stacked_file(files[0], z_tolerance=z_tolerance, columns=columns)
+    framed = (
+        read_slicing_json(source)
+        if not isinstance(source, list | tuple) and Path(str(source)).is_dir()
+        else None
+    )
     errors: list[tuple[str, float | None, SliceFileError]] = []
-    loaded: list[tuple[Path, np.ndarray, list[int] | None]] = []
+    loaded: list[tuple[Path, np.ndarray, np.ndarray | None]] = []
     failed: dict[int, SliceFileError] = {}
-    for i, (f, got) in enumerate(zip(files, (map_fn or map)(_try_load, files), strict=True)):
+    load = functools.partial(_try_load, columns=columns) if columns else _try_load
+    for i, (f, got) in enumerate(zip(files, (map_fn or map)(load, files), strict=True)):
         if isinstance(got, SliceFileError):
             if on_error == "raise":
                 raise got
             failed[i] = got
         else:
             loaded.append((f, *got))
+    if framed is not None and framed[1] == "world":
+        loaded = [(f, _world_to_slice(f, arr, framed[0]), ln) for f, arr, ln in loaded]
     three = [x[1].shape[1] == 3 for x in loaded]
     if any(three) and not all(three):
         f = next(x[0] for x in loaded if x[1].shape[1] == 2)
@@ -497,7 +498,17 @@ def read_stack(
                 continue
             slices.append(Slice(s.points, z, s.source, s.stem, s.n_read, s.n_duplicates))
     zarr = np.array([s.z for s in slices], dtype=np.float64)
-    return Stack(slices, zarr, errors)
+    return Stack(slices, zarr, errors, framed[0] if framed is not None else None)
+
+
+def _world_to_slice(path: Path, arr: np.ndarray, frame: Frame) -> np.ndarray:
+    if arr.shape[1] != 3:
+        raise SliceFileError(
+            str(path),
+            f"{SLICING_JSON} says the slices are in world coordinates, so each file needs "
+            f"x, y, z columns (found 2)",
+        )
+    return frame.to_local(arr)
 
 
 def _check_distinct_z(slices: list[Slice]) -> None:
@@ -508,8 +519,10 @@ def _check_distinct_z(slices: list[Slice]) -> None:
             )
 
 
-def _read_stacked_file(path: Path, *, z_tolerance: float | None) -> Stack:
-    arr, _linenos = _load_array(path)
+def _read_stacked_file(
+    path: Path, *, z_tolerance: float | None, columns: Sequence[str] | None = None
+) -> Stack:
+    arr, _linenos = _load_array(path, columns)
     if arr.shape[1] != 3:
         raise SliceFileError(
             str(path), "a single input file must hold all slices as x,y,z rows (found 2 columns)"
@@ -526,6 +539,15 @@ def _read_stacked_file(path: Path, *, z_tolerance: float | None) -> Stack:
     tol = z_tolerance if z_tolerance is not None else (1e-3 * spacing if spacing > 0 else 0.0)
     breaks = np.flatnonzero(np.diff(zs) > tol) + 1
     groups = np.split(zs, breaks)
+    sizes = np.diff(np.searchsorted(z, [g[0] for g in groups] + [np.inf], sorter=np.argsort(z)))
+    if len(groups) > 2 and float(np.median(sizes)) < _CLOUD_POINTS_PER_LEVEL:
+        raise InputError(
+            f"{path}: looks like an unsliced 3D point cloud ({len(arr)} points on "
+            f"{len(groups)} distinct z levels, a median of {float(np.median(sizes)):g} "
+            f"points a level), not a stack of slices; cut it into slices with "
+            f"`ellipca slice {path} -o DIR --spacing H`, or slice and run in one go with "
+            f"`ellipca run {path} -o OUT --slice-spacing H`"
+        )
     slices = []
     for k, g in enumerate(groups):
         sel = (z >= g[0]) & (z <= g[-1])
@@ -636,17 +658,30 @@ def write_contours_csv(path: str | os.PathLike, contours: Sequence[Contour], z: 
 _TRAILING_ZERO = re.compile(r"(?<=\d)\.0(?=,|$)", re.MULTILINE)
 
 
-def format_contours_csv(contours: Sequence[Contour], z: float) -> str:
-    """Format contours as the CSV text :func:`write_contours_csv` writes."""
+def format_contours_csv(
+    contours: Sequence[Contour], z: float, *, frame: Frame | None = None
+) -> str:
+    """Format contours as the CSV text :func:`write_contours_csv` writes.
+
+    With a ``frame`` the contours (in slice coordinates, at level ``z``) are written in
+    world coordinates: x, y, z of every vertex (z then varies along a contour of a
+    plane that is not horizontal).
+    """
     lines = [CONTOUR_HEADER]
     for k, c in enumerate(contours):
         cl = int(bool(c.closed))
-        lines.extend(f"{k},{cl},{x!r},{y!r},{z!r}" for x, y in c.points.tolist())
+        if frame is None or frame.is_identity():
+            lines.extend(f"{k},{cl},{x!r},{y!r},{z!r}" for x, y in c.points.tolist())
+            continue
+        pts = frame.to_world(np.column_stack([c.points, np.full(len(c.points), z)]))
+        lines.extend(f"{k},{cl},{x!r},{y!r},{w!r}" for x, y, w in pts.tolist())
     # repr of floats is the shortest round-tripping form; drop a trailing ".0"
     return _TRAILING_ZERO.sub("", "\n".join(lines) + "\n")
 
 
-def read_contours_csv(path: str | os.PathLike) -> tuple[list[Contour], float | None]:
+def read_contours_csv(
+    path: str | os.PathLike, *, frame: Frame | None = None
+) -> tuple[list[Contour], float | None]:
     """Read a contour CSV written by :func:`write_contours_csv`.
 
     Nesting depth and parents are recomputed from geometry by the caller when needed
@@ -655,6 +690,9 @@ def read_contours_csv(path: str | os.PathLike) -> tuple[list[Contour], float | N
     Parameters
     ----------
     path : path-like
+    frame : Frame, optional
+        The file is in world coordinates: map its vertices into this slice frame
+        (contours in (u, v), z the level w).
 
     Returns
     -------
@@ -694,6 +732,8 @@ def read_contours_csv(path: str | os.PathLike) -> tuple[list[Contour], float | N
     if not xyz:
         return [], None
     arr = np.asarray(xyz)
+    if frame is not None:
+        arr = frame.to_local(arr)
     ida = np.asarray(ids)
     out = []
     zs = arr[:, 2]
@@ -723,13 +763,20 @@ def read_contours_dir(
     z : ndarray of shape (S,)
     stems : list of str
 
+    A folder with a ``slicing.json`` (as ``ellipca run`` writes into ``contours/`` for a
+    sliced cloud) holds contours in world coordinates: they are mapped into its frame,
+    so the contours and z returned are in slice coordinates.
+
     Raises
     ------
     InputError
     """
     s = str(source)
     p = Path(s)
+    frame = None
     if p.is_dir():
+        framed = read_slicing_json(p)
+        frame = framed[0] if framed is not None else None
         files = sorted(p.glob("*.csv"), key=lambda f: natural_key(f.name))
     else:
         files = sorted((Path(f) for f in _glob.glob(s)), key=lambda f: natural_key(f.name))
@@ -737,7 +784,7 @@ def read_contours_dir(
         raise InputError(f"{s}: no contour .csv files found")
     items = []
     for f in files:
-        cs, z = read_contours_csv(f)
+        cs, z = read_contours_csv(f, frame=frame)
         if z is None:
             raise SliceFileError(str(f), "no contour rows; cannot tell its z")
         items.append((z, f.stem, cs, f))

@@ -38,6 +38,7 @@ from ._version import __version__
 from .contour import Contour
 from .errors import EllipcaError, InputError, ReconstructionError
 from .io import (
+    SLICING_JSON,
     Slice,
     atomic_dir,
     format_contours_csv,
@@ -54,6 +55,7 @@ __all__ = [
     "describe_unclosed",
     "fill_missing",
     "reconstruct_stack",
+    "run_cloud",
     "run_stack",
     "unclosed_entries",
 ]
@@ -378,6 +380,7 @@ def run_stack(
     z_spacing: float = 1.0,
     z0: float = 0.0,
     z_tolerance: float | None = None,
+    columns: tuple[str, ...] | None = None,
 ) -> RunOutcome:
     """Run the whole pipeline on a stack and write OUTDIR atomically.
 
@@ -410,6 +413,13 @@ def run_stack(
         tqdm progress bars on stderr.
     z_spacing, z0, z_tolerance : float
         See :func:`ellipca_cli.io.read_stack`.
+    columns : tuple of str, optional
+        Columns of text slice files (:func:`ellipca_cli.io.read_stack`).
+
+    A folder with a ``slicing.json`` (``ellipca slice``) has its contours CSV and mesh
+    written in the source's coordinates (the frame's ``to_world``), with a copy of the
+    frame in ``contours/slicing.json``; :attr:`RunOutcome.contours` and ``z`` stay in
+    slice coordinates.
 
     Returns
     -------
@@ -450,7 +460,12 @@ def run_stack(
                 "force": force,
             },
             progress=progress,
-            read_kw={"z_spacing": z_spacing, "z0": z0, "z_tolerance": z_tolerance},
+            read_kw={
+                "z_spacing": z_spacing,
+                "z0": z0,
+                "z_tolerance": z_tolerance,
+                "columns": columns,
+            },
         )
 
 
@@ -472,7 +487,9 @@ def _run(
     plots, fill, repair, strict, force = (
         flags[k] for k in ("plots", "fill", "repair", "strict", "force")
     )
-    z_spacing, z0, z_tolerance = (read_kw[k] for k in ("z_spacing", "z0", "z_tolerance"))
+    z_spacing, z0, z_tolerance, columns = (
+        read_kw[k] for k in ("z_spacing", "z0", "z_tolerance", "columns")
+    )
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -489,7 +506,10 @@ def _run(
         z_tolerance=z_tolerance,
         on_error="collect",
         map_fn=map_fn,
+        columns=columns,
     )
+    # slice coordinates -> the source's (a sliced cloud's slicing.json); None: the same
+    frame = stack.frame
     if strict and stack.errors:
         raise ReconstructionError(f"slice failed: {stack.errors[0][2]}")
     if fill:
@@ -591,6 +611,7 @@ def _run(
             "z_tolerance": z_tolerance,
         },
         "machine": _machine(),
+        "frame": frame.to_dict() if frame is not None else None,
         "slices": per_slice,
         "summary": {"slices": len(per_slice), "ok": len(good), "failed": n_failed},
     }
@@ -599,7 +620,15 @@ def _run(
         t0 = time.perf_counter()
         for k in _progress(good, total=len(good), desc="writing", enabled=progress):
             s = stack.slices[k]
-            (tmp / "contours" / f"{s.stem}.csv").write_text(results[k]["csv"], encoding="utf-8")
+            csv = results[k]["csv"]
+            if frame is not None:
+                csv = format_contours_csv(results[k]["contours"], s.z, frame=frame)
+            (tmp / "contours" / f"{s.stem}.csv").write_text(csv, encoding="utf-8")
+        if frame is not None:
+            # `ellipca loft OUT/contours` maps the world coordinates back into the frame
+            write_json(
+                tmp / "contours" / SLICING_JSON, {"coordinates": "world", "frame": frame.to_dict()}
+            )
         timings["writing"] = time.perf_counter() - t0
         mesh = None
         if len(good) >= 1:
@@ -613,6 +642,9 @@ def _run(
                 log.warning("lofting failed: %s", err)
             else:
                 mesh = res.mesh
+                if frame is not None:
+                    mesh = mesh.copy()
+                    mesh.apply_transform(frame.matrix())
                 mpath = tmp / f"mesh.{fmt}"
                 write_mesh(mpath, mesh)
                 report["mesh"] = {
@@ -655,3 +687,68 @@ def _run(
     if mesh is None and not good:
         code = 3
     return RunOutcome(report, code, contours, zz)
+
+
+def run_cloud(
+    cloud: str | os.PathLike,
+    outdir: str | os.PathLike,
+    slicing: Any,
+    *,
+    columns: tuple[str, ...] | None = None,
+    force: bool = False,
+    progress: bool = False,
+    **run_kw: Any,
+) -> RunOutcome:
+    """Slice a 3D point cloud and run the pipeline on the slices, in one go.
+
+    The slices go to ``OUTDIR/slices`` (with their ``slicing.json``), the run's outputs
+    to OUTDIR as with :func:`run_stack`, in the cloud's coordinates. OUTDIR is written
+    atomically: on any error nothing is left.
+
+    Parameters
+    ----------
+    cloud : path-like
+        A cloud file (:func:`ellipca_cli.clouds.open_cloud`).
+    outdir : path-like
+    slicing : SliceParams
+        How to slice (:class:`ellipca_cli.slicing.SliceParams`).
+    columns : tuple of str, optional
+        Columns of a text cloud.
+    force : bool
+        Replace an existing OUTDIR.
+    progress : bool
+        tqdm progress bars on stderr.
+    **run_kw
+        Passed to :func:`run_stack`.
+
+    Returns
+    -------
+    RunOutcome
+        Its report has ``input`` (the cloud) and ``slicing`` (as in slicing.json, less
+        the planes, which ``slices`` lists).
+    """
+    from .clouds import slice_cloud_file
+
+    out = Path(outdir)
+    if out.exists() and not force:
+        raise InputError(f"{out}: output folder exists; use --force to replace it")
+
+    def show(iterable: Iterable, desc: str) -> Iterable:
+        from tqdm import tqdm
+
+        return tqdm(iterable, desc=desc, disable=not progress, file=sys.stderr, leave=False)
+
+    with atomic_dir(out, force=force) as tmp:
+        rec = slice_cloud_file(cloud, tmp / "slices", slicing, columns=columns, progress=show)
+        outcome = run_stack(tmp / "slices", tmp / "run", progress=progress, **run_kw)
+        for child in (tmp / "run").iterdir():
+            os.replace(child, tmp / child.name)
+        (tmp / "run").rmdir()
+        report = outcome.report
+        # the run saw the slices in the temporary folder: name them where they end up
+        for e in report["slices"]:
+            e["file"] = str(e["file"]).replace(str(tmp), str(out), 1)
+        report["input"] = str(cloud)
+        report["slicing"] = {k: v for k, v in rec.items() if k != "planes"}
+        write_json(tmp / "report.json", report)
+    return RunOutcome(report, outcome.exit_code, outcome.contours, outcome.z)

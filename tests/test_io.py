@@ -33,7 +33,7 @@ def write(path, text):
         ("d.xyz", "0 0\nnan 0\n0 1\n", 2, "non-finite"),
         ("e.xyz", "0 0\ninf 0\n0 1\n", 2, "non-finite"),
         ("f.csv", "x,y\n0,0\n1,oops\n", 3, "non-numeric field 'oops'"),
-        ("g.csv", "a,b\n0,0\n", 1, "header must name"),
+        ("g.csv", "a,b\n0,0\n", 1, "missing column 'x': the header names a, b"),
         ("h.xyz", "0 0 5\n1 0 5\n0 1 7\n", 3, "not planar"),
     ],
 )
