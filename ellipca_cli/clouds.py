@@ -54,6 +54,9 @@ CLOUD_EXTENSIONS = (*TEXT_EXTENSIONS, ".npy", ".ply", *LAS_EXTENSIONS, *MESH_EXT
 CHUNK = 1_000_000
 # lines read to sniff a text file's layout (comments at the top included)
 _HEAD_LINES = 1000
+# slice files' number format: 12 significant digits keep 0.1 mm on coordinates of
+# 10^7 m (UTM northings), and read back exactly as the levels in slicing.json
+_LEVEL_FMT = "%.12g"
 # what trimesh and the PLY/mesh parsers raise on a malformed file
 _PARSE_ERRORS = (ValueError, KeyError, IndexError, TypeError, AttributeError, EOFError)
 
@@ -271,7 +274,11 @@ def _open_trimesh(p: Path) -> Cloud:
 
 
 def slicing_record(cloud: Cloud, res: SlicingResult, files: list[str | None]) -> dict:
-    """Return the content of ``slicing.json`` for a slicing of ``cloud``."""
+    """Return the content of ``slicing.json`` for a slicing of ``cloud``.
+
+    Levels are given as the slice files write them (``_LEVEL_FMT``), so that the z
+    read back from a file is the level recorded here, to the bit.
+    """
     return {
         "tool": "ellipca_cli",
         "version": __version__,
@@ -291,7 +298,7 @@ def slicing_record(cloud: Cloud, res: SlicingResult, files: list[str | None]) ->
         "range": list(res.range),
         "extent": list(res.extent),
         "planes": [
-            {"level": float(w), "points": len(s), "file": f}
+            {"level": float(_LEVEL_FMT % w), "points": len(s), "file": f}
             for w, s, f in zip(res.levels, res.slabs, files, strict=True)
         ],
     }
@@ -368,7 +375,7 @@ def slice_cloud_file(
             np.savetxt(
                 tmp / name,
                 rows,
-                fmt="%.12g",
+                fmt=_LEVEL_FMT,
                 header=(
                     f"slice {k} of {len(res.levels)}: plane w = {w:.12g}, thickness "
                     f"{res.thickness:.6g}; columns u v w in the slice frame of "

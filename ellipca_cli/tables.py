@@ -115,9 +115,14 @@ def _norm_name(name: str) -> str:
 
 
 def _detect_delimiter(lines: Sequence[str]) -> str | None:
+    # the same count on every line first; then on every line at all (a row of another
+    # width is then reported as such, with its line)
     for d in _DELIMITERS:
         counts = {ln.count(d) for ln in lines}
         if len(counts) == 1 and counts.pop() > 0:
+            return d
+    for d in _DELIMITERS:
+        if all(d in ln for ln in lines):
             return d
     return None
 

@@ -1,0 +1,267 @@
+"""`ellipca slice`, `run` on a sliced folder and `run CLOUD --slice-spacing` (CliRunner)."""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+from click.testing import CliRunner
+
+from ellipca_cli.cli import main
+
+CENTRE = np.array([100.0, -50.0, 30.0])
+AXES = np.array([12.0, 8.0, 6.0])
+
+
+def ellipsoid_cloud(n=40000, seed=0):
+    """Points on an ellipsoid surface (roughly uniform by area), off the origin."""
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(4 * n, 3))
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    p = v * AXES
+    # thin to a uniform density by area: keep with probability ∝ the area element
+    g = np.linalg.norm(v / AXES, axis=1) * AXES.prod()
+    keep = rng.uniform(0, g.max(), len(g)) < g
+    return p[keep][:n] + CENTRE
+
+
+def ellipsoid_distance(p):
+    """Approximate distance of points to the ellipsoid (first order)."""
+    q = (p - CENTRE) / AXES
+    r = np.linalg.norm(q, axis=1)
+    grad = np.linalg.norm(q / AXES, axis=1)
+    return np.abs(r**2 - 1) / (2 * grad)
+
+
+@pytest.fixture
+def runner():
+    return CliRunner()
+
+
+@pytest.fixture
+def cloud(tmp_path):
+    p = tmp_path / "egg.npy"
+    np.save(p, ellipsoid_cloud())
+    return p
+
+
+def test_slice_writes_slices_and_slicing_json_and_prints_the_thickness(runner, tmp_path, cloud):
+    before = cloud.read_bytes()
+    r = runner.invoke(
+        main, ["slice", str(cloud), "-o", str(tmp_path / "s"), "--axis", "x", "--spacing", "3"]
+    )
+    assert r.exit_code == 0, r.output
+    assert "thickness" in r.stderr and "median nearest-neighbour spacing" in r.stderr
+    assert "estimated" in r.stderr and "40000 points" in r.stderr
+    rec = json.loads((tmp_path / "s" / "slicing.json").read_text())
+    assert rec["axis"] == "x" and rec["frame"]["normal"] == [1.0, 0.0, 0.0]
+    assert rec["frame"]["origin"] == [0.0, 0.0, 0.0]
+    assert rec["source"]["path"] == str(cloud.resolve())
+    levels = [p["level"] for p in rec["planes"]]
+    assert np.allclose(np.diff(levels), 3.0) and len(levels) == 8
+    assert f"{rec['thickness']:.4g}" in r.stderr
+    files = sorted(p.name for p in (tmp_path / "s").glob("*.xyz"))
+    assert files == sorted(p["file"] for p in rec["planes"] if p["file"])
+    assert cloud.read_bytes() == before
+
+
+def test_run_on_a_sliced_folder_puts_contours_and_mesh_on_the_cloud(runner, tmp_path, cloud):
+    s, out = tmp_path / "s", tmp_path / "out"
+    assert (
+        runner.invoke(
+            main, ["slice", str(cloud), "-o", str(s), "--normal", "1,1,0.5", "--spacing", "2.5"]
+        ).exit_code
+        == 0
+    )
+    r = runner.invoke(main, ["run", str(s), "-o", str(out), "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    mesh = trimesh.load(out / "mesh.stl")
+    assert mesh.is_watertight
+    # on the scan: within a fraction of the spacing of the surface (not in the slice frame)
+    d = ellipsoid_distance(mesh.vertices)
+    assert np.median(d) < 0.3 * 2.5
+    # the contour files are in world coordinates too
+    rows = np.vstack(
+        [np.loadtxt(f, delimiter=",", skiprows=1)[:, 2:] for f in (out / "contours").glob("*.csv")]
+    )
+    assert np.median(ellipsoid_distance(rows)) < 0.3 * 2.5
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["frame"]["normal"] == pytest.approx(np.array([1, 1, 0.5]) / 1.5)
+    # `loft` on the contours folder maps them back into the frame: the same body
+    r = runner.invoke(main, ["loft", str(out / "contours"), "-o", str(tmp_path / "m.stl")])
+    assert r.exit_code == 0, r.output
+    m2 = trimesh.load(tmp_path / "m.stl")
+    assert m2.volume == pytest.approx(mesh.volume, rel=0.02)
+
+
+def test_run_cloud_with_slice_spacing_in_one_go(runner, tmp_path, cloud):
+    out = tmp_path / "out"
+    r = runner.invoke(
+        main,
+        [
+            "run",
+            str(cloud),
+            "-o",
+            str(out),
+            "--slice-spacing",
+            "3",
+            "--slice-axis",
+            "y",
+            "--workers",
+            "1",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    # 6 planes 3 apart across the extent 16 along y
+    assert (out / "slices" / "slicing.json").is_file()
+    assert len(list((out / "slices").glob("*.xyz"))) == 6
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["input"] == str(cloud) and rep["slicing"]["axis"] == "y"
+    assert all(str(out) in e["file"] for e in rep["slices"])
+    mesh = trimesh.load(out / "mesh.stl")
+    assert mesh.is_watertight and np.median(ellipsoid_distance(mesh.vertices)) < 0.3 * 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["egg.npy", "out"]
+
+
+def test_run_on_an_unsliced_cloud_file_suggests_slice(runner, tmp_path, cloud):
+    p = tmp_path / "egg.xyz"
+    np.savetxt(p, np.load(cloud)[:3000])
+    r = runner.invoke(main, ["run", str(p), "-o", str(tmp_path / "out")])
+    assert r.exit_code == 2
+    assert "looks like an unsliced 3D point cloud" in r.stderr and "ellipca slice" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_run_on_a_ply_without_slice_options_suggests_slice(runner, tmp_path):
+    p = tmp_path / "a.ply"
+    trimesh.creation.icosphere().export(p)
+    r = runner.invoke(main, ["run", str(p), "-o", str(tmp_path / "out")])
+    assert r.exit_code == 2
+    assert "is a 3D point cloud or mesh, not a stack of slices" in r.stderr
+    assert "--slice-spacing H" in r.stderr
+
+
+def test_a_mesh_as_cloud_prints_a_note(runner, tmp_path):
+    p = tmp_path / "ball.ply"
+    trimesh.creation.icosphere(subdivisions=4, radius=5).export(p)
+    r = runner.invoke(main, ["slice", str(p), "-o", str(tmp_path / "s"), "--count", "4"])
+    assert r.exit_code == 0, r.output
+    assert (
+        "ellipca: note: ball.ply is a mesh: its 2562 vertices are used as the point cloud"
+        in r.stderr
+    )
+
+
+@pytest.mark.parametrize(
+    ("make", "args", "message"),
+    [
+        ("csv_no_z", [], "c.csv:1: missing column 'z': the header names x, y, intensity"),
+        ("csv_no_z", ["--columns", "x,y,height"], "missing column 'height'"),
+        ("unknown", [], "unknown point cloud format '.e57'"),
+        (
+            "npy",
+            ["--range", "500,600"],
+            "empty slab range: the range 500,600 along the normal holds no point",
+        ),
+        (
+            "npy",
+            ["--thickness", "1e-9"],
+            "empty slab range: no slab of thickness 1e-09 holds 3 points",
+        ),
+        (
+            "las",
+            [],
+            (
+                "reading .las/.laz files needs the optional extra 'las': "
+                "pip install 'ellipca-cli[las]'"
+            ),
+        ),
+    ],
+)
+def test_slice_errors_exit_2_with_a_message_and_write_nothing(
+    runner, tmp_path, monkeypatch, make, args, message
+):
+    if make == "csv_no_z":
+        src = tmp_path / "c.csv"
+        src.write_text("x,y,intensity\n0,0,1\n1,0,1\n0,1,1\n")
+    elif make == "unknown":
+        src = tmp_path / "c.e57"
+        src.write_bytes(b"\x00")
+    elif make == "npy":
+        src = tmp_path / "c.npy"
+        np.save(src, ellipsoid_cloud(2000))
+    else:
+        src = tmp_path / "c.las"
+        src.write_bytes(b"LASF")
+        monkeypatch.setitem(sys.modules, "laspy", None)  # as without the extra
+    before = src.read_bytes()
+    r = runner.invoke(main, ["slice", str(src), "-o", str(tmp_path / "s"), "--count", "5", *args])
+    assert r.exit_code == 2, r.output
+    assert message in r.stderr
+    assert r.stderr.startswith("ellipca: error: ")
+    assert not (tmp_path / "s").exists() and src.read_bytes() == before
+    # the same through run's one-go slicing
+    r = runner.invoke(
+        main,
+        [
+            "run",
+            str(src),
+            "-o",
+            str(tmp_path / "o"),
+            "--slice-count",
+            "5",
+            *[
+                a.replace("--", "--slice-", 1) if a in ("--range", "--thickness") else a
+                for a in args
+            ],
+        ],
+    )
+    assert r.exit_code == 2, r.output
+    assert message in r.stderr and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ([], "give the distance between planes (--spacing H) or their number (--count N)"),
+        (["--spacing", "1", "--count", "3"], "--spacing and --count exclude each other"),
+        (
+            ["--count", "3", "--normal", "1,2"],
+            "expected 3 comma-separated numbers (NX,NY,NZ), got '1,2'",
+        ),
+        (["--count", "3", "--range", "4,1"], "range must be two finite numbers A < B, got 4,1"),
+        (["--count", "3", "--axis", "w"], "'w' is not one of 'x', 'y', 'z', 'auto'"),
+    ],
+)
+def test_slice_usage_errors(runner, tmp_path, cloud, args, message):
+    r = runner.invoke(main, ["slice", str(cloud), "-o", str(tmp_path / "s"), *args])
+    assert r.exit_code == 2
+    assert message in r.stderr
+    assert not (tmp_path / "s").exists()
+
+
+def test_run_slice_options_need_a_spacing_or_count(runner, tmp_path, cloud):
+    r = runner.invoke(main, ["run", str(cloud), "-o", str(tmp_path / "o"), "--slice-axis", "x"])
+    assert r.exit_code == 2
+    assert "--slice-axis slice a cloud: give --slice-spacing H or --slice-count N" in r.stderr
+
+
+def test_run_reads_tolerant_slice_files(runner, tmp_path):
+    """Semicolons, an extra column and a header: a stack that was rejected before."""
+    d = tmp_path / "stack"
+    d.mkdir()
+    rng = np.random.default_rng(0)
+    for k, z in enumerate((0.0, 1.0, 2.0, 3.0)):
+        t = rng.uniform(0, 2 * np.pi, 400)
+        rr = 10 + rng.uniform(-0.2, 0.2, 400)
+        lines = ["x;y;z;intensity"] + [
+            f"{a!r};{b!r};{z!r};{i}"
+            for i, (a, b) in enumerate(
+                zip((rr * np.cos(t)).tolist(), (rr * np.sin(t)).tolist(), strict=True)
+            )
+        ]
+        (d / f"s{k}.csv").write_text("\n".join(lines) + "\n")
+    r = runner.invoke(main, ["run", str(d), "-o", str(tmp_path / "out"), "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    assert trimesh.load(tmp_path / "out" / "mesh.stl").is_watertight
