@@ -141,6 +141,10 @@ def open_cloud(
         return _open_npy(p)
     if ext in LAS_EXTENSIONS:
         return _open_las(p)
+    if ext == ".ply":
+        mm = _open_binary_ply(p)
+        if mm is not None:
+            return mm
     return _open_trimesh(p)
 
 
@@ -241,6 +245,83 @@ def _open_las(p: Path) -> Cloud:
     return Cloud(p, "las", n, None, chunks)
 
 
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
+    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
+    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}  # fmt: skip
+# a PLY header longer than this is not one we memory-map (trimesh reads it)
+_PLY_HEADER_LINES = 10_000
+
+
+def _open_binary_ply(p: Path) -> Cloud | None:
+    """Open a binary PLY whose first element is the vertices, memory-mapped (else None).
+
+    The common layout of scanners' and VTK's PLY files: the vertex element comes first
+    and has only scalar properties, so its records are a fixed-size array at the end of
+    the header. Other layouts (ascii, list properties in the vertices) go to trimesh.
+    """
+    try:
+        with p.open("rb") as fh:
+            if fh.readline().strip() != b"ply":
+                return None
+            lines = []
+            for _ in range(_PLY_HEADER_LINES):
+                ln = fh.readline()
+                if not ln or ln.strip() == b"end_header":
+                    break
+                lines.append(ln.decode("ascii", "replace").split())
+            else:
+                return None
+            offset = fh.tell()
+    except OSError as err:
+        raise InputError(f"{p}: cannot read file: {err}") from err
+    fmt = next((ln[1] for ln in lines if ln and ln[0] == "format" and len(ln) > 1), None)
+    endian = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(fmt or "")
+    elements: list[tuple[str, int, list[list[str]]]] = []
+    for ln in lines:
+        if ln and ln[0] == "element" and len(ln) == 3 and ln[2].isdigit():
+            elements.append((ln[1], int(ln[2]), []))
+        elif ln and ln[0] == "property" and elements:
+            elements[-1][2].append(ln[1:])
+    if endian is None or not elements or elements[0][0] != "vertex":
+        return None
+    _, count, props = elements[0]
+    if any(len(pr) != 2 or pr[0] not in _PLY_TYPES for pr in props):
+        return None
+    names = [pr[1] for pr in props]
+    if not {"x", "y", "z"} <= set(names):
+        raise InputError(f"{p}: the PLY vertices have no x, y, z (found {', '.join(names)})")
+    dtype = np.dtype([(pr[1], endian + _PLY_TYPES[pr[0]]) for pr in props])
+    need = offset + count * dtype.itemsize
+    if p.stat().st_size < need:
+        raise InputError(
+            f"{p}: truncated PLY: {count} vertices need {need} bytes, the file has "
+            f"{p.stat().st_size}"
+        )
+    if count == 0:
+        raise InputError(f"{p}: no vertices found")
+    mm = np.memmap(p, dtype=dtype, mode="r", offset=offset, shape=(count,))
+    faces = any(name == "face" and n > 0 for name, n, _ in elements[1:])
+
+    def chunks() -> Iterator[np.ndarray]:
+        for i in range(0, count, CHUNK):
+            blk = mm[i : i + CHUNK]
+            c = np.column_stack([blk["x"], blk["y"], blk["z"]]).astype(np.float64)
+            _check_finite(p, c, i)
+            yield c
+
+    return Cloud(p, "ply", count, _mesh_note(p, count) if faces else None, chunks)
+
+
+def _mesh_note(p: Path, n: int) -> str:
+    return (
+        f"{p.name} is a mesh: its {n} vertices are used as the point cloud "
+        f"(a sparse cloud where the mesh has large faces)"
+    )
+
+
 def _open_trimesh(p: Path) -> Cloud:
     import trimesh
 
@@ -262,15 +343,20 @@ def _open_trimesh(p: Path) -> Cloud:
     if verts.ndim != 2 or verts.shape[1] != 3 or len(verts) == 0:
         raise InputError(f"{p}: no vertices found")
     _check_finite(p, verts, 0)
-    note = (
-        f"{p.name} is a mesh: its {len(verts)} vertices are used as the point cloud "
-        f"(a sparse cloud where the mesh has large faces)"
-        if faces
-        else None
-    )
+    note = _mesh_note(p, len(verts)) if faces else None
     fmt = "ply" if p.suffix.lower() == ".ply" else "mesh"
     verts.flags.writeable = False
     return Cloud(p, fmt, len(verts), note, lambda: iter_chunks(verts, CHUNK))
+
+
+def _write_rows(path: Path, header: str, rows: np.ndarray) -> None:
+    """Write rows of 3 numbers (as np.savetxt would, several times faster)."""
+    line = " ".join([_LEVEL_FMT] * rows.shape[1]) + "\n"
+    with path.open("w", encoding="utf-8") as fh:
+        fh.write(header)
+        for i in range(0, len(rows), 100_000):
+            blk = rows[i : i + 100_000]
+            fh.write((line * len(blk)) % tuple(blk.ravel().tolist()))
 
 
 def slicing_record(cloud: Cloud, res: SlicingResult, files: list[str | None]) -> dict:
@@ -362,7 +448,7 @@ def slice_cloud_file(
         raise InputError(f"{out}: output folder exists; use --force to replace it")
     if out.resolve() == cloud.path.resolve().parent and force:
         raise InputError(f"{out}: is the input's folder; choose another output folder")
-    res = slice_cloud(cloud.chunks, params, progress=show)
+    res = slice_cloud(cloud.chunks, params, progress=show, n_points=cloud.n_points)
     width = max(4, len(str(len(res.levels) - 1)))
     files: list[str | None] = []
     with atomic_dir(out, force=force) as tmp:
@@ -371,17 +457,12 @@ def slice_cloud_file(
                 files.append(None)
                 continue
             name = f"slice_{k:0{width}d}.xyz"
-            rows = np.column_stack([uv, np.full(len(uv), w)])
-            np.savetxt(
-                tmp / name,
-                rows,
-                fmt=_LEVEL_FMT,
-                header=(
-                    f"slice {k} of {len(res.levels)}: plane w = {w:.12g}, thickness "
-                    f"{res.thickness:.6g}; columns u v w in the slice frame of "
-                    f"{SLICING_JSON}\nu v w"
-                ),
+            header = (
+                f"# slice {k} of {len(res.levels)}: plane w = {w:.12g}, thickness "
+                f"{res.thickness:.6g}; columns u v w in the slice frame of {SLICING_JSON}\n"
+                "# u v w\n"
             )
+            _write_rows(tmp / name, header, np.column_stack([uv, np.full(len(uv), w)]))
             files.append(name)
         rec = slicing_record(cloud, res, files)
         write_json(tmp / SLICING_JSON, rec)

@@ -445,6 +445,7 @@ def slice_cloud(
     params: SliceParams,
     *,
     progress: Progress = _no_progress,
+    n_points: int | None = None,
 ) -> SlicingResult:
     """Cut a cloud into slabs along a normal, each projected onto its mid-plane.
 
@@ -456,6 +457,9 @@ def slice_cloud(
     params : SliceParams
     progress : callable, optional
         ``progress(iterable, desc)`` wraps each pass (a tqdm bar).
+    n_points : int, optional
+        The cloud's size when known (a file header says it): the spacing's subsample is
+        then drawn point by point at a fixed rate, cheaper than a reservoir.
 
     Returns
     -------
@@ -487,7 +491,7 @@ def slice_cloud(
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
     wlo, whi = np.inf, -np.inf
-    sampler = _Reservoir(NN_SUBSAMPLE, rng)
+    sampler = _Reservoir(NN_SUBSAMPLE, rng, n_points)
     for ch in progress(chunks(), "bounds"):
         ch = _as_points(ch)
         if not len(ch):
@@ -550,12 +554,18 @@ class _Reservoir:
     The m points with the smallest random keys, so memory stays at m points plus a chunk.
     """
 
-    def __init__(self, m: int, rng: np.random.Generator) -> None:
+    def __init__(self, m: int, rng: np.random.Generator, n: int | None = None) -> None:
         self.m, self.rng = m, rng
         self.pts = np.empty((0, 3))
         self.keys = np.empty(0)
+        # with the stream's length known: Bernoulli sampling at the rate m / n
+        self.rate = None if n is None or n <= 0 else min(1.0, m / n)
+        self.parts: list[np.ndarray] = []
 
     def add(self, ch: np.ndarray) -> None:
+        if self.rate is not None:
+            self.parts.append(ch[self.rng.random(len(ch)) < self.rate] if self.rate < 1 else ch)
+            return
         keys = self.rng.random(len(ch))
         if len(self.keys) >= self.m:
             sel = keys < self.keys.max()
@@ -568,6 +578,8 @@ class _Reservoir:
         self.pts, self.keys = pts, keys
 
     def points(self) -> np.ndarray:
+        if self.rate is not None:
+            return np.concatenate(self.parts) if self.parts else np.empty((0, 3))
         return self.pts
 
 
@@ -587,11 +599,12 @@ def _cut(
         ch = _as_points(ch)
         if not len(ch):
             continue
-        local = frame.to_local(ch)
-        k = np.rint((local[:, 2] - levels[0]) / spacing).astype(np.int64)
+        # w alone for every point; the full frame only for the few kept
+        w = (ch - frame.origin) @ frame.normal if frame.origin.any() else ch @ frame.normal
+        k = np.rint((w - levels[0]) / spacing).astype(np.int64)
         ok = (k >= 0) & (k < len(levels))
-        ok[ok] &= np.abs(local[ok, 2] - levels[k[ok]]) <= half
-        kept_uv.append(local[ok, :2])
+        ok[ok] &= np.abs(w[ok] - levels[k[ok]]) <= half
+        kept_uv.append(frame.to_local(ch[ok])[:, :2])
         kept_k.append(k[ok])
     uv = np.concatenate(kept_uv) if kept_uv else np.empty((0, 2))
     kk = np.concatenate(kept_k) if kept_k else np.empty(0, np.int64)

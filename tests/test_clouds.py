@@ -236,3 +236,18 @@ def test_failed_slicing_leaves_no_output(tmp_path):
             tmp_path / "s.npy", tmp_path / "out", SliceParams(count=3, range=(100.0, 200.0))
         )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.npy"]
+
+
+def test_binary_ply_big_endian_double_and_truncated(tmp_path):
+    pts = cloud_points(80)
+    props = [("double", "x"), ("double", "y"), ("double", "z")]
+    p = tmp_path / "be.ply"
+    p.write_bytes(ply_header("binary_big_endian", len(pts), props) + pts.astype(">f8").tobytes())
+    np.testing.assert_array_equal(open_cloud(p).points(), pts)
+    p.write_bytes(
+        ply_header("binary_big_endian", len(pts), props) + pts[:50].astype(">f8").tobytes()
+    )
+    with pytest.raises(
+        InputError, match=r"truncated PLY: 80 vertices need \d+ bytes, the file has"
+    ):
+        open_cloud(p)

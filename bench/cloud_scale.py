@@ -1,0 +1,136 @@
+"""Scale of issue 15: `ellipca slice` on a synthetic cloud of 10^7 points.
+
+The cloud is the surface of a torus (R = 30, r = 10) sampled at random with a little
+normal noise, written as ``.npy`` (float64, memory-mapped when read) and as binary
+``.ply`` (float32, read with trimesh), and ``.xyz`` text with ``--text``. Each file is
+sliced along z with ``--spacing 2`` and the thickness estimated (the default), by the
+installed ``ellipca`` in a fresh process. Wall time is the whole command (interpreter
+start and imports included); peak memory is that process's maximum resident set size
+(``wait4``'s ru_maxrss). Goal: < 15 s and < 2 GB.
+
+    python bench/cloud_scale.py [--points N] [--text] [--json OUT.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+GOAL_SECONDS = 15.0
+GOAL_MB = 2048.0
+
+
+def torus_cloud(n, seed=0, R=30.0, r=10.0, noise=0.05):
+    rng = np.random.default_rng(seed)
+    out = np.empty((n, 3))
+    step = 1_000_000
+    for i in range(0, n, step):
+        m = min(step, n - i)
+        u, v = rng.uniform(0, 2 * np.pi, (2, m))
+        rr = r + rng.normal(0, noise, m)
+        out[i : i + m] = np.column_stack(
+            [(R + rr * np.cos(v)) * np.cos(u), (R + rr * np.cos(v)) * np.sin(u), rr * np.sin(v)]
+        )
+    return out
+
+
+def write_ply(path, pts):
+    header = (
+        "ply\nformat binary_little_endian 1.0\n"
+        f"element vertex {len(pts)}\nproperty float x\nproperty float y\nproperty float z\n"
+        "end_header\n"
+    ).encode()
+    with open(path, "wb") as fh:
+        fh.write(header)
+        fh.write(np.ascontiguousarray(pts, dtype="<f4").tobytes())
+
+
+def measure(cloud, out):
+    """(seconds, peak MB, stderr) of `ellipca slice CLOUD -o OUT --spacing 2`."""
+    exe = Path(sys.executable).with_name("ellipca")
+    cmd = [str(exe), "-q", "slice", str(cloud), "-o", str(out), "--spacing", "2", "--force"]
+    t0 = time.perf_counter()
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(p.pid, 0)
+    dt = time.perf_counter() - t0
+    err = p.stderr.read().decode()
+    p.stdout.close()
+    p.stderr.close()
+    p.returncode = os.waitstatus_to_exitcode(status)
+    if p.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} exited {p.returncode}: {err}")
+    return dt, usage.ru_maxrss / 1024.0, err.strip().splitlines()[-1]
+
+
+def run(n=10_000_000, text=False):
+    rows = []
+    with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
+        tmp = Path(tmp)
+        t0 = time.perf_counter()
+        pts = torus_cloud(n)
+        files = [("npy", tmp / "torus.npy")]
+        np.save(files[0][1], pts)
+        files.append(("ply (binary)", tmp / "torus.ply"))
+        write_ply(files[-1][1], pts)
+        if text:
+            files.append(("xyz (text)", tmp / "torus.xyz"))
+            np.savetxt(files[-1][1], pts, fmt="%.5f")
+        del pts
+        print(f"wrote the clouds in {time.perf_counter() - t0:.1f}s", file=sys.stderr)
+        for fmt, f in files:
+            dt, mb, said = measure(f, tmp / "slices")
+            rec = json.loads((tmp / "slices" / "slicing.json").read_text())
+            row = {
+                "format": fmt,
+                "points": n,
+                "file_mb": f.stat().st_size / 2**20,
+                "seconds": dt,
+                "peak_mb": mb,
+                "planes": len(rec["planes"]),
+                "slab_points": sum(p["points"] for p in rec["planes"]),
+                "thickness": rec["thickness"],
+                "nn_spacing": rec["nn_spacing"],
+            }
+            rows.append(row)
+            print(json.dumps(row), "|", said, file=sys.stderr)
+    return rows
+
+
+def table_lines(rows):
+    out = [
+        ("| cloud | points | file MB | planes | points in slabs | thickness (1.5 × NN) "
+        "| seconds | peak MB | goal (< 15 s, < 2 GB) |"),
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        ok = "met" if r["seconds"] < GOAL_SECONDS and r["peak_mb"] < GOAL_MB else "missed"
+        out.append(
+            f"| {r['format']} | {r['points']:,} | {r['file_mb']:.0f} | {r['planes']} "
+            f"| {r['slab_points']:,} | {r['thickness']:.4f} ({r['nn_spacing']:.4f}) "
+            f"| {r['seconds']:.1f} | {r['peak_mb']:.0f} | {ok} |"
+        )
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--points", type=int, default=10_000_000)
+    ap.add_argument("--text", action="store_true", help="also an .xyz text cloud (slow to write)")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args(argv)
+    rows = run(a.points, a.text)
+    print("\n".join(table_lines(rows)))
+    if a.json:
+        Path(a.json).write_text(json.dumps(rows, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
