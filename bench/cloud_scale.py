@@ -6,7 +6,7 @@ normal noise, written as ``.npy`` (float64, memory-mapped when read) and as bina
 sliced along z with ``--spacing 2`` and the thickness estimated (the default), by the
 installed ``ellipca`` in a fresh process. Wall time is the whole command (interpreter
 start and imports included); peak memory is that process's maximum resident set size
-(``wait4``'s ru_maxrss). Goal: < 15 s and < 2 GB.
+(its own VmHWM). Goal: < 15 s and < 2 GB.
 
     python bench/cloud_scale.py [--points N] [--text] [--json OUT.json]
 """
@@ -53,21 +53,33 @@ def write_ply(path, pts):
         fh.write(np.ascontiguousarray(pts, dtype="<f4").tobytes())
 
 
+# the child reports its own peak: VmHWM belongs to its address space (ru_maxrss of a
+# forked child would include this parent's peak, made while writing the clouds)
+_CHILD = """
+import atexit, sys
+def _peak():
+    with open("/proc/self/status") as fh:
+        kb = next(int(ln.split()[1]) for ln in fh if ln.startswith("VmHWM:"))
+    print(f"VmHWM {kb}", file=sys.stderr)
+atexit.register(_peak)
+from ellipca_cli.cli import main
+sys.argv = ["ellipca", *sys.argv[1:]]
+main()
+"""
+
+
 def measure(cloud, out):
-    """(seconds, peak MB, stderr) of `ellipca slice CLOUD -o OUT --spacing 2`."""
-    exe = Path(sys.executable).with_name("ellipca")
-    cmd = [str(exe), "-q", "slice", str(cloud), "-o", str(out), "--spacing", "2", "--force"]
+    """(seconds, peak MB, last line said) of `ellipca -q slice CLOUD -o OUT --spacing 2`."""
+    args = ["-q", "slice", str(cloud), "-o", str(out), "--spacing", "2", "--force"]
     t0 = time.perf_counter()
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(p.pid, 0)
+    p = subprocess.run([sys.executable, "-c", _CHILD, *args], capture_output=True, text=True)
     dt = time.perf_counter() - t0
-    err = p.stderr.read().decode()
-    p.stdout.close()
-    p.stderr.close()
-    p.returncode = os.waitstatus_to_exitcode(status)
     if p.returncode != 0:
-        raise RuntimeError(f"{' '.join(cmd)} exited {p.returncode}: {err}")
-    return dt, usage.ru_maxrss / 1024.0, err.strip().splitlines()[-1]
+        raise RuntimeError(f"ellipca {' '.join(args)} exited {p.returncode}: {p.stderr}")
+    lines = p.stderr.strip().splitlines()
+    kb = int(next(ln for ln in reversed(lines) if ln.startswith("VmHWM ")).split()[1])
+    said = next(ln for ln in reversed(lines) if not ln.startswith("VmHWM "))
+    return dt, kb / 1024.0, said
 
 
 def run(n=10_000_000, text=False):
@@ -106,8 +118,10 @@ def run(n=10_000_000, text=False):
 
 def table_lines(rows):
     out = [
-        ("| cloud | points | file MB | planes | points in slabs | thickness (1.5 × NN) "
-        "| seconds | peak MB | goal (< 15 s, < 2 GB) |"),
+        (
+            "| cloud | points | file MB | planes | points in slabs | thickness (1.5 × NN) "
+            "| seconds | peak MB | goal (< 15 s, < 2 GB) |"
+        ),
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:

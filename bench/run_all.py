@@ -838,6 +838,44 @@ def section_real(quick, seed_base):
     )
 
 
+def section_cloud(quick):
+    """Issue 15: slicing 3D clouds (bench/cloud_roundtrip.py, bench/cloud_scale.py)."""
+    import cloud_roundtrip
+    import cloud_scale
+
+    ts = time.perf_counter()
+    rows = cloud_roundtrip.run(quick=quick, workers=1)
+    n = 1_000_000 if quick else 10_000_000
+    scale = cloud_scale.run(n, text=not quick)
+    return [
+        "## 9. Point clouds: slice, run, compare",
+        "",
+        (
+            "Round trip (`bench/cloud_roundtrip.py`): pyvista's example meshes as clouds "
+            "(their vertices, and "
+            f"{cloud_roundtrip.SURFACE_POINTS} random surface samples), cut by `ellipca slice` "
+            f"into {cloud_roundtrip.COUNT} planes along x, y, z and the oblique normal "
+            "(1, 2, 2)/3 (thickness estimated), run by `ellipca run` (1 worker); the mesh, "
+            "in the cloud's coordinates, against the source mesh between the first and the "
+            "last plane: area-weighted mean and 95th percentile of the surface distance in "
+            f"slice spacings H (goal ≤ {cloud_roundtrip.GOAL} H), watertightness, failed slices."
+        ),
+        "",
+        *cloud_roundtrip.table_lines(rows),
+        "",
+        (
+            f"Scale (`bench/cloud_scale.py`): `ellipca slice --spacing 2` of a {n:,}-point "
+            "noisy torus, in a fresh process (wall time with start-up; peak resident memory, "
+            "VmHWM). Goal: < 15 s, < 2 GB."
+        ),
+        "",
+        *cloud_scale.table_lines(scale),
+        "",
+        f"Section time: {time.perf_counter() - ts:.0f} s.",
+        "",
+    ]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -883,6 +921,7 @@ def main(argv=None):
         "pipeline": section_pipeline,
         "stacks": section_stacks,
         "real": lambda quick: section_real(quick, seed_base),
+        "cloud": section_cloud,
     }
     for key, fn in sections.items():
         if a.only and key not in a.only:
