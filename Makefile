@@ -16,6 +16,8 @@ venv: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/ellipca run sample_data/hand -o out/hand --plots --force
+	$(BIN)/ellipca slice sample_data/cloud/torus_scan.csv -o out/cloud_slices --axis x --spacing 3 --force
+	$(BIN)/ellipca run out/cloud_slices -o out/cloud --force
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -642,6 +642,9 @@ def run(
         z_tolerance=z_tolerance,
     )
     rep = outcome.report
+    note = (rep.get("slicing") or {}).get("source", {}).get("note")
+    if note:
+        click.echo(f"ellipca: note: {note}", err=True)
     summary = {
         "out": str(out),
         "exit_code": outcome.exit_code,

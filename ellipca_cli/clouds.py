@@ -184,7 +184,10 @@ def _open_text(
     note = None
     if layout.header is not None:
         names = ", ".join(layout.header[k] for k in layout.usecols)
-        note = f"columns {names} of {len(layout.header)} (delimiter: {layout.delimiter_name})"
+        note = (
+            f"reading columns {names} of the {len(layout.header)} the header names "
+            f"(delimiter: {layout.delimiter_name})"
+        )
     return Cloud(p, "text", n, note, lambda: iter(parts))
 
 

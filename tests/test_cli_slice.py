@@ -265,3 +265,26 @@ def test_run_reads_tolerant_slice_files(runner, tmp_path):
     r = runner.invoke(main, ["run", str(d), "-o", str(tmp_path / "out"), "--workers", "1"])
     assert r.exit_code == 0, r.output
     assert trimesh.load(tmp_path / "out" / "mesh.stl").is_watertight
+
+
+def tilted_torus_distance(p):
+    a = np.radians(25)
+    rot = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    q = (p - np.array([120.0, 40.0, 15.0])) @ rot  # rot.T applied to row vectors
+    return np.abs(np.hypot(np.hypot(q[:, 0], q[:, 1]) - 30.0, q[:, 2]) - 11.0)
+
+
+def test_committed_sample_cloud_reconstructs_the_tilted_torus(runner, tmp_path):
+    """The demo's cloud (sample_data/cloud): the torus's topology, on the scan."""
+    out = tmp_path / "out"
+    args = ["run", "sample_data/cloud/torus_scan.csv", "-o", str(out), "-q"]
+    r = runner.invoke(main, [*args, "--slice-spacing", "3", "--slice-axis", "x"])
+    assert r.exit_code == 0, r.output
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["summary"]["failed"] == 0
+    m = rep["mesh"]
+    assert m["watertight"] and m["bodies"] == 1 and m["euler_number"] == 0
+    mesh = trimesh.load(out / "mesh.stl")
+    pts, _ = trimesh.sample.sample_surface(mesh, 5000, seed=0)
+    # mean distance to the true surface within a fraction of the slice spacing (3)
+    assert tilted_torus_distance(np.asarray(pts)).mean() < 0.3 * 3
