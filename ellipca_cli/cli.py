@@ -113,7 +113,7 @@ class _Floats(click.ParamType):
         self.n = n
         self.name = metavar
 
-    def get_metavar(self, param, *args) -> str:
+    def get_metavar(self, param, ctx=None) -> str:
         return self.name
 
     def convert(self, value, param, ctx):

@@ -288,3 +288,46 @@ def test_committed_sample_cloud_reconstructs_the_tilted_torus(runner, tmp_path):
     pts, _ = trimesh.sample.sample_surface(mesh, 5000, seed=0)
     # mean distance to the true surface within a fraction of the slice spacing (3)
     assert tilted_torus_distance(np.asarray(pts)).mean() < 0.3 * 3
+
+
+def test_help_of_slice_and_run_lists_the_slicing_options(runner):
+    r = runner.invoke(main, ["slice", "--help"])
+    assert r.exit_code == 0, r.output
+    for opt in (
+        "--axis",
+        "--normal NX,NY,NZ",
+        "--spacing",
+        "--count",
+        "--thickness",
+        "--range A,B",
+        "--columns",
+    ):
+        assert opt in r.output
+    r = runner.invoke(main, ["run", "--help"])
+    assert r.exit_code == 0, r.output
+    for opt in (
+        "--slice-spacing",
+        "--slice-count",
+        "--slice-normal NX,NY,NZ",
+        "--slice-range A,B",
+        "--columns",
+    ):
+        assert opt in r.output
+
+
+def test_run_columns_pick_the_columns_of_headerless_slice_files(runner, tmp_path):
+    d = tmp_path / "stack"
+    d.mkdir()
+    t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    for k in range(3):
+        rows = np.column_stack([np.full(300, 7.0), 10 * np.cos(t), 10 * np.sin(t), np.full(300, k)])
+        np.savetxt(d / f"s{k}.txt", rows, delimiter="\t")
+    r = runner.invoke(main, ["run", str(d), "-o", str(tmp_path / "bad"), "--workers", "1"])
+    # every file is refused (the reasons per file are issue 14's)
+    assert r.exit_code == 2 and "no readable slice" in r.stderr
+    r = runner.invoke(
+        main, ["run", str(d), "-o", str(tmp_path / "out"), "--workers", "1", "--columns", "2,3,4"]
+    )
+    assert r.exit_code == 0, r.output
+    rep = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert [s["z"] for s in rep["slices"]] == [0.0, 1.0, 2.0]
