@@ -380,19 +380,26 @@ def synth(name, out, slices, spacing, noise, noise_model, outliers, seed, no_mes
     "are kept open].",
 )
 @click.option("--force", is_flag=True, help="Replace existing output files.")
+@_columns_option
 @_trace_options
-def contours(slice_file, out, plot, z_level, closed, force, **kw):
+def contours(slice_file, out, plot, z_level, closed, force, columns, **kw):
     """Reconstruct the contours of one slice file."""
     from .io import read_slice, write_contours_csv
     from .pipeline import describe_unclosed, unclosed_entries
+    from .tables import parse_columns
     from .topology import reconstruct_slice
+
+    try:
+        cols = parse_columns(columns)
+    except ValueError as err:
+        raise click.BadParameter(str(err), param_hint="--columns") from None
 
     for p in (out, plot):
         if p is not None and p.exists() and not force:
             raise InputError(f"{p}: exists; use --force to replace it")
     tp, gp = _params(kw)
     gp = dataclasses.replace(gp, closed=closed)
-    s = read_slice(slice_file)
+    s = read_slice(slice_file, columns=cols)
     res = reconstruct_slice(s.points, trace_params=tp, topology_params=gp)
     z = s.z if s.z is not None else (z_level or 0.0)
     if plot is not None:

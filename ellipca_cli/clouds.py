@@ -74,14 +74,15 @@ class Cloud:
     note : str or None
         Said to the user, e.g. that a mesh's vertices are used.
     chunks : callable
-        Returns a fresh iterator of (M, 3) float64 arrays (one pass over the cloud).
+        Returns a fresh iterable of (M, 3) float64 arrays (one pass over the cloud),
+        with a length (the number of chunks).
     """
 
     path: Path
     format: str
     n_points: int
     note: str | None
-    chunks: Callable[[], Iterator[np.ndarray]]
+    chunks: Callable[[], Iterable[np.ndarray]]
 
     def points(self) -> np.ndarray:
         """All points as one (N, 3) array (for small clouds and tests)."""
@@ -148,6 +149,24 @@ def open_cloud(
     return _open_trimesh(p)
 
 
+class _Sized:
+    """An iterable of chunks with a length, so that a progress bar shows its total."""
+
+    def __init__(self, make: Callable[[], Iterator[np.ndarray]], n: int) -> None:
+        self.make, self.n = make, n
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        return self.make()
+
+    def __len__(self) -> int:
+        return self.n
+
+
+def _sized(make: Callable[[], Iterator[np.ndarray]], n_points: int) -> Callable[[], _Sized]:
+    n = -(-n_points // CHUNK)
+    return lambda: _Sized(make, n)
+
+
 def _open_text(
     p: Path, columns: Sequence[str] | None, progress: Callable[[Iterable, str], Iterable]
 ) -> Cloud:
@@ -188,7 +207,7 @@ def _open_text(
             f"reading columns {names} of the {len(layout.header)} the header names "
             f"(delimiter: {layout.delimiter_name})"
         )
-    return Cloud(p, "text", n, note, lambda: iter(parts))
+    return Cloud(p, "text", n, note, lambda: _Sized(lambda: iter(parts), len(parts)))
 
 
 def _open_npy(p: Path) -> Cloud:
@@ -207,7 +226,7 @@ def _open_npy(p: Path) -> Cloud:
             _check_finite(p, c, i * CHUNK)
             yield c
 
-    return Cloud(p, "npy", len(arr), None, chunks)
+    return Cloud(p, "npy", len(arr), None, _sized(chunks, len(arr)))
 
 
 def _check_finite(p: Path, c: np.ndarray, offset: int) -> None:
@@ -245,7 +264,7 @@ def _open_las(p: Path) -> Cloud:
             )
             raise InputError(f"{p}: cannot read LAS file: {err}{hint}") from err
 
-    return Cloud(p, "las", n, None, chunks)
+    return Cloud(p, "las", n, None, _sized(chunks, n))
 
 
 _PLY_TYPES = {
@@ -315,7 +334,7 @@ def _open_binary_ply(p: Path) -> Cloud | None:
             _check_finite(p, c, i)
             yield c
 
-    return Cloud(p, "ply", count, _mesh_note(p, count) if faces else None, chunks)
+    return Cloud(p, "ply", count, _mesh_note(p, count) if faces else None, _sized(chunks, count))
 
 
 def _mesh_note(p: Path, n: int) -> str:
@@ -349,7 +368,7 @@ def _open_trimesh(p: Path) -> Cloud:
     note = _mesh_note(p, len(verts)) if faces else None
     fmt = "ply" if p.suffix.lower() == ".ply" else "mesh"
     verts.flags.writeable = False
-    return Cloud(p, fmt, len(verts), note, lambda: iter_chunks(verts, CHUNK))
+    return Cloud(p, fmt, len(verts), note, _sized(lambda: iter_chunks(verts, CHUNK), len(verts)))
 
 
 def _write_rows(path: Path, header: str, rows: np.ndarray) -> None:

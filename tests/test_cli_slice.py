@@ -331,3 +331,20 @@ def test_run_columns_pick_the_columns_of_headerless_slice_files(runner, tmp_path
     assert r.exit_code == 0, r.output
     rep = json.loads((tmp_path / "out" / "report.json").read_text())
     assert [s["z"] for s in rep["slices"]] == [0.0, 1.0, 2.0]
+
+
+def test_contours_columns(runner, tmp_path):
+    t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    p = tmp_path / "s.csv"
+    lines = ["id,east,north"] + [
+        f"{i},{10 * float(np.cos(a))!r},{10 * float(np.sin(a))!r}" for i, a in enumerate(t.tolist())
+    ]
+    p.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "c.csv"
+    r = runner.invoke(main, ["contours", str(p), "-o", str(out)])
+    assert r.exit_code == 2 and "missing column 'x': the header names id, east, north" in r.stderr
+    r = runner.invoke(main, ["contours", str(p), "-o", str(out), "--columns", "East,North"])
+    assert r.exit_code == 0, r.output
+    assert "1 closed" in r.stderr and out.is_file()
+    r = runner.invoke(main, ["contours", str(p), "-o", str(out), "--force", "--columns", "0,1"])
+    assert r.exit_code == 2 and "column numbers start at 1" in r.stderr
