@@ -348,3 +348,37 @@ def test_contours_columns(runner, tmp_path):
     assert "1 closed" in r.stderr and out.is_file()
     r = runner.invoke(main, ["contours", str(p), "-o", str(out), "--force", "--columns", "0,1"])
     assert r.exit_code == 2 and "column numbers start at 1" in r.stderr
+
+
+def test_round_trip_of_pyvistas_nut_lands_on_the_source_mesh(runner, tmp_path):
+    """A mesh the project did not make: sampled, sliced along x, run, compared."""
+    import os
+
+    import pyvista as pv
+    import pyvista.examples
+
+    src = trimesh.load(
+        os.path.join(os.path.dirname(pyvista.examples.__file__), "nut.ply"), process=False
+    )
+    pts, _ = trimesh.sample.sample_surface(src, 40000, seed=15)
+    cloud = tmp_path / "nut.npy"
+    np.save(cloud, np.asarray(pts))
+    out = tmp_path / "out"
+    r = runner.invoke(
+        main, ["run", str(cloud), "-o", str(out), "-q", "--slice-count", "20", "--slice-axis", "x"]
+    )
+    assert r.exit_code == 0, r.output
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["summary"]["failed"] == 0 and rep["mesh"]["watertight"]
+    rec = json.loads((out / "slices" / "slicing.json").read_text())
+    levels = [p["level"] for p in rec["planes"]]
+    got = trimesh.load(out / "mesh.stl")
+    probes, _ = trimesh.sample.sample_surface(got, 5000, seed=1)
+    probes = np.asarray(probes)
+    probes = probes[(probes[:, 0] >= levels[0]) & (probes[:, 0] <= levels[-1])]
+    faces = np.column_stack([np.full(len(src.faces), 3), src.faces]).ravel()
+    d = pv.PolyData(probes).compute_implicit_distance(
+        pv.PolyData(np.asarray(src.vertices, float), faces)
+    )
+    # the issue's requirement: within 0.3 slice spacings of the source, on average
+    assert np.abs(d["implicit_distance"]).mean() <= 0.3 * rec["spacing"]
