@@ -2,13 +2,17 @@
 
 Formats of one slice file (chosen by extension):
 
-``.xyz`` / ``.txt``
-    whitespace-separated columns ``x y`` or ``x y z``; ``#`` starts a comment.
-``.csv``
-    comma-separated, the same columns; an optional first line naming ``x,y[,z]`` in any
-    order; ``#`` comments.
+``.xyz`` / ``.txt`` / ``.csv``
+    delimited text, the delimiter detected (tab, ``;``, ``,`` or whitespace); columns
+    ``x y`` or ``x y z``, or any columns under a header line that names ``x``, ``y``
+    (and ``z``) in any order and case (the others are ignored), or columns picked with
+    ``columns`` (:mod:`ellipca_cli.tables`); ``#`` starts a comment.
 ``.npy``
     an array of shape (N, 2) or (N, 3).
+
+A folder with a ``slicing.json`` (written by ``ellipca slice``; see
+:func:`read_slicing_json`) carries its slice frame; 3D clouds are read by
+:mod:`ellipca_cli.clouds`.
 
 Two columns: z comes from the slice's position in the stack (``z0 + i * z_spacing``).
 Three columns: z must be constant within ``z_tolerance`` in the file.
