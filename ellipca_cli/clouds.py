@@ -371,6 +371,21 @@ def _open_trimesh(p: Path) -> Cloud:
     return Cloud(p, fmt, len(verts), note, _sized(lambda: iter_chunks(verts, CHUNK), len(verts)))
 
 
+def refuse_output_over(out: Path, source: Path) -> None:
+    """Refuse an output folder that holds the input (replacing it would delete it).
+
+    Raises
+    ------
+    InputError
+    """
+    src = source.resolve()
+    dst = out.resolve()
+    if dst == src or dst in src.parents:
+        raise InputError(
+            f"{out}: the output folder would replace the input {source}; choose another one"
+        )
+
+
 def _write_rows(path: Path, header: str, rows: np.ndarray) -> None:
     """Write rows of 3 numbers (as np.savetxt would, several times faster)."""
     line = " ".join([_LEVEL_FMT] * rows.shape[1]) + "\n"
@@ -466,10 +481,9 @@ def slice_cloud_file(
     if cloud.note:
         log.info("%s", cloud.note)
     out = Path(outdir)
+    refuse_output_over(out, cloud.path)
     if out.exists() and not force:
         raise InputError(f"{out}: output folder exists; use --force to replace it")
-    if out.resolve() == cloud.path.resolve().parent and force:
-        raise InputError(f"{out}: is the input's folder; choose another output folder")
     res = slice_cloud(cloud.chunks, params, progress=show, n_points=cloud.n_points)
     width = max(4, len(str(len(res.levels) - 1)))
     files: list[str | None] = []

@@ -727,9 +727,10 @@ def run_cloud(
         Its report has ``input`` (the cloud) and ``slicing`` (as in slicing.json, less
         the planes, which ``slices`` lists).
     """
-    from .clouds import slice_cloud_file
+    from .clouds import refuse_output_over, slice_cloud_file
 
     out = Path(outdir)
+    refuse_output_over(out, Path(cloud))
     if out.exists() and not force:
         raise InputError(f"{out}: output folder exists; use --force to replace it")
 

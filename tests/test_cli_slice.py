@@ -382,3 +382,18 @@ def test_round_trip_of_pyvistas_nut_lands_on_the_source_mesh(runner, tmp_path):
     )
     # the requirement: within 0.3 slice spacings of the source, on average
     assert np.abs(d["implicit_distance"]).mean() <= 0.3 * rec["spacing"]
+
+
+@pytest.mark.parametrize("command", ["slice", "run"])
+def test_an_output_folder_holding_the_input_is_refused_even_with_force(runner, tmp_path, command):
+    d = tmp_path / "scans"
+    d.mkdir()
+    src = d / "egg.npy"
+    np.save(src, ellipsoid_cloud(3000))
+    before = src.read_bytes()
+    opt = "--spacing" if command == "slice" else "--slice-spacing"
+    for out in (d, tmp_path):
+        r = runner.invoke(main, [command, str(src), "-o", str(out), opt, "3", "--force"])
+        assert r.exit_code == 2
+        assert f"{out}: the output folder would replace the input {src}" in r.stderr
+    assert src.read_bytes() == before
