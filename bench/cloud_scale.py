@@ -2,7 +2,8 @@
 
 The cloud is the surface of a torus (R = 30, r = 10) sampled at random with a little
 normal noise, written as ``.npy`` (float64, memory-mapped when read) and as binary
-``.ply`` (float32, read with trimesh), and ``.xyz`` text with ``--text``. Each file is
+``.ply`` (float32, memory-mapped), and ``.xyz`` text with ``--text``, ``.las`` with
+``--las``. Each file is
 sliced along z with ``--spacing 2`` and the thickness estimated (the default), by the
 installed ``ellipca`` in a fresh process. Wall time is the whole command (interpreter
 start and imports included); peak memory is that process's maximum resident set size
@@ -82,7 +83,18 @@ def measure(cloud, out):
     return dt, kb / 1024.0, said
 
 
-def run(n=10_000_000, text=False):
+def write_las(path, pts):
+    import laspy
+
+    hdr = laspy.LasHeader(point_format=3, version="1.2")
+    hdr.scales = np.array([1e-4, 1e-4, 1e-4])
+    hdr.offsets = pts.min(axis=0)
+    las = laspy.LasData(hdr)
+    las.x, las.y, las.z = pts.T
+    las.write(path)
+
+
+def run(n=10_000_000, text=False, las=False):
     rows = []
     with tempfile.TemporaryDirectory(dir=os.environ.get("TMPDIR")) as tmp:
         tmp = Path(tmp)
@@ -95,6 +107,9 @@ def run(n=10_000_000, text=False):
         if text:
             files.append(("xyz (text)", tmp / "torus.xyz"))
             np.savetxt(files[-1][1], pts, fmt="%.5f")
+        if las:
+            files.append(("las", tmp / "torus.las"))
+            write_las(files[-1][1], pts)
         del pts
         print(f"wrote the clouds in {time.perf_counter() - t0:.1f}s", file=sys.stderr)
         for fmt, f in files:
@@ -138,9 +153,10 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--points", type=int, default=10_000_000)
     ap.add_argument("--text", action="store_true", help="also an .xyz text cloud (slow to write)")
+    ap.add_argument("--las", action="store_true", help="also a .las cloud (needs laspy)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
-    rows = run(a.points, a.text)
+    rows = run(a.points, a.text, a.las)
     print("\n".join(table_lines(rows)))
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=2) + "\n")

@@ -846,7 +846,10 @@ def section_cloud(quick):
     ts = time.perf_counter()
     rows = cloud_roundtrip.run(quick=quick, workers=1)
     n = 1_000_000 if quick else 10_000_000
-    scale = cloud_scale.run(n, text=not quick)
+    import importlib.util
+
+    has_las = importlib.util.find_spec("laspy") is not None
+    scale = cloud_scale.run(n, text=not quick, las=has_las and not quick)
     return [
         "## 9. Point clouds: slice, run, compare",
         "",
