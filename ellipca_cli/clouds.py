@@ -171,7 +171,7 @@ def _open_text(
     p: Path, columns: Sequence[str] | None, progress: Callable[[Iterable, str], Iterable]
 ) -> Cloud:
     try:
-        with p.open(encoding="utf-8") as f:
+        with p.open(encoding="utf-8-sig") as f:
             head = list(itertools.islice(f, _HEAD_LINES))
             layout = sniff_layout(
                 str(p), list(enumerate(head, start=1)), want=("x", "y", "z"), columns=columns

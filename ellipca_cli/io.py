@@ -160,7 +160,7 @@ def _load_array(
             arr = np.load(path, allow_pickle=False)
             linenos = None
         else:
-            text = path.read_text(encoding="utf-8")
+            text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError as err:
         raise SliceFileError(str(path), f"not a text file ({err.reason})") from err
     except (OSError, ValueError) as err:

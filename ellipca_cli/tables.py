@@ -374,7 +374,12 @@ def _parse_slow(
             vals = [float(f) for f in picked]
         except ValueError:
             bad = next(f for f in picked if not _is_float(f))
-            raise SliceFileError(path, f"non-numeric field {bad!r}", line=lineno) from None
+            hint = (
+                " (a decimal comma? numbers need a decimal point)"
+                if re.fullmatch(r"[+-]?\d+,\d+", bad) and layout.delimiter != ","
+                else ""
+            )
+            raise SliceFileError(path, f"non-numeric field {bad!r}{hint}", line=lineno) from None
         if not all(np.isfinite(vals)):
             raise SliceFileError(path, f"non-finite value in {line!r}", line=lineno)
         rows.append(vals)

@@ -251,3 +251,9 @@ def test_binary_ply_big_endian_double_and_truncated(tmp_path):
         InputError, match=r"truncated PLY: 80 vertices need \d+ bytes, the file has"
     ):
         open_cloud(p)
+
+
+def test_text_cloud_with_a_byte_order_mark(tmp_path):
+    p = tmp_path / "bom.csv"
+    p.write_bytes("X,Y,Z\n0,0,0\n1,0,0\n0,1,2\n".encode("utf-8-sig"))
+    assert open_cloud(p).points().tolist() == [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 2.0]]

@@ -168,3 +168,20 @@ def test_bad_slicing_json_is_named(tmp_path):
     )
     with pytest.raises(InputError, match="'coordinates' must be 'slice' or 'world', got 'page'"):
         read_stack(tmp_path)
+
+
+def test_a_byte_order_mark_does_not_hide_the_header(tmp_path):
+    p = tmp_path / "excel.csv"
+    p.write_bytes("x,y,z,note\n0,0,1,a\n1,0,1,b\n0,1,1,c\n".encode("utf-8-sig"))
+    assert read_slice(p).points.tolist() == [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]
+
+
+def test_a_decimal_comma_is_named(tmp_path):
+    p = tmp_path / "eu.csv"
+    p.write_text("x;y\n0,5;1,5\n1,0;2,0\n")
+    with pytest.raises(SliceFileError) as ei:
+        read_slice(p)
+    assert (
+        str(ei.value)
+        == f"{p}:2: non-numeric field '0,5' (a decimal comma? numbers need a decimal point)"
+    )
