@@ -9,13 +9,15 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test,dask]'
+	$(BIN)/python -m pip install -q -e '.[test,dask,las]'
 	touch $(STAMP)
 
 venv: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/ellipca run sample_data/hand -o out/hand --plots --force
+	$(BIN)/ellipca slice sample_data/cloud/torus_scan.csv -o out/cloud_slices --axis x --spacing 3 --force
+	$(BIN)/ellipca run out/cloud_slices -o out/cloud --force
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
