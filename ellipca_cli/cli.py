@@ -87,6 +87,13 @@ def _trace_options(f):
             show_default=True,
             help="Crossing reconnection (left keeps directions).",
         ),
+        click.option(
+            "--refine/--no-refine",
+            default=True,
+            show_default=True,
+            help="Move every final vertex onto a local parabola fit of its points, so "
+            "contours sit on the curve, not inside its bends.",
+        ),
     ]
     for o in reversed(opts):
         f = o(f)
@@ -259,7 +266,7 @@ def _params(kw: dict):
         lower_bound=kw.pop("lower_bound"),
         max_trials=kw.pop("max_trials"),
     )
-    gp = TopologyParams(split=kw.pop("split"))
+    gp = TopologyParams(split=kw.pop("split"), refine=kw.pop("refine"))
     return tp, gp
 
 

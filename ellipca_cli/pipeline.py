@@ -573,6 +573,8 @@ def _run(
                 },
                 seeds=st["seeds"],
                 trials_histogram=st["trials_histogram"],
+                # refinement (None when --no-refine): mean vertex displacement, input units
+                refine_mean_displacement=st.get("refine_mean_displacement"),
             )
             if "repaired_from" in r:
                 # the tracer's figures above describe the first reconstruction

@@ -188,3 +188,25 @@ def test_contours_closed_says_where_and_why_a_curve_stays_open(runner, tmp_path,
     assert m.group(1) == "zig.xyz" and m.group(2) == "0" and m.group(7) == "not_simple"
     x0, y0, x1, y1 = map(float, m.group(3, 4, 5, 6))
     assert_ends_are_zigzag_ends((x0, y0), (x1, y1))
+
+
+def test_no_refine_leaves_the_traced_contour_and_run_reports_the_displacement(runner, tmp_path):
+    # a ring of radius 40: refinement moves the traced vertices (off: they stay where the
+    # tracer put them); run's report gives each slice's mean displacement
+    pts = noisy_ring(np.random.default_rng(4), r=40, noise=1.0)
+    np.savetxt(tmp_path / "s.xyz", np.column_stack([pts, np.full(len(pts), 3.0)]))
+    got = {}
+    for flag in ("--refine", "--no-refine"):
+        out = tmp_path / f"c{flag}.csv"
+        r = runner.invoke(main, ["contours", str(tmp_path / "s.xyz"), "-o", str(out), flag])
+        assert r.exit_code == 0, r.output
+        (got[flag],), _ = read_contours_csv(out)
+    a, b = got["--refine"].points, got["--no-refine"].points
+    assert a.shape == b.shape and 0 < np.hypot(*(a - b).T).max() <= 2.0  # within the band
+    for flag, want in (("--refine", True), ("--no-refine", False)):
+        out = tmp_path / f"run{flag}"
+        r = runner.invoke(main, ["run", "sample_data/pelvis", "-o", str(out), "-q", flag])
+        assert r.exit_code == 0, r.output
+        rep = json.loads((out / "report.json").read_text())
+        d = [s["refine_mean_displacement"] for s in rep["slices"] if s["status"] == "ok"]
+        assert d and all((x is not None and x > 0) if want else x is None for x in d)
