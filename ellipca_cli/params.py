@@ -193,6 +193,14 @@ class Tuning:
         Longest stretch of a bridge with no sample point near it (sp). Points at
         uniformly random positions leave gaps of about ln N spacings (≈ 6 for 500
         points); 8 crosses those and never an empty stretch twice as long (8.0).
+    end_radius : float
+        Support radius over sample spacing (the paper's α = 5 δ), for the spacing at an
+        end whose own support is wider than the slice's R (5.0).
+    end_step : float
+        The tracer's step as a fraction of its support (λ = R/2): an end's own support
+        is its last steps' median length over this, where that is at least twice the
+        slice's R (set by a much denser part of the slice, so the bridges at a sparse
+        end reach as far as its own sampling asks) (0.5).
     smooth_min_radius : float
         Least mean radius of curvature (length over total turning) of a smooth
         (Hermite) bridge (R): the tracer follows bends as tight as its support, so a
@@ -291,6 +299,8 @@ class Tuning:
     ellipse_max_gap: float = 1.0
     tangent_reach: float = 1.0
     max_gap: float = 8.0
+    end_radius: float = 5.0
+    end_step: float = 0.5
     free_gap: float = 2.0
     support_spacings: float = 1.0
     corner_reach: float = 3.0

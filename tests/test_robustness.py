@@ -336,6 +336,10 @@ MESH_STACKS = [
     ("ant", "ant", "vertices"),  # pyvista's examples/ant.ply, its (subdivided) vertices
     ("cad", "L", "surface"),  # trimesh CAD solids: an extruded L ...
     ("cad", "slotted_plate", "surface"),  # ... and a plate with a slot and a slotted hole
+    # the CAD plates' own vertices: near-duplicate clusters beside sparse straight edges
+    # (the slice's R comes from the clusters; each end's support from its own steps)
+    ("cad", "holes_plate", "vertices"),
+    ("cad", "slotted_plate", "vertices"),
 ]
 MESH_XFAIL = {
     ("nut", "nut", "surface", 1): _miss("1 of 10 slabs wrong (an open curve)"),
@@ -343,6 +347,14 @@ MESH_XFAIL = {
     ("ant", "ant", "vertices", 1): _miss("5 of 10 slabs wrong (best IoU 0.10–0.89, open curves)"),
     ("cad", "slotted_plate", "surface", 0): _miss("7 of 10 slabs wrong (extra contours, open)"),
     ("cad", "slotted_plate", "surface", 1): _miss("10 of 11 slabs wrong (extra contours, open)"),
+    ("cad", "slotted_plate", "vertices", 0): _miss(
+        "7 of 11 slabs wrong (open curves round the slotted hole's rounded ends)",
+        "the end-step commit",
+    ),
+    ("cad", "slotted_plate", "vertices", 1): _miss(
+        "11 of 11 slabs wrong (open curves round the slotted hole's rounded ends)",
+        "the end-step commit",
+    ),
 }
 
 

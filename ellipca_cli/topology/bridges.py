@@ -72,8 +72,16 @@ def _turn(u: np.ndarray, v: np.ndarray) -> float:
 class BridgeSupport:
     """Local spacing and point support of bridges, from a cKDTree over the sample."""
 
-    def __init__(self, points: np.ndarray, band: float, delta: float, curves: list[Curve]) -> None:
+    def __init__(
+        self,
+        points: np.ndarray,
+        band: float,
+        delta: float,
+        curves: list[Curve],
+        radius: float = np.inf,
+    ) -> None:
         self.points = points
+        self.radius = float(radius)  # the tracer's support radius R
         self.tree = cKDTree(points) if len(points) else None
         self.band = band
         self.delta = delta
@@ -273,7 +281,8 @@ def best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index, *, last_re
             # bending tighter than a support (which the tracer would have followed): a
             # U-turn within one gap, two corners round a side shorter than a support
             return None
-        gap_len = sup.unsupported(br, 0.5 * min(sp, tol), tol, R)
+        # (within the tracer's own R of the ends, the joined curves' points support it)
+        gap_len = sup.unsupported(br, 0.5 * min(sp, tol), tol, min(R, sup.radius))
         if gap_len > tn.max_gap * sp:
             return None
         if kind not in ("corner", "path") and gap_len > tn.free_gap * sp:

@@ -144,7 +144,7 @@ def close_curves(
     tn = tuning or Tuning()
     R = float(radius)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    sup = BridgeSupport(pts, band, delta, curves)
+    sup = BridgeSupport(pts, band, delta, curves, radius=R)
     done: list[Curve] = []
     opened = [np.asarray(p, dtype=np.float64) for p, c in curves if not c and len(p) >= 2]
     for p, c in curves:
@@ -164,8 +164,15 @@ def close_curves(
         X = np.array([f[0] for f in frames])
         T = np.array([f[1] for f in frames])
         lens = np.array([polyline_length(p, closed=False) for p in opened])
-        spacing = np.array([sup.spacing(X[e], T[e], R) for e in range(2 * m)])
-        reach = float(np.max(tn.max_gap * spacing + tn.corner_reach * R))
+        # the support at each end: the tracer's own there, read off its step (λ = R/2
+        # per vertex), where that is at least twice the slice's R (set by the densest
+        # part of the slice: near-duplicate clusters of a mesh's vertices beside sparse
+        # edges); the spacing there is then at least that support's share (R = 5 δ)
+        own = np.array([_end_step(opened[e // 2], e % 2 == 0) / tn.end_step for e in range(2 * m)])
+        Rend = np.where(own >= 2.0 * R, own, R)
+        spacing = np.array([sup.spacing(X[e], T[e], Rend[e]) for e in range(2 * m)])
+        spacing = np.maximum(spacing, np.where(Rend > R, Rend / tn.end_radius, 0.0))
+        reach = float(np.max(tn.max_gap * spacing + tn.corner_reach * Rend))
         geoms = [shapely.LineString(p) for p in opened] + [
             shapely.LinearRing(p) if len(p) >= 3 else shapely.LineString(p) for p, _ in done
         ]
@@ -175,8 +182,9 @@ def close_curves(
             i, j = e // 2, f // 2
             if i == j and len(opened[i]) < 3:
                 continue
+            Rp = float(max(Rend[e], Rend[f]))
             best = best_bridge(
-                e, f, X, T, spacing, lens, R, sup, tn, opened, index, last_resort=closed
+                e, f, X, T, spacing, lens, Rp, sup, tn, opened, index, last_resort=closed
             )
             if best is not None:
                 cand.append((best[0], e, f, *best[1:]))
@@ -252,6 +260,17 @@ def close_curves(
                 )
         opened = still
     return ClosureResult([*done, *((p, False) for p in opened)], bridges, kinds, unclosed)
+
+
+def _end_step(p: np.ndarray, at_start: bool, k: int = 4) -> float:
+    """Median length of the last k segments of p towards one end (the tracer's step).
+
+    0 for a curve of fewer than k segments: too few steps to say what its support was.
+    """
+    if len(p) < k + 1:
+        return 0.0
+    q = p[: k + 1] if at_start else p[-(k + 1) :]
+    return float(np.median(np.hypot(*np.diff(q, axis=0).T)))
 
 
 def _overlaps(opened, done, band, R, kinds) -> list[np.ndarray]:
