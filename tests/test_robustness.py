@@ -412,9 +412,11 @@ def test_no_slice_lost_for_want_of_a_closure(stack):
 # ---------------------------------------------------------------- property
 
 STAR_XFAIL = _miss(
-    "36 of 200 random stars wrong (26 at IoU 0.79–0.89, 10 with an open curve; noise 0.41–0.99 "
-    "of the bound); falsifying example: a regular pentagon of radius 15, uniform noise 2.20, "
-    "IoU 0.89"
+    "33 of 200 random stars wrong in test_most_random_stars_with_corners_are_right (29 at IoU "
+    "0.72–0.90, 4 with an open curve; noise mostly 0.6–1.0 of the bound, where a support of "
+    "3.5 noise widths rounds the acute corners); falsifying example on 70dff52: a regular "
+    "pentagon of radius 15, uniform noise 2.20, IoU 0.89",
+    "the end-step commit",
 )
 
 
@@ -450,6 +452,34 @@ def test_star_polygons_with_corners_give_one_closed_contour(star):
     poly, hw, model, seed = star
     case, _, _ = _slice([poly], seed, hw, model=model)
     _assert_right(_reconstruct(case.points), case, f"star, noise {hw:.2f}")
+
+
+def _random_star(k):
+    # the same draw as _stars, from a numpy seed
+    rng = np.random.default_rng([2026, k])
+    n = int(rng.integers(5, 13))
+    radii, jit = rng.uniform(15, 45, n), rng.uniform(-0.3, 0.3, n)
+    t = (np.arange(n) + jit) * 2 * np.pi / n
+    poly = _polygon(np.column_stack([radii * np.cos(t), radii * np.sin(t)]))
+    frac, model = rng.uniform(0.05, 0.999), ["uniform", "gaussian"][int(rng.integers(2))]
+    return poly, frac * _feature_size(poly) / 4, model, int(rng.integers(0, 2**31 - 1))
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason=_miss("167 of 200 right (83.5 %)", "the end-step commit"),
+)
+def test_most_random_stars_with_corners_are_right():
+    # the property's rate: what a user needs of random star polygons with corners,
+    # sampled at random positions with noise below a quarter of the smallest feature, is
+    # the family's bar of issue 11: at least 95 % right
+    right = 0
+    for k in range(200):
+        poly, hw, model, seed = _random_star(k)
+        case, _, _ = _slice([poly], seed, hw, model=model)
+        right += RS.score(_reconstruct(case.points), case).right
+    assert right >= 190, f"{right} of 200 right"
 
 
 # ---------------------------------------------------------------- input order
