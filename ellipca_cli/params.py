@@ -219,6 +219,13 @@ class Tuning:
         either side (R), with Gaussian weights of half that width: the parabola models
         the bend, so the window can be wider than the tracer's support, which averages
         the noise of the fit down (2.0).
+    refine_chord : float
+        After the fit, a vertex goes where the chord that replaces it stays within this
+        many noise bands (Douglas-Peucker): a sixteenth of the band, an eighth of the
+        noise half-width (issue 12 asks for at most a quarter; a quarter thinned the
+        hand stack's contours to 31 % of their vertices but put its mesh 0.54 δn off
+        the surface, over the samples' own 0.5), so vertex spacing follows curvature
+        (0.0625).
     refine_min_loop : float
         Loops shorter than this (R) stay as they are: a circle of radius R or less is
         tighter than a support, fitted whole, not traced (2π ≈ 6.28).
@@ -312,6 +319,7 @@ class Tuning:
     refine_corner_deg: float = 35.0
     refine_min_points: int = 6
     refine_window: float = 2.0
+    refine_chord: float = 0.0625
     refine_min_loop: float = 6.28
     turn_cost: float = 4.0
     gap_cost: float = 2.0

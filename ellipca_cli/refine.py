@@ -58,13 +58,18 @@ class RefineResult:
     moved : int
         Vertices that moved.
     kept : int
-        Contours left as they were because a refined version broke the topology.
+        Contours left where they were because a refined version broke the topology.
+    vertices_in, vertices_out : int
+        Vertices before and after (spacing follows curvature: a vertex goes where the
+        chord that replaces it stays within ``refine_chord`` noise bands).
     """
 
     contours: list[Contour]
     mean_displacement: float
     moved: int
     kept: int
+    vertices_in: int = 0
+    vertices_out: int = 0
 
 
 def _frames(p: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -222,7 +227,8 @@ def refine_contours(
     R, band = float(radius), float(band)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     if not contours or not len(pts) or R <= 0 or band <= 0:
-        return RefineResult(list(contours), 0.0, 0, 0)
+        nv = sum(len(c.points) for c in contours)
+        return RefineResult(list(contours), 0.0, 0, 0, nv, nv)
     # ownership: each point goes to the contour nearest to it (via a dense sampling),
     # at the arc position of the nearest dense sample
     dense, owner, where = [], [], []
@@ -245,30 +251,52 @@ def refine_contours(
     out: list[Contour] = []
     moved = kept = 0
     total = 0.0
-    nvert = 0
+    nvert = nout = 0
     for k, c in enumerate(contours):
         p = c.points
         nvert += len(p)
         if k in fixed:
             out.append(c)
+            nout += len(p)
             continue
         mine = own_of == k
         off = _offsets(p, c.closed, pts[mine], own_arc[mine], R, band, tn)
-        if not off.any():
-            out.append(c)
-            continue
-        _, n, _ = _frames(p, c.closed)
         sign = float(np.sign(signed_area(p))) if c.closed else 0.0
         others = geoms[:k] + geoms[k + 1 :]
-        for scale in (1.0, 0.5):
-            q = p + (scale * off)[:, None] * n
-            if _valid(q, c.closed, sign, others):
-                out.append(Contour(q, c.closed, c.depth, c.parent))
-                geoms[k] = shapely.LinearRing(q) if c.closed else shapely.LineString(q)
+        q = p
+        if off.any():
+            _, n, _ = _frames(p, c.closed)
+            for scale in (1.0, 0.5, 0.0):
+                q = p + (scale * off)[:, None] * n
+                if scale == 0.0 or _valid(q, c.closed, sign, others):
+                    break
+            if scale:
                 moved += int(np.count_nonzero(off))
                 total += float(np.abs(scale * off).sum())
-                break
-        else:
-            out.append(c)
-            kept += 1
-    return RefineResult(out, total / max(nvert, 1), moved, kept)
+            else:
+                kept += 1
+        q = _thin(q, c.closed, sign, others, tn.refine_chord * band)
+        out.append(c if q is p else Contour(q, c.closed, c.depth, c.parent))
+        geoms[k] = shapely.LinearRing(q) if c.closed else shapely.LineString(q)
+        nout += len(q)
+    return RefineResult(out, total / max(nvert, 1), moved, kept, nvert, nout)
+
+
+def _thin(q: np.ndarray, closed: bool, sign: float, others: list, tol: float) -> np.ndarray:
+    """Drop the vertices a chord replaces within ``tol`` (Douglas-Peucker; checked).
+
+    Spacing then follows curvature: straight stretches keep few vertices, bends and
+    corners all they need. The thinned contour must stay valid (simple, same
+    orientation, clear of the others), else q is kept.
+    """
+    import shapely
+
+    if tol <= 0 or len(q) < (5 if closed else 3):
+        return q
+    g = shapely.LinearRing(q) if closed else shapely.LineString(q)
+    t = np.asarray(shapely.simplify(g, tol, preserve_topology=True).coords)
+    if closed:
+        t = t[:-1]
+    if len(t) >= len(q) or len(t) < (4 if closed else 2) or not _valid(t, closed, sign, others):
+        return q
+    return t

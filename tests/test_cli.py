@@ -202,7 +202,8 @@ def test_no_refine_leaves_the_traced_contour_and_run_reports_the_displacement(ru
         assert r.exit_code == 0, r.output
         (got[flag],), _ = read_contours_csv(out)
     a, b = got["--refine"].points, got["--no-refine"].points
-    assert a.shape == b.shape and 0 < np.hypot(*(a - b).T).max() <= 2.0  # within the band
+    ra, rb = shapely.LinearRing(a), shapely.LinearRing(b)
+    assert not ra.equals(rb) and ra.hausdorff_distance(rb) <= 2.0  # moved, within the band
     for flag, want in (("--refine", True), ("--no-refine", False)):
         out = tmp_path / f"run{flag}"
         r = runner.invoke(main, ["run", "sample_data/pelvis", "-o", str(out), "-q", flag])

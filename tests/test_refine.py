@@ -62,12 +62,13 @@ def test_corner_vertices_stay_where_they_are():
     pts = base + outward * (0.3 + rng.uniform(-0.2, 0.2, len(t)))[:, None]
     res = refine_contours([Contour(contour, True)], pts, radius=3.0, band=1.0)
     out = res.contours[0].points
-    for q in sq:
-        k = int(np.argmin(np.hypot(*(contour - q).T)))
-        assert np.allclose(out[k], contour[k])
-    mid = np.flatnonzero(np.abs(contour[:, 0] - 10) < 0.5)  # the middles of the sides
-    moved = np.hypot(*(out[mid] - contour[mid]).T)
-    assert np.all(np.abs(moved - 0.3) <= 0.1)
+    for q in sq:  # the corners are still vertices, where they were
+        assert float(np.hypot(*(out - q).T).min()) <= 1e-9
+    ring = shapely.LinearRing(out)
+    for m in ([10.0, -0.3], [20.3, 10.0], [10.0, 20.3], [-0.3, 10.0]):  # the sides moved out
+        assert ring.distance(shapely.Point(m)) <= 0.1
+    # straight sides need no vertex between the corners' neighbourhoods
+    assert res.vertices_in == len(contour) and res.vertices_out < 0.5 * len(contour)
 
 
 def test_refinement_never_makes_two_contours_touch():
@@ -96,6 +97,7 @@ def test_refinement_is_on_by_default_and_can_be_turned_off():
     assert [c.points.tolist() for c in off.contours] == [
         c.points.tolist() for c in off.integration.contours
     ]
-    # the same traced contour, moved
+    # the same traced contour, moved, its vertices thinned where the curve allows
     assert len(on.contours) == len(off.contours) == 1
-    assert on.contours[0].n_vertices == off.contours[0].n_vertices
+    assert on.refinement.vertices_in == off.contours[0].n_vertices
+    assert on.refinement.vertices_out == on.contours[0].n_vertices <= off.contours[0].n_vertices

@@ -269,6 +269,8 @@ class SliceResult:
                 refine_mean_displacement=self.refinement.mean_displacement,
                 refine_moved=self.refinement.moved,
                 refine_kept=self.refinement.kept,
+                refine_vertices_in=self.refinement.vertices_in,
+                refine_vertices_out=self.refinement.vertices_out,
             )
         return s
 
