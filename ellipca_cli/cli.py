@@ -7,7 +7,6 @@ Exit codes: 0 success; 1 internal error; 2 bad input or usage; 3 some slices fai
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import logging
 import sys
@@ -606,8 +605,8 @@ def run(
     the contours and mesh are written in the cloud's coordinates (as for a folder
     made by ``ellipca slice``, whose slicing.json is read).
     """
-    from .params import LoftParams
-    from .pipeline import describe_unclosed, run_cloud, run_stack
+    from .params import LoftParams, RunConfig
+    from .pipeline import run_cloud, run_stack
     from .tables import parse_columns
 
     try:
@@ -632,17 +631,10 @@ def run(
     quiet = ctx.obj["quiet"] or quiet_run
     if quiet_run:
         logging.getLogger().setLevel(logging.ERROR)
-    if slicing is not None:
-        runner = functools.partial(run_cloud, slicing=slicing, force=force)
-    else:
-        runner = functools.partial(run_stack, force=force)
-    outcome = runner(
-        input_,
-        out,
-        columns=cols,
-        trace_params=tp,
-        topology_params=gp,
-        loft_params=LoftParams(method=method, caps=caps, proximity=proximity),
+    cfg = RunConfig(
+        trace=tp,
+        topology=gp,
+        loft=LoftParams(method=method, caps=caps, proximity=proximity),
         mesh_format=mesh_format,
         workers=workers,
         scheduler=scheduler,
@@ -650,11 +642,17 @@ def run(
         fill=fill_missing,
         repair=repair,
         strict=strict,
+        force=force,
         progress=not quiet and sys.stderr.isatty(),
         z_spacing=z_spacing,
         z0=z0,
         z_tolerance=z_tolerance,
+        columns=cols,
     )
+    if slicing is not None:
+        outcome = run_cloud(input_, out, slicing, cfg)
+    else:
+        outcome = run_stack(input_, out, cfg)
     rep = outcome.report
     note = (rep.get("slicing") or {}).get("source", {}).get("note")
     if note:
@@ -665,7 +663,7 @@ def run(
         **rep["summary"],
         "mesh": rep.get("mesh"),
         "seconds": rep["seconds"]["total"],
-        "failed_slices": [s["stem"] for s in rep["slices"] if s["status"] == "failed"],
+        "failed_slices": [s["stem"] for s in rep["slices"] if s["status"] != "ok"],
     }
     if as_json:
         click.echo(json.dumps(summary, sort_keys=True))
@@ -677,13 +675,44 @@ def run(
             f"euler={m.get('euler_number')} in {rep['seconds']['total']:.2f}s",
             err=True,
         )
-    # outcomes, not progress: shown under -q too
-    for s in rep["slices"]:
-        if s["status"] == "failed":
-            click.echo(f"ellipca: slice failed: {s['file']}: {s['error']}", err=True)
-        elif s.get("unclosed"):
-            click.echo(
-                f"ellipca: slice {s['file']} (z={s['z']:g}): {describe_unclosed(s['unclosed'])}",
-                err=True,
-            )
+    # outcomes, not progress: shown under -q too, each once
+    for line in _outcome_lines(rep, out):
+        click.echo(line, err=True)
     sys.exit(outcome.exit_code)
+
+
+def _outcome_lines(rep: dict, out: Path) -> list[str]:
+    """Return the lines a run prints whatever -q says: failures, open curves, gaps, mesh."""
+    from .pipeline import describe_unclosed
+
+    lines = []
+    for s in rep["slices"]:
+        where = f"{s['file']}:{s['line']}" if s.get("line") else str(s["file"])
+        at = f" (z={s['z']:g})" if s.get("z") is not None and "line" not in s else ""
+        if s["status"] == "failed":
+            lines.append(f"ellipca: slice failed: {where}{at}: {s['error']}")
+        elif s["status"] == "internal_error":
+            lines.append(
+                f"ellipca: internal error in slice {where}{at}: {s['error']} (a bug; the "
+                f"traceback is in {out / 'report.json'})"
+            )
+        elif s.get("unclosed"):
+            lines.append(f"ellipca: slice {where}{at}: {describe_unclosed(s['unclosed'])}")
+    for g in rep.get("gaps", []):
+        a, b = g["from"], g["to"]
+        why = (
+            f" ({len(g['failed_slices'])} failed slice(s) in between: "
+            f"{', '.join(g['failed_slices'])})"
+            if g["failed_slices"]
+            else ""
+        )
+        lines.append(
+            f"ellipca: warning: gap in z from {a['z']:g} ({a['stem']}) to {b['z']:g} "
+            f"({b['stem']}), {b['z'] - a['z']:g} against a spacing of {g['spacing']:g}{why}; "
+            f"lofted straight across"
+        )
+    m = rep.get("mesh") or {}
+    if "error" in m:
+        kind = "internal error" if "traceback" in m else "error"
+        lines.append(f"ellipca: {kind}: no mesh written: {m['error']}")
+    return lines

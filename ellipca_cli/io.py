@@ -381,9 +381,17 @@ def _resolve_inputs(
             )
         return [p], True
     if any(ch in s for ch in "*?["):
-        files = [Path(f) for f in _glob.glob(s) if Path(f).is_file()]
-        if not files:
+        matched = [Path(f) for f in _glob.glob(s) if Path(f).is_file()]
+        if not matched:
             raise InputError(f"{s}: the pattern matches no files")
+        # as for a folder: only slice files (a glob over a synth folder also matches
+        # its manifest.json)
+        files = [f for f in matched if f.suffix.lower() in SLICE_EXTENSIONS]
+        if not files:
+            raise InputError(
+                f"{s}: the pattern matches {len(matched)} files but no slice files "
+                f"({', '.join(SLICE_EXTENSIONS)})"
+            )
         return sorted(files, key=lambda f: natural_key(f.name)), False
     raise InputError(f"{s}: no such file or folder")
 
@@ -564,6 +572,13 @@ def _read_stacked_file(
 # ---------------------------------------------------------------- atomic outputs
 
 
+def _umask() -> int:
+    """Return the process's umask (read by setting it and putting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it to ``path`` on success only.
@@ -586,6 +601,8 @@ def atomic_file(path: str | os.PathLike) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        # mkstemp makes the file private (0600): give it what an ordinary write would
+        os.chmod(tmp_path, 0o666 & ~_umask())
         os.replace(tmp_path, path)
     finally:
         if tmp_path.exists():
@@ -617,6 +634,8 @@ def atomic_dir(path: str | os.PathLike, *, force: bool = False) -> Iterator[Path
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent))
     try:
         yield tmp
+        # mkdtemp makes the folder private (0700): give it what mkdir would
+        os.chmod(tmp, 0o777 & ~_umask())
         if path.exists():
             old = path.with_name(f".{path.name}.old.{os.getpid()}")
             os.replace(path, old)

@@ -7,7 +7,10 @@ depend on the units of the input.
 
 from __future__ import annotations
 
+import contextlib
 import enum
+import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
@@ -17,13 +20,16 @@ __all__ = [
     "CapMode",
     "LoftMethod",
     "LoftParams",
+    "MeshFormat",
     "NoiseModel",
+    "RunConfig",
     "SplitMode",
     "TopologyParams",
     "TraceParams",
     "Tuning",
     "is_strict",
     "set_strict",
+    "strict_scope",
 ]
 
 _STRICT = False
@@ -58,6 +64,36 @@ def is_strict() -> bool:
     True
     """
     return _STRICT
+
+
+@contextlib.contextmanager
+def strict_scope(flag: bool) -> Iterator[None]:
+    """Run a block with the invariant checks set to ``flag``, then restore them.
+
+    A worker process (spawned, or on a Dask cluster) does not share the parent's
+    strict flag: the pipeline carries it in :attr:`RunConfig.checks` and each job runs
+    under this scope.
+
+    Parameters
+    ----------
+    flag : bool
+
+    Examples
+    --------
+    >>> before = is_strict()
+    >>> with strict_scope(True):
+    ...     is_strict()
+    True
+    >>> is_strict() == before
+    True
+    """
+    global _STRICT
+    old = _STRICT
+    _STRICT = bool(flag)
+    try:
+        yield
+    finally:
+        _STRICT = old
 
 
 class _ChoiceEnum(enum.StrEnum):
@@ -111,6 +147,16 @@ class CapMode(_ChoiceEnum):
 
     DOME = "dome"
     FLAT = "flat"
+
+
+class MeshFormat(_ChoiceEnum):
+    """File format of the lofted mesh."""
+
+    STL = "stl"
+    PLY = "ply"
+    OBJ = "obj"
+    OFF = "off"
+    GLB = "glb"
 
 
 class NoiseModel(_ChoiceEnum):
@@ -455,6 +501,86 @@ class LoftParams:
             raise InputError(f"overlap_tolerance must be ≥ 0, got {self.overlap_tolerance}")
         if not (isinstance(self.sdf_resolution, int) and self.sdf_resolution >= 16):
             raise InputError(f"sdf_resolution must be an integer ≥ 16, got {self.sdf_resolution}")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything a run of a stack (``ellipca run``) is given, in one frozen value.
+
+    It travels whole to every worker, so a job sees the same settings (the invariant
+    checks included) wherever it runs.
+
+    Attributes
+    ----------
+    trace, topology, loft : TraceParams, TopologyParams, LoftParams
+        ``topology.closed`` is always set: a stack is made of closed sections.
+    mesh_format : MeshFormat
+        Format of ``mesh.<fmt>`` (default stl).
+    workers : int or None
+        Process-pool size, also the Dask LocalCluster's worker count (default: CPU count).
+    scheduler : str or None
+        Dask scheduler address, or ``"local"`` for a LocalCluster of ``workers``.
+    plots : bool
+        Write ``plots/`` (a figure per slice, the stack, the mesh).
+    fill : bool
+        Insert a slice where the input's z spacing shows a gap of exactly one slice
+        (the neighbours' points projected). Slices that fail to reconstruct are not
+        filled: they are skipped and lofted across.
+    repair : bool
+        Reconstruct a slice again with a neighbour as prior where the two do not
+        correspond one to one.
+    strict : bool
+        Stop at the first failed slice (nothing written).
+    force : bool
+        Replace an existing output folder.
+    progress : bool
+        Progress bars on stderr.
+    z_spacing, z0 : float
+        Levels ``z0 + i * z_spacing`` of 2-column files, in input units.
+    z_tolerance : float or None
+        Largest z deviation within a slice file, input units (default 1e-3 of the
+        spacing).
+    columns : tuple of str or None
+        Columns of text slice files (names or 1-based numbers).
+    checks : bool
+        The expensive invariant checks (:func:`is_strict`); by default the current
+        setting of the process that makes the config.
+    """
+
+    trace: TraceParams = field(default_factory=TraceParams)
+    topology: TopologyParams = field(default_factory=TopologyParams)
+    loft: LoftParams = field(default_factory=LoftParams)
+    mesh_format: MeshFormat = MeshFormat.STL
+    workers: int | None = None
+    scheduler: str | None = None
+    plots: bool = False
+    fill: bool = False
+    repair: bool = True
+    strict: bool = False
+    force: bool = False
+    progress: bool = False
+    z_spacing: float = 1.0
+    z0: float = 0.0
+    z_tolerance: float | None = None
+    columns: tuple[str, ...] | None = None
+    checks: bool = field(default_factory=is_strict)
+
+    def __post_init__(self) -> None:
+        fmt = str(self.mesh_format).lower().lstrip(".")
+        object.__setattr__(self, "mesh_format", MeshFormat.parse(fmt, name="mesh format"))
+        if not self.topology.closed:
+            object.__setattr__(self, "topology", replace(self.topology, closed=True))
+        if self.workers is not None and not (isinstance(self.workers, int) and self.workers >= 1):
+            raise InputError(f"workers must be an integer ≥ 1, got {self.workers!r}")
+        if not (self.z_spacing > 0):
+            raise InputError(f"z_spacing must be positive, got {self.z_spacing}")
+        if self.columns is not None:
+            object.__setattr__(self, "columns", tuple(self.columns))
+
+    @property
+    def n_workers(self) -> int:
+        """The worker count in effect (``workers``, or the CPU count)."""
+        return self.workers if self.workers is not None else (os.cpu_count() or 1)
 
 
 def split_kwargs(kwargs: dict[str, Any]) -> tuple[TraceParams, TopologyParams]:

@@ -1,21 +1,25 @@
-"""A stack end to end: read, reconstruct slices in parallel, loft, write, report.
+"""A stack end to end: read, reconstruct, make consistent, loft, write, plot.
 
-Per-slice reconstruction runs in a process pool (or on a Dask cluster) and comes back in
-slice order, so the output does not depend on the worker count. A stack is made of closed
-sections, so every slice is reconstructed with ``TopologyParams.closed`` set: free ends
-are paired and bridged, and a curve that still cannot close is reported per slice with
-its end coordinates and the reason (``unclosed`` in report.json). A slice fails only
-when it has no closed contour at all. ``split=auto`` then
-re-integrates, in the parent, every slice that had crossings, with its neighbours'
-material as the reference (integration only: fragments are reused). Then a slice whose
-contours do not correspond one to one with a neighbour's is reconstructed again with that
-neighbour's contours as a prior, and keeps the result only where it makes the stack more
-consistent (``repair``; :func:`ellipca_cli.stack.repair_from_neighbours`). A slice that
-fails is reported and skipped; its neighbours are lofted across the gap.
+:func:`run_stack` reads top to bottom as those stages. Per-slice reconstruction runs in
+a process pool (or on a Dask cluster) and comes back in slice order, so the output does
+not depend on the worker count; the slice plots render in the same pool. Every slice
+is reconstructed as closed sections (``TopologyParams.closed``): a curve that still
+cannot close is reported per slice (``unclosed``), and a slice fails only when it has
+no closed contour. ``split=auto`` and the neighbour repair then make the stack
+consistent (:mod:`ellipca_cli.stack`). A slice that fails is reported and skipped; its
+neighbours are lofted across the gap.
 
-Exit status (:class:`RunOutcome.exit_code`): 0 all slices succeeded; 3 some slices failed
-but a mesh was written (or ``strict`` stopped at the first failure); 2 bad input or usage
-(raised as :class:`~ellipca_cli.errors.InputError`); 1 internal error.
+Exit status (:attr:`RunOutcome.exit_code`, the rule of the README and ``--help``):
+
+* 0: every slice was reconstructed and the mesh written;
+* 3: OUTDIR was written, but incomplete: some slice files could not be read (a bad
+  row, a bad z) or some slices could not be reconstructed (the mesh is lofted from the
+  others), or the mesh could not be lofted; report.json says which and why. With
+  ``strict`` the first such failure stops the run instead, and nothing is written;
+* 2: bad input or usage, nothing written (:class:`~ellipca_cli.errors.InputError`):
+  an option, an existing OUTDIR, an input with no readable slice file at all;
+* 1: internal error (a bug: a programming error in a slice job, a broken invariant of
+  the mesh); OUTDIR is written with the traceback in report.json.
 """
 
 from __future__ import annotations
@@ -24,34 +28,39 @@ import contextlib
 import dataclasses
 import logging
 import os
-import platform
+import signal
 import sys
 import time
+import traceback
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import asdict, dataclass, field
+from concurrent.futures import Future
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ._version import __version__
 from .contour import Contour
-from .errors import EllipcaError, InputError, ReconstructionError
+from .errors import EllipcaError, InputError, InvariantError, ReconstructionError
 from .io import (
     SLICING_JSON,
     Slice,
+    Stack,
     atomic_dir,
     format_contours_csv,
     read_stack,
     write_json,
     write_mesh,
 )
-from .params import LoftParams, SplitMode, TopologyParams, TraceParams
-from .stack import fill_missing, material_region, repair_from_neighbours
-from .topology.closure import OpenEnd
+from .outcome import SliceOutcome
+from .params import RunConfig, SplitMode, strict_scope
+from .report import build_report, file_error_entry, slice_entry, unclosed_entries
+from .stack import fill_missing, find_gaps, repair_from_neighbours, resplit_from_neighbours
 
 __all__ = [
+    "RunConfig",
     "RunOutcome",
+    "SliceOutcome",
     "describe_unclosed",
     "fill_missing",
     "reconstruct_stack",
@@ -64,14 +73,20 @@ log = logging.getLogger(__name__)
 
 # open curves named one by one in a message; the rest are counted
 _UNCLOSED_SHOWN = 3
+# rejected files named one by one when no file of the input is readable
+_REJECTED_SHOWN = 5
 
-# errors a single slice may raise without taking down the stack (the job boundary);
-# anything else is a bug and propagates (exit 1)
-_SLICE_ERRORS: tuple[type[BaseException], ...] = (
-    EllipcaError,
-    ValueError,
+# programming errors a slice job reports as an internal error (with its traceback)
+# instead of letting one slice take the run down without a report
+_BUG_ERRORS: tuple[type[BaseException], ...] = (
+    InvariantError,
     ArithmeticError,
-    IndexError,
+    AssertionError,
+    AttributeError,
+    LookupError,
+    RuntimeError,
+    TypeError,
+    ValueError,
     np.linalg.LinAlgError,
 )
 
@@ -84,31 +99,6 @@ class RunOutcome:
     exit_code: int
     contours: list[list[Contour]] = field(default_factory=list)
     z: np.ndarray | None = None
-
-
-def unclosed_entries(unclosed: Iterable[OpenEnd]) -> list[dict[str, Any]]:
-    """Return the curves left open as report.json entries.
-
-    Parameters
-    ----------
-    unclosed : iterable of OpenEnd
-        From :attr:`ellipca_cli.topology.IntegrationResult.unclosed`.
-
-    Returns
-    -------
-    list of dict
-        ``{"start": [x, y], "end": [x, y], "reason": str}`` per curve: the end points in
-        input units, in the slice's own frame (z is the slice's).
-
-    Examples
-    --------
-    >>> unclosed_entries([OpenEnd((0.0, 1.0), (2.5, 1.0), "not_simple")])
-    [{'start': [0.0, 1.0], 'end': [2.5, 1.0], 'reason': 'not_simple'}]
-    """
-    return [
-        {"start": [float(v) for v in o.start], "end": [float(v) for v in o.end], "reason": o.reason}
-        for o in unclosed
-    ]
 
 
 def describe_unclosed(entries: list[dict[str, Any]], *, shown: int = _UNCLOSED_SHOWN) -> str:
@@ -127,6 +117,7 @@ def describe_unclosed(entries: list[dict[str, Any]], *, shown: int = _UNCLOSED_S
 
     Examples
     --------
+    >>> from ellipca_cli.topology.closure import OpenEnd
     >>> e = unclosed_entries([OpenEnd((0.0, 1.0), (2.5, 1.0), "not_simple")])
     >>> describe_unclosed(e)
     '1 curve left open from (0, 1) to (2.5, 1): not_simple'
@@ -147,6 +138,9 @@ def describe_unclosed(entries: list[dict[str, Any]], *, shown: int = _UNCLOSED_S
     return f"{len(entries)} curves left open: " + "; ".join(parts)
 
 
+# ---------------------------------------------------------------- executors, progress
+
+
 def _progress(iterable: Iterable, *, total: int, desc: str, enabled: bool) -> Iterable:
     from tqdm import tqdm
 
@@ -158,37 +152,14 @@ def _progress(iterable: Iterable, *, total: int, desc: str, enabled: bool) -> It
         file=sys.stderr,
         leave=False,
         unit="slice",
+        dynamic_ncols=True,
     )
 
 
-def _slice_job(args: tuple) -> dict:
-    """Reconstruct one slice (runs in a worker): never raises for a bad slice.
-
-    Also formats the slice's contour CSV, so that the parent only writes bytes.
-    """
-    from .topology import reconstruct_slice
-
-    points, z, tp, gp, keep_trace = args
-    t0 = time.perf_counter()
-    try:
-        res = reconstruct_slice(points, trace_params=tp, topology_params=gp)
-    except _SLICE_ERRORS as err:
-        return {
-            "ok": False,
-            "error": f"{type(err).__name__}: {err}",
-            "seconds": time.perf_counter() - t0,
-        }
-    return {
-        "ok": True,
-        "contours": res.contours,
-        "csv": format_contours_csv(res.contours, z),
-        "stats": res.stats,
-        "crossings": res.integration.crossings,
-        "unclosed": list(res.integration.unclosed),
-        "trace": res.trace if keep_trace else None,
-        "trace_for_auto": res.trace if res.integration.stats["crossings_split"] else None,
-        "seconds": time.perf_counter() - t0,
-    }
+def _ignore_sigint() -> None:
+    # Ctrl-C reaches the whole process group: the parent handles it, the workers are
+    # ended by it (no KeyboardInterrupt traceback from each worker)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 @contextlib.contextmanager
@@ -203,11 +174,15 @@ def _local_pool(workers: int) -> Iterator[Any]:
     # fork on Linux: workers start at once with the parent's imported modules (the CLI
     # process runs no threads of its own); spawn elsewhere
     ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-    ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
     try:
         yield ex
     except BaseException:
+        # interrupted or failed: end the workers now rather than finish their jobs
+        procs = list(getattr(ex, "_processes", {}).values())
         ex.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            p.terminate()
         raise
     ex.shutdown(wait=True)
 
@@ -226,7 +201,7 @@ def _map_pool(
     return list(_progress(it, total=len(jobs), desc=desc, enabled=progress))
 
 
-def _map_dask(fn: Callable, jobs: list, scheduler: str, progress: bool, desc: str) -> list:
+def _map_dask(fn: Callable, jobs: list, cfg: RunConfig, desc: str) -> list:
     try:
         from distributed import Client, LocalCluster
     except ImportError as err:
@@ -234,9 +209,9 @@ def _map_dask(fn: Callable, jobs: list, scheduler: str, progress: bool, desc: st
             "--scheduler needs Dask distributed: pip install 'ellipca-cli[dask]'"
         ) from err
     cluster = None
-    if scheduler == "local":
+    if cfg.scheduler == "local":
         cluster = LocalCluster(
-            n_workers=min(2, os.cpu_count() or 1),
+            n_workers=cfg.n_workers,
             threads_per_worker=1,
             processes=True,
             dashboard_address=None,
@@ -244,143 +219,302 @@ def _map_dask(fn: Callable, jobs: list, scheduler: str, progress: bool, desc: st
         client = Client(cluster)
     else:
         try:
-            client = Client(scheduler, timeout="20s")
+            client = Client(cfg.scheduler, timeout="20s")
         except OSError as err:
-            raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {err}") from err
+            raise InputError(f"cannot reach the Dask scheduler at {cfg.scheduler}: {err}") from err
     try:
         futs = client.map(fn, jobs, pure=False)
-        out = []
-        for f in _progress(futs, total=len(futs), desc=desc, enabled=progress):
-            out.append(f.result())
-        return out
+        return [
+            f.result() for f in _progress(futs, total=len(futs), desc=desc, enabled=cfg.progress)
+        ]
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
 
 
+# ---------------------------------------------------------------- one slice (a worker job)
+
+
+def _slice_job(args: tuple[np.ndarray, float, RunConfig, bool]) -> SliceOutcome:
+    """Reconstruct one slice in a worker: a bad slice or a bug is returned, not raised.
+
+    Also formats the slice's contour CSV, so that the parent only writes bytes.
+    """
+    from .topology import reconstruct_slice
+
+    points, z, cfg, keep_trace = args
+    t0 = time.perf_counter()
+    try:
+        with strict_scope(cfg.checks):
+            res = reconstruct_slice(points, trace_params=cfg.trace, topology_params=cfg.topology)
+    except _BUG_ERRORS as err:
+        if isinstance(err, EllipcaError) and not isinstance(err, InvariantError):
+            # a sample the library refuses on purpose (InputError is a ValueError)
+            return SliceOutcome(time.perf_counter() - t0, error=f"{type(err).__name__}: {err}")
+        return SliceOutcome(
+            time.perf_counter() - t0,
+            error=f"{type(err).__name__}: {err}",
+            traceback=traceback.format_exc(),
+        )
+    except EllipcaError as err:
+        return SliceOutcome(time.perf_counter() - t0, error=f"{type(err).__name__}: {err}")
+    return SliceOutcome(
+        time.perf_counter() - t0,
+        contours=res.contours,
+        stats=res.stats,
+        crossings=res.integration.crossings,
+        unclosed=list(res.integration.unclosed),
+        # split=auto integrates a slice with crossings again, reusing its fragments
+        trace=res.trace if keep_trace or res.integration.stats["crossings_split"] else None,
+        csv=format_contours_csv(res.contours, z),
+    )
+
+
 def reconstruct_stack(
     slices: list[Slice],
+    config: RunConfig | None = None,
     *,
-    trace_params: TraceParams,
-    topology_params: TopologyParams,
-    workers: int = 1,
-    scheduler: str | None = None,
-    progress: bool = False,
-    keep_traces: bool = False,
     executor: Any = None,
-    repair: bool = True,
-) -> list[dict]:
-    """Reconstruct every slice; results in slice order (see :func:`_slice_job`).
+) -> list[SliceOutcome]:
+    """Reconstruct every slice and make the stack consistent; outcomes in slice order.
 
-    The slices of a stack are closed sections: they are reconstructed with
-    ``closed=True`` whatever ``topology_params.closed`` says, and each result's
-    ``unclosed`` lists the curves that still could not close
-    (:class:`~ellipca_cli.topology.closure.OpenEnd`).
+    The slices of a stack are closed sections (``config.topology.closed`` is always
+    set): each outcome's ``unclosed`` lists the curves that still could not close, and a
+    slice with no closed contour at all fails. With ``split=auto`` a slice with
+    crossings is integrated again with its neighbours as reference; with
+    ``config.repair`` slices that do not correspond one to one with a neighbour are
+    reconstructed again with that neighbour as a prior (:mod:`ellipca_cli.stack`).
 
-    With ``repair``, slices that do not correspond one to one with a neighbour are
-    reconstructed again with that neighbour as a prior
-    (:func:`ellipca_cli.stack.repair_from_neighbours`).
+    Parameters
+    ----------
+    slices : list of Slice
+    config : RunConfig, optional
+    executor : concurrent.futures.Executor, optional
+        A running process pool (:func:`run_stack` shares one between its stages);
+        without it a pool of ``config.workers`` is started here. With a Dask
+        ``config.scheduler`` the slices go to the cluster and the rest runs here.
 
-    ``executor`` is a running process pool to use (:func:`run_stack` shares one between
-    reading and reconstruction); without it a pool of ``workers`` is started here. With
-    a Dask ``scheduler`` the slices go to the cluster and the repair runs here.
+    Returns
+    -------
+    list of SliceOutcome
     """
-    gp = dataclasses.replace(topology_params, closed=True)
+    cfg = config or RunConfig()
     with contextlib.ExitStack() as scope:
         ex = executor
-        if ex is None and not scheduler:
-            ex = scope.enter_context(_local_pool(workers))
-        return _reconstruct_stack(
-            slices, trace_params, gp, scheduler, progress, keep_traces, ex, repair
-        )
+        if ex is None and not cfg.scheduler:
+            ex = scope.enter_context(_local_pool(cfg.n_workers))
+        jobs = [(s.points, s.z, cfg, cfg.plots) for s in slices]
+        if cfg.scheduler:
+            outcomes = _map_dask(_slice_job, jobs, cfg, "reconstruction")
+        else:
+            outcomes = _map_pool(_slice_job, jobs, ex, cfg.progress, "reconstruction")
 
-
-def _reconstruct_stack(
-    slices: list[Slice],
-    trace_params: TraceParams,
-    topology_params: TopologyParams,
-    scheduler: str | None,
-    progress: bool,
-    keep_traces: bool,
-    ex: Any,
-    repair: bool,
-) -> list[dict]:
-    jobs = [(s.points, s.z, trace_params, topology_params, keep_traces) for s in slices]
-    if scheduler:
-        results = _map_dask(_slice_job, jobs, scheduler, progress, "reconstruction")
-    else:
-        results = _map_pool(_slice_job, jobs, ex, progress, "reconstruction")
-    if topology_params.split is SplitMode.AUTO:
-        from .topology import reconstruct_slice
-
-        todo = [k for k, r in enumerate(results) if r["ok"] and r.get("trace_for_auto")]
-        for k in _progress(todo, total=len(todo), desc="integration", enabled=progress):
-            nb = [
-                results[j]["contours"]
-                for j in (k - 1, k + 1)
-                if 0 <= j < len(results) and results[j]["ok"]
-            ]
-            ref = [m for m in (material_region(cs) for cs in nb) if m is not None]
-            if not ref:
-                continue
-            res = reconstruct_slice(
-                slices[k].points,
-                reference=ref,
-                topology_params=topology_params,
-                trace_result=results[k]["trace_for_auto"],
-            )
-            results[k].update(
-                contours=res.contours,
-                csv=format_contours_csv(res.contours, slices[k].z),
-                stats=res.stats,
-                crossings=res.integration.crossings,
-                unclosed=list(res.integration.unclosed),
-            )
-    for r in results:
-        r.pop("trace_for_auto", None)
-    if repair:
+        def show(iterable: Iterable, *, total: int, desc: str) -> Iterable:
+            return _progress(iterable, total=total, desc=desc, enabled=cfg.progress)
 
         def map_fn(fn: Callable, jobs: Iterable) -> list:
             return _map_pool(fn, list(jobs), ex, False, "")
 
-        def show(iterable: Iterable, *, total: int, desc: str) -> Iterable:
-            return _progress(iterable, total=total, desc=desc, enabled=progress)
+        with strict_scope(cfg.checks):
+            if cfg.topology.split is SplitMode.AUTO:
+                resplit_from_neighbours(slices, outcomes, cfg.topology, progress=show)
+            if cfg.repair:
+                repair_from_neighbours(
+                    slices, outcomes, cfg.trace, cfg.topology, map_fn=map_fn, progress=show
+                )
+    for o in outcomes:
+        if not cfg.plots:
+            o.trace = None
+        if o.ok and not any(c.closed for c in o.contours):
+            # a slice fails only without any closed contour (a curve left open beside
+            # a closed one is reported, not fatal); the message says where and why
+            why = describe_unclosed(unclosed_entries(o.unclosed)) if o.unclosed else ""
+            o.error = "ReconstructionError: no closed contour" + (f"; {why}" if why else "")
+    return outcomes
 
-        repair_from_neighbours(
-            slices, results, trace_params, topology_params, map_fn=map_fn, progress=show
+
+# ---------------------------------------------------------------- the run
+
+
+def _config(config: RunConfig | None, options: dict[str, Any]) -> RunConfig:
+    """Return the run's config: ``config`` with keyword options (older spelling) on top."""
+    renames = {"trace_params": "trace", "topology_params": "topology", "loft_params": "loft"}
+    opts = {renames.get(k, k): v for k, v in options.items()}
+    opts = {k: v for k, v in opts.items() if not (k in renames.values() and v is None)}
+    names = {f.name for f in dataclasses.fields(RunConfig)}
+    unknown = sorted(set(opts) - names)
+    if unknown:
+        raise TypeError(f"run_stack() got unexpected options: {', '.join(unknown)}")
+    return dataclasses.replace(config or RunConfig(), **opts)
+
+
+def _read(source: Any, cfg: RunConfig, ex: Any) -> Stack:
+    """Read the stack; refuse an input of which no file is readable, saying why per file."""
+
+    def map_fn(fn: Callable, jobs: Iterable) -> list:
+        # parsing a file takes milliseconds: a few chunks per worker
+        jobs = list(jobs)
+        return _map_pool(fn, jobs, ex, False, "", max(1, len(jobs) // (4 * cfg.n_workers)))
+
+    stack = read_stack(
+        source,
+        z_spacing=cfg.z_spacing,
+        z0=cfg.z0,
+        z_tolerance=cfg.z_tolerance,
+        on_error="collect",
+        map_fn=map_fn,
+        columns=cfg.columns,
+    )
+    if not stack.slices:
+        errs = [e for _, _, e in stack.errors]
+        lines = [f"  {e}" for e in errs[:_REJECTED_SHOWN]]
+        if len(errs) > _REJECTED_SHOWN:
+            lines.append(f"  ... and {len(errs) - _REJECTED_SHOWN} more files rejected")
+        raise InputError(
+            f"{source}: no readable slice file ({len(errs)} rejected):\n" + "\n".join(lines)
         )
-    return results
+    if cfg.strict and stack.errors:
+        raise ReconstructionError(f"slice failed: {stack.errors[0][2]}")
+    return fill_missing(stack) if cfg.fill else stack
 
 
-def _machine() -> dict:
-    return {
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "cpus": os.cpu_count(),
+def _loft(
+    contours: list[list[Contour]], z: np.ndarray, cfg: RunConfig, frame: Any
+) -> tuple[Any, dict[str, Any] | None, bool]:
+    """Loft the good slices: (mesh in output coordinates or None, report entry, internal)."""
+    from .loft import loft, mesh_summary
+
+    if not contours:
+        return None, {"error": "no slice was reconstructed: nothing to loft"}, False
+    try:
+        with strict_scope(cfg.checks):
+            res = loft(contours, z, params=cfg.loft)
+    except InvariantError as err:
+        # a broken guarantee of the mesh is a bug, not a bad input
+        return None, {"error": str(err), "traceback": traceback.format_exc()}, True
+    except EllipcaError as err:
+        return None, {"error": str(err)}, False
+    mesh = res.mesh
+    if frame is not None:
+        mesh = mesh.copy()
+        mesh.apply_transform(frame.matrix())
+    info = {
+        "path": f"mesh.{cfg.mesh_format}",
+        **mesh_summary(mesh),
+        "method_per_slab": [s["method"] for s in res.slabs],
+        "branching_slabs": [s["slab"] for s in res.slabs if s.get("branchings")],
     }
+    return mesh, info, False
+
+
+def _write_contours(
+    tmp: Path, slices: list[Slice], outcomes: list[SliceOutcome], frame: Any
+) -> None:
+    (tmp / "contours").mkdir()
+    for s, o in zip(slices, outcomes, strict=True):
+        if not o.ok:
+            continue
+        csv = o.csv
+        if frame is not None or csv is None:
+            csv = format_contours_csv(o.contours, s.z, frame=frame)
+        (tmp / "contours" / f"{s.stem}.csv").write_text(csv, encoding="utf-8")
+    if frame is not None:
+        # `ellipca loft OUT/contours` maps the world coordinates back into the frame
+        write_json(
+            tmp / "contours" / SLICING_JSON, {"coordinates": "world", "frame": frame.to_dict()}
+        )
+
+
+def _plot_slice_job(args: tuple) -> None:
+    from . import plot
+
+    path, points, contours, fragments, crossings, title = args
+    plot.plot_slice(path, points, contours, fragments=fragments, crossings=crossings, title=title)
+
+
+def _plot_stack_job(args: tuple) -> None:
+    from . import plot
+
+    path, contours, z = args
+    plot.plot_stack(path, contours, z)
+
+
+def _slice_title(s: Slice, o: SliceOutcome, slices: list[Slice]) -> str:
+    n = len(o.contours)
+    title = f"{s.stem} (z = {s.z:g}): {n} contour{'' if n == 1 else 's'}"
+    if o.repaired_from is not None:
+        title += f", traced again with {slices[o.repaired_from].stem} as prior"
+    return title
+
+
+def _submit_plots(
+    folder: Path, slices: list[Slice], outcomes: list[SliceOutcome], ex: Any
+) -> list[Future | Callable[[], None]]:
+    """Start the slice and stack figures: on the pool, or as calls to make later."""
+    folder.mkdir()
+    good = [k for k, o in enumerate(outcomes) if o.ok]
+    jobs: list[tuple[Callable, tuple]] = [
+        (
+            _plot_slice_job,
+            (
+                folder / f"{slices[k].stem}.png",
+                slices[k].points,
+                outcomes[k].contours,
+                outcomes[k].trace.fragments if outcomes[k].trace is not None else None,
+                outcomes[k].crossings,
+                _slice_title(slices[k], outcomes[k], slices),
+            ),
+        )
+        for k in good
+    ]
+    if good:
+        zz = np.array([slices[k].z for k in good])
+        jobs.append(
+            (_plot_stack_job, (folder / "stack.png", [outcomes[k].contours for k in good], zz))
+        )
+    if ex is None:
+        return [lambda fn=fn, a=a: fn(a) for fn, a in jobs]
+    return [ex.submit(fn, a) for fn, a in jobs]
+
+
+def _wait_plots(pending: list[Future | Callable[[], None]], progress: bool) -> None:
+    import concurrent.futures as cf
+
+    futs = [p for p in pending if isinstance(p, Future)]
+    calls = [p for p in pending if not isinstance(p, Future)]
+    for p in _progress(calls, total=len(calls), desc="plots", enabled=progress):
+        p()
+    for f in _progress(cf.as_completed(futs), total=len(futs), desc="plots", enabled=progress):
+        f.result()
+
+
+def _gaps(slices: list[Slice], outcomes: list[SliceOutcome]) -> list[dict[str, Any]]:
+    """Return the jumps of the lofted levels, with the failed slices that lie in them."""
+    good = [k for k, o in enumerate(outcomes) if o.ok]
+    zz = np.array([slices[k].z for k in good])
+    out = []
+    for i, j in find_gaps(zz):
+        a, b = slices[good[i]], slices[good[j]]
+        failed = [
+            s.stem for s, o in zip(slices, outcomes, strict=True) if not o.ok and a.z < s.z < b.z
+        ]
+        out.append(
+            {
+                "from": {"stem": a.stem, "z": a.z},
+                "to": {"stem": b.stem, "z": b.z},
+                "spacing": float(np.median(np.diff(zz))),
+                "failed_slices": failed,
+            }
+        )
+    return out
 
 
 def run_stack(
     source: str | os.PathLike,
     outdir: str | os.PathLike,
-    *,
-    trace_params: TraceParams | None = None,
-    topology_params: TopologyParams | None = None,
-    loft_params: LoftParams | None = None,
-    mesh_format: str = "stl",
-    workers: int | None = None,
-    scheduler: str | None = None,
-    plots: bool = False,
-    fill: bool = False,
-    repair: bool = True,
-    strict: bool = False,
-    force: bool = False,
-    progress: bool = False,
-    z_spacing: float = 1.0,
-    z0: float = 0.0,
-    z_tolerance: float | None = None,
-    columns: tuple[str, ...] | None = None,
+    config: RunConfig | None = None,
+    **options: Any,
 ) -> RunOutcome:
     """Run the whole pipeline on a stack and write OUTDIR atomically.
 
@@ -390,31 +524,12 @@ def run_stack(
         Folder, glob or single stacked file (:func:`ellipca_cli.io.read_stack`).
     outdir : path-like
         Output folder: ``contours/*.csv``, ``mesh.<fmt>``, ``report.json``, ``plots/``.
-    trace_params, topology_params, loft_params : optional
-        ``topology_params.closed`` is set: every slice is reconstructed as closed
-        sections, and the curves that cannot close are listed per slice in the report
-        (``unclosed``: end points and reason).
-    mesh_format : {"stl", "ply", "obj", "off", "glb"}
-    workers : int, optional
-        Process-pool size (default: CPU count).
-    scheduler : str, optional
-        Dask scheduler address, or ``"local"`` for a LocalCluster.
-    plots : bool
-    fill : bool
-        Fill one-slice gaps by projecting the neighbours (:func:`fill_missing`).
-    repair : bool
-        Reconstruct slices that break the stack's continuity again with a neighbour as
-        prior (:func:`ellipca_cli.stack.repair_from_neighbours`).
-    strict : bool
-        Stop at the first failed slice (exit 3, nothing written).
-    force : bool
-        Replace an existing OUTDIR.
-    progress : bool
-        tqdm progress bars on stderr.
-    z_spacing, z0, z_tolerance : float
-        See :func:`ellipca_cli.io.read_stack`.
-    columns : tuple of str, optional
-        Columns of text slice files (:func:`ellipca_cli.io.read_stack`).
+    config : RunConfig, optional
+        The run's settings (defaults: :class:`~ellipca_cli.params.RunConfig`).
+    **options
+        Fields of :class:`~ellipca_cli.params.RunConfig` that replace the config's
+        (``workers=2``, ``fill=True``, ...); ``trace_params``, ``topology_params`` and
+        ``loft_params`` are accepted for ``trace``, ``topology`` and ``loft``.
 
     A folder with a ``slicing.json`` (``ellipca slice``) has its contours CSV and mesh
     written in the source's coordinates (the frame's ``to_world``), with a copy of the
@@ -424,270 +539,89 @@ def run_stack(
     Returns
     -------
     RunOutcome
+        Its ``exit_code`` follows the module's rule (0, 3 or 1).
 
     Raises
     ------
     InputError
-        Bad input or usage (exit 2).
+        Bad input or usage (exit 2): nothing is written.
+    ReconstructionError
+        ``strict`` and a slice failed (exit 3): nothing is written.
     """
-    tp = trace_params or TraceParams()
-    # a stack is closed sections (and the report shows the parameters in effect)
-    gp = dataclasses.replace(topology_params or TopologyParams(), closed=True)
-    lp = loft_params or LoftParams()
-    fmt = mesh_format.lower().lstrip(".")
-    if fmt not in ("stl", "ply", "obj", "off", "glb"):
-        raise InputError(f"mesh format must be one of stl, ply, obj, off, glb; got {mesh_format!r}")
+    cfg = _config(config, options)
     out = Path(outdir)
-    if out.exists() and not force:
+    if out.exists() and not cfg.force:
         raise InputError(f"{out}: output folder exists; use --force to replace it")
-    nw = workers if workers is not None else (os.cpu_count() or 1)
-    # one local pool serves reading and reconstruction (with a Dask scheduler the files
-    # are read here: the cluster's workers need not see this file system)
-    with _local_pool(1 if scheduler else nw) as ex:
-        return _run(
-            source,
-            out,
-            ex,
-            params=(tp, gp, lp),
-            fmt=fmt,
-            nw=nw,
-            scheduler=scheduler,
-            flags={
-                "plots": plots,
-                "fill": fill,
-                "repair": repair,
-                "strict": strict,
-                "force": force,
-            },
-            progress=progress,
-            read_kw={
-                "z_spacing": z_spacing,
-                "z0": z0,
-                "z_tolerance": z_tolerance,
-                "columns": columns,
-            },
-        )
-
-
-def _run(
-    source: str | os.PathLike,
-    out: Path,
-    ex: Any,
-    *,
-    params: tuple[TraceParams, TopologyParams, LoftParams],
-    fmt: str,
-    nw: int,
-    scheduler: str | None,
-    flags: dict[str, bool],
-    progress: bool,
-    read_kw: dict[str, Any],
-) -> RunOutcome:
-    """Run the body of :func:`run_stack` with the run's process pool ``ex`` (or None)."""
-    tp, gp, lp = params
-    plots, fill, repair, strict, force = (
-        flags[k] for k in ("plots", "fill", "repair", "strict", "force")
-    )
-    z_spacing, z0, z_tolerance, columns = (
-        read_kw[k] for k in ("z_spacing", "z0", "z_tolerance", "columns")
-    )
     t_start = time.perf_counter()
-    timings: dict[str, float] = {}
-    t0 = time.perf_counter()
+    seconds: dict[str, float] = {}
 
-    def map_fn(fn: Callable, jobs: Iterable) -> list:
-        # parsing a file takes milliseconds: a few chunks per worker
-        jobs = list(jobs)
-        return _map_pool(fn, jobs, ex, False, "", max(1, len(jobs) // (4 * nw)))
+    def lap(stage: str, t0: float) -> float:
+        seconds[stage] = time.perf_counter() - t0
+        return time.perf_counter()
 
-    stack = read_stack(
-        source,
-        z_spacing=z_spacing,
-        z0=z0,
-        z_tolerance=z_tolerance,
-        on_error="collect",
-        map_fn=map_fn,
-        columns=columns,
-    )
-    # slice coordinates -> the source's (a sliced cloud's slicing.json); None: the same
-    frame = stack.frame
-    if strict and stack.errors:
-        raise ReconstructionError(f"slice failed: {stack.errors[0][2]}")
-    if fill:
-        stack = fill_missing(stack)
-    timings["reading"] = time.perf_counter() - t0
-    if not stack.slices:
-        raise InputError(f"{source}: no readable slice")
-    t0 = time.perf_counter()
-    results = reconstruct_stack(
-        stack.slices,
-        trace_params=tp,
-        topology_params=gp,
-        workers=nw,
-        scheduler=scheduler,
-        progress=progress,
-        keep_traces=plots,
-        executor=ex,
-        repair=repair,
-    )
-    timings["reconstruction"] = time.perf_counter() - t0
-    per_slice: list[dict] = []
-    for stem, z, err in stack.errors:
-        per_slice.append(
-            {"file": err.path, "stem": stem, "z": z, "status": "failed", "error": str(err)}
-        )
-    good: list[int] = []
-    for k, (s, r) in enumerate(zip(stack.slices, results, strict=True)):
-        entry: dict[str, Any] = {
-            "file": s.source,
-            "stem": s.stem,
-            "z": s.z,
-            "points_read": s.n_read,
-            "duplicates_dropped": s.n_duplicates,
-            "filled": s.filled,
-            "seconds": round(r["seconds"], 4),
-        }
-        unclosed = unclosed_entries(r.get("unclosed", ()))
-        if r["ok"]:
-            entry["unclosed"] = unclosed
-        if r["ok"] and not any(c.closed for c in r["contours"]):
-            # a slice fails only without any closed contour (a curve left open beside
-            # a closed one is reported, not fatal); the message says where and why
-            why = f"; {describe_unclosed(unclosed)}" if unclosed else ""
-            r = {**r, "ok": False, "error": f"ReconstructionError: no closed contour{why}"}
-            results[k] = r
-        if r["ok"]:
-            st = r["stats"]
-            entry.update(
-                status="ok",
-                delta=st["delta"],
-                noise=st["noise"],
-                radius=st["radius"],
-                fragments=st["fragments"],
-                crossings_split=st["crossings_split"],
-                contours_closed=st["contours_closed"],
-                contours_open=st["contours_open"],
-                points_unexplained=st["points_unexplained"],
-                point_accesses={
-                    "inclusion": st["point_accesses_inclusion"],
-                    "decimation": st["point_accesses_decimation"],
-                },
-                seeds=st["seeds"],
-                trials_histogram=st["trials_histogram"],
-                # refinement (None when --no-refine): mean vertex displacement, input units
-                refine_mean_displacement=st.get("refine_mean_displacement"),
-            )
-            if "repaired_from" in r:
-                # the tracer's figures above describe the first reconstruction
-                entry.update(
-                    repaired_from=stack.slices[r["repaired_from"]].stem,
-                    contours_before=r["contours_before"],
-                )
-            good.append(k)
-        else:
-            entry.update(status="failed", error=r["error"])
-            log.warning("slice %s failed: %s", s.source, r["error"])
-            if strict:
-                raise ReconstructionError(f"{s.source}: {r['error']}")
-        per_slice.append(entry)
-    per_slice.sort(key=lambda e: (e["z"] is None, e["z"] if e["z"] is not None else 0))
-    n_failed = sum(1 for e in per_slice if e["status"] == "failed")
-    if strict and n_failed:
-        raise ReconstructionError(f"{n_failed} slice(s) failed")
-    contours = [results[k]["contours"] for k in good]
-    zz = np.array([stack.slices[k].z for k in good])
-    report: dict[str, Any] = {
-        "tool": "ellipca_cli",
-        "version": __version__,
-        "input": str(source),
-        "parameters": {
-            "trace": asdict(tp),
-            "topology": asdict(gp),
-            "loft": asdict(lp),
-            "mesh_format": fmt,
-            "workers": nw,
-            "scheduler": scheduler,
-            "fill_missing": fill,
-            "repair": repair,
-            "z_spacing": z_spacing,
-            "z0": z0,
-            "z_tolerance": z_tolerance,
-        },
-        "machine": _machine(),
-        "frame": frame.to_dict() if frame is not None else None,
-        "slices": per_slice,
-        "summary": {"slices": len(per_slice), "ok": len(good), "failed": n_failed},
-    }
-    with atomic_dir(out, force=force) as tmp:
-        (tmp / "contours").mkdir()
+    # one local pool serves every stage (with a Dask scheduler the files are read here
+    # and the slices reconstructed on the cluster, whose workers need not see the files)
+    with _local_pool(1 if cfg.scheduler else cfg.n_workers) as ex:
         t0 = time.perf_counter()
-        for k in _progress(good, total=len(good), desc="writing", enabled=progress):
-            s = stack.slices[k]
-            csv = results[k]["csv"]
-            if frame is not None:
-                csv = format_contours_csv(results[k]["contours"], s.z, frame=frame)
-            (tmp / "contours" / f"{s.stem}.csv").write_text(csv, encoding="utf-8")
-        if frame is not None:
-            # `ellipca loft OUT/contours` maps the world coordinates back into the frame
-            write_json(
-                tmp / "contours" / SLICING_JSON, {"coordinates": "world", "frame": frame.to_dict()}
-            )
-        timings["writing"] = time.perf_counter() - t0
-        mesh = None
-        if len(good) >= 1:
-            from .loft import loft, mesh_summary
-
-            t0 = time.perf_counter()
-            try:
-                res = loft(contours, zz, params=lp)
-            except EllipcaError as err:
-                report["mesh"] = {"error": str(err)}
-                log.warning("lofting failed: %s", err)
-            else:
-                mesh = res.mesh
-                if frame is not None:
-                    mesh = mesh.copy()
-                    mesh.apply_transform(frame.matrix())
-                mpath = tmp / f"mesh.{fmt}"
-                write_mesh(mpath, mesh)
-                report["mesh"] = {
-                    "path": f"mesh.{fmt}",
-                    **mesh_summary(mesh),
-                    "method_per_slab": [s["method"] for s in res.slabs],
-                    "branching_slabs": [s["slab"] for s in res.slabs if s.get("branchings")],
-                }
-            timings["lofting"] = time.perf_counter() - t0
-        if plots:
-            from . import plot
-
-            t0 = time.perf_counter()
-            (tmp / "plots").mkdir()
-            for k in _progress(good, total=len(good), desc="plots", enabled=progress):
-                s = stack.slices[k]
-                r = results[k]
-                plot.plot_slice(
-                    tmp / "plots" / f"{s.stem}.png",
-                    s.points,
-                    r["contours"],
-                    fragments=r["trace"].fragments if r.get("trace") else None,
-                    crossings=r["crossings"],
-                    title=f"{s.stem} (z = {s.z:g}): {len(r['contours'])} contours"
-                    + (
-                        f", traced again with {stack.slices[r['repaired_from']].stem} as prior"
-                        if "repaired_from" in r
-                        else ""
-                    ),
+        stack = _read(source, cfg, ex)
+        slices = stack.slices
+        t0 = lap("reading", t0)
+        outcomes = reconstruct_stack(slices, cfg, executor=ex)
+        t0 = lap("reconstruction", t0)
+        if cfg.strict:
+            bad = next((k for k, o in enumerate(outcomes) if not o.ok), None)
+            if bad is not None:
+                raise ReconstructionError(
+                    f"slice failed: {slices[bad].source} (z={slices[bad].z:g}): "
+                    f"{outcomes[bad].error}"
                 )
-            if contours:
-                plot.plot_stack(tmp / "plots" / "stack.png", contours, zz)
+        good = [k for k, o in enumerate(outcomes) if o.ok]
+        contours = [outcomes[k].contours for k in good]
+        zz = np.array([slices[k].z for k in good])
+        with atomic_dir(out, force=cfg.force) as tmp:
+            pending = _submit_plots(tmp / "plots", slices, outcomes, ex) if cfg.plots else []
+            mesh, mesh_info, mesh_bug = _loft(contours, zz, cfg, stack.frame)
             if mesh is not None:
-                report["mesh"]["render"] = plot.plot_mesh(tmp / "plots" / "mesh.png", mesh)
-            timings["plots"] = time.perf_counter() - t0
-        timings["total"] = time.perf_counter() - t_start
-        report["seconds"] = {k: round(v, 4) for k, v in timings.items()}
-        write_json(tmp / "report.json", report)
-    code = 0 if n_failed == 0 and mesh is not None else 3
-    if mesh is None and not good:
+                write_mesh(tmp / f"mesh.{cfg.mesh_format}", mesh)
+            t0 = lap("lofting", t0)
+            _write_contours(tmp, slices, outcomes, stack.frame)
+            t0 = lap("writing", t0)
+            if cfg.plots:
+                if mesh is not None:
+                    from . import plot
+
+                    # its own process (pyvista), while the pool renders the slices
+                    mesh_info["render"] = plot.plot_mesh(tmp / "plots" / "mesh.png", mesh)
+                _wait_plots(pending, cfg.progress)
+                t0 = lap("plots", t0)
+            seconds["total"] = time.perf_counter() - t_start
+            entries = [file_error_entry(stem, z, e) for stem, z, e in stack.errors]
+            entries += [
+                slice_entry(
+                    s,
+                    o,
+                    prior_stem=slices[o.repaired_from].stem
+                    if o.repaired_from is not None
+                    else None,
+                )
+                for s, o in zip(slices, outcomes, strict=True)
+            ]
+            report = build_report(
+                str(source),
+                cfg,
+                entries,
+                frame=stack.frame.to_dict() if stack.frame is not None else None,
+                mesh=mesh_info,
+                gaps=_gaps(slices, outcomes),
+                seconds=seconds,
+            )
+            write_json(tmp / "report.json", report)
+    if mesh_bug or any(o.internal for o in outcomes):
+        code = 1
+    elif mesh is None or report["summary"]["failed"]:
         code = 3
+    else:
+        code = 0
     return RunOutcome(report, code, contours, zz)
 
 
@@ -695,11 +629,8 @@ def run_cloud(
     cloud: str | os.PathLike,
     outdir: str | os.PathLike,
     slicing: Any,
-    *,
-    columns: tuple[str, ...] | None = None,
-    force: bool = False,
-    progress: bool = False,
-    **run_kw: Any,
+    config: RunConfig | None = None,
+    **options: Any,
 ) -> RunOutcome:
     """Slice a 3D point cloud and run the pipeline on the slices, in one go.
 
@@ -714,14 +645,10 @@ def run_cloud(
     outdir : path-like
     slicing : SliceParams
         How to slice (:class:`ellipca_cli.slicing.SliceParams`).
-    columns : tuple of str, optional
-        Columns of a text cloud.
-    force : bool
-        Replace an existing OUTDIR.
-    progress : bool
-        tqdm progress bars on stderr.
-    **run_kw
-        Passed to :func:`run_stack`.
+    config : RunConfig, optional
+        ``columns`` also picks the columns of a text cloud.
+    **options
+        Fields of :class:`~ellipca_cli.params.RunConfig`, as for :func:`run_stack`.
 
     Returns
     -------
@@ -731,19 +658,20 @@ def run_cloud(
     """
     from .clouds import refuse_output_over, slice_cloud_file
 
+    cfg = _config(config, options)
     out = Path(outdir)
     refuse_output_over(out, Path(cloud))
-    if out.exists() and not force:
+    if out.exists() and not cfg.force:
         raise InputError(f"{out}: output folder exists; use --force to replace it")
 
     def show(iterable: Iterable, desc: str) -> Iterable:
         from tqdm import tqdm
 
-        return tqdm(iterable, desc=desc, disable=not progress, file=sys.stderr, leave=False)
+        return tqdm(iterable, desc=desc, disable=not cfg.progress, file=sys.stderr, leave=False)
 
-    with atomic_dir(out, force=force) as tmp:
-        rec = slice_cloud_file(cloud, tmp / "slices", slicing, columns=columns, progress=show)
-        outcome = run_stack(tmp / "slices", tmp / "run", progress=progress, **run_kw)
+    with atomic_dir(out, force=cfg.force) as tmp:
+        rec = slice_cloud_file(cloud, tmp / "slices", slicing, columns=cfg.columns, progress=show)
+        outcome = run_stack(tmp / "slices", tmp / "run", dataclasses.replace(cfg, force=False))
         for child in (tmp / "run").iterdir():
             os.replace(child, tmp / child.name)
         (tmp / "run").rmdir()

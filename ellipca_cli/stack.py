@@ -11,6 +11,9 @@ pipeline hands in the map function (a process pool's map) and a progress wrapper
 - :func:`fill_missing`: a slice inserted where the z spacing shows a gap of one slice.
 - :func:`material_region`: the even-odd material of a slice's contours, the reference
   of ``split=auto``.
+- :func:`resplit_from_neighbours`: ``split=auto``'s second pass, crossings reconnected
+  with the neighbours' material as reference.
+- :func:`find_gaps`: where the z spacing jumps (lofted across, worth a warning).
 """
 
 from __future__ import annotations
@@ -24,13 +27,21 @@ from scipy.spatial import cKDTree
 
 from .contour import Contour, nest, polyline_length
 from .geometry import densify, near_curves
-from .io import Slice, Stack, format_contours_csv
+from .io import Slice, Stack
+from .outcome import SliceOutcome
 from .params import TopologyParams, TraceParams
 from .pca import Scale
-from .topology import check_manifold, integrate
+from .topology import check_manifold, integrate, reconstruct_slice
 from .trace import trace, validate_points
 
-__all__ = ["fill_missing", "material_region", "reconstruct_with_prior", "repair_from_neighbours"]
+__all__ = [
+    "fill_missing",
+    "find_gaps",
+    "material_region",
+    "reconstruct_with_prior",
+    "repair_from_neighbours",
+    "resplit_from_neighbours",
+]
 
 log = logging.getLogger(__name__)
 
@@ -240,7 +251,7 @@ def _prior_job(args: tuple) -> tuple[list[Contour] | None, list[bool], float]:
 
 def repair_from_neighbours(
     slices: list[Slice],
-    results: list[dict],
+    results: list[SliceOutcome],
     tp: TraceParams,
     gp: TopologyParams,
     *,
@@ -270,9 +281,8 @@ def repair_from_neighbours(
     Parameters
     ----------
     slices : list of Slice
-    results : list of dict
-        The pipeline's per-slice results (``ok``, ``contours``, ``stats``, ...), in slice
-        order; updated in place.
+    results : list of SliceOutcome
+        The pipeline's per-slice outcomes, in slice order; updated in place.
     tp, gp : TraceParams, TopologyParams
     map_fn : callable, optional
         ``map_fn(fn, jobs)``: the results of ``fn`` over ``jobs``, in order (the builtin
@@ -288,7 +298,7 @@ def repair_from_neighbours(
     consistent: dict[tuple[int, int], bool] = {}
 
     def nbrs(k: int) -> list[int]:
-        return [j for j in (k - 1, k + 1) if 0 <= j < n and results[j]["ok"]]
+        return [j for j in (k - 1, k + 1) if 0 <= j < n and results[j].ok]
 
     times: dict[int, int] = {}  # how often each slice was repaired (at most twice)
     tried: set[tuple[int, int, int, int]] = set()  # (k, j, times[k], times[j]) attempted
@@ -296,9 +306,9 @@ def repair_from_neighbours(
         pairs = [
             (k, k + 1)
             for k in range(n - 1)
-            if results[k]["ok"] and results[k + 1]["ok"] and (k, k + 1) not in consistent
+            if results[k].ok and results[k + 1].ok and (k, k + 1) not in consistent
         ]
-        jobs = [(results[a]["contours"], results[b]["contours"], zs[b] - zs[a]) for a, b in pairs]
+        jobs = [(results[a].contours, results[b].contours, zs[b] - zs[a]) for a, b in pairs]
         consistent.update(zip(pairs, run(_pair_job, jobs), strict=True))
 
         def ok_with(k: int, j: int) -> bool:
@@ -307,21 +317,21 @@ def repair_from_neighbours(
         todo = [
             k
             for k in range(n)
-            if results[k]["ok"] and times.get(k, 0) < 2 and not all(ok_with(k, j) for j in nbrs(k))
+            if results[k].ok and times.get(k, 0) < 2 and not all(ok_with(k, j) for j in nbrs(k))
         ]
         attempts, jobs = [], []
         for k in todo:
-            st = results[k]["stats"]
+            st = results[k].stats
             scale = Scale(st["delta"], st["noise"], st["radius"], 0.0, st["delta"])
             band = max(2.0 * st["noise"], st["delta"])
-            neighbours = [(results[i]["contours"], abs(zs[i] - zs[k])) for i in nbrs(k)]
+            neighbours = [(results[i].contours, abs(zs[i] - zs[k])) for i in nbrs(k)]
             for j in nbrs(k):
                 key = (k, j, times.get(k, 0), times.get(j, 0))
                 if not ok_with(k, j) and key not in tried:  # (same inputs, same outcome)
                     tried.add(key)
                     attempts.append((k, j))
                     jobs.append(
-                        (slices[k].points, results[j]["contours"], scale, tp, gp, neighbours, band)
+                        (slices[k].points, results[j].contours, scale, tp, gp, neighbours, band)
                     )
         outcomes = list(show(run(_prior_job, jobs), total=len(jobs), desc="repair"))
         best: dict[int, tuple] = {}
@@ -332,15 +342,15 @@ def repair_from_neighbours(
             js = nbrs(k)
             score0 = sum(ok_with(k, i) for i in js)
             score = sum(cons)
-            st = r["stats"]
+            st = r.stats
             band = max(2.0 * st["noise"], st["delta"])
             # more consistent neighbours, or as many and a finer separation: each group
             # closing on its own is the points' evidence for the split (two neighbouring
             # slices merged the same way tie otherwise)
-            n_new, n_old = len(cs), sum(1 for c in r["contours"] if c.closed)
+            n_new, n_old = len(cs), sum(1 for c in r.contours if c.closed)
             if not (score > score0 or (score == score0 and n_new > n_old)):
                 continue
-            if expl < _explained(slices[k].points, r["contours"], band) - 0.02:
+            if expl < _explained(slices[k].points, r.contours, band) - 0.02:
                 continue
             if k not in best or (score, n_new) > best[k][0]:
                 best[k] = ((score, n_new), j, cs)
@@ -349,17 +359,16 @@ def repair_from_neighbours(
             r = results[k]
             log.info("slice %s reconstructed again with slice %s as prior", k, j)
             times[k] = times.get(k, 0) + 1
-            r.setdefault("contours_before", sum(1 for c in r["contours"] if c.closed))
-            r.update(
-                contours=cs,
-                csv=format_contours_csv(cs, slices[k].z),
-                repaired_from=j,
-                crossings=[],
-                unclosed=[],  # every contour of an accepted repair is closed
-                trace=None,  # the first trace's fragments no longer describe the contours
-            )
-            r["stats"] = {
-                **r["stats"],
+            if r.contours_before is None:
+                r.contours_before = sum(1 for c in r.contours if c.closed)
+            r.contours = cs
+            r.csv = None  # formatted when written
+            r.repaired_from = j
+            r.crossings = []
+            r.unclosed = []  # every contour of an accepted repair is closed
+            r.trace = None  # the first trace's fragments no longer describe the contours
+            r.stats = {
+                **r.stats,
                 "contours_closed": sum(1 for c in cs if c.closed),
                 "contours_open": sum(1 for c in cs if not c.closed),
             }
@@ -367,3 +376,85 @@ def repair_from_neighbours(
                 del consistent[key]
         if not best:
             break
+
+
+def resplit_from_neighbours(
+    slices: list[Slice],
+    results: list[SliceOutcome],
+    gp: TopologyParams,
+    *,
+    progress: Callable[..., Iterable] | None = None,
+) -> None:
+    """Integrate each slice that split crossings again, its neighbours' material as reference.
+
+    ``split=auto`` decides how a crossing reconnects by the material of the slices on
+    either side (:func:`material_region`); the fragments are reused (``trace`` of
+    each outcome). Updates ``results`` in place; a slice without a reconstructed
+    neighbour keeps its first integration.
+
+    Parameters
+    ----------
+    slices : list of Slice
+    results : list of SliceOutcome
+        In slice order; those with a ``trace`` and crossings split are integrated again.
+    gp : TopologyParams
+    progress : callable, optional
+        ``progress(iterable, total=..., desc=...)``.
+    """
+    show = progress or _no_progress
+    n = len(results)
+    todo = [
+        k
+        for k, r in enumerate(results)
+        if r.ok and r.trace is not None and r.stats.get("crossings_split")
+    ]
+    for k in show(todo, total=len(todo), desc="integration"):
+        nb = [results[j].contours for j in (k - 1, k + 1) if 0 <= j < n and results[j].ok]
+        ref = [m for m in (material_region(cs) for cs in nb) if m is not None]
+        if not ref:
+            continue
+        res = reconstruct_slice(
+            slices[k].points, reference=ref, topology_params=gp, trace_result=results[k].trace
+        )
+        r = results[k]
+        r.contours = res.contours
+        r.csv = None
+        r.stats = res.stats
+        r.crossings = res.integration.crossings
+        r.unclosed = list(res.integration.unclosed)
+
+
+def find_gaps(z: np.ndarray, *, factor: float = 1.5) -> list[tuple[int, int]]:
+    """Return the pairs of consecutive levels farther apart than ``factor`` × the spacing.
+
+    The spacing is the median of the level differences; with fewer than three levels
+    there is no spacing to compare with and no gap.
+
+    Parameters
+    ----------
+    z : ndarray of shape (S,)
+        Increasing levels.
+    factor : float
+        A difference above ``factor`` times the median spacing is a gap (1.5: more
+        than half a slice is missing).
+
+    Returns
+    -------
+    list of (int, int)
+        Indices ``(i, i + 1)`` of the levels on either side of each gap.
+
+    Examples
+    --------
+    >>> find_gaps(np.array([0.0, 1.0, 2.0, 100.0]))
+    [(2, 3)]
+    >>> find_gaps(np.array([0.0, 1.0, 2.0]))
+    []
+    """
+    z = np.asarray(z, dtype=np.float64)
+    if len(z) < 3:
+        return []
+    d = np.diff(z)
+    h = float(np.median(d))
+    if not h > 0:
+        return []
+    return [(int(i), int(i) + 1) for i in np.flatnonzero(d > factor * h)]

@@ -8,7 +8,7 @@ from click.testing import CliRunner
 from ellipca_cli.cli import main
 from ellipca_cli.io import Slice, read_contours_csv
 from ellipca_cli.metrics import best_match_iou, curve_hausdorff
-from ellipca_cli.params import TopologyParams, TraceParams
+from ellipca_cli.params import RunConfig, TopologyParams, TraceParams
 from ellipca_cli.pipeline import describe_unclosed, reconstruct_stack, unclosed_entries
 from ellipca_cli.synth import sample_random_positions, write_synthetic_stack
 from ellipca_cli.topology.closure import OpenEnd
@@ -36,7 +36,7 @@ def test_run_writes_everything(small_stack, tmp_path):
     r = run([small_stack, "-o", out, "--workers", "1", "--plots", "--mesh-format", "ply", "-q"])
     assert r.exit_code == 0, r.output
     rep = read_report(out)
-    assert rep["summary"] == {"slices": 6, "ok": 6, "failed": 0}
+    assert rep["summary"] == {"slices": 6, "ok": 6, "failed": 0, "internal_errors": 0}
     s0 = rep["slices"][0]
     for key in (
         "file",
@@ -100,7 +100,9 @@ def test_corrupt_slice_in_the_middle(small_stack, tmp_path):
     assert summary["failed_slices"] == ["pelvis_002"] and summary["exit_code"] == 3
     rep = read_report(out)
     bad = [s for s in rep["slices"] if s["status"] == "failed"]
-    assert len(bad) == 1 and "pelvis_002.xyz:2" in bad[0]["error"]
+    # the file and line once, beside the reason (not "F: F:2: ...")
+    assert len(bad) == 1 and bad[0]["file"].endswith("pelvis_002.xyz") and bad[0]["line"] == 2
+    assert bad[0]["error"] == "non-numeric field 'not'"
     assert rep["mesh"]["watertight"]  # lofted across the gap
     assert (d / "pelvis_002.xyz").read_bytes() == before
     r = run([d, "-o", tmp_path / "strict", "--strict", "-q"])
@@ -187,7 +189,7 @@ def test_run_closes_every_slice_sampled_at_random_positions(tmp_path, monkeypatc
     r = run(["in", "-o", "out", "--workers", "1"])
     assert r.exit_code == 0, r.output
     rep = read_report(tmp_path / "out")
-    assert rep["summary"] == {"slices": 6, "ok": 6, "failed": 0}
+    assert rep["summary"] == {"slices": 6, "ok": 6, "failed": 0, "internal_errors": 0}
     assert rep["parameters"]["topology"]["closed"] is True  # a stack is closed sections
     assert all(s["unclosed"] == [] for s in rep["slices"])
     for k in range(6):
@@ -204,7 +206,7 @@ def test_run_reports_a_curve_that_cannot_close(tmp_path, monkeypatch):
     # the slice keeps its closed contour: one curve left open does not fail it
     assert r.exit_code == 0, r.output
     rep = read_report(tmp_path / "out")
-    assert rep["summary"] == {"slices": 6, "ok": 6, "failed": 0}
+    assert rep["summary"] == {"slices": 6, "ok": 6, "failed": 0, "internal_errors": 0}
     assert len(list((tmp_path / "out" / "contours").glob("*.csv"))) == 6
     by_stem = {s["stem"]: s for s in rep["slices"]}
     assert all(by_stem[f"s{k}"]["unclosed"] == [] for k in (0, 1, 3, 4, 5))
@@ -237,7 +239,8 @@ def test_run_fails_a_slice_without_closed_contour_and_says_where(tmp_path, monke
     assert bad["error"].startswith(prefix) and bad["error"].endswith("): not_simple")
     (entry,) = bad["unclosed"]
     assert_ends_are_zigzag_ends(entry["start"], entry["end"])
-    assert f"ellipca: slice failed: {bad['file']}: {bad['error']}" in r.stderr
+    line = f"ellipca: slice failed: {bad['file']} (z=2): {bad['error']}"
+    assert r.stderr.count(line) == 1 and r.stderr.count("slice failed") == 1, r.stderr
     written = sorted(p.name for p in (tmp_path / "out" / "contours").iterdir())
     assert written == ["s0.csv", "s1.csv", "s3.csv", "s4.csv", "s5.csv"]
     assert rep["mesh"]["watertight"]  # lofted across the gap
@@ -246,11 +249,10 @@ def test_run_fails_a_slice_without_closed_contour_and_says_where(tmp_path, monke
 def test_reconstruct_stack_closes_whatever_the_params_say():
     pts = half_circle_points(seed=5)
     slices = [Slice(pts, 0.0, "arc", "arc", len(pts), 0)]
-    (res,) = reconstruct_stack(
-        slices, trace_params=TraceParams(), topology_params=TopologyParams(closed=False)
-    )
-    assert res["ok"] and [c.closed for c in res["contours"]] == [True]
-    assert res["unclosed"] == []
+    cfg = RunConfig(trace=TraceParams(), topology=TopologyParams(closed=False), workers=1)
+    (res,) = reconstruct_stack(slices, cfg)
+    assert res.ok and [c.closed for c in res.contours] == [True]
+    assert res.unclosed == []
 
 
 def test_describe_unclosed_names_the_first_few_and_counts_the_rest():
