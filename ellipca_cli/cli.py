@@ -48,16 +48,20 @@ def _trace_options(f):
             "--delta",
             type=float,
             default=None,
-            help="Sampling interval δ along the curve [default: estimated].",
+            help="Sampling interval δ along the curve, in input units [default: estimated].",
         ),
         click.option(
-            "--noise", type=float, default=None, help="Noise half-width [default: estimated]."
+            "--noise",
+            type=float,
+            default=None,
+            help="Noise as an absolute half-width of the noise band, in input units (not "
+            "synth's K in δn) [default: estimated].",
         ),
         click.option(
             "--radius",
             type=float,
             default=None,
-            help="Support radius R = α [default: max(5δ, 3.5·noise)].",
+            help="Support radius R = α, in input units [default: max(5δ, 3.5·noise)].",
         ),
         click.option(
             "--step",
@@ -102,13 +106,25 @@ def _trace_options(f):
 def _loft_options(f):
     """Add the lofting options shared by ``loft`` and ``run``."""
     f = click.option(
-        "--proximity", is_flag=True, help="Match non-overlapping consecutive sections."
+        "--proximity",
+        is_flag=True,
+        help="Also match contours of consecutive slices that do not overlap but are close.",
     )(f)
     f = click.option(
-        "--caps", type=click.Choice(["dome", "flat"]), default="dome", show_default=True
+        "--caps",
+        type=click.Choice(["dome", "flat"]),
+        default="dome",
+        show_default=True,
+        help="How the ends are closed: dome (inward offsets beyond the end slice, as far "
+        "as the shrinking of the section predicts) or flat (a cap in the end slice).",
     )(f)
     return click.option(
-        "--method", type=click.Choice(["tile", "sdf"]), default="tile", show_default=True
+        "--method",
+        type=click.Choice(["tile", "sdf"]),
+        default="tile",
+        show_default=True,
+        help="tile: arc-length tiling between matched contours, with branching; sdf: "
+        "shape-based interpolation and marching cubes.",
     )(f)
 
 
@@ -271,17 +287,21 @@ def _params(kw: dict):
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="ellipca")
-@click.option("-v", "--verbose", count=True, help="More log output on stderr.")
+@click.option("-v", "--verbose", count=True, help="More log output on stderr (-v info, -vv debug).")
 @click.option(
     "-q",
     "--quiet",
     is_flag=True,
-    help="No progress bars or log messages (failed slices and curves left open are "
-    "still reported).",
+    help="No progress bars, summary or log messages (failures, curves left open and "
+    "gap warnings are still reported).",
 )
 @click.pass_context
 def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
-    """Noisy planar slice samples to 1-manifold contours and watertight meshes."""
+    """Noisy planar slice samples to 1-manifold contours and watertight meshes.
+
+    Lengths are in the input's units throughout, except for ``synth``, whose
+    --spacing δn and --noise K (in δn) define a synthetic sample.
+    """
     level = (
         logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     )
@@ -291,7 +311,7 @@ def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
     ctx.obj = {"quiet": quiet}
 
 
-@main.command()
+@main.command(short_help="Write a synthetic Hand/Pelvis/Skull-like stack and its truth.")
 @click.argument("name", type=click.Choice(["hand", "pelvis", "skull"]))
 @click.option(
     "-o",
@@ -318,7 +338,7 @@ def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
     type=click.FloatRange(0, 6),
     default=1.0,
     show_default=True,
-    help="Noise level K in units of δn (paper: 1..6).",
+    help="Noise level K in units of δn (paper: 1..6): the half-width is K·δn.",
 )
 @click.option(
     "--noise-model",
@@ -334,7 +354,9 @@ def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
     show_default=True,
     help="Fraction of outlier points.",
 )
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option(
+    "--seed", type=int, default=0, show_default=True, help="Random seed (same seed, same files)."
+)
 @click.option("--no-mesh", is_flag=True, help="Skip the (slower) true mesh.")
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
 def synth(name, out, slices, spacing, noise, noise_model, outliers, seed, no_mesh, force):
@@ -361,7 +383,7 @@ def synth(name, out, slices, spacing, noise, noise_model, outliers, seed, no_mes
     )
 
 
-@main.command()
+@main.command(short_help="Reconstruct the contours of one slice file.")
 @click.argument("slice_file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
     "-o",
@@ -434,7 +456,7 @@ def contours(slice_file, out, plot, z_level, closed, force, columns, **kw):
         )
 
 
-@main.command()
+@main.command(short_help="Loft a folder of contour CSV files into a mesh.")
 @click.argument("contours_dir", type=str)
 @click.option(
     "-o",
@@ -465,7 +487,7 @@ def loft(contours_dir, out, method, caps, proximity, force):
     )
 
 
-@main.command("slice")
+@main.command("slice", short_help="Cut a 3D point cloud into a stack of slice files.")
 @click.argument("cloud", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
     "-o",
@@ -503,7 +525,7 @@ def slice_(ctx, cloud, out, columns, force, **kw):
     click.echo(f"{_describe_slicing(rec)}; wrote {out}", err=True)
 
 
-@main.command()
+@main.command(short_help="Reconstruct a stack: contours, a mesh, a report, plots.")
 @click.argument("input_", metavar="INPUT", type=str)
 @click.option(
     "-o",
@@ -522,17 +544,30 @@ def slice_(ctx, cloud, out, columns, force, **kw):
     "--scheduler",
     type=str,
     default=None,
-    help="Dask scheduler address, or 'local' for a local cluster.",
+    help="Dask scheduler address (tcp://HOST:8786), or 'local' for a LocalCluster of "
+    "--workers workers [default: no Dask, a local process pool].",
 )
 @click.option(
     "--mesh-format",
     type=click.Choice(["stl", "ply", "obj", "off", "glb"]),
     default="stl",
     show_default=True,
+    help="File format of OUTDIR/mesh.<fmt>.",
 )
 @_loft_options
-@click.option("--plots", is_flag=True, help="Write per-slice, stack and mesh figures.")
-@click.option("--fill-missing", is_flag=True, help="Fill one-slice gaps by projection.")
+@click.option(
+    "--plots",
+    is_flag=True,
+    help="Write OUTDIR/plots: a figure per slice (points, contours, split crossings, "
+    "supports as a thin overlay), the stack and a mesh render.",
+)
+@click.option(
+    "--fill-missing",
+    is_flag=True,
+    help="Insert a slice where the input's z spacing shows a gap of exactly one slice, "
+    "from its neighbours' points projected onto it. Slices that fail to reconstruct are "
+    "not filled: they are skipped and lofted across.",
+)
 @click.option(
     "--repair/--no-repair",
     default=True,
@@ -540,31 +575,47 @@ def slice_(ctx, cloud, out, columns, force, **kw):
     help="Reconstruct a slice again with a neighbour as prior where the two do not "
     "correspond one to one.",
 )
-@click.option("--strict", is_flag=True, help="Stop at the first failed slice (exit 3).")
+@click.option(
+    "--strict",
+    is_flag=True,
+    help="Stop at the first slice file that cannot be read or slice that cannot be "
+    "reconstructed (exit 3, nothing written).",
+)
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
-@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="Print a JSON summary on stdout (out, exit_code, slices, ok, failed, mesh, ...).",
+)
 @click.option(
     "-q",
     "--quiet",
     "quiet_run",
     is_flag=True,
-    help="No progress bars or summary (failed slices and curves left open are still reported).",
+    help="No progress bars or summary (failures, curves left open and gap warnings are "
+    "still reported).",
 )
 @click.option(
     "--z-spacing",
     type=click.FloatRange(min=0, min_open=True),
     default=1.0,
     show_default=True,
-    help="Slice spacing of 2-column files.",
+    help="Slice spacing of 2-column files, in input units (z = z0 + i · spacing).",
 )
 @click.option(
-    "--z0", type=float, default=0.0, show_default=True, help="z of the first 2-column file."
+    "--z0",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="z of the first 2-column file, in input units.",
 )
 @click.option(
     "--z-tolerance",
     type=float,
     default=None,
-    help="Allowed z variation within a slice [default: 1e-3 of the spacing].",
+    help="Largest z deviation within a 3-column slice file, in input units [default: 1e-3 "
+    "of the stack's z spacing].",
 )
 @_columns_option
 @_slice_options("slice-")
@@ -600,11 +651,25 @@ def run(
     report.json (``unclosed``: end points and reason) and on stderr; a slice fails only
     when it has no closed contour.
 
-    INPUT may also be a 3D point cloud (as for ``ellipca slice``) with
+    INPUT is a folder of slice files, a glob ('scans/*.xyz'; slice files only) or one
+    file of x,y,z rows. It may also be a 3D point cloud (as for ``ellipca slice``) with
     --slice-spacing H or --slice-count N: it is sliced into OUT/slices, then run, and
     the contours and mesh are written in the cloud's coordinates (as for a folder
-    made by ``ellipca slice``, whose slicing.json is read).
-    """
+    made by ``ellipca slice``, whose slicing.json is read). Open contours are not
+    lofted.
+
+    \b
+    Exit codes:
+      0 every slice reconstructed, mesh written;
+      3 OUTDIR written but incomplete: a slice file could not be read (a bad row in
+        one file of a folder) or a slice not reconstructed (the mesh is lofted from
+        the others), or no mesh could be lofted; report.json says which and why
+        (with --strict the first such failure stops the run, nothing written);
+      2 bad input or usage, nothing written: an option, an existing OUTDIR, an input
+        with no readable slice file (each rejected file is named with its reason);
+      1 internal error (a bug): OUTDIR written, the traceback in report.json;
+      130 interrupted, nothing written.
+    """  # noqa: D301 (click's \b keeps the exit-code lines as they are)
     from .params import LoftParams, RunConfig
     from .pipeline import run_cloud, run_stack
     from .tables import parse_columns

@@ -178,11 +178,10 @@ def _local_pool(workers: int) -> Iterator[Any]:
     try:
         yield ex
     except BaseException:
-        # interrupted or failed: end the workers now rather than finish their jobs
-        procs = list(getattr(ex, "_processes", {}).values())
+        # interrupted or failed: drop the queued jobs; the workers (which ignore
+        # SIGINT) finish the job in hand and exit. Terminating them instead races with
+        # the pool's own clean-up of the cancelled futures (a thread traceback).
         ex.shutdown(wait=False, cancel_futures=True)
-        for p in procs:
-            p.terminate()
         raise
     ex.shutdown(wait=True)
 
@@ -197,8 +196,29 @@ def _map_pool(
     """
     if ex is None or len(jobs) <= 1:
         return [fn(j) for j in _progress(jobs, total=len(jobs), desc=desc, enabled=progress)]
-    it = ex.map(fn, jobs, chunksize=chunksize)
+    if chunksize > 1:
+        it = ex.map(fn, jobs, chunksize=chunksize)
+    else:
+        it = _in_order([ex.submit(fn, j) for j in jobs])
     return list(_progress(it, total=len(jobs), desc=desc, enabled=progress))
+
+
+# how often a wait on the workers wakes up to see a Ctrl-C (the kernel may hand SIGINT
+# to one of the pool's threads, and the main thread only sees it when it wakes)
+_POLL_SECONDS = 0.2
+
+
+def _in_order(futs: list[Future]) -> Iterator[Any]:
+    """Yield the futures' results in order, waking up every so often for Ctrl-C."""
+    import concurrent.futures as cf
+
+    for f in futs:
+        while True:
+            try:
+                yield f.result(timeout=_POLL_SECONDS)
+                break
+            except cf.TimeoutError:
+                continue
 
 
 def _map_dask(fn: Callable, jobs: list, cfg: RunConfig, desc: str) -> list:
@@ -485,8 +505,13 @@ def _wait_plots(pending: list[Future | Callable[[], None]], progress: bool) -> N
     calls = [p for p in pending if not isinstance(p, Future)]
     for p in _progress(calls, total=len(calls), desc="plots", enabled=progress):
         p()
-    for f in _progress(cf.as_completed(futs), total=len(futs), desc="plots", enabled=progress):
-        f.result()
+    with _progress(range(len(futs)), total=len(futs), desc="plots", enabled=progress) as bar:
+        todo = set(futs)
+        while todo:
+            done, todo = cf.wait(todo, timeout=_POLL_SECONDS, return_when=cf.FIRST_COMPLETED)
+            for f in done:
+                f.result()
+            bar.update(len(done))
 
 
 def _gaps(slices: list[Slice], outcomes: list[SliceOutcome]) -> list[dict[str, Any]]:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import logging
 import multiprocessing as mp
 import os
+import signal
+import time
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +21,9 @@ from .contour import Contour
 __all__ = ["plot_mesh", "plot_slice", "plot_stack"]
 
 log = logging.getLogger(__name__)
+
+# the longest a mesh render may take before the matplotlib fallback
+_RENDER_SECONDS = 120.0
 
 
 def _plt():
@@ -173,11 +178,24 @@ def plot_mesh(path: str | os.PathLike, mesh, *, title: str = "") -> str:
     try:
         ctx = mp.get_context("spawn")
         proc = ctx.Process(target=_render_pyvista, args=(str(tmp_mesh), str(path)))
-        proc.start()
-        proc.join(120)
-        if proc.is_alive():
-            proc.kill()
-            proc.join()
+        # the child starts with SIGINT ignored (kept across exec): Ctrl-C is the
+        # parent's to handle, and it kills the child, which prints no traceback
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            proc.start()
+        finally:
+            signal.signal(signal.SIGINT, old)
+        try:
+            # short joins: Ctrl-C may reach another thread of this process, and the
+            # main thread sees it only when it wakes
+            deadline = time.monotonic() + _RENDER_SECONDS
+            while proc.is_alive() and time.monotonic() < deadline:
+                proc.join(0.2)
+        finally:
+            # on time-out, and on Ctrl-C: the parent would wait for it at exit
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
         if proc.exitcode == 0 and path.exists() and path.stat().st_size > 0:
             return "pyvista"
         log.info("pyvista render failed (exit %s); using matplotlib", proc.exitcode)

@@ -1,0 +1,285 @@
+"""`ellipca run` as users meet it (issue 14): messages, exit codes, files written."""
+
+import json
+import os
+import re
+import signal
+import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import click
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from ellipca_cli.cli import main
+
+from .conftest import ring
+
+
+def run(args):
+    return CliRunner().invoke(main, ["run", *args])
+
+
+def write_rings(folder, zs, *, extra_col=False, bad_row=None):
+    """Ring slice files s0, s1, ... at levels zs (3 columns), optionally with a bad row."""
+    folder.mkdir(parents=True, exist_ok=True)
+    pts = ring(r=20.0, n=160)
+    for k, z in enumerate(zs):
+        cols = [pts, np.full((len(pts), 1), float(z))]
+        if extra_col:
+            cols.append(np.ones((len(pts), 1)))
+        text = "\n".join(" ".join(f"{v:.6f}" for v in row) for row in np.hstack(cols))
+        if bad_row == k:
+            text += "\n1.0 2.0 abc"
+        (folder / f"s{k}.xyz").write_text(text + "\n")
+
+
+def mode(p):
+    return stat.S_IMODE(os.stat(p).st_mode)
+
+
+@pytest.fixture
+def umask022():
+    old = os.umask(0o022)
+    yield
+    os.umask(old)
+
+
+def test_outputs_get_ordinary_permissions(tmp_path, monkeypatch, umask022):
+    monkeypatch.chdir(tmp_path)
+    write_rings(tmp_path / "in", [0, 1, 2])
+    r = run(["in", "-o", "out", "--workers", "1", "-q"])
+    assert r.exit_code == 0, r.output
+    assert mode("out") == 0o755 and mode("out/contours") == 0o755
+    for f in ("out/mesh.stl", "out/report.json", "out/contours/s1.csv"):
+        assert mode(f) == 0o644, f
+    r = CliRunner().invoke(main, ["contours", "in/s0.xyz", "-o", "c.csv"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(main, ["loft", "out/contours", "-o", "m.ply"])
+    assert r.exit_code == 0, r.output
+    assert mode("c.csv") == 0o644 and mode("m.ply") == 0o644
+
+
+def test_no_readable_file_names_each_reason_then_counts(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write_rings(tmp_path / "in", range(7), extra_col=True)
+    r = run(["in", "-o", "out", "-q"])
+    assert r.exit_code == 2
+    assert "in: no readable slice file (7 rejected):" in r.stderr
+    reason = "expected 2 or 3 columns (x y z), found 4"
+    named = [ln for ln in r.stderr.splitlines() if reason in ln]
+    assert len(named) == 5 and named[0].strip().startswith(os.path.join("in", "s0.xyz") + ":1:")
+    assert "--columns" in named[0]  # the hint
+    assert "... and 2 more files rejected" in r.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_jittered_z_names_the_tolerance_to_use(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write_rings(tmp_path / "in", [0, 1, 2])
+    rng = np.random.default_rng(0)
+    for f in sorted((tmp_path / "in").iterdir()):
+        a = np.loadtxt(f)
+        a[:, 2] += rng.uniform(-0.01, 0.01, len(a))
+        np.savetxt(f, a)
+    r = run(["in", "-o", "out", "-q"])
+    assert r.exit_code == 2 and r.stderr.count("--z-tolerance 0.02") == 3, r.stderr
+    r = run(["in", "-o", "out", "-q", "--z-tolerance", "0.02"])
+    assert r.exit_code == 0, r.output
+
+
+@pytest.mark.parametrize("quiet", [False, True])
+def test_bad_row_in_one_file_is_a_failed_slice_named_once(tmp_path, monkeypatch, quiet):
+    monkeypatch.chdir(tmp_path)
+    write_rings(tmp_path / "in", [0, 1, 2, 3], bad_row=1)
+    r = run(["in", "-o", "out", "--workers", "1", *(["-q"] if quiet else [])])
+    # one unreadable file among readable ones: exit 3, the others written
+    assert r.exit_code == 3, r.output
+    f = os.path.join("in", "s1.xyz")
+    lines = [ln for ln in r.stderr.splitlines() if "s1.xyz" in ln]
+    assert lines == [f"ellipca: slice failed: {f}:161: non-numeric field 'abc'"], r.stderr
+    rep = json.loads(Path("out/report.json").read_text())
+    assert [s["stem"] for s in rep["slices"]] == ["s0", "s1", "s2", "s3"]  # z order
+    assert rep["slices"][1]["status"] == "failed" and rep["slices"][1]["line"] == 161
+    assert sorted(p.name for p in Path("out/contours").iterdir()) == ["s0.csv", "s2.csv", "s3.csv"]
+    assert Path("out/mesh.stl").stat().st_size > 0
+    assert ("slices ok" in r.stderr) is not quiet  # -q hides the summary, not failures
+
+
+def test_glob_input_takes_slice_files_only(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write_rings(tmp_path / "in", [0, 1, 2])
+    (tmp_path / "in" / "manifest.json").write_text('{"slices": 3}')
+    r = run(["in/*", "-o", "out", "-q", "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    rep = json.loads(Path("out/report.json").read_text())
+    assert [s["stem"] for s in rep["slices"]] == ["s0", "s1", "s2"]
+    r = run(["in/*.json", "-o", "out2", "-q"])
+    assert r.exit_code == 2 and "matches 1 files but no slice files" in r.stderr
+
+
+def test_gap_in_z_is_warned(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write_rings(tmp_path / "in", [0, 1, 2, 100])
+    r = run(["in", "-o", "out", "-q", "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    assert (
+        "ellipca: warning: gap in z from 2 (s2) to 100 (s3), 98 against a spacing of 1; "
+        "lofted straight across" in r.stderr
+    )
+    rep = json.loads(Path("out/report.json").read_text())
+    assert [(g["from"]["stem"], g["to"]["stem"]) for g in rep["gaps"]] == [("s2", "s3")]
+    write_rings(tmp_path / "even", [0, 1, 2, 3])
+    r = run(["even", "-o", "out2", "-q", "--workers", "1"])
+    assert r.exit_code == 0 and "gap" not in r.stderr
+
+
+def test_fill_missing_help_says_failed_slices_are_not_filled():
+    r = CliRunner().invoke(main, ["run", "--help"])
+    text = " ".join(r.output.split())
+    assert "Slices that fail to reconstruct are not filled" in text
+
+
+def test_programming_error_in_a_slice_job_is_an_internal_error(tmp_path, monkeypatch):
+    # fault injection: a bug (IndexError) inside the slice job on one slice
+    import ellipca_cli.topology as topology
+
+    real = topology.reconstruct_slice
+
+    def buggy(points, **kw):
+        if abs(points[:, 0].max() - 20.0) < 1e-9 and len(points) == 161:
+            raise IndexError("index 7 is out of bounds for axis 0 with size 3")
+        return real(points, **kw)
+
+    monkeypatch.setattr(topology, "reconstruct_slice", buggy)
+    monkeypatch.chdir(tmp_path)
+    write_rings(tmp_path / "in", [0, 1, 2])
+    a = np.loadtxt("in/s1.xyz")
+    np.savetxt("in/s1.xyz", np.vstack([a, [[0.0, 0.0, 1.0]]]))  # 161 points: the bug's slice
+    r = run(["in", "-o", "out", "-q", "--workers", "1"])
+    assert r.exit_code == 1, r.output
+    f = os.path.join("in", "s1.xyz")
+    assert (
+        f"ellipca: internal error in slice {f} (z=1): IndexError: index 7 is out of bounds"
+        in r.stderr
+    )
+    assert "slice failed" not in r.stderr
+    rep = json.loads(Path("out/report.json").read_text())
+    (bad,) = [s for s in rep["slices"] if s["status"] != "ok"]
+    assert bad["status"] == "internal_error" and "Traceback" in bad["traceback"]
+    assert "IndexError" in bad["traceback"] and rep["summary"]["internal_errors"] == 1
+
+
+def test_invariant_error_of_the_loft_is_not_exit_3(tmp_path, monkeypatch):
+    # fault injection: the loft's watertightness check fails
+    import importlib
+
+    from ellipca_cli.errors import InvariantError
+
+    loft = importlib.import_module(
+        "ellipca_cli.loft"
+    )  # the module (the package exports a function)
+
+    def broken(*args, **kw):
+        raise InvariantError("lofted mesh is not watertight with positive volume")
+
+    monkeypatch.setattr(loft, "loft", broken)
+    monkeypatch.chdir(tmp_path)
+    write_rings(tmp_path / "in", [0, 1, 2])
+    r = run(["in", "-o", "out", "-q", "--workers", "1"])
+    assert r.exit_code == 1, r.output
+    assert "ellipca: internal error: no mesh written: lofted mesh is not watertight" in r.stderr
+    assert not Path("out/mesh.stl").exists()
+    rep = json.loads(Path("out/report.json").read_text())
+    assert "InvariantError" in rep["mesh"]["traceback"]
+
+
+def test_exit_code_rule_is_the_same_in_readme_and_help():
+    readme = " ".join(Path(__file__).parents[1].joinpath("README.md").read_text().split())
+    r = CliRunner().invoke(main, ["run", "--help"], terminal_width=200)
+    help_text = " ".join(r.output.split())
+    for rule in (
+        "0 every slice reconstructed, mesh written",
+        "3 OUTDIR written but incomplete",
+        "2 bad input or usage, nothing written",
+        "1 internal error",
+        "130 interrupted, nothing written",
+    ):
+        assert rule in readme and rule in help_text, rule
+
+
+def _children(pid):
+    try:
+        return Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return []
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_ctrl_c_exits_130_without_tracebacks_and_writes_nothing(tmp_path):
+    out = tmp_path / "out"
+    exe = Path(sys.executable).with_name("ellipca")
+    p = subprocess.Popen(
+        [str(exe), "run", "sample_data/hand", "-o", str(out), "--workers", "2", "--plots"],
+        cwd=Path(__file__).parents[1],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+        start_new_session=True,
+    )
+    # Ctrl-C goes to the whole foreground process group, once the workers run
+    deadline = time.monotonic() + 60
+    while len(_children(p.pid)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    os.killpg(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert "ellipca: interrupted" in err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def _usage_block():
+    text = Path(__file__).parents[1].joinpath("README.md").read_text()
+    block = text.split("<!-- usage:begin")[1].split("<!-- usage:end -->")[0]
+    block = block.split("```sh")[1].split("```")[0]
+    by_cmd: dict[str, set[str]] = {}
+    cmd = None
+    for line in block.splitlines():
+        words = line.split()
+        if words and words[0] == "ellipca":
+            cmd = words[1] if not words[1].startswith(("-", "[")) else ""
+        for tok in re.findall(r"(?<![\w-])(--?[a-z][\w-]*)", line):
+            by_cmd.setdefault(cmd, set()).add(tok)
+    return by_cmd
+
+
+def test_readme_usage_block_lists_exactly_the_options_of_help():
+    usage = _usage_block()
+    for name, cmd in [("", main), *main.commands.items()]:
+        got = usage.get(name, set()) - {"-h", "--help"}
+        options = [p for p in cmd.params if isinstance(p, click.Option)]
+        names = {n for p in options for n in p.opts + p.secondary_opts}
+        # every option is in the block (by one of its names), nothing else is
+        missing = [p.opts for p in options if not got & set(p.opts + p.secondary_opts)]
+        assert not missing, (name, missing)
+        assert got <= names, (name, sorted(got - names))
+        r = CliRunner().invoke(main, [*([name] if name else []), "--help"])
+        assert r.exit_code == 0
+        for o in got:
+            assert o in r.output, (name, o)
+
+
+def test_every_option_has_help_and_command_one_liners_are_whole():
+    for name, cmd in main.commands.items():
+        for p in cmd.params:
+            if isinstance(p, click.Option):
+                assert p.help, (name, p.opts)
+    r = CliRunner().invoke(main, ["--help"], terminal_width=80)
+    listing = r.output.split("Commands:")[1]
+    assert "..." not in listing, listing
