@@ -10,7 +10,14 @@ slice files with its frame, ``ellipca slice``). The whole pipeline (``ellipca ru
 from ._version import __version__
 from .clouds import Cloud, open_cloud, slice_cloud_file
 from .contour import Contour
-from .errors import EllipcaError, InputError, InvariantError, ReconstructionError, SliceFileError
+from .errors import (
+    EllipcaError,
+    InputError,
+    InvariantError,
+    NoCurveWarning,
+    ReconstructionError,
+    SliceFileError,
+)
 from .io import read_contours_csv, read_slice, read_stack, write_contours_csv
 from .loft import LoftResult, loft, mesh_summary
 from .params import CapMode, LoftMethod, LoftParams, SplitMode, TopologyParams, TraceParams
@@ -30,6 +37,7 @@ __all__ = [
     "LoftMethod",
     "LoftParams",
     "LoftResult",
+    "NoCurveWarning",
     "ReconstructionError",
     "SliceAxis",
     "SliceFileError",

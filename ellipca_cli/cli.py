@@ -439,7 +439,8 @@ def contours(slice_file, out, plot, z_level, closed, force, columns, **kw):
             res.contours,
             fragments=res.trace.fragments,
             crossings=res.integration.crossings,
-            title=f"{slice_file.name}: {len(res.contours)} contours",
+            title=f"{slice_file.name}: {len(res.contours)} contour"
+            + ("" if len(res.contours) == 1 else "s"),
         )
     write_contours_csv(out, res.contours, z)
     st = res.stats

@@ -12,6 +12,7 @@ __all__ = [
     "EllipcaError",
     "InputError",
     "InvariantError",
+    "NoCurveWarning",
     "ReconstructionError",
     "SliceFileError",
 ]
@@ -63,3 +64,7 @@ class InvariantError(EllipcaError):
 
     Raised only by the checks that strict mode turns on (see :mod:`ellipca_cli.params`).
     """
+
+
+class NoCurveWarning(UserWarning):
+    """:func:`ellipca_cli.reconstruct` found no curve; the message says why."""

@@ -586,6 +586,10 @@ def run_stack(
 
     # one local pool serves every stage (with a Dask scheduler the files are read here
     # and the slices reconstructed on the cluster, whose workers need not see the files)
+    if cfg.plots:
+        from . import plot
+
+        plot.preload()  # once, before the pool forks, not once per worker
     with _local_pool(1 if cfg.scheduler else cfg.n_workers) as ex:
         t0 = time.perf_counter()
         stack = _read(source, cfg, ex)
@@ -613,8 +617,6 @@ def run_stack(
             t0 = lap("writing", t0)
             if cfg.plots:
                 if mesh is not None:
-                    from . import plot
-
                     # its own process (pyvista), while the pool renders the slices
                     mesh_info["render"] = plot.plot_mesh(tmp / "plots" / "mesh.png", mesh)
                 _wait_plots(pending, cfg.progress)

@@ -18,7 +18,7 @@ import numpy as np
 
 from .contour import Contour
 
-__all__ = ["plot_mesh", "plot_slice", "plot_stack"]
+__all__ = ["plot_mesh", "plot_slice", "plot_stack", "preload"]
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +35,11 @@ def _plt():
     return plt
 
 
+def preload() -> None:
+    """Import matplotlib (Agg) now: a process pool forked after it need not each import it."""
+    _plt()
+
+
 def plot_slice(
     path: str | os.PathLike,
     points: np.ndarray,
@@ -44,8 +49,9 @@ def plot_slice(
     crossings: list | None = None,
     title: str = "",
     max_supports: int = 400,
+    units: str = "input units",
 ) -> None:
-    """Points, the support disks and ellipses used, contours by component, split crossings.
+    """Draw the points, contours by component, split crossings and (thin) the supports.
 
     Parameters
     ----------
@@ -59,44 +65,94 @@ def plot_slice(
     title : str
     max_supports : int
         Draw at most this many disks (every ellipse is drawn).
+    units : str
+        Axis-label units.
     """
     plt = _plt()
-    from matplotlib.patches import Circle, Ellipse
+    from matplotlib.collections import EllipseCollection
 
-    fig, ax = plt.subplots(figsize=(8, 8), dpi=110)
-    ax.scatter(points[:, 0], points[:, 1], s=2, c="0.55", lw=0, label=f"{len(points)} points")
+    fig, ax = plt.subplots(figsize=(7, 7), dpi=100)
+    # the points on top, in a dark grey; supports a thin, faint overlay beneath them
+    ax.scatter(
+        points[:, 0], points[:, 1], s=3, c="0.25", lw=0, zorder=3, label=_n(len(points), "point")
+    )
     if fragments:
         centers = np.vstack([f.center for f in fragments])
         axes = np.vstack([f.axis for f in fragments])
         rad = np.concatenate([f.radius for f in fragments])
         foc = np.concatenate([f.focal for f in fragments])
-        disk = np.flatnonzero(foc == 0)
+        disk = np.flatnonzero(foc == 0)[:: max(1, int(np.sum(foc == 0)) // max_supports)]
         ell = np.flatnonzero(foc > 0)
-        for k in disk[:: max(1, len(disk) // max_supports)]:
-            ax.add_patch(Circle(centers[k], rad[k], fill=False, lw=0.4, ec="tab:blue", alpha=0.35))
-        for k in ell:
-            a = rad[k]
-            b = np.sqrt(max(a * a - (foc[k] / 2) ** 2, 0.0))
-            ang = np.degrees(np.arctan2(axes[k][1], axes[k][0]))
-            ax.add_patch(
-                Ellipse(centers[k], 2 * a, 2 * b, angle=ang, fill=False, lw=0.8, ec="tab:orange")
+        if len(disk):
+            d = 2 * rad[disk]
+            ax.add_collection(
+                EllipseCollection(
+                    d,
+                    d,
+                    np.zeros(len(disk)),
+                    units="xy",
+                    offsets=centers[disk],
+                    offset_transform=ax.transData,
+                    facecolors="none",
+                    edgecolors="tab:blue",
+                    linewidths=0.3,
+                    alpha=0.3,
+                    zorder=1,
+                )
             )
-        ax.plot([], [], c="tab:blue", lw=0.8, label="disk supports")
-        ax.plot([], [], c="tab:orange", lw=0.8, label=f"ellipse supports ({len(ell)})")
+            ax.plot([], [], c="tab:blue", lw=0.6, alpha=0.5, label=_n(len(disk), "disk support"))
+        if len(ell):
+            a = rad[ell]
+            b = np.sqrt(np.maximum(a * a - (foc[ell] / 2) ** 2, 0.0))
+            ang = np.degrees(np.arctan2(axes[ell][:, 1], axes[ell][:, 0]))
+            ax.add_collection(
+                EllipseCollection(
+                    2 * a,
+                    2 * b,
+                    ang,
+                    units="xy",
+                    offsets=centers[ell],
+                    offset_transform=ax.transData,
+                    facecolors="none",
+                    edgecolors="tab:orange",
+                    linewidths=0.4,
+                    alpha=0.5,
+                    zorder=1,
+                )
+            )
+            ax.plot([], [], c="tab:orange", lw=0.6, label=_n(len(ell), "ellipse support"))
     cmap = plt.get_cmap("tab10")
     for k, c in enumerate(contours):
         p = np.vstack([c.points, c.points[:1]]) if c.closed else c.points
         kind = "hole" if c.closed and c.depth % 2 else ("closed" if c.closed else "open")
-        ax.plot(p[:, 0], p[:, 1], "-", lw=1.6, c=cmap(k % 10), label=f"contour {k} ({kind})")
+        ax.plot(
+            p[:, 0], p[:, 1], "-", lw=1.4, c=cmap(k % 10), zorder=2, label=f"contour {k} ({kind})"
+        )
     if crossings:
         xy = np.array([c.point for c in crossings])
-        ax.plot(xy[:, 0], xy[:, 1], "kx", ms=9, mew=2, label=f"split crossings ({len(xy)})")
+        ax.plot(
+            xy[:, 0], xy[:, 1], "kx", ms=8, mew=2, zorder=4, label=_n(len(xy), "split crossing")
+        )
     ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_xlabel(f"x ({units})")
+    ax.set_ylabel(f"y ({units})")
     ax.set_title(title or "slice reconstruction")
     # beside the axes, so that it never hides a curve
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, framealpha=0.8)
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
+
+
+def _n(n: int, noun: str) -> str:
+    """Return ``"1 point"``, ``"2 points"``.
+
+    Examples
+    --------
+    >>> _n(1, "contour"), _n(3, "contour")
+    ('1 contour', '3 contours')
+    """
+    return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 def plot_stack(
@@ -121,13 +177,16 @@ def plot_stack(
         for c in cs:
             p = np.vstack([c.points, c.points[:1]]) if c.closed else c.points
             ax.plot(p[:, 0], p[:, 1], zs=zk, lw=0.8, c=col)
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.set_zlabel("z")
+    ax.set_xlabel("x (input units)")
+    ax.set_ylabel("y (input units)")
+    ax.set_zlabel("z (input units)")
     _equal_3d(ax, contours, z)
-    ax.set_title(title or f"{sum(len(c) for c in contours)} contours on {len(z)} slices")
-    fig.tight_layout()
-    fig.savefig(path)
+    n = sum(len(c) for c in contours)
+    ax.set_title(title or f"{_n(n, 'contour')} on {_n(len(z), 'slice')}")
+    from matplotlib.ticker import MaxNLocator
+
+    ax.zaxis.set_major_locator(MaxNLocator(4))
+    fig.savefig(path, bbox_inches="tight", pad_inches=0.3)
     plt.close(fig)
 
 
@@ -138,7 +197,13 @@ def _equal_3d(ax, contours, z):
     p = np.vstack(pts)
     lo = np.array([*p.min(axis=0), z.min()])
     hi = np.array([*p.max(axis=0), z.max()])
-    ax.set_box_aspect(np.maximum(hi - lo, 1e-9 * np.ptp(hi - lo) + 1e-12))
+    # limits exactly the data's and a box of the same proportions: one unit is as
+    # long along every axis (the default margins differ per axis)
+    span = np.maximum(hi - lo, 1e-9 * float(np.max(hi - lo)) + 1e-12)
+    ax.set_xlim(lo[0], lo[0] + span[0])
+    ax.set_ylim(lo[1], lo[1] + span[1])
+    ax.set_zlim(lo[2], lo[2] + span[2])
+    ax.set_box_aspect(span)
 
 
 def _render_pyvista(mesh_path: str, png: str) -> None:
@@ -149,10 +214,18 @@ def _render_pyvista(mesh_path: str, png: str) -> None:
 
     pv.OFF_SCREEN = True
     m = pv.read(mesh_path)
+    title = f"{m.n_points} vertices, {m.n_cells} faces"
+    bodies = m.connectivity().get_array("RegionId").max() + 1 if m.n_points else 0
+    if bodies > 1:
+        # shells inside shells (cavities) hide each other: cut the front half away
+        centre = m.center
+        m = m.clip(normal=(0.0, -1.0, 0.0), origin=centre)
+        title += f"; {bodies} shells, cut away at y = {centre[1]:.4g}"
     p = pv.Plotter(off_screen=True, window_size=(900, 750))
-    p.add_mesh(m, color="#d8c3a5", smooth_shading=True, specular=0.3)
+    p.add_mesh(m, color="#d8c3a5", smooth_shading=True, specular=0.3, show_edges=False)
+    p.show_bounds(xtitle="x", ytitle="y", ztitle="z (input units)", font_size=9, location="outer")
     p.view_isometric()
-    p.add_text(f"{m.n_points} vertices, {m.n_cells} faces", font_size=9)
+    p.add_text(title, position="upper_edge", font_size=10)
     p.screenshot(png)
     p.close()
 
@@ -217,6 +290,9 @@ def plot_mesh(path: str | os.PathLike, mesh, *, title: str = "") -> str:
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
     ax.set_box_aspect(hi - lo)
+    ax.set_xlabel("x (input units)")
+    ax.set_ylabel("y (input units)")
+    ax.set_zlabel("z (input units)")
     ax.set_title(title or f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces")
     fig.savefig(path)
     plt.close(fig)

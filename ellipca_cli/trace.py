@@ -104,9 +104,12 @@ class TraceResult:
 def validate_points(points: object, *, name: str = "points") -> np.ndarray:
     """Check and copy a point array: (N, 2), finite, float64 C-contiguous.
 
+    (N, 3) points of one plane z = const are accepted too (x, y kept): a slice read with
+    its z column. Points whose z varies are refused, since the slice is the plane.
+
     Parameters
     ----------
-    points : array-like
+    points : array-like of shape (N, 2), or (N, 3) with one z
     name : str
         Name used in the error message.
 
@@ -122,6 +125,8 @@ def validate_points(points: object, *, name: str = "points") -> np.ndarray:
     --------
     >>> validate_points([[0, 0], [1, 2]]).dtype
     dtype('float64')
+    >>> validate_points([[0, 0, 5.0], [1, 2, 5.0]]).tolist()
+    [[0.0, 0.0], [1.0, 2.0]]
     """
     try:
         p = np.array(points, dtype=np.float64, copy=True)
@@ -129,8 +134,22 @@ def validate_points(points: object, *, name: str = "points") -> np.ndarray:
         raise InputError(f"{name} must be a numeric array of shape (N, 2): {err}") from err
     if p.ndim != 2:
         raise InputError(f"{name} must be 2-dimensional (N, 2), got ndim={p.ndim}")
+    if p.shape[1] == 3 and len(p):
+        z = p[:, 2]
+        spread = float(np.ptp(z)) if np.isfinite(z).all() else float("nan")
+        extent = float(np.ptp(p[:, :2], axis=0).max()) if np.isfinite(p[:, :2]).all() else 0.0
+        # one plane up to rounding: the spread relative to the slice's own extent
+        if not spread <= 1e-9 * max(extent, abs(float(z[0])), 1.0):
+            raise InputError(
+                f"{name} of shape {p.shape} must be one slice: x, y and a constant z; z "
+                f"spreads over {spread:g}. Pass the (N, 2) x, y of one slice (a 3D cloud is "
+                f"cut into slices by ellipca_cli.slice_cloud)"
+            )
+        p = np.ascontiguousarray(p[:, :2])
     if p.shape[1] != 2 and len(p):
-        raise InputError(f"{name} must have shape (N, 2), got {p.shape}")
+        raise InputError(
+            f"{name} must have shape (N, 2) (or (N, 3) with a constant z), got {p.shape}"
+        )
     if len(p) == 0:
         return np.zeros((0, 2))
     if not np.isfinite(p).all():

@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from ellipca_cli.contour import Contour
-from ellipca_cli.errors import InputError
+from ellipca_cli.errors import InputError, NoCurveWarning
 from ellipca_cli.metrics import curve_hausdorff, topology_counts
 from ellipca_cli.params import SplitMode, TopologyParams
 from ellipca_cli.stack import reconstruct_with_prior
@@ -311,3 +311,24 @@ def test_a_spur_between_two_branches_is_dropped_a_lone_arc_is_kept():
     kept = [c.points for c in res.contours]
     assert any(np.allclose(p[:, 1], 60.0) for p in kept)  # the lone arc stays
     assert not any(np.allclose(p[:, 1], 0.0) for p in kept)
+
+
+def test_reconstruct_takes_points_of_one_plane_with_their_z():
+    t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    xy = np.column_stack([30 * np.cos(t), 30 * np.sin(t)])
+    flat = reconstruct(xy)
+    with_z = reconstruct(np.column_stack([xy, np.full(len(xy), 4.0)]))
+    assert len(with_z) == len(flat) == 1
+    np.testing.assert_array_equal(with_z[0].points, flat[0].points)
+
+
+def test_reconstruct_refuses_points_whose_z_varies_and_says_so():
+    t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
+    pts = np.column_stack([30 * np.cos(t), 30 * np.sin(t), t])
+    with pytest.raises(InputError, match=r"shape \(300, 3\) must be one slice.*z spreads over 6.2"):
+        reconstruct(pts)
+
+
+def test_reconstruct_says_why_two_points_give_no_curve():
+    with pytest.warns(NoCurveWarning, match="2 points are too few to trace"):
+        assert reconstruct(np.array([[0.0, 0.0], [1.0, 1.0]])) == []

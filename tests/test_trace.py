@@ -150,7 +150,10 @@ def test_parameters_validated():
     with pytest.raises(InputError, match="radius must be a positive number"):
         trace(np.zeros((5, 2)), radius=-1.0)
     with pytest.raises(InputError, match=r"shape \(N, 2\)"):
-        trace(np.zeros((5, 3)))
+        trace(np.zeros((5, 4)))
+    # (N, 3) only as one plane: z constant (issue 14)
+    with pytest.raises(InputError, match=r"must be one slice: x, y and a constant z"):
+        trace(np.column_stack([np.zeros((5, 2)), np.arange(5.0)]))
     with pytest.raises(InputError, match="NaN or infinite"):
         trace(np.array([[0.0, np.nan], [1, 1], [2, 2]]))
 

@@ -30,12 +30,13 @@ it, keeping every intermediate result; :func:`reconstruct` returns only the cont
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..contour import Contour, nest, polyline_length, signed_area
-from ..errors import InvariantError
+from ..errors import InvariantError, NoCurveWarning
 from ..geometry import near_curves
 from ..params import TopologyParams, TraceParams, is_strict, split_kwargs
 from ..refine import RefineResult, refine_contours
@@ -49,6 +50,9 @@ from .join import join_fragments
 from .sections import fit_small_sections
 
 __all__ = ["IntegrationResult", "SliceResult", "integrate", "reconstruct", "reconstruct_slice"]
+
+# fewer points than this cannot make a curve (two points make a segment, not a curve)
+_MIN_CURVE_POINTS = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -328,8 +332,8 @@ def reconstruct(points: np.ndarray, **params: object) -> list[Contour]:
 
     Parameters
     ----------
-    points : ndarray of shape (N, 2)
-        Unorganised noisy sample (any order).
+    points : ndarray of shape (N, 2), or (N, 3) with a constant z
+        Unorganised noisy sample (any order) of one slice, in input units.
     **params
         Fields of :class:`~ellipca_cli.params.TraceParams` and
         :class:`~ellipca_cli.params.TopologyParams` (``radius``, ``split``, ...), each
@@ -338,12 +342,15 @@ def reconstruct(points: np.ndarray, **params: object) -> list[Contour]:
     Returns
     -------
     list of Contour
-        Simple, pairwise disjoint curves; closed ones oriented by nesting depth.
+        Simple, pairwise disjoint curves; closed ones oriented by nesting depth. Empty
+        (with a :class:`NoCurveWarning` saying why) when no curve could be traced, e.g.
+        from fewer than 3 points.
 
     Raises
     ------
     InputError
-        For malformed points or an unknown or invalid parameter.
+        For malformed points (not (N, 2), or (N, 3) with a constant z) or an unknown
+        or invalid parameter.
 
     Examples
     --------
@@ -354,4 +361,14 @@ def reconstruct(points: np.ndarray, **params: object) -> list[Contour]:
     [(True, 0, True), (True, 1, False)]
     """
     tp, gp = split_kwargs(dict(params))
-    return reconstruct_slice(points, trace_params=tp, topology_params=gp).contours
+    res = reconstruct_slice(points, trace_params=tp, topology_params=gp)
+    if not res.contours:
+        n = res.stats.get("n_points", 0)
+        why = (
+            f"{n} points are too few to trace: a curve needs at least {_MIN_CURVE_POINTS}"
+            if n < _MIN_CURVE_POINTS
+            else f"no support of radius {res.stats['radius']:.4g} found a clear tangent in "
+            f"{n} points ({res.stats['seeds']} seeds)"
+        )
+        warnings.warn(f"reconstruct: no curve: {why}", NoCurveWarning, stacklevel=2)
+    return res.contours
