@@ -578,78 +578,87 @@ def run_stack(
     if out.exists() and not cfg.force:
         raise InputError(f"{out}: output folder exists; use --force to replace it")
     t_start = time.perf_counter()
-    seconds: dict[str, float] = {}
-
-    def lap(stage: str, t0: float) -> float:
-        seconds[stage] = time.perf_counter() - t0
-        return time.perf_counter()
-
     # one local pool serves every stage (with a Dask scheduler the files are read here
     # and the slices reconstructed on the cluster, whose workers need not see the files)
-    if cfg.plots:
-        from . import plot
+    with contextlib.ExitStack() as scope:
+        renderer = None
+        if cfg.plots:
+            from . import plot
 
-        plot.preload()  # once, before the pool forks, not once per worker
-    with _local_pool(1 if cfg.scheduler else cfg.n_workers) as ex:
-        t0 = time.perf_counter()
-        stack = _read(source, cfg, ex)
-        slices = stack.slices
-        t0 = lap("reading", t0)
-        outcomes = reconstruct_stack(slices, cfg, executor=ex)
-        t0 = lap("reconstruction", t0)
-        if cfg.strict:
-            bad = next((k for k, o in enumerate(outcomes) if not o.ok), None)
-            if bad is not None:
-                raise ReconstructionError(
-                    f"slice failed: {slices[bad].source} (z={slices[bad].z:g}): "
-                    f"{outcomes[bad].error}"
-                )
-        good = [k for k, o in enumerate(outcomes) if o.ok]
-        contours = [outcomes[k].contours for k in good]
-        zz = np.array([slices[k].z for k in good])
-        with atomic_dir(out, force=cfg.force) as tmp:
-            pending = _submit_plots(tmp / "plots", slices, outcomes, ex) if cfg.plots else []
-            mesh, mesh_info, mesh_bug = _loft(contours, zz, cfg, stack.frame)
-            if mesh is not None:
-                write_mesh(tmp / f"mesh.{cfg.mesh_format}", mesh)
-            t0 = lap("lofting", t0)
-            _write_contours(tmp, slices, outcomes, stack.frame)
-            t0 = lap("writing", t0)
-            if cfg.plots:
-                if mesh is not None:
-                    # its own process (pyvista), while the pool renders the slices
-                    mesh_info["render"] = plot.plot_mesh(tmp / "plots" / "mesh.png", mesh)
-                _wait_plots(pending, cfg.progress)
-                t0 = lap("plots", t0)
-            seconds["total"] = time.perf_counter() - t_start
-            entries = [file_error_entry(stem, z, e) for stem, z, e in stack.errors]
-            entries += [
-                slice_entry(
-                    s,
-                    o,
-                    prior_stem=slices[o.repaired_from].stem
-                    if o.repaired_from is not None
-                    else None,
-                )
-                for s, o in zip(slices, outcomes, strict=True)
-            ]
-            report = build_report(
-                str(source),
-                cfg,
-                entries,
-                frame=stack.frame.to_dict() if stack.frame is not None else None,
-                mesh=mesh_info,
-                gaps=_gaps(slices, outcomes),
-                seconds=seconds,
-            )
-            write_json(tmp / "report.json", report)
-    if mesh_bug or any(o.internal for o in outcomes):
+            plot.preload()  # once, before the pool forks, not once per worker
+            # VTK imports in its own process while the stack is reconstructed
+            renderer = scope.enter_context(plot.MeshRenderer())
+        ex = scope.enter_context(_local_pool(1 if cfg.scheduler else cfg.n_workers))
+        report, mesh, bug, contours, zz = _run(source, out, cfg, ex, renderer, t_start)
+    if bug or any(s["status"] == "internal_error" for s in report["slices"]):
         code = 1
     elif mesh is None or report["summary"]["failed"]:
         code = 3
     else:
         code = 0
     return RunOutcome(report, code, contours, zz)
+
+
+def _run(
+    source: Any, out: Path, cfg: RunConfig, ex: Any, renderer: Any, t_start: float
+) -> tuple[dict[str, Any], Any, bool, list[list[Contour]], np.ndarray]:
+    """Run the stages of :func:`run_stack` with its pool ``ex`` and mesh ``renderer``."""
+    seconds: dict[str, float] = {}
+
+    def lap(stage: str, t0: float) -> float:
+        seconds[stage] = time.perf_counter() - t0
+        return time.perf_counter()
+
+    t0 = time.perf_counter()
+    stack = _read(source, cfg, ex)
+    slices = stack.slices
+    t0 = lap("reading", t0)
+    outcomes = reconstruct_stack(slices, cfg, executor=ex)
+    t0 = lap("reconstruction", t0)
+    if cfg.strict:
+        bad = next((k for k, o in enumerate(outcomes) if not o.ok), None)
+        if bad is not None:
+            raise ReconstructionError(
+                f"slice failed: {slices[bad].source} (z={slices[bad].z:g}): {outcomes[bad].error}"
+            )
+    good = [k for k, o in enumerate(outcomes) if o.ok]
+    contours = [outcomes[k].contours for k in good]
+    zz = np.array([slices[k].z for k in good])
+    with atomic_dir(out, force=cfg.force) as tmp:
+        pending = _submit_plots(tmp / "plots", slices, outcomes, ex) if cfg.plots else []
+        mesh, mesh_info, mesh_bug = _loft(contours, zz, cfg, stack.frame)
+        if mesh is not None:
+            write_mesh(tmp / f"mesh.{cfg.mesh_format}", mesh)
+        t0 = lap("lofting", t0)
+        _write_contours(tmp, slices, outcomes, stack.frame)
+        t0 = lap("writing", t0)
+        if cfg.plots:
+            if mesh is not None:
+                # its own process (pyvista), while the pool renders the slices
+                mesh_info["render"] = renderer.render(tmp / "plots" / "mesh.png", mesh)
+            _wait_plots(pending, cfg.progress)
+            t0 = lap("plots", t0)
+        seconds["total"] = time.perf_counter() - t_start
+        entries = [file_error_entry(stem, z, e) for stem, z, e in stack.errors]
+        entries += [
+            slice_entry(
+                s,
+                o,
+                prior_stem=slices[o.repaired_from].stem if o.repaired_from is not None else None,
+            )
+            for s, o in zip(slices, outcomes, strict=True)
+        ]
+        report = build_report(
+            str(source),
+            cfg,
+            entries,
+            frame=stack.frame.to_dict() if stack.frame is not None else None,
+            mesh=mesh_info,
+            gaps=_gaps(slices, outcomes),
+            seconds=seconds,
+        )
+        write_json(tmp / "report.json", report)
+    return report, mesh, mesh_bug, contours, zz
 
 
 def run_cloud(

@@ -7,6 +7,7 @@ and falls back to matplotlib.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing as mp
 import os
@@ -18,7 +19,7 @@ import numpy as np
 
 from .contour import Contour
 
-__all__ = ["plot_mesh", "plot_slice", "plot_stack", "preload"]
+__all__ = ["MeshRenderer", "plot_mesh", "plot_slice", "plot_stack", "preload"]
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +72,10 @@ def plot_slice(
     plt = _plt()
     from matplotlib.collections import EllipseCollection
 
-    fig, ax = plt.subplots(figsize=(7, 7), dpi=100)
+    # a fixed layout (the legend in the right-hand strip): one draw when saving, where
+    # bbox_inches="tight" costs a second one
+    fig = plt.figure(figsize=(8.5, 6.5), dpi=100)
+    ax = fig.add_axes((0.09, 0.08, 0.66, 0.84))
     # the points on top, in a dark grey; supports a thin, faint overlay beneath them
     ax.scatter(
         points[:, 0], points[:, 1], s=3, c="0.25", lw=0, zorder=3, label=_n(len(points), "point")
@@ -139,8 +143,10 @@ def plot_slice(
     ax.set_ylabel(f"y ({units})")
     ax.set_title(title or "slice reconstruction")
     # beside the axes, so that it never hides a curve
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, framealpha=0.8)
-    fig.savefig(path, bbox_inches="tight")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, framealpha=0.8)
+    # light PNG compression: a figure per slice, written in the workers (zlib level 1
+    # encodes several times faster, for files about 1.5x larger)
+    fig.savefig(path, pil_kwargs={"compress_level": 1})
     plt.close(fig)
 
 
@@ -206,20 +212,26 @@ def _equal_3d(ax, contours, z):
     ax.set_box_aspect(span)
 
 
-def _render_pyvista(mesh_path: str, png: str) -> None:
+def _render_server(conn) -> None:
+    """Import pyvista, then render the one (mesh file, png) the parent sends, if any."""
     # VTK reports its off-screen fallback on stderr; this child's stderr is not the user's
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 2)
     import pyvista as pv
 
     pv.OFF_SCREEN = True
+    job = conn.recv()
+    if job is None:
+        return
+    mesh_path, png = job
     m = pv.read(mesh_path)
     title = f"{m.n_points} vertices, {m.n_cells} faces"
     bodies = m.connectivity().get_array("RegionId").max() + 1 if m.n_points else 0
     if bodies > 1:
-        # shells inside shells (cavities) hide each other: cut the front half away
+        # shells inside shells (cavities) hide each other: cut away the half nearer the
+        # (isometric, +x +y +z) camera, so the cut shows the inner shells
         centre = m.center
-        m = m.clip(normal=(0.0, -1.0, 0.0), origin=centre)
+        m = m.clip(normal=(0.0, 1.0, 0.0), origin=centre)  # keeps y < centre: faces the camera
         title += f"; {bodies} shells, cut away at y = {centre[1]:.4g}"
     p = pv.Plotter(off_screen=True, window_size=(900, 750))
     p.add_mesh(m, color="#d8c3a5", smooth_shading=True, specular=0.3, show_edges=False)
@@ -228,9 +240,86 @@ def _render_pyvista(mesh_path: str, png: str) -> None:
     p.add_text(title, position="upper_edge", font_size=10)
     p.screenshot(png)
     p.close()
+    conn.send(True)
 
 
-def plot_mesh(path: str | os.PathLike, mesh, *, title: str = "") -> str:
+class MeshRenderer:
+    """A pyvista render process, started ahead so that VTK imports while other work runs.
+
+    Off screen in a child process of its own (VTK can abort a process when no off-screen
+    context exists), started with SIGINT ignored: Ctrl-C is the parent's, which kills
+    it. Use as a context manager; :meth:`render` once.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib, trimesh
+    >>> png = pathlib.Path(tempfile.mkdtemp()) / "box.png"
+    >>> with MeshRenderer() as r:
+    ...     r.render(png, trimesh.creation.box()) in ("pyvista", "matplotlib")
+    True
+    """
+
+    def __init__(self) -> None:
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_render_server, args=(child,), daemon=True)
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # kept across exec
+        try:
+            self._proc.start()
+        finally:
+            signal.signal(signal.SIGINT, old)
+        child.close()
+
+    def __enter__(self) -> MeshRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop the render process (at once if it is still busy)."""
+        if self._proc.is_alive():
+            with contextlib.suppress(OSError):
+                self._conn.send(None)
+            self._proc.join(0.5)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join()
+        self._conn.close()
+
+    def render(self, path: str | os.PathLike, mesh, *, title: str = "") -> str:
+        """Render a trimesh.Trimesh to the PNG ``path``; return the renderer used.
+
+        Falls back to matplotlib when pyvista fails or takes longer than
+        ``_RENDER_SECONDS``.
+        """
+        path = Path(path)
+        tmp_mesh = path.with_suffix(".render.ply")
+        mesh.export(tmp_mesh)
+        ok = False
+        try:
+            self._conn.send((str(tmp_mesh), str(path)))
+            # short polls: Ctrl-C may reach another thread of this process, and the main
+            # thread sees it only when it wakes
+            deadline = time.monotonic() + _RENDER_SECONDS
+            while self._proc.is_alive() and time.monotonic() < deadline:
+                if self._conn.poll(0.2):
+                    ok = bool(self._conn.recv())
+                    break
+        except (OSError, EOFError) as err:
+            log.info("pyvista render process failed: %s", err)
+        finally:
+            tmp_mesh.unlink(missing_ok=True)
+        self.close()
+        if ok and path.exists() and path.stat().st_size > 0:
+            return "pyvista"
+        log.info("pyvista render failed (exit %s); using matplotlib", self._proc.exitcode)
+        return _plot_mesh_matplotlib(path, mesh, title=title)
+
+
+def plot_mesh(
+    path: str | os.PathLike, mesh, *, title: str = "", renderer: MeshRenderer | None = None
+) -> str:
     """Render a mesh shaded, off screen, and return the renderer used.
 
     Parameters
@@ -239,41 +328,21 @@ def plot_mesh(path: str | os.PathLike, mesh, *, title: str = "") -> str:
         PNG to write.
     mesh : trimesh.Trimesh
     title : str
+    renderer : MeshRenderer, optional
+        One started ahead (the pipeline starts it with the run); else one is started.
 
     Returns
     -------
     str
         ``"pyvista"`` or ``"matplotlib"``.
     """
-    path = Path(path)
-    tmp_mesh = path.with_suffix(".render.ply")
-    mesh.export(tmp_mesh)
-    try:
-        ctx = mp.get_context("spawn")
-        proc = ctx.Process(target=_render_pyvista, args=(str(tmp_mesh), str(path)))
-        # the child starts with SIGINT ignored (kept across exec): Ctrl-C is the
-        # parent's to handle, and it kills the child, which prints no traceback
-        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-        try:
-            proc.start()
-        finally:
-            signal.signal(signal.SIGINT, old)
-        try:
-            # short joins: Ctrl-C may reach another thread of this process, and the
-            # main thread sees it only when it wakes
-            deadline = time.monotonic() + _RENDER_SECONDS
-            while proc.is_alive() and time.monotonic() < deadline:
-                proc.join(0.2)
-        finally:
-            # on time-out, and on Ctrl-C: the parent would wait for it at exit
-            if proc.is_alive():
-                proc.kill()
-                proc.join()
-        if proc.exitcode == 0 and path.exists() and path.stat().st_size > 0:
-            return "pyvista"
-        log.info("pyvista render failed (exit %s); using matplotlib", proc.exitcode)
-    finally:
-        tmp_mesh.unlink(missing_ok=True)
+    if renderer is not None:
+        return renderer.render(path, mesh, title=title)
+    with MeshRenderer() as r:
+        return r.render(path, mesh, title=title)
+
+
+def _plot_mesh_matplotlib(path: Path, mesh, *, title: str = "") -> str:
     plt = _plt()
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
