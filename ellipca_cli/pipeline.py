@@ -391,6 +391,12 @@ def _read(source: Any, cfg: RunConfig, ex: Any) -> Stack:
         lines = [f"  {e}" for e in errs[:_REJECTED_SHOWN]]
         if len(errs) > _REJECTED_SHOWN:
             lines.append(f"  ... and {len(errs) - _REJECTED_SHOWN} more files rejected")
+        if any("not planar" in e.message for e in errs):
+            lines.append(
+                "hint: slices tilted against z, in world coordinates, are read with a "
+                'slicing.json beside them: {"coordinates": "world", "frame": {"normal": '
+                "[nx, ny, nz]}} (README, Point clouds)"
+            )
         raise InputError(
             f"{source}: no readable slice file ({len(errs)} rejected):\n" + "\n".join(lines)
         )

@@ -283,3 +283,17 @@ def test_every_option_has_help_and_command_one_liners_are_whole():
     r = CliRunner().invoke(main, ["--help"], terminal_width=80)
     listing = r.output.split("Commands:")[1]
     assert "..." not in listing, listing
+
+
+def test_tilted_slices_get_the_slicing_json_hint(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "in").mkdir()
+    pts = ring(r=20.0, n=160)
+    for k in range(3):
+        np.savetxt(tmp_path / "in" / f"s{k}.xyz", np.column_stack([pts, k + 0.3 * pts[:, 0]]))
+    r = run(["in", "-o", "out", "-q"])
+    assert r.exit_code == 2 and r.stderr.count("slice is not planar") == 3, r.stderr
+    assert (
+        "hint: slices tilted against z, in world coordinates, are read with a slicing.json"
+        in r.stderr
+    )
