@@ -53,7 +53,7 @@ from .io import (
     write_mesh,
 )
 from .outcome import SliceOutcome
-from .params import RunConfig, SplitMode, strict_scope
+from .params import RunConfig, SplitMode, is_strict, strict_scope
 from .report import build_report, file_error_entry, slice_entry, unclosed_entries
 from .stack import fill_missing, find_gaps, repair_from_neighbours, resplit_from_neighbours
 
@@ -268,6 +268,7 @@ def _slice_job(args: tuple[np.ndarray, float, RunConfig, bool]) -> SliceOutcome:
     try:
         with strict_scope(cfg.checks):
             res = reconstruct_slice(points, trace_params=cfg.trace, topology_params=cfg.topology)
+            checked = is_strict()  # as the job ran: the config's flag, in any worker
     except _BUG_ERRORS as err:
         if isinstance(err, EllipcaError) and not isinstance(err, InvariantError):
             # a sample the library refuses on purpose (InputError is a ValueError)
@@ -282,7 +283,7 @@ def _slice_job(args: tuple[np.ndarray, float, RunConfig, bool]) -> SliceOutcome:
     return SliceOutcome(
         time.perf_counter() - t0,
         contours=res.contours,
-        stats=res.stats,
+        stats={**res.stats, "invariant_checks": checked},
         crossings=res.integration.crossings,
         unclosed=list(res.integration.unclosed),
         # split=auto integrates a slice with crossings again, reusing its fragments

@@ -197,6 +197,7 @@ def build_report(
             "z_spacing": cfg.z_spacing,
             "z0": cfg.z0,
             "z_tolerance": cfg.z_tolerance,
+            "invariant_checks": cfg.checks,
         },
         "machine": _machine(),
         "frame": frame,

@@ -13,6 +13,7 @@ from ellipca_cli.pipeline import describe_unclosed, reconstruct_stack, unclosed_
 from ellipca_cli.synth import sample_random_positions, write_synthetic_stack
 from ellipca_cli.topology.closure import OpenEnd
 
+from .conftest import noisy_ring
 from .test_cli import OPEN_LINE, assert_ends_are_zigzag_ends, half_circle_points, zigzag_points
 
 
@@ -266,3 +267,18 @@ def test_describe_unclosed_names_the_first_few_and_counts_the_rest():
     )
     assert describe_unclosed(entries[:3]).endswith("from (2, 0.5) to (2, 2): r2")
     assert describe_unclosed(entries[:1]) == "1 curve left open from (0, 0.5) to (0, 2): r0"
+
+
+def test_invariant_checks_reach_spawned_workers():
+    # a spawned worker starts with the module default (off): the flag travels in the config
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    pts = noisy_ring(np.random.default_rng(3), r=30, noise=0.5)
+    slices = [Slice(pts, float(k), f"s{k}", f"s{k}", len(pts), 0) for k in range(2)]
+    ctx = mp.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as ex:
+        for flag in (True, False):
+            cfg = RunConfig(checks=flag, repair=False, workers=2)
+            out = reconstruct_stack(slices, cfg, executor=ex)
+            assert [o.stats["invariant_checks"] for o in out] == [flag, flag]
