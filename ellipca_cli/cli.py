@@ -7,7 +7,6 @@ Exit codes: 0 success; 1 internal error; 2 bad input or usage; 3 some slices fai
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import logging
 import sys
@@ -49,16 +48,20 @@ def _trace_options(f):
             "--delta",
             type=float,
             default=None,
-            help="Sampling interval δ along the curve [default: estimated].",
+            help="Sampling interval δ along the curve, in input units [default: estimated].",
         ),
         click.option(
-            "--noise", type=float, default=None, help="Noise half-width [default: estimated]."
+            "--noise",
+            type=float,
+            default=None,
+            help="Noise as an absolute half-width of the noise band, in input units (not "
+            "synth's K in δn) [default: estimated].",
         ),
         click.option(
             "--radius",
             type=float,
             default=None,
-            help="Support radius R = α [default: max(5δ, 3.5·noise)].",
+            help="Support radius R = α, in input units [default: max(5δ, 3.5·noise)].",
         ),
         click.option(
             "--step",
@@ -103,13 +106,25 @@ def _trace_options(f):
 def _loft_options(f):
     """Add the lofting options shared by ``loft`` and ``run``."""
     f = click.option(
-        "--proximity", is_flag=True, help="Match non-overlapping consecutive sections."
+        "--proximity",
+        is_flag=True,
+        help="Also match contours of consecutive slices that do not overlap but are close.",
     )(f)
     f = click.option(
-        "--caps", type=click.Choice(["dome", "flat"]), default="dome", show_default=True
+        "--caps",
+        type=click.Choice(["dome", "flat"]),
+        default="dome",
+        show_default=True,
+        help="How the ends are closed: dome (inward offsets beyond the end slice, as far "
+        "as the shrinking of the section predicts) or flat (a cap in the end slice).",
     )(f)
     return click.option(
-        "--method", type=click.Choice(["tile", "sdf"]), default="tile", show_default=True
+        "--method",
+        type=click.Choice(["tile", "sdf"]),
+        default="tile",
+        show_default=True,
+        help="tile: arc-length tiling between matched contours, with branching; sdf: "
+        "shape-based interpolation and marching cubes.",
     )(f)
 
 
@@ -272,17 +287,21 @@ def _params(kw: dict):
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="ellipca")
-@click.option("-v", "--verbose", count=True, help="More log output on stderr.")
+@click.option("-v", "--verbose", count=True, help="More log output on stderr (-v info, -vv debug).")
 @click.option(
     "-q",
     "--quiet",
     is_flag=True,
-    help="No progress bars or log messages (failed slices and curves left open are "
-    "still reported).",
+    help="No progress bars, summary or log messages (failures, curves left open and "
+    "gap warnings are still reported).",
 )
 @click.pass_context
 def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
-    """Noisy planar slice samples to 1-manifold contours and watertight meshes."""
+    """Noisy planar slice samples to 1-manifold contours and watertight meshes.
+
+    Lengths are in the input's units throughout, except for ``synth``, whose
+    --spacing δn and --noise K (in δn) define a synthetic sample.
+    """
     level = (
         logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
     )
@@ -292,7 +311,7 @@ def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
     ctx.obj = {"quiet": quiet}
 
 
-@main.command()
+@main.command(short_help="Write a synthetic Hand/Pelvis/Skull-like stack and its truth.")
 @click.argument("name", type=click.Choice(["hand", "pelvis", "skull"]))
 @click.option(
     "-o",
@@ -319,7 +338,7 @@ def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
     type=click.FloatRange(0, 6),
     default=1.0,
     show_default=True,
-    help="Noise level K in units of δn (paper: 1..6).",
+    help="Noise level K in units of δn (paper: 1..6): the half-width is K·δn.",
 )
 @click.option(
     "--noise-model",
@@ -335,7 +354,9 @@ def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
     show_default=True,
     help="Fraction of outlier points.",
 )
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option(
+    "--seed", type=int, default=0, show_default=True, help="Random seed (same seed, same files)."
+)
 @click.option("--no-mesh", is_flag=True, help="Skip the (slower) true mesh.")
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
 def synth(name, out, slices, spacing, noise, noise_model, outliers, seed, no_mesh, force):
@@ -362,7 +383,7 @@ def synth(name, out, slices, spacing, noise, noise_model, outliers, seed, no_mes
     )
 
 
-@main.command()
+@main.command(short_help="Reconstruct the contours of one slice file.")
 @click.argument("slice_file", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
     "-o",
@@ -418,7 +439,8 @@ def contours(slice_file, out, plot, z_level, closed, force, columns, **kw):
             res.contours,
             fragments=res.trace.fragments,
             crossings=res.integration.crossings,
-            title=f"{slice_file.name}: {len(res.contours)} contours",
+            title=f"{slice_file.name}: {len(res.contours)} contour"
+            + ("" if len(res.contours) == 1 else "s"),
         )
     write_contours_csv(out, res.contours, z)
     st = res.stats
@@ -435,7 +457,7 @@ def contours(slice_file, out, plot, z_level, closed, force, columns, **kw):
         )
 
 
-@main.command()
+@main.command(short_help="Loft a folder of contour CSV files into a mesh.")
 @click.argument("contours_dir", type=str)
 @click.option(
     "-o",
@@ -466,7 +488,7 @@ def loft(contours_dir, out, method, caps, proximity, force):
     )
 
 
-@main.command("slice")
+@main.command("slice", short_help="Cut a 3D point cloud into a stack of slice files.")
 @click.argument("cloud", type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
     "-o",
@@ -504,7 +526,7 @@ def slice_(ctx, cloud, out, columns, force, **kw):
     click.echo(f"{_describe_slicing(rec)}; wrote {out}", err=True)
 
 
-@main.command()
+@main.command(short_help="Reconstruct a stack: contours, a mesh, a report, plots.")
 @click.argument("input_", metavar="INPUT", type=str)
 @click.option(
     "-o",
@@ -523,17 +545,30 @@ def slice_(ctx, cloud, out, columns, force, **kw):
     "--scheduler",
     type=str,
     default=None,
-    help="Dask scheduler address, or 'local' for a local cluster.",
+    help="Dask scheduler address (tcp://HOST:8786), or 'local' for a LocalCluster of "
+    "--workers workers [default: no Dask, a local process pool].",
 )
 @click.option(
     "--mesh-format",
     type=click.Choice(["stl", "ply", "obj", "off", "glb"]),
     default="stl",
     show_default=True,
+    help="File format of OUTDIR/mesh.<fmt>.",
 )
 @_loft_options
-@click.option("--plots", is_flag=True, help="Write per-slice, stack and mesh figures.")
-@click.option("--fill-missing", is_flag=True, help="Fill one-slice gaps by projection.")
+@click.option(
+    "--plots",
+    is_flag=True,
+    help="Write OUTDIR/plots: a figure per slice (points, contours, split crossings, "
+    "supports as a thin overlay), the stack and a mesh render.",
+)
+@click.option(
+    "--fill-missing",
+    is_flag=True,
+    help="Insert a slice where the input's z spacing shows a gap of exactly one slice, "
+    "from its neighbours' points projected onto it. Slices that fail to reconstruct are "
+    "not filled: they are skipped and lofted across.",
+)
 @click.option(
     "--repair/--no-repair",
     default=True,
@@ -541,31 +576,47 @@ def slice_(ctx, cloud, out, columns, force, **kw):
     help="Reconstruct a slice again with a neighbour as prior where the two do not "
     "correspond one to one.",
 )
-@click.option("--strict", is_flag=True, help="Stop at the first failed slice (exit 3).")
+@click.option(
+    "--strict",
+    is_flag=True,
+    help="Stop at the first slice file that cannot be read or slice that cannot be "
+    "reconstructed (exit 3, nothing written).",
+)
 @click.option("--force", is_flag=True, help="Replace an existing output folder.")
-@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@click.option(
+    "--json",
+    "as_json",
+    is_flag=True,
+    help="Print a JSON summary on stdout (out, exit_code, slices, ok, failed, mesh, ...).",
+)
 @click.option(
     "-q",
     "--quiet",
     "quiet_run",
     is_flag=True,
-    help="No progress bars or summary (failed slices and curves left open are still reported).",
+    help="No progress bars or summary (failures, curves left open and gap warnings are "
+    "still reported).",
 )
 @click.option(
     "--z-spacing",
     type=click.FloatRange(min=0, min_open=True),
     default=1.0,
     show_default=True,
-    help="Slice spacing of 2-column files.",
+    help="Slice spacing of 2-column files, in input units (z = z0 + i · spacing).",
 )
 @click.option(
-    "--z0", type=float, default=0.0, show_default=True, help="z of the first 2-column file."
+    "--z0",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="z of the first 2-column file, in input units.",
 )
 @click.option(
     "--z-tolerance",
     type=float,
     default=None,
-    help="Allowed z variation within a slice [default: 1e-3 of the spacing].",
+    help="Largest z deviation within a 3-column slice file, in input units [default: 1e-3 "
+    "of the stack's z spacing].",
 )
 @_columns_option
 @_slice_options("slice-")
@@ -601,13 +652,27 @@ def run(
     report.json (``unclosed``: end points and reason) and on stderr; a slice fails only
     when it has no closed contour.
 
-    INPUT may also be a 3D point cloud (as for ``ellipca slice``) with
+    INPUT is a folder of slice files, a glob ('scans/*.xyz'; slice files only) or one
+    file of x,y,z rows. It may also be a 3D point cloud (as for ``ellipca slice``) with
     --slice-spacing H or --slice-count N: it is sliced into OUT/slices, then run, and
     the contours and mesh are written in the cloud's coordinates (as for a folder
-    made by ``ellipca slice``, whose slicing.json is read).
-    """
-    from .params import LoftParams
-    from .pipeline import describe_unclosed, run_cloud, run_stack
+    made by ``ellipca slice``, whose slicing.json is read). Open contours are not
+    lofted.
+
+    \b
+    Exit codes:
+      0 every slice reconstructed, mesh written;
+      3 OUTDIR written but incomplete: a slice file could not be read (a bad row in
+        one file of a folder) or a slice not reconstructed (the mesh is lofted from
+        the others), or no mesh could be lofted; report.json says which and why
+        (with --strict the first such failure stops the run, nothing written);
+      2 bad input or usage, nothing written: an option, an existing OUTDIR, an input
+        with no readable slice file (each rejected file is named with its reason);
+      1 internal error (a bug): OUTDIR written, the traceback in report.json;
+      130 interrupted, nothing written.
+    """  # noqa: D301 (click's \b keeps the exit-code lines as they are)
+    from .params import LoftParams, RunConfig
+    from .pipeline import run_cloud, run_stack
     from .tables import parse_columns
 
     try:
@@ -632,17 +697,10 @@ def run(
     quiet = ctx.obj["quiet"] or quiet_run
     if quiet_run:
         logging.getLogger().setLevel(logging.ERROR)
-    if slicing is not None:
-        runner = functools.partial(run_cloud, slicing=slicing, force=force)
-    else:
-        runner = functools.partial(run_stack, force=force)
-    outcome = runner(
-        input_,
-        out,
-        columns=cols,
-        trace_params=tp,
-        topology_params=gp,
-        loft_params=LoftParams(method=method, caps=caps, proximity=proximity),
+    cfg = RunConfig(
+        trace=tp,
+        topology=gp,
+        loft=LoftParams(method=method, caps=caps, proximity=proximity),
         mesh_format=mesh_format,
         workers=workers,
         scheduler=scheduler,
@@ -650,11 +708,17 @@ def run(
         fill=fill_missing,
         repair=repair,
         strict=strict,
+        force=force,
         progress=not quiet and sys.stderr.isatty(),
         z_spacing=z_spacing,
         z0=z0,
         z_tolerance=z_tolerance,
+        columns=cols,
     )
+    if slicing is not None:
+        outcome = run_cloud(input_, out, slicing, cfg)
+    else:
+        outcome = run_stack(input_, out, cfg)
     rep = outcome.report
     note = (rep.get("slicing") or {}).get("source", {}).get("note")
     if note:
@@ -665,7 +729,7 @@ def run(
         **rep["summary"],
         "mesh": rep.get("mesh"),
         "seconds": rep["seconds"]["total"],
-        "failed_slices": [s["stem"] for s in rep["slices"] if s["status"] == "failed"],
+        "failed_slices": [s["stem"] for s in rep["slices"] if s["status"] != "ok"],
     }
     if as_json:
         click.echo(json.dumps(summary, sort_keys=True))
@@ -677,13 +741,44 @@ def run(
             f"euler={m.get('euler_number')} in {rep['seconds']['total']:.2f}s",
             err=True,
         )
-    # outcomes, not progress: shown under -q too
-    for s in rep["slices"]:
-        if s["status"] == "failed":
-            click.echo(f"ellipca: slice failed: {s['file']}: {s['error']}", err=True)
-        elif s.get("unclosed"):
-            click.echo(
-                f"ellipca: slice {s['file']} (z={s['z']:g}): {describe_unclosed(s['unclosed'])}",
-                err=True,
-            )
+    # outcomes, not progress: shown under -q too, each once
+    for line in _outcome_lines(rep, out):
+        click.echo(line, err=True)
     sys.exit(outcome.exit_code)
+
+
+def _outcome_lines(rep: dict, out: Path) -> list[str]:
+    """Return the lines a run prints whatever -q says: failures, open curves, gaps, mesh."""
+    from .pipeline import describe_unclosed
+
+    lines = []
+    for s in rep["slices"]:
+        where = f"{s['file']}:{s['line']}" if s.get("line") else str(s["file"])
+        at = f" (z={s['z']:g})" if s.get("z") is not None and "line" not in s else ""
+        if s["status"] == "failed":
+            lines.append(f"ellipca: slice failed: {where}{at}: {s['error']}")
+        elif s["status"] == "internal_error":
+            lines.append(
+                f"ellipca: internal error in slice {where}{at}: {s['error']} (a bug; the "
+                f"traceback is in {out / 'report.json'})"
+            )
+        elif s.get("unclosed"):
+            lines.append(f"ellipca: slice {where}{at}: {describe_unclosed(s['unclosed'])}")
+    for g in rep.get("gaps", []):
+        a, b = g["from"], g["to"]
+        why = (
+            f" ({len(g['failed_slices'])} failed slice(s) in between: "
+            f"{', '.join(g['failed_slices'])})"
+            if g["failed_slices"]
+            else ""
+        )
+        lines.append(
+            f"ellipca: warning: gap in z from {a['z']:g} ({a['stem']}) to {b['z']:g} "
+            f"({b['stem']}), {b['z'] - a['z']:g} against a spacing of {g['spacing']:g}{why}; "
+            f"lofted straight across"
+        )
+    m = rep.get("mesh") or {}
+    if "error" in m:
+        kind = "internal error" if "traceback" in m else "error"
+        lines.append(f"ellipca: {kind}: no mesh written: {m['error']}")
+    return lines
