@@ -620,6 +620,11 @@ def _run(
                     **mesh_summary(mesh),
                     "method_per_slab": [s["method"] for s in res.slabs],
                     "branching_slabs": [s["slab"] for s in res.slabs if s.get("branchings")],
+                    # dome caps that had to close flat, and why (issue 16)
+                    "cap_fallbacks": [
+                        {**asdict(f), "stem": stack.slices[good[f.slice]].stem}
+                        for f in res.cap_fallbacks
+                    ],
                 }
             timings["lofting"] = time.perf_counter() - t0
         if plots:

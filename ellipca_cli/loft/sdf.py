@@ -14,10 +14,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .contour import Contour
-from .errors import InputError
-from .geometry import densify
-from .params import CapMode, LoftParams
+from ..contour import Contour
+from ..errors import InputError
+from ..geometry import densify
+from ..params import CapMode, LoftParams
+from .result import LoftResult
 
 __all__ = ["loft_sdf", "signed_distance"]
 
@@ -78,8 +79,6 @@ def loft_sdf(contours: list[list[Contour]], z: np.ndarray, *, params: LoftParams
     """
     import trimesh
     from skimage.measure import marching_cubes
-
-    from .loft import LoftResult
 
     allp = [c.points for cs in contours for c in cs if c.closed]
     if not allp:

@@ -1,0 +1,211 @@
+"""Lofting: contours of adjacent slices into one watertight mesh (``method=tile``).
+
+* **Correspondence** between slices i and i+1 by overlap of the contours' nesting
+  faces (a contour's region minus its direct children's; shapely, STRtree-indexed),
+  only between contours of equal nesting parity (outer boundaries with outer
+  boundaries, holes with holes); never by input order. With
+  ``proximity``, a contour left without a partner is matched to the nearest unmatched
+  contour of the same parity on the other slice when they are closer than the smaller
+  one's equivalent radius (a thin oblique tube whose sections do not overlap).
+* **Components** of the correspondence graph are tiled as one band each:
+  a 1:1 pair directly; a 1:n, n:1 or n:m component by first merging each side into one
+  *composite* contour — the side's contours joined by a pair of bridges between their
+  closest vertices (Christiansen–Sederberg / Meyers et al.), no vertex repeated; a thin
+  corridor of two triangles in the slice plane closes the crotch, so the branching
+  saddle lies on the slice plane. Only siblings (rings with the same parent) are
+  merged; other members of a component are capped.
+* **Tiling** of two loops: vertices are matched by normalised arc length from a common
+  start (the closest vertex pair), advancing on whichever loop is behind; O(m + n) and
+  every triangle uses contour vertices only, so cutting the mesh at a slice returns the
+  slice's contours exactly.
+* **Caps** close every contour that has no partner on one side (appearing/vanishing
+  contours, first and last slices), over the even-odd regions of the capped rings:
+  ``flat`` triangulates them (earcut, with the collinear ring vertices earcut skips put
+  back) in their plane; ``dome`` lofts inward offsets of the region up to half a slice
+  spacing beyond the slice with a circular profile, and closes the last level flat.
+
+Triangles are wound counter-clockwise seen from outside: outer contours run
+counter-clockwise and holes clockwise (the integration's convention), and each band
+triangle ``(a_i, a_i+1, b_j)`` / ``(a_i, b_j+1, b_j)`` then faces away from material.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+
+import numpy as np
+
+from ..contour import Contour
+from ..errors import InputError, InvariantError
+from ..params import CapMode, LoftMethod, LoftParams, is_strict
+from .caps import _cap, _cap_regions, _dome
+from .correspondence import _closed_nested, _faces, one_to_one
+from .result import CapFallback, LoftResult, mesh_summary
+from .tiling import _band_job, _drop_cancelling
+
+__all__ = ["CapFallback", "LoftResult", "loft", "mesh_summary", "one_to_one"]
+
+log = logging.getLogger(__name__)
+
+
+def loft(
+    contours: list[list[Contour]],
+    z: np.ndarray,
+    *,
+    params: LoftParams | None = None,
+    map_fn: Callable | None = None,
+    **kwargs: object,
+) -> LoftResult:
+    """Loft per-slice closed contours into a watertight, outward-wound mesh.
+
+    Parameters
+    ----------
+    contours : list (S) of list of Contour
+        Closed contours per slice (open ones are ignored); nesting is recomputed.
+    z : ndarray of shape (S,)
+        Strictly increasing slice levels.
+    params : LoftParams, optional
+    map_fn : callable, optional
+        ``map``-like function the slabs between consecutive slices are tiled with (a
+        process pool's ``map``); the built-in ``map`` by default. The mesh does not
+        depend on it.
+    **kwargs
+        Fields of :class:`~ellipca_cli.params.LoftParams` instead of ``params``.
+
+    Returns
+    -------
+    LoftResult
+
+    Raises
+    ------
+    InputError
+        For mismatched lengths, non-increasing z or a stack without any closed contour.
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    >>> ring = np.column_stack([np.cos(t), np.sin(t)]) * 10
+    >>> res = loft([[Contour(ring, closed=True)]] * 3, np.array([0.0, 1.0, 2.0]))
+    >>> s = mesh_summary(res.mesh); s["watertight"], s["bodies"], s["euler_number"]
+    (True, 1, 2)
+    """
+    import shapely
+    import trimesh
+
+    prm = params if params is not None else LoftParams(**kwargs)  # type: ignore[arg-type]
+    z = np.asarray(z, dtype=np.float64)
+    if z.ndim != 1 or len(z) != len(contours):
+        raise InputError(f"z must have shape ({len(contours)},), got {z.shape}")
+    if len(z) > 1 and not np.all(np.diff(z) > 0):
+        raise InputError("z must be strictly increasing")
+    if prm.method is LoftMethod.SDF:
+        from .sdf import loft_sdf
+
+        return loft_sdf(contours, z, params=prm)
+    slices = [_closed_nested(cs) for cs in contours]
+    if not any(slices):
+        raise InputError("no closed contour in any slice: nothing to loft")
+    if prm.caps is CapMode.FLAT and sum(1 for cs in slices if cs) == 1:
+        raise InputError(
+            "one slice with flat caps encloses no volume (both caps lie in its plane); "
+            "use dome caps or more slices"
+        )
+    # global vertex array: every contour vertex once
+    verts, loops = [], []
+    base = 0
+    for k, cs in enumerate(slices):
+        lk = []
+        for c in cs:
+            verts.append(np.column_stack([c.points, np.full(len(c.points), z[k])]))
+            lk.append(np.arange(base, base + len(c.points)))
+            base += len(c.points)
+        loops.append(lk)
+    V = np.vstack(verts)
+    faces: list[np.ndarray] = []
+    dz_all = np.diff(z)
+    dz_typ = float(np.median(dz_all)) if len(dz_all) else 1.0
+    slabs = []
+    matched_lo: list[set[int]] = [set() for _ in slices]  # contours with a partner above
+    matched_hi: list[set[int]] = [set() for _ in slices]  # contours with a partner below
+    # slabs are independent: each job gets the vertices of its two slices only
+    starts = [int(lk[0][0]) if lk else 0 for lk in loops]
+    jobs = []
+    for k in range(len(slices) - 1):
+        s0 = starts[k] if loops[k] else starts[k + 1]
+        e1 = max([int(lp[-1]) + 1 for lp in loops[k] + loops[k + 1]], default=s0)
+        jobs.append(
+            (
+                slices[k],
+                [lp - s0 for lp in loops[k]],
+                slices[k + 1],
+                [lp - s0 for lp in loops[k + 1]],
+                V[s0:e1],
+                prm,
+                float(dz_all[k]),
+                s0,
+            )
+        )
+    # partners of each contour in the slice below / above (for the domes' reach)
+    below: list[dict[int, list[int]]] = [{} for _ in slices]
+    above: list[dict[int, list[int]]] = [{} for _ in slices]
+    for k, (f, ma, mb, info) in enumerate((map_fn or map)(_band_job, jobs)):
+        faces += f
+        matched_lo[k] |= ma
+        matched_hi[k + 1] |= mb
+        for ga, gb in info.pop("tiled", []):
+            for j in gb:
+                below[k + 1][j] = ga
+            for i in ga:
+                above[k][i] = gb
+        slabs.append({"slab": k, "method": "tile", **info})
+    faces_of: dict[int, list] = {}  # nesting faces of a slice, computed once
+    # the domes' new vertices, stacked once at the end (linear time)
+    dome_v: list[np.ndarray] = []
+    n_verts = len(V)
+    fallbacks: list[CapFallback] = []
+    for k, cs in enumerate(slices):
+        dz_up = float(dz_all[k]) if k < len(dz_all) else dz_typ
+        dz_dn = float(dz_all[k - 1]) if k > 0 else dz_typ
+        for top, matched, dz in ((True, matched_lo[k], dz_up), (False, matched_hi[k], dz_dn)):
+            capped = {i for i in range(len(cs)) if i not in matched}
+            for region in _cap_regions(cs, capped):
+                rings = [loops[k][i] for i in region]
+                if prm.caps is CapMode.DOME:
+                    # the neighbour on the other side says how fast the section shrinks
+                    j = k - 1 if top else k + 1
+                    prev = (below if top else above)[k].get(region[0], [])
+                    trend = None
+                    if prev and 0 <= j < len(slices):
+                        if j not in faces_of:
+                            faces_of[j] = _faces(slices[j])
+                        face = shapely.union_all([faces_of[j][i] for i in prev])
+                        trend = (face, abs(float(z[k] - z[j])))
+                    f, new_v, why = _dome(
+                        [cs[i] for i in region],
+                        rings,
+                        V,
+                        base=n_verts,
+                        top=top,
+                        dz=dz,
+                        prm=prm,
+                        trend=trend,
+                    )
+                    faces += f
+                    if len(new_v):
+                        dome_v.append(new_v)
+                        n_verts += len(new_v)
+                    if why is not None:
+                        side = "top" if top else "bottom"
+                        log.warning("dome cap at slice %d (%s) closed flat: %s", k, side, why)
+                        fallbacks.append(CapFallback(k, float(z[k]), side, why))
+                else:
+                    faces.append(_cap(rings, V, top=top))
+    V = np.vstack([V, *dome_v])
+    F = _drop_cancelling(np.vstack(faces))
+    mesh = trimesh.Trimesh(V, F, process=False)
+    if is_strict():
+        s = mesh_summary(mesh)
+        if not s["watertight"] or s["volume"] <= 0:
+            raise InvariantError(f"lofted mesh is not watertight with positive volume: {s}")
+    return LoftResult(mesh, slabs, fallbacks)

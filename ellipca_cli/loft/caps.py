@@ -1,0 +1,284 @@
+"""Caps: closing every contour that has no partner on one side.
+
+Appearing and vanishing contours, first and last slices are closed over the even-odd
+regions of the capped rings: ``flat`` triangulates them (earcut, with the collinear ring
+vertices earcut skips put back) in their plane; ``dome`` lofts inward offsets of the
+region up to half a slice spacing beyond the slice with a circular profile, and closes
+the last level flat.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from ..contour import Contour, resample, signed_area
+from ..errors import InvariantError
+from ..params import LoftParams
+from .correspondence import _with_parents
+from .tiling import _band
+
+
+def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool) -> np.ndarray:
+    """Flat faces closing a region (outer ring, then hole rings) in its slice plane."""
+    import mapbox_earcut as earcut
+
+    loop = np.concatenate(rings)
+    P = V[loop, :2]
+    ends = np.cumsum([len(r) for r in rings]).astype(np.uint32)
+    tri = earcut.triangulate_float64(P, ends).reshape(-1, 3)
+    if len(tri) == 0:
+        raise InvariantError("earcut could not triangulate a cap")
+    tri = _restore_collinear(tri.astype(np.int64), ends.astype(np.int64))
+    # wind like the outer ring for a top cap (facing +z around material), else reversed
+    a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
+    ccw = ((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]) > 0
+    outer_ccw = signed_area(V[rings[0], :2]) > 0
+    want = outer_ccw if top else not outer_ccw
+    tri = np.where((ccw == want)[:, None], tri, tri[:, ::-1])
+    return loop[tri]
+
+
+def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Put back the ring vertices earcut skipped, so every ring edge bounds one face.
+
+    Earcut drops vertices collinear with their neighbours; the cap then spans the edge
+    (a, b) past a skipped run v1..vk while the band beside it uses (a, v1) ... (vk, b),
+    and the mesh is not watertight. The triangle on (a, b) is fanned from its third
+    vertex into (a, v1, c), (v1, v2, c), ..., (vk, b, c): same area, no T-junction.
+    """
+    n = int(ends[-1])
+    used = np.zeros(n, dtype=bool)
+    used[tri.ravel()] = True
+    if used.all():
+        return tri
+    starts = np.concatenate([[0], ends[:-1]])
+    edge_tri: dict[tuple[int, int], int] = {}
+    for t, (i, j, k) in enumerate(tri.tolist()):
+        for a, b in ((i, j), (j, k), (k, i)):
+            edge_tri[(a, b)] = t
+    keep = np.ones(len(tri), dtype=bool)
+    extra = []
+    for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
+        m = e - s
+        if used[s:e].all() or not used[s:e].any():
+            continue
+        first = s + int(np.flatnonzero(used[s:e])[0])
+        r = 0
+        while r < m:
+            a = s + (first - s + r) % m
+            run = []
+            b = s + (a - s + 1) % m
+            while not used[b]:
+                run.append(b)
+                b = s + (b - s + 1) % m
+            r += len(run) + 1
+            if not run:
+                continue
+            for key, chain in (((a, b), [a, *run, b]), ((b, a), [b, *run[::-1], a])):
+                t = edge_tri.get(key)
+                if t is None:
+                    continue
+                i, j, k = tri[t].tolist()
+                c = {i, j, k} - {key[0], key[1]}
+                if len(c) != 1:
+                    continue
+                c = c.pop()
+                keep[t] = False
+                extra += [(p, q, c) for p, q in itertools.pairwise(chain)]
+                break
+    if not extra:
+        return tri
+    return np.vstack([tri[keep], np.asarray(extra, dtype=np.int64)])
+
+
+def _inradius(geom) -> float:
+    """Radius of the largest circle inside a polygonal region (0 when there is none)."""
+    import shapely
+
+    if geom is None or geom.is_empty:
+        return 0.0
+    try:
+        return float(shapely.maximum_inscribed_circle(geom).length)
+    except shapely.errors.GEOSException:
+        return 0.0
+
+
+def _dome(
+    region: list[Contour],
+    rings: list[np.ndarray],
+    V: np.ndarray,
+    *,
+    base: int,
+    top: bool,
+    dz: float,
+    prm: LoftParams,
+    levels: int = 4,
+    trend: tuple[object, float] | None = None,
+) -> tuple[list[np.ndarray], np.ndarray, str | None]:
+    """Close a region with a dome reaching beyond its slice.
+
+    The dome is lofted like the stack itself: inward offsets of the region (shapely
+    buffers, so a region may split or lose a hole on the way) at heights following a
+    circular profile, h(o) = H·√(1 − (1 − o/o_max)²) for offset o up to the region's
+    inradius o_max, tiled level to level with the same correspondence, composite and
+    tiling code; the last level is closed flat.
+
+    The reach H follows the trend of the section: near a smooth extremum the section's
+    half-width ρ grows like √(distance to the extremum), so with ρ here and ρ' on the
+    partner face a spacing s before (``trend``: its geometry and s), H = s·ρ²/(ρ'² − ρ²),
+    kept within [dz/4, dz]. Without a shrinking trend (a new or a widening section)
+    H = dz/2.
+
+    The dome works on its own small vertex array (the region's rings, then its levels)
+    and never copies ``V``: its new vertices get the global indices ``base, base + 1,
+    ...`` and are returned for the caller to stack once, so all domes of a stack cost
+    time linear in the number of vertices.
+
+    Returns
+    -------
+    faces : list of ndarray of shape (K, 3)
+        In global indices.
+    new_vertices : ndarray of shape (N, 3)
+        The dome's vertices, to be appended to ``V`` at index ``base``.
+    fallback : str or None
+        Why the region was closed flat instead (a GEOS error, no interior); None when a
+        dome was built.
+    """
+    import shapely
+
+    ring_idx = np.concatenate(rings)
+    n0 = len(ring_idx)
+    z0 = float(V[rings[0][0], 2])
+    outer, holes = V[rings[0], :2], [V[r, :2] for r in rings[1:]]
+    ends = np.cumsum([0] + [len(r) for r in rings])
+    local_rings = [np.arange(a, b) for a, b in itertools.pairwise(ends)]
+    blocks = [V[ring_idx]]  # the local vertex array, block by block
+    n_local = n0
+
+    def flat(why: str) -> tuple[list[np.ndarray], np.ndarray, str]:
+        return [_cap(rings, V, top=top)], np.zeros((0, 3)), why
+
+    poly = shapely.Polygon(outer, holes)
+    try:
+        if not poly.is_valid:
+            poly = shapely.make_valid(poly)
+        rmax = float(shapely.maximum_inscribed_circle(poly).length)
+    except shapely.errors.GEOSException as err:
+        return flat(f"GEOSException in the inradius: {err}")
+    seg = float(np.median(np.hypot(*np.diff(np.vstack([outer, outer[:1]]), axis=0).T)))
+    if rmax <= 0 or not np.isfinite(rmax):
+        return flat(f"the region has no interior (inradius {rmax:g})")
+    reach = 0.5 * dz
+    if trend is not None:
+        prev, s_prev = trend
+        rp = _inradius(prev)
+        if rp > 1.05 * rmax:
+            reach = float(np.clip(s_prev * rmax**2 / (rp**2 - rmax**2), 0.25 * dz, dz))
+    parity = region[0].depth % 2
+    sgn = 1.0 if top else -1.0
+    faces: list[np.ndarray] = []
+    cur_cs, cur_loops = list(region), local_rings
+    for k in range(1, levels + 1):
+        off = rmax * k / (levels + 0.5)
+        h = reach * np.sqrt(max(1.0 - (1.0 - off / rmax) ** 2, 0.0))
+        try:
+            level = shapely.buffer(poly, -off, quad_segs=8)
+        except shapely.errors.GEOSException as err:
+            if k == 1:
+                return flat(f"GEOSException in the offset: {err}")
+            break
+        polys = [
+            g
+            for g in getattr(level, "geoms", [level])
+            if g.geom_type == "Polygon" and not g.is_empty and g.area > 0
+        ]
+        # stop where the offset would change the region's topology (split, lose a hole):
+        # the dome then closes flat at the last level that still has it
+        if len(polys) != 1 or len(polys[0].interiors) != len(rings) - 1:
+            break
+        new_cs, new_loops, new_v = [], [], []
+        nxt = n_local
+        for g in polys:
+            g = shapely.orient_polygons(g)
+            for ring, is_hole in [(g.exterior, False)] + [(r, True) for r in g.interiors]:
+                p = resample(np.asarray(ring.coords)[:-1], max(seg, 1e-12), closed=True)
+                if len(p) < 3:
+                    continue
+                ccw_wanted = (parity == 0) != is_hole
+                if (signed_area(p) > 0) != ccw_wanted:
+                    p = p[::-1].copy()
+                new_cs.append(Contour(p, closed=True, depth=parity + int(is_hole)))
+                new_loops.append(np.arange(nxt, nxt + len(p)))
+                new_v.append(np.column_stack([p, np.full(len(p), z0 + sgn * h)]))
+                nxt += len(p)
+        if not new_cs:
+            break
+        # the band sees only the current level and the new one (local indices)
+        lo_i = int(min(lp[0] for lp in cur_loops))
+        V_pair = np.vstack([*blocks, *new_v])[lo_i:]
+        cur_rel = [lp - lo_i for lp in cur_loops]
+        new_rel = [lp - lo_i for lp in new_loops]
+        if top:
+            f, ma, mb, info = _band(cur_cs, cur_rel, new_cs, new_rel, V_pair, prm, dz)
+        else:
+            f, mb, ma, info = _band(new_cs, new_rel, cur_cs, cur_rel, V_pair, prm, dz)
+        # an offset level must continue each ring one to one; where the correspondence
+        # branches (a deep notch whose offset overlaps a hole) the level is dropped and
+        # the dome closes flat at the previous one
+        if info["branchings"] or len(ma) != len(cur_cs) or len(mb) != len(new_cs):
+            break
+        blocks += new_v
+        n_local = nxt
+        faces += [x + lo_i for x in f]
+        Vl = np.vstack(blocks)
+        # contours of the current level that found no partner close flat where they are;
+        # so do new ones without a predecessor, facing the other way
+        for cs_, loops_, matched, t in (
+            (cur_cs, cur_loops, ma, top),
+            (new_cs, new_loops, mb, not top),
+        ):
+            left = {i for i in range(len(cs_)) if i not in matched}
+            for reg in _cap_regions(_with_parents(cs_), left):
+                faces.append(_cap([loops_[i] for i in reg], Vl, top=t))
+        cur_cs, cur_loops = new_cs, new_loops
+    Vl = np.vstack(blocks)
+    for reg in _cap_regions(_with_parents(cur_cs), set(range(len(cur_cs)))):
+        faces.append(_cap([cur_loops[i] for i in reg], Vl, top=top))
+    # local indices to global: the region's rings first, then the new levels
+    to_global = np.concatenate([ring_idx, base + np.arange(n_local - n0)])
+    return [to_global[f] for f in faces], Vl[n0:], None
+
+
+def _cap_regions(cs: list[Contour], capped: set[int]) -> list[list[int]]:
+    """Group capped contours into planar regions: a ring with its capped holes.
+
+    The cap is the even-odd region of the capped rings alone: each ring nested in an
+    even number of capped rings bounds a region, and the capped rings directly inside it
+    are its holes. (An island inside a capped hole is a region of its own.)
+    """
+
+    def capped_parent(i: int) -> int | None:
+        p = cs[i].parent
+        while p is not None and p not in capped:
+            p = cs[p].parent
+        return p
+
+    up = {i: capped_parent(i) for i in sorted(capped)}
+
+    def level(i: int) -> int:
+        n = 0
+        while up[i] is not None:
+            i = up[i]
+            n += 1
+        return n
+
+    regions: dict[int, list[int]] = {}
+    for i in sorted(capped):
+        if level(i) % 2 == 0:
+            regions[i] = [i]
+    for i in sorted(capped):
+        if level(i) % 2 == 1:
+            regions[up[i]].append(i)
+    return list(regions.values())

@@ -1,0 +1,123 @@
+"""Tiling: the band of triangles between two loops of consecutive slices.
+
+Vertices are matched by normalised arc length from a common start (the closest vertex
+pair), advancing on whichever loop is behind; O(m + n) and every triangle uses contour
+vertices only, so cutting the mesh at a slice returns the slice's contours exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..contour import Contour
+from ..params import LoftParams
+from .branching import _composite, _siblings
+from .correspondence import _components, _match
+
+
+def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Triangles between loop la (lower slice) and loop lb (upper), both like-oriented."""
+    A, B = V[la, :2], V[lb, :2]
+    # start at the closest pair of vertices once both loops are centred on their centroids
+    # (an oblique tube's sections do not overlap; the raw closest pair would twist it)
+    A = A - A.mean(axis=0)
+    B = B - B.mean(axis=0)
+    d, j = cKDTree(B).query(A)
+    i0 = int(np.argmin(d))
+    j0 = int(j[i0])
+    la = np.roll(la, -i0)
+    lb = np.roll(lb, -j0)
+    A, B = V[la, :2], V[lb, :2]
+    m, n = len(la), len(lb)
+
+    def cum(P):
+        q = np.vstack([P, P[:1]])
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(q, axis=0).T))])
+        return s / s[-1] if s[-1] > 0 else np.linspace(0, 1, len(q))
+
+    sa, sb = cum(A), cum(B)
+    ia = np.arange(m + 1) % m
+    ib = np.arange(n + 1) % n
+    # merge the two parameter sequences: advance on whichever loop's next vertex comes
+    # first (a stable sort of both; on a tie the lower loop advances first)
+    order = np.argsort(np.concatenate([sa[1:], sb[1:]]), kind="stable")
+    adv_a = order < m
+    ca = np.concatenate([[0], np.cumsum(adv_a)])[:-1]
+    cb = np.concatenate([[0], np.cumsum(~adv_a)])[:-1]
+    ai, ai1 = la[ia[ca]], la[ia[np.minimum(ca + 1, m)]]
+    bj, bj1 = lb[ib[cb]], lb[ib[np.minimum(cb + 1, n)]]
+    tri_a = np.column_stack([ai, ai1, bj])
+    tri_b = np.column_stack([ai, bj1, bj])
+    return np.where(adv_a[:, None], tri_a, tri_b)
+
+
+def _band(
+    lo: list[Contour],
+    lo_loops: list[np.ndarray],
+    hi: list[Contour],
+    hi_loops: list[np.ndarray],
+    V: np.ndarray,
+    prm: LoftParams,
+    dz: float,
+) -> tuple[list[np.ndarray], set[int], set[int], dict]:
+    """Faces between two levels of contours (lower ``lo``, upper ``hi``).
+
+    Returns the faces, the indices of the contours of each level that got a partner, and
+    counts for the report.
+    """
+    faces: list[np.ndarray] = []
+    pairs = _match(lo, hi, prm, dz)
+    info = {"pairs": len(pairs), "branchings": 0}
+    ma: set[int] = set()
+    mb: set[int] = set()
+    for ga, gb in _components(len(lo), len(hi), pairs):
+        if not ga or not gb:
+            continue
+        # a composite joins rings of one face of the slice's nesting (siblings): rings
+        # with different parents (an island in a hole beside an outer ring) cannot be
+        # bridged without crossing the rings between them. Keep the siblings of the
+        # largest ring on each side; the rest stay unmatched and are capped.
+        ga, gb = _siblings(ga, lo), _siblings(gb, hi)
+        if len(ga) > 1 or len(gb) > 1:
+            info["branchings"] += 1
+        if len(ga) == 1:
+            la = lo_loops[ga[0]]
+        else:
+            la, corridor = _composite([lo_loops[i] for i in ga], V, top=False)
+            faces.append(corridor)
+        if len(gb) == 1:
+            lb = hi_loops[gb[0]]
+        else:
+            lb, corridor = _composite([hi_loops[j] for j in gb], V, top=True)
+            faces.append(corridor)
+        faces.append(_tile(la, lb, V))
+        ma.update(ga)
+        mb.update(gb)
+        info.setdefault("tiled", []).append((ga, gb))
+    return faces, ma, mb, info
+
+
+def _band_job(args: tuple) -> tuple[list[np.ndarray], set[int], set[int], dict]:
+    """One slab's :func:`_band` on its own vertices (offset ``s0`` in the global array)."""
+    lo, lo_loops, hi, hi_loops, V, prm, dz, s0 = args
+    f, ma, mb, info = _band(lo, lo_loops, hi, hi_loops, V, prm, dz)
+    return [x + s0 for x in f], ma, mb, info
+
+
+def _drop_cancelling(F: np.ndarray) -> np.ndarray:
+    """Remove pairs of identical faces of opposite winding.
+
+    A slice whose contours branch on both sides gets the same crotch corridor from the
+    slab below (facing up) and the slab above (facing down); material passes through
+    it, so neither face belongs to the surface.
+    """
+    key = np.sort(F, axis=1)
+    if len(F) and int(key.max()) < (1 << 21):
+        # one int64 per face: a 1-D unique is several times faster than a row unique
+        key = (key[:, 0] << 42) | (key[:, 1] << 21) | key[:, 2]
+        _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    else:
+        _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    dup = cnt[inv.reshape(-1)] == 2
+    return F[~dup]
