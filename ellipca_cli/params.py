@@ -409,6 +409,12 @@ class LoftParams:
         Regions are grown by this fraction of the slice spacing before overlap tests.
     sdf_resolution : int
         Grid cells along the longest in-plane side for ``sdf`` (default 192).
+    branch_offset : float
+        Where a branching's crotch lies, as a fraction of the slab's spacing inside the
+        slab (default 0.1). The branching rings are carried straight to that level and
+        merged there, so the slice plane keeps its own rings (exact re-slicing) and the
+        crotch corridor never lies in the plane of a cap. Small, so the walls change the
+        volume little; in (0, 0.5), so the two sides of a slab never meet.
     """
 
     method: LoftMethod = LoftMethod.TILE
@@ -416,6 +422,7 @@ class LoftParams:
     proximity: bool = False
     overlap_tolerance: float = 0.0
     sdf_resolution: int = 192
+    branch_offset: float = 0.1
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", LoftMethod.parse(self.method, name="method"))
@@ -424,6 +431,8 @@ class LoftParams:
             raise InputError(f"overlap_tolerance must be ≥ 0, got {self.overlap_tolerance}")
         if not (isinstance(self.sdf_resolution, int) and self.sdf_resolution >= 16):
             raise InputError(f"sdf_resolution must be an integer ≥ 16, got {self.sdf_resolution}")
+        if not 0 < self.branch_offset < 0.5:
+            raise InputError(f"branch_offset must be in (0, 0.5), got {self.branch_offset}")
 
 
 def split_kwargs(kwargs: dict[str, Any]) -> tuple[TraceParams, TopologyParams]:

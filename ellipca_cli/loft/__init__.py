@@ -42,7 +42,7 @@ from ..params import CapMode, LoftMethod, LoftParams, is_strict
 from .caps import _cap, _cap_regions, _dome
 from .correspondence import _closed_nested, _faces, one_to_one
 from .result import CapFallback, LoftResult, mesh_summary
-from .tiling import _band_job, _drop_cancelling
+from .tiling import _band_job, _drop_cancelling, _to_global
 
 __all__ = ["CapFallback", "LoftResult", "loft", "mesh_summary", "one_to_one"]
 
@@ -149,8 +149,16 @@ def loft(
     # partners of each contour in the slice below / above (for the domes' reach)
     below: list[dict[int, list[int]]] = [{} for _ in slices]
     above: list[dict[int, list[int]]] = [{} for _ in slices]
-    for k, (f, ma, mb, info) in enumerate((map_fn or map)(_band_job, jobs)):
-        faces += f
+    # new vertices (the composites' levels, the domes) go after the contour vertices,
+    # in a fixed order, and are stacked once at the end
+    extra_v: list[np.ndarray] = []
+    n_verts = len(V)
+    for k, (f, ma, mb, info, new_v) in enumerate((map_fn or map)(_band_job, jobs)):
+        n_local, s0 = len(jobs[k][4]), jobs[k][7]
+        faces += [_to_global(x, n_local, s0, n_verts) for x in f]
+        if len(new_v):
+            extra_v.append(new_v)
+            n_verts += len(new_v)
         matched_lo[k] |= ma
         matched_hi[k + 1] |= mb
         for ga, gb in info.pop("tiled", []):
@@ -160,9 +168,6 @@ def loft(
                 above[k][i] = gb
         slabs.append({"slab": k, "method": "tile", **info})
     faces_of: dict[int, list] = {}  # nesting faces of a slice, computed once
-    # the domes' new vertices, stacked once at the end (linear time)
-    dome_v: list[np.ndarray] = []
-    n_verts = len(V)
     fallbacks: list[CapFallback] = []
     for k, cs in enumerate(slices):
         dz_up = float(dz_all[k]) if k < len(dz_all) else dz_typ
@@ -193,7 +198,7 @@ def loft(
                     )
                     faces += f
                     if len(new_v):
-                        dome_v.append(new_v)
+                        extra_v.append(new_v)
                         n_verts += len(new_v)
                     if why is not None:
                         side = "top" if top else "bottom"
@@ -201,7 +206,7 @@ def loft(
                         fallbacks.append(CapFallback(k, float(z[k]), side, why))
                 else:
                     faces.append(_cap(rings, V, top=top))
-    V = np.vstack([V, *dome_v])
+    V = np.vstack([V, *extra_v])
     F = _drop_cancelling(np.vstack(faces))
     mesh = trimesh.Trimesh(V, F, process=False)
     if is_strict():

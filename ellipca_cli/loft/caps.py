@@ -179,7 +179,11 @@ def _dome(
     parity = region[0].depth % 2
     sgn = 1.0 if top else -1.0
     faces: list[np.ndarray] = []
-    cur_cs, cur_loops = list(region), local_rings
+    # parents re-indexed within the region: a hole's parent index points into its slice's
+    # list, and read against the region's list it made the hole its own parent (its face
+    # empty, no partner on the first level: the cavity closed flat; skull truth, planes 1
+    # and 22, re-slicing IoU 0.84)
+    cur_cs, cur_loops = _with_parents(list(region)), local_rings
     for k in range(1, levels + 1):
         off = rmax * k / (levels + 0.5)
         h = reach * np.sqrt(max(1.0 - (1.0 - off / rmax) ** 2, 0.0))
@@ -221,9 +225,9 @@ def _dome(
         cur_rel = [lp - lo_i for lp in cur_loops]
         new_rel = [lp - lo_i for lp in new_loops]
         if top:
-            f, ma, mb, info = _band(cur_cs, cur_rel, new_cs, new_rel, V_pair, prm, dz)
+            f, ma, mb, info, _ = _band(cur_cs, cur_rel, new_cs, new_rel, V_pair, prm, dz)
         else:
-            f, mb, ma, info = _band(new_cs, new_rel, cur_cs, cur_rel, V_pair, prm, dz)
+            f, mb, ma, info, _ = _band(new_cs, new_rel, cur_cs, cur_rel, V_pair, prm, dz)
         # an offset level must continue each ring one to one; where the correspondence
         # branches (a deep notch whose offset overlaps a hole) the level is dropped and
         # the dome closes flat at the previous one

@@ -60,17 +60,45 @@ def _band(
     V: np.ndarray,
     prm: LoftParams,
     dz: float,
-) -> tuple[list[np.ndarray], set[int], set[int], dict]:
+) -> tuple[list[np.ndarray], set[int], set[int], dict, np.ndarray]:
     """Faces between two levels of contours (lower ``lo``, upper ``hi``).
 
-    Returns the faces, the indices of the contours of each level that got a partner, and
-    counts for the report.
+    A side with several contours in one component is merged into a composite loop a
+    little inside the slab (``prm.branch_offset`` of the spacing): the side's rings are
+    first carried straight to that level by walls of quads, and the composite's crotch
+    corridor lies there, off the slice plane. So the section of the mesh at a slice is
+    the slice's rings alone (no corridor), and the corridor never lies in the plane of a
+    cap.
+
+    Returns the faces, the indices of the contours of each level that got a partner,
+    counts for the report, and the new vertices of the composites' levels (faces index
+    them from ``len(V)`` on).
     """
     faces: list[np.ndarray] = []
     pairs = _match(lo, hi, prm, dz)
     info = {"pairs": len(pairs), "branchings": 0}
     ma: set[int] = set()
     mb: set[int] = set()
+    extra: list[np.ndarray] = []
+    n_v = len(V)
+    Vx = V
+
+    def lifted(loops: list[np.ndarray], dzs: float) -> list[np.ndarray]:
+        # copies of the loops' vertices shifted by dzs, and the walls up (or down) to them
+        nonlocal n_v, Vx
+        out = []
+        for lp in loops:
+            p = V[lp].copy()
+            p[:, 2] += dzs
+            extra.append(p)
+            out.append(np.arange(n_v, n_v + len(lp)))
+            n_v += len(lp)
+        Vx = np.vstack([V, *extra])
+        for lp, cp in zip(loops, out, strict=True):
+            faces.append(_tile(lp, cp, Vx) if dzs > 0 else _tile(cp, lp, Vx))
+        return out
+
+    step = prm.branch_offset * dz
     for ga, gb in _components(len(lo), len(hi), pairs):
         if not ga or not gb:
             continue
@@ -84,25 +112,37 @@ def _band(
         if len(ga) == 1:
             la = lo_loops[ga[0]]
         else:
-            la, corridor = _composite([lo_loops[i] for i in ga], V, top=False)
+            copies = lifted([lo_loops[i] for i in ga], step)
+            la, corridor = _composite(copies, Vx, top=False)
             faces.append(corridor)
         if len(gb) == 1:
             lb = hi_loops[gb[0]]
         else:
-            lb, corridor = _composite([hi_loops[j] for j in gb], V, top=True)
+            copies = lifted([hi_loops[j] for j in gb], -step)
+            lb, corridor = _composite(copies, Vx, top=True)
             faces.append(corridor)
-        faces.append(_tile(la, lb, V))
+        faces.append(_tile(la, lb, Vx))
         ma.update(ga)
         mb.update(gb)
         info.setdefault("tiled", []).append((ga, gb))
-    return faces, ma, mb, info
+    new_v = np.vstack(extra) if extra else np.zeros((0, 3))
+    return faces, ma, mb, info, new_v
 
 
-def _band_job(args: tuple) -> tuple[list[np.ndarray], set[int], set[int], dict]:
-    """One slab's :func:`_band` on its own vertices (offset ``s0`` in the global array)."""
-    lo, lo_loops, hi, hi_loops, V, prm, dz, s0 = args
-    f, ma, mb, info = _band(lo, lo_loops, hi, hi_loops, V, prm, dz)
-    return [x + s0 for x in f], ma, mb, info
+def _band_job(args: tuple) -> tuple[list[np.ndarray], set[int], set[int], dict, np.ndarray]:
+    """One slab's :func:`_band` on its own vertices (offset ``s0`` in the global array).
+
+    Faces index the slab's vertices below ``len(V)`` and its new vertices from
+    ``len(V)`` on; the caller maps both once it knows where the new vertices go (see
+    :func:`_to_global`).
+    """
+    lo, lo_loops, hi, hi_loops, V, prm, dz, _s0 = args
+    return _band(lo, lo_loops, hi, hi_loops, V, prm, dz)
+
+
+def _to_global(f: np.ndarray, n_local: int, s0: int, base: int) -> np.ndarray:
+    """Slab-local vertex indices to global: old vertices shift by s0, new ones to base."""
+    return np.where(f < n_local, f + s0, f - n_local + base)
 
 
 def _drop_cancelling(F: np.ndarray) -> np.ndarray:
