@@ -15,34 +15,79 @@ from ..params import LoftParams
 from .branching import _composite, _siblings
 from .correspondence import _components, _match
 
+#: heights (fractions of a band) at which a band's section is checked to be simple: a
+#: band between two loops is free of self-intersections exactly when its section at every
+#: height is a simple polygon (each triangle cuts a height in one segment between two
+#: spans), and a fold shows over a range of heights, so five samples find it
+_CHECK_HEIGHTS = (1 / 6, 2 / 6, 3 / 6, 4 / 6, 5 / 6)
 
-def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
-    """Triangles between loop la (lower slice) and loop lb (upper), both like-oriented."""
+#: the optimal (shortest spans) tiling costs O(m·n); above this many cells a band keeps
+#: the arc-length tiling even when it folds
+_MAX_DP_CELLS = 4_000_000
+
+
+def _start_pair(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Roll both loops to start at their closest vertex pair once centred.
+
+    An oblique tube's sections do not overlap; the raw closest pair would twist it.
+    """
     A, B = V[la, :2], V[lb, :2]
-    # start at the closest pair of vertices once both loops are centred on their centroids
-    # (an oblique tube's sections do not overlap; the raw closest pair would twist it)
     A = A - A.mean(axis=0)
     B = B - B.mean(axis=0)
     d, j = cKDTree(B).query(A)
     i0 = int(np.argmin(d))
-    j0 = int(j[i0])
-    la = np.roll(la, -i0)
-    lb = np.roll(lb, -j0)
-    A, B = V[la, :2], V[lb, :2]
-    m, n = len(la), len(lb)
+    return np.roll(la, -i0), np.roll(lb, -int(j[i0]))
+
+
+def _arc_length_steps(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Match vertices by normalised arc length: the steps (True: advance on la)."""
+    m = len(la)
 
     def cum(P):
         q = np.vstack([P, P[:1]])
         s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(q, axis=0).T))])
         return s / s[-1] if s[-1] > 0 else np.linspace(0, 1, len(q))
 
-    sa, sb = cum(A), cum(B)
-    ia = np.arange(m + 1) % m
-    ib = np.arange(n + 1) % n
+    sa, sb = cum(V[la, :2]), cum(V[lb, :2])
     # merge the two parameter sequences: advance on whichever loop's next vertex comes
     # first (a stable sort of both; on a tie the lower loop advances first)
     order = np.argsort(np.concatenate([sa[1:], sb[1:]]), kind="stable")
-    adv_a = order < m
+    return order < m
+
+
+def _shortest_span_steps(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Tile with the least total span length (Fuchs–Kedem–Uselton style): the steps.
+
+    A shortest path through the (m + 1) × (n + 1) grid of spans (a_i, b_j), each row
+    relaxed at once: D[i, j] = S[j] + min_{k ≤ j}(D[i−1, k] + s[i, k] − S[k]) with S the
+    running sum of the row's span lengths s[i, ·].
+    """
+    m, n = len(la), len(lb)
+    A = V[np.append(la, la[0])]
+    B = V[np.append(lb, lb[0])]
+    D = np.empty((m + 1, n + 1))
+    s0 = np.linalg.norm(B - A[0], axis=1)
+    D[0] = np.concatenate([[0.0], np.cumsum(s0[1:])])
+    for i in range(1, m + 1):
+        si = np.linalg.norm(B - A[i], axis=1)
+        S = np.cumsum(si)
+        D[i] = S + np.minimum.accumulate(D[i - 1] + si - S)
+    steps = np.empty(m + n, dtype=bool)
+    i, j = m, n
+    for t in range(m + n - 1, -1, -1):
+        up = i > 0 and (j == 0 or D[i - 1, j] <= D[i, j - 1])
+        steps[t] = up
+        if up:
+            i -= 1
+        else:
+            j -= 1
+    return steps
+
+
+def _triangles(la: np.ndarray, lb: np.ndarray, adv_a: np.ndarray) -> np.ndarray:
+    m, n = len(la), len(lb)
+    ia = np.arange(m + 1) % m
+    ib = np.arange(n + 1) % n
     ca = np.concatenate([[0], np.cumsum(adv_a)])[:-1]
     cb = np.concatenate([[0], np.cumsum(~adv_a)])[:-1]
     ai, ai1 = la[ia[ca]], la[ia[np.minimum(ca + 1, m)]]
@@ -50,6 +95,37 @@ def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
     tri_a = np.column_stack([ai, ai1, bj])
     tri_b = np.column_stack([ai, bj1, bj])
     return np.where(adv_a[:, None], tri_a, tri_b)
+
+
+def _folds(la: np.ndarray, lb: np.ndarray, adv_a: np.ndarray, V: np.ndarray) -> int:
+    """At how many of the check heights the band's section is not a simple polygon."""
+    import shapely
+
+    m, n = len(la), len(lb)
+    ca = np.concatenate([[0], np.cumsum(adv_a)])[:-1] % m
+    cb = np.concatenate([[0], np.cumsum(~adv_a)])[:-1] % n
+    A, B = V[la[ca], :2], V[lb[cb], :2]
+    rings = [shapely.linearrings((1 - t) * A + t * B) for t in _CHECK_HEIGHTS]
+    return int(np.count_nonzero(~shapely.is_simple(rings)))
+
+
+def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray, *, check: bool = True) -> np.ndarray:
+    """Triangles between loop la (lower slice) and loop lb (upper), both like-oriented.
+
+    The arc-length tiling first; where its section folds at some height (two loops of
+    different shape: a branching's composite against one contour with a deep notch),
+    the tiling with the shortest spans, if that one does not fold, or folds less.
+    ``check=False`` for loops known to be alike (a ring and its own copy).
+    """
+    la, lb = _start_pair(la, lb, V)
+    steps = _arc_length_steps(la, lb, V)
+    if check and len(la) * len(lb) <= _MAX_DP_CELLS:
+        bad = _folds(la, lb, steps, V)
+        if bad:
+            alt = _shortest_span_steps(la, lb, V)
+            if _folds(la, lb, alt, V) < bad:
+                steps = alt
+    return _triangles(la, lb, steps)
 
 
 def _band(
@@ -95,7 +171,9 @@ def _band(
             n_v += len(lp)
         Vx = np.vstack([V, *extra])
         for lp, cp in zip(loops, out, strict=True):
-            faces.append(_tile(lp, cp, Vx) if dzs > 0 else _tile(cp, lp, Vx))
+            faces.append(
+                _tile(lp, cp, Vx, check=False) if dzs > 0 else _tile(cp, lp, Vx, check=False)
+            )
         return out
 
     step = prm.branch_offset * dz
