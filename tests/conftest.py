@@ -34,3 +34,144 @@ def rng():
 @pytest.fixture
 def contour_ring():
     return Contour(ring(), closed=True)
+
+
+# ---------------------------------------------------------------- meshes: independent checks
+
+
+def self_intersecting_faces(mesh):
+    """Faces of ``mesh`` that intersect another face other than along a shared edge.
+
+    The trusted checker: CGAL's exact-predicate self-intersection detection through
+    libigl (``igl.copyleft.cgal.remesh_self_intersections`` with ``detect_only``). It
+    reports crossing faces, coplanar overlaps (caps and corridors lie in the slice
+    planes) and faces touching at a point that is not a shared vertex; MeshLab's
+    per-face test (pymeshlab) misses the last two, see test_checker_finds_*.
+    """
+    from igl.copyleft.cgal import remesh_self_intersections
+
+    V = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    _, _, pairs, _, _ = remesh_self_intersections(V, F, detect_only=True)
+    return np.unique(pairs)
+
+
+def even_odd(polylines):
+    """The even-odd region of closed polylines (shapely)."""
+    import shapely
+
+    geom = shapely.Polygon()
+    for p in polylines:
+        if len(p) >= 3:
+            geom = geom.symmetric_difference(shapely.make_valid(shapely.Polygon(p)))
+    return geom
+
+
+def section_region(mesh, z):
+    """The even-odd region of the mesh's section by the plane at height z."""
+    import trimesh
+
+    # only the faces reaching the plane (sectioning the whole mesh per plane is slow)
+    zs = mesh.vertices[mesh.faces, 2]
+    near = (zs.min(axis=1) <= z) & (zs.max(axis=1) >= z)
+    part = trimesh.Trimesh(mesh.vertices, mesh.faces[near], process=False)
+    sec = part.section(plane_origin=[0, 0, z], plane_normal=[0, 0, 1])
+    if sec is None:
+        return even_odd([])
+    return even_odd([d[:, :2] for d in sec.discrete])
+
+
+def iou(a, b):
+    union = a.union(b).area
+    return a.intersection(b).area / union if union > 0 else 1.0
+
+
+def reslice_ious(mesh, contours, z):
+    """Per input plane, the IoU of the plane's even-odd region with the mesh's sections.
+
+    The mesh is cut a hair (10⁻⁶ of the spacing) below and above each plane: at the plane
+    itself the caps and corridors lie in it and the section is degenerate. Returns the
+    smaller of the two IoUs per plane.
+    """
+    dz = float(np.min(np.diff(z))) if len(z) > 1 else 1.0
+    out = []
+    for cs, zk in zip(contours, z, strict=True):
+        want = even_odd([c.points for c in cs if c.closed])
+        got = [section_region(mesh, zk + s * 1e-6 * dz) for s in (-1, 1)]
+        out.append(min(iou(want, g) for g in got))
+    return np.array(out)
+
+
+# ---------------------------------------------------------------- hard stacks
+
+
+def _region_contours(geom, seg=1.0):
+    out = []
+    for g in getattr(geom, "geoms", [geom]):
+        if g.is_empty or g.geom_type != "Polygon":
+            continue
+        for r in [g.exterior, *g.interiors]:
+            p = np.asarray(r.segmentize(seg).coords)[:-1]
+            if len(p) >= 3:
+                out.append(Contour(np.ascontiguousarray(p), closed=True))
+    return out
+
+
+def _disk(x, y, r):
+    import shapely
+
+    return shapely.Point(x, y).buffer(r, quad_segs=32)
+
+
+def blobs_stack(slices=14, seed=0):
+    """Many contours per plane: 16 drifting disks whose union merges and splits them."""
+    import shapely
+
+    rng = np.random.default_rng(seed)
+    n = 16
+    c0 = rng.uniform(-40, 40, (n, 2))
+    v = rng.uniform(-1.5, 1.5, (n, 2))
+    r0 = rng.uniform(4, 9, n)
+    ph = rng.uniform(0, 2 * np.pi, n)
+    z = np.arange(slices, dtype=float) * 2
+    cs = []
+    for k in range(slices):
+        r = r0 * np.sin(np.pi * (k + 0.5) / slices) + 3 * np.sin(ph + k * 0.5)
+        g = shapely.union_all([_disk(*(c0[i] + v[i] * k), r[i]) for i in range(n) if r[i] > 1])
+        cs.append(_region_contours(g))
+    return cs, z
+
+
+def nested_stack(slices=16):
+    """Rings nested 4 deep (outer, hole, island, hole in the island), off-centre, growing
+    and shrinking so each level appears and vanishes on its own slice."""
+    z = np.arange(slices, dtype=float) * 2
+    cs = []
+    for k in range(slices):
+        s = np.sin(np.pi * (k + 0.5) / slices)
+        radii = [30 * s, 22 * s - 2, 14 * s - 4, 7 * s - 3]
+        cx = np.array([0.4 * k, 0.2 * k])
+        g = _disk(*cx, radii[0])
+        for i, ri in enumerate(radii[1:], 1):
+            if ri > 1.5:
+                d = _disk(*(cx + np.array([0.3 * i * np.sin(k), 0.3 * i])), ri)
+                g = g.difference(d) if i % 2 else g.union(d)
+        cs.append(_region_contours(g))
+    return cs, z
+
+
+def branching_stack(slices=9):
+    """One section splitting into three drifting legs and merging again (1→3→1)."""
+    import shapely
+
+    z = np.arange(slices, dtype=float) * 2
+    cs = []
+    for k in range(slices):
+        if k < 3 or k >= slices - 2:
+            g = _disk(0.5 * k, 0, 28 - abs(k - 4))
+        else:
+            g = shapely.union_all(
+                [_disk(x + 0.5 * k, 0.3 * k * np.sign(x), 7 + 0.3 * k) for x in (-17, 0, 17)]
+            )
+        cs.append(_region_contours(g))
+    return cs, z

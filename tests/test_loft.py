@@ -7,14 +7,16 @@ from ellipca_cli.contour import Contour
 from ellipca_cli.errors import InputError
 from ellipca_cli.io import read_contours_csv
 from ellipca_cli.loft import loft, mesh_summary
-from ellipca_cli.meshcheck import self_intersections
 from ellipca_cli.metrics import curve_hausdorff
 from ellipca_cli.synth import spheres_stack, torus_stack
 
-from .conftest import ring
+from .conftest import (
+    ring,
+    self_intersecting_faces,
+)
 
 
-def check_mesh(mesh, *, bodies, euler, self_check=True):
+def check_mesh(mesh, *, bodies, euler):
     s = mesh_summary(mesh)
     assert s["watertight"] and s["winding_consistent"]
     assert s["volume"] > 0
@@ -23,8 +25,8 @@ def check_mesh(mesh, *, bodies, euler, self_check=True):
     edges = np.sort(mesh.edges, axis=1)
     _, cnt = np.unique(edges, axis=0, return_counts=True)
     assert (cnt == 2).all()  # every edge shared by exactly two faces: no non-manifold edge
-    if self_check:
-        assert len(self_intersections(mesh)) == 0
+    bad = self_intersecting_faces(mesh)
+    assert len(bad) == 0, f"{len(bad)} self-intersecting faces"
     return s
 
 
@@ -110,18 +112,14 @@ def test_synthetic_truth_stacks():
     expect = {"hand": (1, 2), "pelvis": (1, -2), "skull": (1, 4)}
     for name, (bodies, euler) in expect.items():
         cs, z, _ = read_contours_dir(f"sample_data/{name}/truth")
-        check_mesh(loft(cs, z).mesh, bodies=bodies, euler=euler, self_check=False)
+        check_mesh(loft(cs, z).mesh, bodies=bodies, euler=euler)
 
 
 def test_sdf_method_same_topology():
     cs, z = torus_stack(12, n=120)
-    check_mesh(
-        loft(cs, z, method="sdf", sdf_resolution=96).mesh, bodies=1, euler=0, self_check=False
-    )
+    check_mesh(loft(cs, z, method="sdf", sdf_resolution=96).mesh, bodies=1, euler=0)
     cs2, zz = spheres_stack(20, n=200)
-    check_mesh(
-        loft(cs2, zz, method="sdf", sdf_resolution=96).mesh, bodies=1, euler=2, self_check=False
-    )
+    check_mesh(loft(cs2, zz, method="sdf", sdf_resolution=96).mesh, bodies=1, euler=2)
 
 
 def test_mesh_size_within_twice_the_contour_vertices():
@@ -150,14 +148,17 @@ def test_dome_caps_keep_collinear_ring_vertices():
         s = mesh_summary(res.mesh)
         assert s["watertight"] and s["winding_consistent"], s
         assert s["bodies"] == 1 and s["euler_number"] == -2  # genus 2: the two holes
+        assert len(self_intersecting_faces(res.mesh)) == 0
 
 
 def test_one_slice_with_flat_caps_is_refused():
     c = Contour(ring(r=5.0, n=40), closed=True)
     with pytest.raises(InputError, match="flat caps encloses no volume"):
         loft([[c]], np.array([0.0]), caps="flat")
-    s = mesh_summary(loft([[c]], np.array([0.0]), caps="dome").mesh)
+    mesh = loft([[c]], np.array([0.0]), caps="dome").mesh
+    s = mesh_summary(mesh)
     assert s["watertight"] and s["volume"] > 0
+    assert len(self_intersecting_faces(mesh)) == 0
 
 
 def _nested_with_island():
@@ -178,6 +179,7 @@ def test_an_island_in_a_hole_gets_its_own_cap(caps):
     assert s["watertight"] and s["winding_consistent"], s
     # the ring with a hole (genus 1), the island and the ring beside it (spheres)
     assert s["bodies"] == 3 and s["euler_number"] == 0 + 2 + 2
+    assert len(self_intersecting_faces(res.mesh)) == 0
 
 
 def test_branching_never_bridges_rings_of_different_faces():
@@ -189,6 +191,7 @@ def test_branching_never_bridges_rings_of_different_faces():
     s = mesh_summary(res.mesh)
     assert s["watertight"] and s["winding_consistent"], s
     assert s["volume"] > 0
+    assert len(self_intersecting_faces(res.mesh)) == 0
 
 
 def test_slabs_tiled_through_a_map_give_the_same_mesh():

@@ -31,6 +31,7 @@ triangle ``(a_i, a_i+1, b_j)`` / ``(a_i, b_j+1, b_j)`` then faces away from mate
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable
 
@@ -38,6 +39,7 @@ import numpy as np
 
 from ..contour import Contour
 from ..errors import InputError, InvariantError
+from ..geometry import densify
 from ..params import CapMode, LoftMethod, LoftParams, is_strict
 from .caps import _cap, _cap_regions, _dome
 from .correspondence import _closed_nested, _faces, one_to_one
@@ -47,6 +49,42 @@ from .tiling import _band_job, _drop_cancelling, _to_global
 __all__ = ["CapFallback", "LoftResult", "loft", "mesh_summary", "one_to_one"]
 
 log = logging.getLogger(__name__)
+
+
+#: contour edges longer than this many times the stack's median edge are split (see
+#: :func:`_split_long_edges`)
+LONG_EDGE = 2.0
+
+
+def _split_long_edges(slices: list[list[Contour]]) -> list[list[Contour]]:
+    """Split edges longer than ``LONG_EDGE`` median edges into equal pieces.
+
+    The tiler matches vertices by arc length, so a coarse loop (a four-vertex box against
+    a finely sampled ring) is tiled in long fans that cut through the slab, where they
+    meet the domes of the caps beside them. The new vertices lie on the edges: each
+    slice's region, and so the mesh's section there, is unchanged.
+    """
+    edges = [
+        np.hypot(*np.diff(np.vstack([c.points, c.points[:1]]), axis=0).T)
+        for cs in slices
+        for c in cs
+    ]
+    if not edges:
+        return slices
+    h = LONG_EDGE * float(np.median(np.concatenate(edges)))
+    if h <= 0:
+        return slices
+    out = []
+    for cs in slices:
+        row = []
+        for c in cs:
+            seg = np.hypot(*np.diff(np.vstack([c.points, c.points[:1]]), axis=0).T)
+            if seg.max() > h:
+                p = densify(c.points, closed=True, step=h)[:-1]
+                c = dataclasses.replace(c, points=np.ascontiguousarray(p))
+            row.append(c)
+        out.append(row)
+    return out
 
 
 def loft(
@@ -103,7 +141,7 @@ def loft(
         from .sdf import loft_sdf
 
         return loft_sdf(contours, z, params=prm)
-    slices = [_closed_nested(cs) for cs in contours]
+    slices = _split_long_edges([_closed_nested(cs) for cs in contours])
     if not any(slices):
         raise InputError("no closed contour in any slice: nothing to loft")
     if prm.caps is CapMode.FLAT and sum(1 for cs in slices if cs) == 1:

@@ -1,0 +1,178 @@
+"""Every lofted mesh is valid (issue 13): no self-intersections by an independent checker,
+watertight and consistently wound, and its sections at the input planes give back the
+planes' even-odd regions.
+
+The checker is CGAL's exact self-intersection test through libigl (conftest.py); it is
+first shown to find the kinds of intersection a loft can make: faces crossing, coplanar
+faces overlapping (caps and corridors lie in the slice planes), and a vertex touching a
+face it does not share an edge with.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from ellipca_cli.contour import Contour
+from ellipca_cli.io import read_contours_dir
+from ellipca_cli.loft import loft, mesh_summary
+from ellipca_cli.synth import spheres_stack, torus_stack
+
+from .conftest import (
+    blobs_stack,
+    branching_stack,
+    nested_stack,
+    reslice_ious,
+    ring,
+    self_intersecting_faces,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+# ---------------------------------------------------------------- the checker itself
+
+
+def test_checker_finds_crossing_faces():
+    a = trimesh.creation.icosphere(subdivisions=2)
+    b = trimesh.creation.icosphere(subdivisions=2)
+    b.vertices += [0.5, 0.0, 0.0]
+    assert len(self_intersecting_faces(a)) == 0
+    both = trimesh.util.concatenate([a, b])
+    bad = self_intersecting_faces(both)
+    # faces of both spheres, along the circle where they cross
+    assert (bad < len(a.faces)).any() and (bad >= len(a.faces)).any()
+
+
+def test_checker_finds_a_cap_overlapping_a_coplanar_face():
+    # a closed box whose top is covered a second time by a smaller square in its plane
+    box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    top = box.bounds[1, 2]
+    V = np.array([[-0.5, -0.5, top], [0.5, -0.5, top], [0.5, 0.5, top], [-0.5, 0.5, top]])
+    n = len(box.vertices)
+    F = np.array([[n, n + 1, n + 2], [n, n + 2, n + 3]])
+    m = trimesh.Trimesh(np.vstack([box.vertices, V]), np.vstack([box.faces, F]), process=False)
+    bad = self_intersecting_faces(m)
+    assert {n_face for n_face in (len(box.faces), len(box.faces) + 1)} <= set(bad.tolist())
+
+
+def test_checker_finds_a_vertex_touching_a_face():
+    # two triangles that only touch: a vertex of one lies on an edge of the other
+    V = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [1, 0, 0], [1, -1, 1], [1, -1, -1.0]])
+    m = trimesh.Trimesh(V, np.array([[0, 1, 2], [3, 4, 5]]), process=False)
+    assert sorted(self_intersecting_faces(m).tolist()) == [0, 1]
+    # sharing an edge, as neighbours do, is not an intersection
+    V = np.array([[0, 0, 0], [2, 0, 0], [0, 2, 0], [2, 2, 0.0]])
+    m = trimesh.Trimesh(V, np.array([[0, 1, 2], [1, 3, 2]]), process=False)
+    assert len(self_intersecting_faces(m)) == 0
+
+
+# ---------------------------------------------------------------- the stacks
+
+
+def _hollow_sphere():
+    z = np.linspace(-20, 20, 22)[1:-1]
+    cs = []
+    for zk in z:
+        cur = [Contour(ring(0, 0, np.sqrt(400 - zk * zk), 120), closed=True)]
+        if abs(zk) < 10:
+            cur.append(Contour(ring(0, 0, np.sqrt(100 - zk * zk), 120, ccw=False), closed=True))
+        cs.append(cur)
+    return cs, z
+
+
+def _one_three_one():
+    big = [Contour(ring(0, 0, 30, 150), closed=True)]
+    three = [Contour(ring(x, 0, 8, 60), closed=True) for x in (-18, 0, 18)]
+    return [big, big, three, three, three, big, big], np.arange(7, dtype=float)
+
+
+def _truth(name):
+    cs, z, _ = read_contours_dir(ROOT / "sample_data" / name / "truth")
+    return cs, z
+
+
+STACKS = {
+    "torus": lambda: torus_stack(20, n=120),
+    "two spheres": lambda: spheres_stack(20, n=300),
+    "hollow sphere": _hollow_sphere,
+    "1-3-1 aligned": _one_three_one,
+    "1-3-1 drifting": branching_stack,
+    "nested 4 deep": nested_stack,
+    "blobs seed 0": lambda: blobs_stack(seed=0),
+    "blobs seed 1": lambda: blobs_stack(seed=1),
+    "blobs seed 2": lambda: blobs_stack(seed=2),
+    "hand truth": lambda: _truth("hand"),
+    "pelvis truth": lambda: _truth("pelvis"),
+    "skull truth": lambda: _truth("skull"),
+}
+
+
+@pytest.fixture(scope="module")
+def stacks():
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = STACKS[name]()
+        return cache[name]
+
+    return get
+
+
+def assert_valid(mesh):
+    s = mesh_summary(mesh)
+    assert s["watertight"] and s["winding_consistent"] and s["volume"] > 0, s
+    assert mesh.area_faces.min() > 0
+    bad = self_intersecting_faces(mesh)
+    assert len(bad) == 0, f"{len(bad)} self-intersecting faces"
+
+
+@pytest.mark.parametrize("caps", ["dome", "flat"])
+@pytest.mark.parametrize("name", sorted(STACKS))
+def test_tiled_mesh_is_free_of_self_intersections(stacks, name, caps):
+    cs, z = stacks(name)
+    assert_valid(loft(cs, z, caps=caps).mesh)
+
+
+@pytest.mark.parametrize("name", sorted(STACKS))
+def test_sections_at_the_input_planes_give_back_their_regions(stacks, name):
+    # dome caps (the default): just above and just below every plane, caps included
+    cs, z = stacks(name)
+    ious = reslice_ious(loft(cs, z).mesh, cs, z)
+    assert ious.min() >= 0.999, f"plane {int(np.argmin(ious))}: IoU {ious.min():.4f}"
+
+
+def test_flat_caps_give_back_the_regions_where_the_stack_goes_on():
+    # with flat caps a plane's region is the section on the side where its contours go
+    # on; every plane of a torus but the two ends has contours going on on both sides
+    cs, z = torus_stack(20, n=120)
+    ious = reslice_ious(loft(cs, z, caps="flat").mesh, cs, z)
+    assert ious[1:-1].min() >= 0.999
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="blobs seed 4: 153 self-intersecting faces (dome and flat), re-slicing IoU "
+    "0.9977 (dome); issue 13",
+)
+def test_many_to_many_blobs_seed_4():
+    cs, z = blobs_stack(seed=4)
+    assert_valid(loft(cs, z).mesh)
+
+
+@pytest.mark.parametrize("caps", ["dome", "flat"])
+@pytest.mark.parametrize(
+    "name", ["torus", "two spheres", "nested 4 deep", "1-3-1 drifting", "blobs seed 0"]
+)
+def test_sdf_mesh_is_free_of_self_intersections(stacks, name, caps):
+    cs, z = stacks(name)
+    assert_valid(loft(cs, z, method="sdf", caps=caps, sdf_resolution=96).mesh)
+
+
+@pytest.mark.parametrize("name", ["hand truth", "pelvis truth", "skull truth"])
+def test_sdf_mesh_of_the_truths_is_free_of_self_intersections(stacks, name):
+    cs, z = stacks(name)
+    assert_valid(loft(cs, z, method="sdf", sdf_resolution=96).mesh)
