@@ -15,9 +15,11 @@ import trimesh
 from click.testing import CliRunner
 
 from ellipca_cli.cli import main
-from ellipca_cli.io import read_contours_csv
+from ellipca_cli.io import read_contours_csv, read_contours_dir
 from ellipca_cli.metrics import best_match_iou, curve_hausdorff
 from ellipca_cli.synth import MODELS
+
+from .conftest import reslice_ious, self_intersecting_faces
 
 # name: (max median / max per-slice Hausdorff in δn, max mean |sdf| of mesh vertices)
 # measured: hand 0.86 / 2.42 / 0.69, pelvis 1.38 / 4.49 / 0.19, skull 0.60 / 1.44 / 0.21
@@ -65,6 +67,13 @@ def test_sample_stack_end_to_end(name, tmp_path):
     # exact or, for the ellipsoids, within a few per cent near the surface)
     err = np.abs(MODELS[name].sdf(*mesh.vertices.T)).mean()
     assert err <= max_sdf
+    # the mesh of the noisy reconstruction is valid (issue 13): no self-intersections by
+    # the independent checker, and its sections at the slices are the slices' regions
+    bad = self_intersecting_faces(mesh)
+    assert len(bad) == 0, f"{len(bad)} self-intersecting faces"
+    cs, z, _ = read_contours_dir(out / "contours")
+    ious = reslice_ious(mesh, cs, z)
+    assert ious.min() >= 0.999, f"plane {int(np.argmin(ious))}: IoU {ious.min():.4f}"
 
 
 @pytest.mark.slow
