@@ -41,7 +41,7 @@ from ..contour import Contour
 from ..errors import InputError, InvariantError
 from ..geometry import densify
 from ..params import CapMode, LoftMethod, LoftParams, is_strict
-from .caps import _cap, _cap_regions, _dome
+from .caps import _cap, _cap_regions, _domes
 from .correspondence import _closed_nested, _faces, one_to_one
 from .result import CapFallback, LoftResult, mesh_summary
 from .tiling import _band_job, _drop_cancelling, _to_global
@@ -161,6 +161,7 @@ def loft(
         loops.append(lk)
     V = np.vstack(verts)
     faces: list[np.ndarray] = []
+    flat_caps: list[np.ndarray] = []
     dz_all = np.diff(z)
     dz_typ = float(np.median(dz_all)) if len(dz_all) else 1.0
     slabs = []
@@ -207,6 +208,7 @@ def loft(
         slabs.append({"slab": k, "method": "tile", **info})
     faces_of: dict[int, list] = {}  # nesting faces of a slice, computed once
     fallbacks: list[CapFallback] = []
+    domes: list[tuple] = []  # (slice, top, region, rings, dz, trend), built at the end
     for k, cs in enumerate(slices):
         dz_up = float(dz_all[k]) if k < len(dz_all) else dz_typ
         dz_dn = float(dz_all[k - 1]) if k > 0 else dz_typ
@@ -224,28 +226,30 @@ def loft(
                             faces_of[j] = _faces(slices[j])
                         face = shapely.union_all([faces_of[j][i] for i in prev])
                         trend = (face, abs(float(z[k] - z[j])))
-                    f, new_v, why = _dome(
-                        [cs[i] for i in region],
-                        rings,
-                        V,
-                        base=n_verts,
-                        top=top,
-                        dz=dz,
-                        prm=prm,
-                        trend=trend,
-                    )
-                    faces += f
-                    if len(new_v):
-                        extra_v.append(new_v)
-                        n_verts += len(new_v)
-                    if why is not None:
-                        side = "top" if top else "bottom"
-                        log.warning("dome cap at slice %d (%s) closed flat: %s", k, side, why)
-                        fallbacks.append(CapFallback(k, float(z[k]), side, why))
+                    domes.append((k, top, [cs[i] for i in region], rings, dz, trend))
                 else:
-                    faces.append(_cap(rings, V, top=top))
+                    flat_caps.append(_cap(rings, V, top=top))
+    if domes:
+        f, new_v, why = _domes(domes, V, base=n_verts, prm=prm)
+        # a dome that could not rise closes flat in its slice plane: those faces (on
+        # contour vertices only) may cancel like flat caps
+        Fd = np.vstack(f)
+        in_plane = (Fd < len(V)).all(axis=1)
+        faces.append(Fd[~in_plane])
+        flat_caps.append(Fd[in_plane])
+        extra_v.append(new_v)
+        for (k, top, *_), reason in zip(domes, why, strict=True):
+            if reason is not None:
+                side = "top" if top else "bottom"
+                log.warning("dome cap at slice %d (%s) closed flat: %s", k, side, reason)
+                fallbacks.append(CapFallback(k, float(z[k]), side, reason))
     V = np.vstack([V, *extra_v])
-    F = _drop_cancelling(np.vstack(faces))
+    # a ring without a partner on either side gets a top and a bottom flat cap, the same
+    # faces wound both ways: zero thickness, no surface. Nothing else can coincide (the
+    # branchings' corridors lie off the slice planes, domes that rise go opposite ways)
+    if flat_caps:
+        faces.append(_drop_cancelling(np.vstack(flat_caps)))
+    F = np.vstack(faces)
     mesh = trimesh.Trimesh(V, F, process=False)
     if is_strict():
         s = mesh_summary(mesh)

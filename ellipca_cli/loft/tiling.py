@@ -226,9 +226,8 @@ def _to_global(f: np.ndarray, n_local: int, s0: int, base: int) -> np.ndarray:
 def _drop_cancelling(F: np.ndarray) -> np.ndarray:
     """Remove pairs of identical faces of opposite winding.
 
-    A slice whose contours branch on both sides gets the same crotch corridor from the
-    slab below (facing up) and the slab above (facing down); material passes through
-    it, so neither face belongs to the surface.
+    Applied to the flat caps: a ring without a partner on either side gets the same cap
+    facing up and facing down, a sheet of zero thickness that belongs to no surface.
     """
     key = np.sort(F, axis=1)
     if len(F) and int(key.max()) < (1 << 21):
