@@ -279,29 +279,70 @@ def contours(slice_file, out, plot, z_level, closed, force, **kw):
 
 
 @main.command()
-@click.argument("contours_dir", type=str)
+@click.argument("source", type=str)
 @click.option(
     "-o",
     "--out",
     type=click.Path(dir_okay=False, path_type=Path),
-    required=True,
+    default=None,
     help="Mesh file (.stl .ply .obj .off .glb).",
+)
+@click.option(
+    "--roi",
+    default=None,
+    help="With a DICOM RTSTRUCT SOURCE: the structure (ROI Name) to loft.",
+)
+@click.option(
+    "--list-rois",
+    is_flag=True,
+    help="With a DICOM RTSTRUCT SOURCE: list its structures and exit.",
 )
 @_loft_options
 @click.option("--force", is_flag=True, help="Replace an existing mesh file.")
-def loft(contours_dir, out, method, caps, proximity, force):
-    """Loft a folder of contour CSV files (one per slice) into a mesh."""
+def loft(source, out, roi, list_rois, method, caps, proximity, force):
+    """Loft contours into a mesh.
+
+    SOURCE is a folder of contour CSV files (one per slice) or a DICOM RTSTRUCT file
+    (.dcm; needs the extra ellipca-cli[dicom]) with --roi NAME.
+    """
     from .io import read_contours_dir, write_mesh
     from .loft import loft as do_loft
     from .loft import mesh_summary
     from .params import LoftParams
 
+    dicom = not Path(source).is_dir() and Path(source).suffix.lower() in (".dcm", ".dicom")
+    if (roi is not None or list_rois) and not dicom:
+        raise click.UsageError("--roi and --list-rois need a DICOM RTSTRUCT file (.dcm)")
+    if list_rois:
+        from .rtstruct import list_rois as do_list
+
+        for r in do_list(source):
+            click.echo(
+                f"{r.number}\t{r.name}\t{r.closed_contours} closed planar contours"
+                + (f", {r.other_contours} others (ignored)" if r.other_contours else "")
+            )
+        return
+    if out is None:
+        raise click.UsageError("missing option '-o' / '--out'")
+    if dicom and roi is None:
+        raise click.UsageError("a DICOM RTSTRUCT needs --roi NAME (see --list-rois)")
     if out.exists() and not force:
         raise InputError(f"{out}: exists; use --force to replace it")
-    cs, z, _ = read_contours_dir(contours_dir)
+    if dicom:
+        from .rtstruct import read_rtstruct
+
+        cs, z = read_rtstruct(source, roi)
+    else:
+        cs, z, _ = read_contours_dir(source)
     res = do_loft(cs, z, params=LoftParams(method=method, caps=caps, proximity=proximity))
     write_mesh(out, res.mesh)
     s = mesh_summary(res.mesh)
+    for f in res.cap_fallbacks:
+        click.echo(
+            f"ellipca: warning: dome cap at slice {f.slice} (z={f.z:g}, {f.side}) closed "
+            f"flat: {f.reason}",
+            err=True,
+        )
     click.echo(
         f"{out}: {s['vertices']} vertices, {s['faces']} faces, "
         f"watertight={s['watertight']}, bodies={s['bodies']}, "
