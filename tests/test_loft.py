@@ -215,3 +215,32 @@ def test_dome_reach_follows_the_shrinking_section():
     c = Contour(ring(r=10.0, n=100), closed=True)
     top = loft([[c]] * 5, np.arange(5.0)).mesh.vertices[:, 2]
     assert abs(top.max() - 4.5) < 0.02 and abs(top.min() + 0.5) < 0.02
+
+
+def _geos_fails(*args, **kwargs):
+    import shapely
+
+    raise shapely.errors.GEOSException("TopologyException: side location conflict")
+
+
+def test_a_dome_that_fails_in_geos_is_recorded_not_silent(monkeypatch):
+    # issue 16: a GEOSException in a dome used to become a flat cap without a word
+    import shapely
+
+    c = Contour(ring(r=10.0, n=80), closed=True)
+    z = np.arange(3.0)
+    monkeypatch.setattr(shapely, "maximum_inscribed_circle", _geos_fails)
+    res = loft([[c]] * 3, z, caps="dome")
+    check_mesh(res.mesh, bodies=1, euler=2)
+    assert res.mesh.vertices[:, 2].min() == 0.0 and res.mesh.vertices[:, 2].max() == 2.0
+    got = sorted((f.slice, f.z, f.side) for f in res.cap_fallbacks)
+    assert got == [(0, 0.0, "bottom"), (2, 2.0, "top")]
+    assert all(
+        "GEOSException" in f.reason and "side location" in f.reason for f in res.cap_fallbacks
+    )
+    # a region with a hole goes the other way (one dome at a time); same record
+    hole = Contour(ring(r=4.0, n=40, ccw=False), closed=True)
+    res = loft([[c, hole]] * 3, z, caps="dome")
+    assert sorted(f.side for f in res.cap_fallbacks) == ["bottom", "top"]
+    monkeypatch.undo()
+    assert loft([[c]] * 3, z, caps="dome").cap_fallbacks == []

@@ -257,3 +257,23 @@ def test_describe_unclosed_names_the_first_few_and_counts_the_rest():
     )
     assert describe_unclosed(entries[:3]).endswith("from (2, 0.5) to (2, 2): r2")
     assert describe_unclosed(entries[:1]) == "1 curve left open from (0, 0.5) to (0, 2): r0"
+
+
+def test_report_says_which_dome_fell_back_to_flat_and_why(small_stack, tmp_path, monkeypatch):
+    # issue 16: report.json shows every dome cap that closed flat, with the reason
+    import shapely
+
+    def boom(*args, **kwargs):
+        raise shapely.errors.GEOSException("TopologyException: found non-noded intersection")
+
+    monkeypatch.setattr(shapely, "maximum_inscribed_circle", boom)
+    out = tmp_path / "out"
+    r = run([small_stack, "-o", out, "--workers", "1", "-q"])
+    assert r.exit_code == 0, r.output
+    rep = read_report(out)
+    fb = rep["mesh"]["cap_fallbacks"]
+    assert fb, rep["mesh"]
+    assert {f["side"] for f in fb} == {"top", "bottom"}
+    stems = [s["stem"] for s in rep["slices"]]
+    assert {f["stem"] for f in fb} <= {stems[0], stems[-1]}
+    assert all("non-noded intersection" in f["reason"] for f in fb)
