@@ -518,6 +518,18 @@ def section_speed(quick):
 # ---------------------------------------------------------------- 5. lofting
 
 
+def self_intersecting(mesh):
+    """Faces of a mesh that intersect another (CGAL via libigl), or 'n/a' without it."""
+    try:
+        from igl.copyleft.cgal import remesh_self_intersections
+    except ImportError:
+        return "n/a"
+    V = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    _, _, pairs, _, _ = remesh_self_intersections(V, F, detect_only=True)
+    return len(np.unique(pairs))
+
+
 def section_loft(quick):
     from vtk_peer import vtk_voxel_contours
 
@@ -558,6 +570,7 @@ def section_loft(quick):
                     f2(mean, 4),
                     f2(hd, 3),
                     s["watertight"],
+                    self_intersecting(mesh),
                     s["euler_number"],
                     f2(t, 2),
                     f"{len(mesh.vertices):,}",
@@ -571,6 +584,7 @@ def section_loft(quick):
         cs, z, _ = read_contours_dir(ROOT / "sample_data" / model / "truth")
         for label, fn in (
             ("tile (dome)", lambda cs=cs, z=z: loft(cs, z).mesh),
+            ("tile (flat)", lambda cs=cs, z=z: loft(cs, z, caps="flat").mesh),
             ("sdf (dome)", lambda cs=cs, z=z: loft(cs, z, method="sdf").mesh),
         ):
             t, mesh = timed(fn, repeat=1)
@@ -583,18 +597,30 @@ def section_loft(quick):
                     f2(float(err.mean()), 4),
                     f2(float(err.max()), 3) + " (one-sided)",
                     s["watertight"],
+                    self_intersecting(mesh),
                     s["euler_number"],
                     f2(t, 2),
                     f"{len(mesh.vertices):,}",
                     "—",
                 ]
             )
-    # linear time in contour vertices
+    # linear time in contour vertices, both cap styles: the torus (two capped slices)
+    # and rings that move between slices (every contour capped on both sides)
+    from loft_caps import moving_rings
+
     lin = []
     for n in (500, 1500) if quick else (500, 1500, 5000):
         cs, z = torus_stack(100, n=n)
-        t, _ = timed(lambda cs=cs, z=z: loft(cs, z).mesh, repeat=1)
-        lin.append([f"{200 * n:,}", f2(t, 2), f"{200 * n / t:,.0f}"])
+        td, _ = timed(lambda cs=cs, z=z: loft(cs, z).mesh, repeat=1)
+        tf, _ = timed(lambda cs=cs, z=z: loft(cs, z, caps="flat").mesh, repeat=1)
+        nv = 200 * n
+        lin.append(["torus, 100 slices", f"{nv:,}", f2(tf, 2), f2(td, 2), f"{td / tf:.2f}"])
+    for nv in (40_000, 160_000) if quick else (40_000, 160_000, 1_000_000):
+        cs, z = moving_rings(nv)
+        nv = sum(len(c.points) for s_ in cs for c in s_)
+        td, _ = timed(lambda cs=cs, z=z: loft(cs, z).mesh, repeat=1)
+        tf, _ = timed(lambda cs=cs, z=z: loft(cs, z, caps="flat").mesh, repeat=1)
+        lin.append(["moving rings, 20 slices", f"{nv:,}", f2(tf, 2), f2(td, 2), f"{td / tf:.2f}"])
     md = [
         "## 5. Lofting",
         "",
@@ -614,6 +640,7 @@ def section_loft(quick):
                 "mean error",
                 "Hausdorff",
                 "watertight",
+                "self-intersecting faces",
                 "Euler",
                 "seconds",
                 "vertices",
@@ -622,9 +649,18 @@ def section_loft(quick):
             rows,
         ),
         "",
-        "Lofting time against the number of contour vertices (torus, 100 slices):",
+        (
+            "Self-intersecting faces: CGAL's exact test through libigl (coplanar overlaps and "
+            "faces touching without a shared edge included)."
+        ),
         "",
-        table(["contour vertices", "seconds", "vertices/s"], lin),
+        (
+            "Lofting time against the number of contour vertices, both cap styles: a torus "
+            "(only the end slices capped) and rings that move between slices (every contour "
+            "capped on both sides, the worst case for domes; bench/loft_caps.py):"
+        ),
+        "",
+        table(["stack", "contour vertices", "flat (s)", "dome (s)", "dome / flat"], lin),
         "",
     ]
     return md
