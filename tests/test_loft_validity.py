@@ -152,15 +152,17 @@ def test_flat_caps_give_back_the_regions_where_the_stack_goes_on():
     assert ious[1:-1].min() >= 0.999
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="blobs seed 4: 153 self-intersecting faces (dome and flat), re-slicing IoU "
-    "0.9977 (dome); issue 13",
-)
-def test_many_to_many_blobs_seed_4():
+def test_blobs_seed_4_regression():
+    # regression (issue 13): a composite of a peanut and a small ring tiled against one
+    # contour with a narrow crack folded whatever the tiling from the centred start (153
+    # self-intersecting faces), and a cusped hole between three disks, capped on both
+    # sides, lost both domes and vanished (re-slicing IoU 0.9977)
     cs, z = blobs_stack(seed=4)
-    assert_valid(loft(cs, z).mesh)
+    assert_valid(loft(cs, z, caps="flat").mesh)
+    mesh = loft(cs, z).mesh
+    assert_valid(mesh)
+    ious = reslice_ious(mesh, cs, z)
+    assert ious.min() >= 0.999, f"plane {int(np.argmin(ious))}: IoU {ious.min():.4f}"
 
 
 @pytest.mark.parametrize("caps", ["dome", "flat"])

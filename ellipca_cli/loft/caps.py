@@ -405,6 +405,11 @@ def _coords(V: np.ndarray, base: int, blocks: list[np.ndarray]) -> np.ndarray:
     return np.vstack([V, gap, *blocks])
 
 
+#: a dome whose first offset changes the region's topology retries with the step halved
+#: up to this many times (1/16 of the usual step) before closing flat
+_FIRST_STEP_HALVINGS = 4
+
+
 def _simple_domes(
     rings: list[np.ndarray],
     V: np.ndarray,
@@ -462,22 +467,37 @@ def _simple_domes(
     new_blocks: list[np.ndarray] = []
     n_new = 0
     faces: list[np.ndarray] = []
-    for k in range(1, levels + 1):
-        if not alive.any():
-            break
-        ids = np.flatnonzero(alive)
-        frac = k / (levels + 0.5)
-        try:
-            # erosions add up: each level is the previous (resampled, so smaller) level
-            # eroded by one more step
-            lv = shapely.buffer(level_polys[ids], -rmax[ids] / (levels + 0.5), quad_segs=8)
-        except shapely.errors.GEOSException:
-            break
+    step = rmax / (levels + 0.5)
+    off = np.zeros(R)
+
+    def erode(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lv = shapely.buffer(level_polys[ids], -step[ids], quad_segs=8)
         ok = (
             (shapely.get_type_id(lv) == 3)
             & (shapely.get_num_interior_rings(lv) == 0)
             & (shapely.area(lv) > 0)
         )
+        return lv, ok
+
+    for k in range(1, levels + 1):
+        if not alive.any():
+            break
+        ids = np.flatnonzero(alive)
+        try:
+            # erosions add up: each level is the previous (resampled, so smaller) level
+            # eroded by one more step
+            lv, ok = erode(ids)
+            # a region whose first offset splits (cusps between touching disks) would
+            # not rise at all, and capped on both sides it would vanish: smaller steps
+            for _ in range(_FIRST_STEP_HALVINGS if k == 1 else 0):
+                if ok.all():
+                    break
+                bad = ids[~ok]
+                step[bad] /= 2
+                lv_b, ok_b = erode(bad)
+                lv[~ok], ok[~ok] = lv_b, ok_b
+        except shapely.errors.GEOSException:
+            break
         alive[ids[~ok]] = False
         ids, lv = ids[ok], lv[ok]
         if not len(ids):
@@ -492,7 +512,8 @@ def _simple_domes(
         rev = parity[ids][gid_l] == 1
         src = np.where(rev, st_l[gid_l] + cnt[gid_l] - 1 - pos_l, st_l[gid_l] + pos_l)
         xy = xy[src]
-        h = reach[ids] * np.sqrt(max(1.0 - (1.0 - frac) ** 2, 0.0))
+        off[ids] += step[ids]
+        h = reach[ids] * np.sqrt(np.maximum(1.0 - (1.0 - off[ids] / rmax[ids]) ** 2, 0.0))
         zz = (z0[ids] + sgn[ids] * h)[gid_l]
         new_idx = base + n_new + np.arange(len(xy))
         new_blocks.append(np.column_stack([xy, zz]))

@@ -25,6 +25,9 @@ _CHECK_HEIGHTS = (1 / 6, 2 / 6, 3 / 6, 4 / 6, 5 / 6)
 #: the arc-length tiling even when it folds
 _MAX_DP_CELLS = 4_000_000
 
+#: how many start pairs a folding band tries for its shortest-span tiling
+_RESTARTS = 8
+
 
 def _start_pair(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Roll both loops to start at their closest vertex pair once centred.
@@ -119,12 +122,26 @@ def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray, *, check: bool = True) 
     """
     la, lb = _start_pair(la, lb, V)
     steps = _arc_length_steps(la, lb, V)
-    if check and len(la) * len(lb) <= _MAX_DP_CELLS:
-        bad = _folds(la, lb, steps, V)
-        if bad:
-            alt = _shortest_span_steps(la, lb, V)
-            if _folds(la, lb, alt, V) < bad:
-                steps = alt
+    if not check or len(la) * len(lb) > _MAX_DP_CELLS:
+        return _triangles(la, lb, steps)
+    bad = _folds(la, lb, steps, V)
+    if not bad:
+        return _triangles(la, lb, steps)
+    best = (bad, la, lb, steps)
+    # the shortest-span tiling from the same start, then from other starts spread along
+    # la (each with its nearest vertex on lb): the start pair is fixed in the tiling, and
+    # a start inside a fold forces one
+    tree = cKDTree(V[lb, :2])
+    for shift in range(0, len(la), max(len(la) // _RESTARTS, 1)):
+        a = np.roll(la, -shift)
+        b = lb if shift == 0 else np.roll(lb, -int(tree.query(V[a[0], :2])[1]))
+        alt = _shortest_span_steps(a, b, V)
+        f = _folds(a, b, alt, V)
+        if f < best[0]:
+            best = (f, a, b, alt)
+        if f == 0:
+            break
+    _, la, lb, steps = best
     return _triangles(la, lb, steps)
 
 
