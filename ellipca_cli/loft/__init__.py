@@ -11,12 +11,14 @@
   a 1:1 pair directly; a 1:n, n:1 or n:m component by first merging each side into one
   *composite* contour — the side's contours joined by a pair of bridges between their
   closest vertices (Christiansen–Sederberg / Meyers et al.), no vertex repeated; a thin
-  corridor of two triangles in the slice plane closes the crotch, so the branching
-  saddle lies on the slice plane. Only siblings (rings with the same parent) are
-  merged; other members of a component are capped.
+  corridor of two triangles closes the crotch. The merge happens a tenth of a spacing
+  inside the slab (the rings are carried there by straight walls), so the slice plane
+  keeps its own rings and no corridor lies in the plane of a cap. Only siblings (rings
+  with the same parent) are merged; other members of a component are capped.
 * **Tiling** of two loops: vertices are matched by normalised arc length from a common
-  start (the closest vertex pair), advancing on whichever loop is behind; O(m + n) and
-  every triangle uses contour vertices only, so cutting the mesh at a slice returns the
+  start (the closest vertex pair), advancing on whichever loop is behind; O(m + n). A
+  band whose section would fold at some height is retiled with the shortest total span.
+  Every triangle uses contour vertices only, so cutting the mesh at a slice returns the
   slice's contours exactly.
 * **Caps** close every contour that has no partner on one side (appearing/vanishing
   contours, first and last slices), over the even-odd regions of the capped rings:

@@ -3,9 +3,9 @@
 A 1:n, n:1 or n:m component of the correspondence is tiled as one band by first merging
 each side into one *composite* contour — the side's contours joined by a pair of bridges
 between their closest vertices (Christiansen–Sederberg / Meyers et al.), no vertex
-repeated; a thin corridor of two triangles in the slice plane closes the crotch, so the
-branching saddle lies on the slice plane. Only siblings (rings with the same parent) are
-merged; other members of a component are capped.
+repeated; a thin corridor of two triangles closes the crotch (on a level a little inside
+the slab, see :func:`~ellipca_cli.loft.tiling._band`). Only siblings (rings with the same
+parent) are merged; other members of a component are capped.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def _composite(
 
     Two loops are joined by a pair of bridges between their closest vertices, a_k → b_l
     and b_l−1 → a_k+1: the composite is A ∪ B ∪ a thin corridor, with no vertex
-    repeated. The corridor (two triangles in the slice plane) closes the crotch of the
+    repeated. The corridor (two triangles in the loops' plane) closes the crotch of the
     branching; it faces up for the upper side of a slab (``top``) and down for the lower.
 
     Returns the composite loop and the corridor faces.
