@@ -136,6 +136,8 @@ def test_errors():
         loft([[]], np.array([0.0]))
     with pytest.raises(InputError, match="method must be one of 'tile', 'sdf'"):
         loft([[Contour(ring(), closed=True)]], np.array([0.0]), method="voxel")
+    with pytest.raises(InputError, match=r"branch_offset must be in \(0, 0.5\), got 0.5"):
+        loft([[Contour(ring(), closed=True)]], np.array([0.0]), branch_offset=0.5)
 
 
 def test_dome_caps_keep_collinear_ring_vertices():

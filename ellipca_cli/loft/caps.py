@@ -105,6 +105,11 @@ def _inradius(geom) -> float:
         return 0.0
 
 
+#: a dome whose first offset changes the region's topology retries with the step halved
+#: up to this many times (1/16 of the usual step) before closing flat
+_FIRST_STEP_HALVINGS = 4
+
+
 def _dome(
     region: list[Contour],
     rings: list[np.ndarray],
@@ -184,24 +189,33 @@ def _dome(
     # empty, no partner on the first level: the cavity closed flat; skull truth, planes 1
     # and 22, re-slicing IoU 0.84)
     cur_cs, cur_loops = _with_parents(list(region)), local_rings
+    scale = 1.0  # of the offset steps; smaller where the first offset splits the region
     for k in range(1, levels + 1):
-        off = rmax * k / (levels + 0.5)
+        for _ in range(1 + (_FIRST_STEP_HALVINGS if k == 1 else 0)):
+            off = scale * rmax * k / (levels + 0.5)
+            try:
+                level = shapely.buffer(poly, -off, quad_segs=8)
+            except shapely.errors.GEOSException as err:
+                if k == 1:
+                    return flat(f"GEOSException in the offset: {err}")
+                level = None
+                break
+            polys = [
+                g
+                for g in getattr(level, "geoms", [level])
+                if g.geom_type == "Polygon" and not g.is_empty and g.area > 0
+            ]
+            # the offset must keep the region's topology (no split, no hole lost); a first
+            # offset that does not is retried smaller (see _simple_domes)
+            same = len(polys) == 1 and len(polys[0].interiors) == len(rings) - 1
+            if same or k > 1:
+                break
+            scale /= 2
+        # stop where the offset would change the region's topology: the dome then closes
+        # flat at the last level that still has it
+        if level is None or not same:
+            break
         h = reach * np.sqrt(max(1.0 - (1.0 - off / rmax) ** 2, 0.0))
-        try:
-            level = shapely.buffer(poly, -off, quad_segs=8)
-        except shapely.errors.GEOSException as err:
-            if k == 1:
-                return flat(f"GEOSException in the offset: {err}")
-            break
-        polys = [
-            g
-            for g in getattr(level, "geoms", [level])
-            if g.geom_type == "Polygon" and not g.is_empty and g.area > 0
-        ]
-        # stop where the offset would change the region's topology (split, lose a hole):
-        # the dome then closes flat at the last level that still has it
-        if len(polys) != 1 or len(polys[0].interiors) != len(rings) - 1:
-            break
         new_cs, new_loops, new_v = [], [], []
         nxt = n_local
         for g in polys:
@@ -403,11 +417,6 @@ def _coords(V: np.ndarray, base: int, blocks: list[np.ndarray]) -> np.ndarray:
     """
     gap = np.zeros((base - len(V), 3))
     return np.vstack([V, gap, *blocks])
-
-
-#: a dome whose first offset changes the region's topology retries with the step halved
-#: up to this many times (1/16 of the usual step) before closing flat
-_FIRST_STEP_HALVINGS = 4
 
 
 def _simple_domes(
