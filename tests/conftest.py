@@ -89,15 +89,16 @@ def iou(a, b):
 def reslice_ious(mesh, contours, z):
     """Per input plane, the IoU of the plane's even-odd region with the mesh's sections.
 
-    The mesh is cut a hair (10⁻⁶ of the spacing) below and above each plane: at the plane
-    itself the caps and corridors lie in it and the section is degenerate. Returns the
-    smaller of the two IoUs per plane.
+    The mesh is cut a hair (10⁻⁴ of the spacing) below and above each plane: at the plane
+    itself the caps lie in it and the section is degenerate, and much closer to it
+    trimesh merges the section's points of faces meeting at a vertex into false loops.
+    Returns the smaller of the two IoUs per plane.
     """
     dz = float(np.min(np.diff(z))) if len(z) > 1 else 1.0
     out = []
     for cs, zk in zip(contours, z, strict=True):
         want = even_odd([c.points for c in cs if c.closed])
-        got = [section_region(mesh, zk + s * 1e-6 * dz) for s in (-1, 1)]
+        got = [section_region(mesh, zk + s * 1e-4 * dz) for s in (-1, 1)]
         out.append(min(iou(want, g) for g in got))
     return np.array(out)
 
