@@ -17,7 +17,11 @@ from ..contour import Contour, resample, signed_area
 from ..errors import InvariantError
 from ..params import LoftParams
 from .correspondence import _with_parents
-from .tiling import _band
+from .tiling import _band, _tile
+
+#: heights at which the domes' bands, tiled in one batch, are checked for folds (fewer
+#: than _tile's: the levels are offsets of one region, alike but for odd shapes)
+_DOME_CHECK_HEIGHTS = (0.05, 0.25, 0.5, 0.75, 0.95)
 
 
 def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool) -> np.ndarray:
@@ -381,7 +385,22 @@ def _tile_many(
     ai1 = ra[sa0[g] + (ca + 1) % na[g]]
     bj = rb[sb0[g] + cb % nb[g]]
     bj1 = rb[sb0[g] + (cb + 1) % nb[g]]
-    return np.where(adv_a[:, None], np.column_stack([ai, ai1, bj]), np.column_stack([ai, bj1, bj]))
+    tri = np.where(adv_a[:, None], np.column_stack([ai, ai1, bj]), np.column_stack([ai, bj1, bj]))
+    # a band whose section folds at some height (the last levels of an odd shape, near its
+    # medial axis) is retiled on its own, with the checks of _tile
+    import shapely
+
+    A, B = P[ai, :2], P[bj, :2]
+    folded = np.zeros(len(na), dtype=bool)
+    for t in _DOME_CHECK_HEIGHTS:
+        rings = shapely.linearrings((1 - t) * A + t * B, indices=g)
+        folded |= ~shapely.is_simple(rings)
+    if not folded.any():
+        return tri
+    out = [tri[~folded[g]]]
+    for i in np.flatnonzero(folded).tolist():
+        out.append(_tile(ra[sa0[i] : sa0[i] + na[i]], rb[sb0[i] : sb0[i] + nb[i]], P))
+    return np.vstack(out)
 
 
 def _resample_rings(

@@ -18,8 +18,23 @@ from .correspondence import _components, _match
 #: heights (fractions of a band) at which a band's section is checked to be simple: a
 #: band between two loops is free of self-intersections exactly when its section at every
 #: height is a simple polygon (each triangle cuts a height in one segment between two
-#: spans), and a fold shows over a range of heights, so five samples find it
-_CHECK_HEIGHTS = (1 / 6, 2 / 6, 3 / 6, 4 / 6, 5 / 6)
+#: spans), and a fold shows over a range of heights; denser near the ends, where a fold
+#: against a branching's thin corridor shows only close to its level
+_CHECK_HEIGHTS = (
+    0.001,
+    0.004,
+    0.015,
+    0.05,
+    1 / 6,
+    2 / 6,
+    3 / 6,
+    4 / 6,
+    5 / 6,
+    0.95,
+    0.985,
+    0.996,
+    0.999,
+)
 
 #: the optimal (shortest spans) tiling costs O(m·n); above this many cells a band keeps
 #: the arc-length tiling even when it folds
