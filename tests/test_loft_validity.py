@@ -165,6 +165,34 @@ def test_blobs_seed_4_regression():
     assert ious.min() >= 0.999, f"plane {int(np.argmin(ious))}: IoU {ious.min():.4f}"
 
 
+@pytest.mark.parametrize(
+    "seed",
+    [
+        # a branching band folded only between 0.21 and 0.25 of its height (4 faces)
+        16,
+        # a dome's last levels, near the region's medial axis, folded (10 faces)
+        18,
+        # a band against a branching's thin corridor folded close to its level (12 faces)
+        24,
+    ],
+)
+def test_blobs_regressions(seed):
+    cs, z = blobs_stack(seed=seed)
+    assert_valid(loft(cs, z).mesh)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="blobs seed 8, dome caps: 25 self-intersecting faces, a top dome rising into "
+    "slab 4 meets the band of a neighbouring tube that leans over it (flat caps: 0); "
+    "issue 13",
+)
+def test_a_dome_never_meets_a_neighbouring_tube():
+    cs, z = blobs_stack(seed=8)
+    assert_valid(loft(cs, z).mesh)
+
+
 @pytest.mark.parametrize("caps", ["dome", "flat"])
 @pytest.mark.parametrize(
     "name", ["torus", "two spheres", "nested 4 deep", "1-3-1 drifting", "blobs seed 0"]

@@ -36,6 +36,10 @@ _CHECK_HEIGHTS = (
     0.999,
 )
 
+#: a band that folded once is a hard one: its retilings are checked at many more heights
+#: (a fold seen only between 0.21 and 0.25 of a branching band: blobs seed 16)
+_DENSE_HEIGHTS = tuple(sorted(set(_CHECK_HEIGHTS) | {k / 65 for k in range(1, 65)}))
+
 #: the optimal (shortest spans) tiling costs O(m·n); above this many cells a band keeps
 #: the arc-length tiling even when it folds
 _MAX_DP_CELLS = 4_000_000
@@ -115,15 +119,23 @@ def _triangles(la: np.ndarray, lb: np.ndarray, adv_a: np.ndarray) -> np.ndarray:
     return np.where(adv_a[:, None], tri_a, tri_b)
 
 
-def _folds(la: np.ndarray, lb: np.ndarray, adv_a: np.ndarray, V: np.ndarray) -> int:
-    """At how many of the check heights the band's section is not a simple polygon."""
+def _folds(
+    la: np.ndarray,
+    lb: np.ndarray,
+    adv_a: np.ndarray,
+    V: np.ndarray,
+    heights: tuple[float, ...] = _CHECK_HEIGHTS,
+) -> int:
+    """At how many of the heights the band's section is not a simple polygon."""
     import shapely
 
     m, n = len(la), len(lb)
     ca = np.concatenate([[0], np.cumsum(adv_a)])[:-1] % m
     cb = np.concatenate([[0], np.cumsum(~adv_a)])[:-1] % n
     A, B = V[la[ca], :2], V[lb[cb], :2]
-    rings = [shapely.linearrings((1 - t) * A + t * B) for t in _CHECK_HEIGHTS]
+    t = np.asarray(heights)[:, None, None]
+    P = ((1 - t) * A[None] + t * B[None]).reshape(-1, 2)
+    rings = shapely.linearrings(P, indices=np.repeat(np.arange(len(heights)), len(A)))
     return int(np.count_nonzero(~shapely.is_simple(rings)))
 
 
@@ -142,7 +154,7 @@ def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray, *, check: bool = True) 
     bad = _folds(la, lb, steps, V)
     if not bad:
         return _triangles(la, lb, steps)
-    best = (bad, la, lb, steps)
+    best = (_folds(la, lb, steps, V, _DENSE_HEIGHTS), la, lb, steps)
     # the shortest-span tiling from the same start, then from other starts spread along
     # la (each with its nearest vertex on lb): the start pair is fixed in the tiling, and
     # a start inside a fold forces one
@@ -151,7 +163,7 @@ def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray, *, check: bool = True) 
         a = np.roll(la, -shift)
         b = lb if shift == 0 else np.roll(lb, -int(tree.query(V[a[0], :2])[1]))
         alt = _shortest_span_steps(a, b, V)
-        f = _folds(a, b, alt, V)
+        f = _folds(a, b, alt, V, _DENSE_HEIGHTS)
         if f < best[0]:
             best = (f, a, b, alt)
         if f == 0:
