@@ -193,6 +193,18 @@ def test_a_dome_never_meets_a_neighbouring_tube():
     assert_valid(loft(cs, z).mesh)
 
 
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="blobs seed 28: 26 self-intersecting faces (both cap styles) in one band from a "
+    "contour to a branching composite whose every tiling tried folds (its section is "
+    "not simple at any height); issue 13",
+)
+def test_a_branching_band_that_folds_whatever_the_start():
+    cs, z = blobs_stack(seed=28)
+    assert_valid(loft(cs, z, caps="flat").mesh)
+
+
 @pytest.mark.parametrize("caps", ["dome", "flat"])
 @pytest.mark.parametrize(
     "name", ["torus", "two spheres", "nested 4 deep", "1-3-1 drifting", "blobs seed 0"]

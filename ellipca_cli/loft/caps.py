@@ -19,8 +19,10 @@ from ..params import LoftParams
 from .correspondence import _with_parents
 from .tiling import _band, _tile
 
-#: heights at which the domes' bands, tiled in one batch, are checked for folds (fewer
-#: than _tile's: the levels are offsets of one region, alike but for odd shapes)
+#: heights at which the domes' upper bands, tiled in one batch, are checked for folds
+#: (fewer than _tile's: the levels are offsets of one region, alike but near its medial
+#: axis, where the last levels of an odd shape can fold; the lower bands are checked
+#: halfway only)
 _DOME_CHECK_HEIGHTS = (0.05, 0.25, 0.5, 0.75, 0.95)
 
 
@@ -341,7 +343,12 @@ def _ragged(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _tile_many(
-    ia: np.ndarray, na: np.ndarray, ib: np.ndarray, nb: np.ndarray, P: np.ndarray
+    ia: np.ndarray,
+    na: np.ndarray,
+    ib: np.ndarray,
+    nb: np.ndarray,
+    P: np.ndarray,
+    heights: tuple[float, ...] = (0.5,),
 ) -> np.ndarray:
     """Arc-length tiling of many loop pairs at once (lower loops a, upper loops b).
 
@@ -392,7 +399,7 @@ def _tile_many(
 
     A, B = P[ai, :2], P[bj, :2]
     folded = np.zeros(len(na), dtype=bool)
-    for t in _DOME_CHECK_HEIGHTS:
+    for t in heights:
         rings = shapely.linearrings((1 - t) * A + t * B, indices=g)
         folded |= ~shapely.is_simple(rings)
     if not folded.any():
@@ -563,6 +570,7 @@ def _simple_domes(
                 np.concatenate(hi_idx),
                 np.array(hi_n),
                 coords,
+                _DOME_CHECK_HEIGHTS if k > levels // 2 else (0.5,),
             )
         )
     coords = _coords(V, base, new_blocks)
