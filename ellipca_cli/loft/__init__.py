@@ -43,8 +43,9 @@ from ..contour import Contour
 from ..errors import InputError, InvariantError
 from ..geometry import densify
 from ..params import CapMode, LoftMethod, LoftParams, is_strict
-from .caps import _cap, _cap_regions, _domes
+from .caps import _cap, _cap_regions
 from .correspondence import _closed_nested, _faces, one_to_one
+from .domes import _domes
 from .result import CapFallback, LoftResult, mesh_summary
 from .tiling import _band_job, _drop_cancelling, _to_global
 
