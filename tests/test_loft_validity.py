@@ -181,16 +181,16 @@ def test_blobs_regressions(seed):
     assert_valid(loft(cs, z).mesh)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="blobs seed 8, dome caps: 25 self-intersecting faces, a top dome rising into "
-    "slab 4 meets the band of a neighbouring tube that leans over it (flat caps: 0); "
-    "issue 13",
-)
-def test_a_dome_never_meets_a_neighbouring_tube():
-    cs, z = blobs_stack(seed=8)
-    assert_valid(loft(cs, z).mesh)
+@pytest.mark.parametrize("seed", [8, 43])
+def test_a_dome_never_meets_a_neighbouring_tube(seed):
+    # regression (issue 13): a dome rising into its slab met the band of a neighbouring
+    # tube leaning over its region (seed 8: 25 faces, seed 43: 34 faces); the dome now
+    # keeps below the first sampled section of that tube over the region
+    cs, z = blobs_stack(seed=seed)
+    mesh = loft(cs, z).mesh
+    assert_valid(mesh)
+    ious = reslice_ious(mesh, cs, z)
+    assert ious.min() >= 0.999
 
 
 @pytest.mark.xfail(

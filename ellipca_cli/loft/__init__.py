@@ -54,6 +54,41 @@ __all__ = ["CapFallback", "LoftResult", "loft", "mesh_summary", "one_to_one"]
 log = logging.getLogger(__name__)
 
 
+def _ceiling(
+    swept: list[list[tuple[float, np.ndarray]]],
+    trees: dict[int, tuple],
+    k: int,
+    top: bool,
+    rings: list[np.ndarray],
+    V: np.ndarray,
+) -> float:
+    """How far a dome over ``rings`` (slice k) may rise before another tube is over it.
+
+    The other tubes of the slab the dome rises into are sampled at a few heights
+    (:func:`~ellipca_cli.loft.tiling._swept`); where a sampled section's boundary
+    crosses into the region, a tube leans over it at that height, and the dome keeps to
+    half the height of the first such section (inf: nothing over it).
+    """
+    import shapely
+
+    s = k if top else k - 1
+    if not 0 <= s < len(swept) or not swept[s]:
+        return np.inf
+    if s not in trees:
+        zs = np.array([zz for zz, _ in swept[s]])
+        geoms = [shapely.linearrings(p) for _, p in swept[s]]
+        trees[s] = (zs, shapely.STRtree(geoms))
+    zs, tree = trees[s]
+    region = shapely.Polygon(V[rings[0], :2], [V[r, :2] for r in rings[1:]])
+    if not region.is_valid:
+        region = shapely.make_valid(region)
+    hit = tree.query(region, predicate="intersects")
+    if not len(hit):
+        return np.inf
+    z0 = float(V[rings[0][0], 2])
+    return 0.5 * float(np.min(np.abs(zs[hit] - z0)))
+
+
 #: contour edges longer than this many times the stack's median edge are split (see
 #: :func:`_split_long_edges`)
 LONG_EDGE = 2.0
@@ -195,6 +230,7 @@ def loft(
     # in a fixed order, and are stacked once at the end
     extra_v: list[np.ndarray] = []
     n_verts = len(V)
+    swept: list[list[tuple[float, np.ndarray]]] = []  # per slab: its bands' sections
     for k, (f, ma, mb, info, new_v) in enumerate((map_fn or map)(_band_job, jobs)):
         n_local, s0 = len(jobs[k][4]), jobs[k][7]
         faces += [_to_global(x, n_local, s0, n_verts) for x in f]
@@ -208,10 +244,12 @@ def loft(
                 below[k + 1][j] = ga
             for i in ga:
                 above[k][i] = gb
+        swept.append(info.pop("swept", []))
         slabs.append({"slab": k, "method": "tile", **info})
     faces_of: dict[int, list] = {}  # nesting faces of a slice, computed once
     fallbacks: list[CapFallback] = []
-    domes: list[tuple] = []  # (slice, top, region, rings, dz, trend), built at the end
+    domes: list[tuple] = []  # (slice, top, region, rings, dz, trend, ceiling), at the end
+    trees: dict[int, tuple] = {}  # per slab: an STRtree of its bands' sections
     for k, cs in enumerate(slices):
         dz_up = float(dz_all[k]) if k < len(dz_all) else dz_typ
         dz_dn = float(dz_all[k - 1]) if k > 0 else dz_typ
@@ -229,7 +267,8 @@ def loft(
                             faces_of[j] = _faces(slices[j])
                         face = shapely.union_all([faces_of[j][i] for i in prev])
                         trend = (face, abs(float(z[k] - z[j])))
-                    domes.append((k, top, [cs[i] for i in region], rings, dz, trend))
+                    ceiling = _ceiling(swept, trees, k, top, rings, V)
+                    domes.append((k, top, [cs[i] for i in region], rings, dz, trend, ceiling))
                 else:
                     flat_caps.append(_cap(rings, V, top=top))
     if domes:

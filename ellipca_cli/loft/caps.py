@@ -121,6 +121,7 @@ def _dome(
     prm: LoftParams,
     levels: int = 4,
     trend: tuple[object, float] | None = None,
+    ceiling: float = np.inf,
 ) -> tuple[list[np.ndarray], np.ndarray, str | None]:
     """Close a region with a dome reaching beyond its slice.
 
@@ -134,7 +135,8 @@ def _dome(
     half-width ρ grows like √(distance to the extremum), so with ρ here and ρ' on the
     partner face a spacing s before (``trend``: its geometry and s), H = s·ρ²/(ρ'² − ρ²),
     kept within [dz/4, dz]. Without a shrinking trend (a new or a widening section)
-    H = dz/2.
+    H = dz/2. H stays below ``ceiling``, where another tube of the slab leans over the
+    region.
 
     The dome works on its own small vertex array (the region's rings, then its levels)
     and never copies ``V``: its new vertices get the global indices ``base, base + 1,
@@ -181,6 +183,8 @@ def _dome(
         rp = _inradius(prev)
         if rp > 1.05 * rmax:
             reach = float(np.clip(s_prev * rmax**2 / (rp**2 - rmax**2), 0.25 * dz, dz))
+    # never up into a neighbouring tube that leans over the region
+    reach = min(reach, ceiling)
     parity = region[0].depth % 2
     sgn = 1.0 if top else -1.0
     faces: list[np.ndarray] = []

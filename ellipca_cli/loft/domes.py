@@ -165,6 +165,7 @@ def _simple_domes(
     parity: np.ndarray,
     dz: np.ndarray,
     trends: list,
+    ceiling: np.ndarray,
     levels: int = 4,
 ) -> tuple[list[np.ndarray], np.ndarray, list[str | None]]:
     """Domes over many single-ring regions at once: :func:`_dome`, vectorised.
@@ -197,7 +198,7 @@ def _simple_domes(
     for i in np.flatnonzero(~alive):
         if why[i] is None:
             why[i] = f"the region has no interior (inradius {rmax[i]:g})"
-    reach = _reach(rmax, trends, dz)
+    reach = np.minimum(_reach(rmax, trends, dz), ceiling)
     # the levels are resampled at the ring's median edge, as in _dome
     P0 = V[ring_idx, :2]
     e = np.hypot(*(V[ring_idx[(np.arange(len(ring_idx)) + 1) % len(ring_idx)], :2] - P0).T)
@@ -299,7 +300,8 @@ def _domes(
 ) -> tuple[list[np.ndarray], np.ndarray, list[str | None]]:
     """All of a stack's domes: single-ring regions in one batch, the others one by one.
 
-    ``requests`` are (slice, top, region contours, rings, dz, trend). Returns the faces,
+    ``requests`` are (slice, top, region contours, rings, dz, trend, ceiling: how high the
+    dome may rise before another tube is over it). Returns the faces,
     the new vertices (global indices from ``base``, in request order of the one-by-one
     domes, then the batch) and, per request, why it was closed flat (or None).
     """
@@ -308,11 +310,13 @@ def _domes(
     blocks: list[np.ndarray] = []
     n = base
     simple = []
-    for t, (_k, top, region, rings, dz, trend) in enumerate(requests):
+    for t, (_k, top, region, rings, dz, trend, ceiling) in enumerate(requests):
         if len(rings) == 1:
             simple.append(t)
             continue
-        f, new_v, w = _dome(region, rings, V, base=n, top=top, dz=dz, prm=prm, trend=trend)
+        f, new_v, w = _dome(
+            region, rings, V, base=n, top=top, dz=dz, prm=prm, trend=trend, ceiling=ceiling
+        )
         faces += f
         blocks.append(new_v)
         n += len(new_v)
@@ -326,6 +330,7 @@ def _domes(
             parity=np.array([requests[t][2][0].depth % 2 for t in simple]),
             dz=np.array([requests[t][4] for t in simple], dtype=np.float64),
             trends=[requests[t][5] for t in simple],
+            ceiling=np.array([requests[t][6] for t in simple], dtype=np.float64),
         )
         faces += f
         blocks.append(new_v)

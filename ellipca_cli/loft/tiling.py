@@ -11,7 +11,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..contour import Contour
-from ..params import LoftParams
+from ..params import CapMode, LoftParams
 from .branching import _composite, _siblings
 from .correspondence import _components, _match
 
@@ -243,12 +243,36 @@ def _band(
             copies = lifted([hi_loops[j] for j in gb], -step)
             lb, corridor = _composite(copies, Vx, top=True)
             faces.append(corridor)
-        faces.append(_tile(la, lb, Vx))
+        tri = _tile(la, lb, Vx)
+        faces.append(tri)
+        if prm.caps is CapMode.DOME:
+            info.setdefault("swept", []).extend(_swept(tri, Vx))
         ma.update(ga)
         mb.update(gb)
         info.setdefault("tiled", []).append((ga, gb))
     new_v = np.vstack(extra) if extra else np.zeros((0, 3))
     return faces, ma, mb, info, new_v
+
+
+#: heights (fractions of a band) at which its section is kept for the domes beside it,
+#: and at most how many of its spans make that section (every k-th)
+_SWEPT_HEIGHTS = (0.05, 0.15, 0.3, 0.5, 0.75)
+_SWEPT_SPANS = 2000
+
+
+def _swept(tri: np.ndarray, V: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    """Sample a band's sections at a few heights: (z, ring points), for the domes beside it.
+
+    A dome over a region without a partner rises into the slab; a neighbouring tube that
+    leans over the region there must bound it (see the loft's dome ceiling). The spans
+    are read off the triangles: each triangle (a, ·, b) starts at span (a, b).
+    """
+    S = tri[:: max(len(tri) // _SWEPT_SPANS, 1), [0, 2]]
+    A, B = V[S[:, 0]], V[S[:, 1]]
+    return [
+        (float((1 - t) * A[0, 2] + t * B[0, 2]), (1 - t) * A[:, :2] + t * B[:, :2])
+        for t in _SWEPT_HEIGHTS
+    ]
 
 
 def _band_job(args: tuple) -> tuple[list[np.ndarray], set[int], set[int], dict, np.ndarray]:
