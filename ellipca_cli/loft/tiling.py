@@ -36,6 +36,9 @@ _CHECK_HEIGHTS = (
     0.999,
 )
 
+#: the heights a plain 1:1 band is checked at
+_QUICK_HEIGHTS = (0.25, 0.5, 0.75)
+
 #: a band that folded once is a hard one: its retilings are checked at many more heights
 #: (a fold seen only between 0.21 and 0.25 of a branching band: blobs seed 16)
 _DENSE_HEIGHTS = tuple(sorted(set(_CHECK_HEIGHTS) | {k / 65 for k in range(1, 65)}))
@@ -139,7 +142,14 @@ def _folds(
     return int(np.count_nonzero(~shapely.is_simple(rings)))
 
 
-def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray, *, check: bool = True) -> np.ndarray:
+def _tile(
+    la: np.ndarray,
+    lb: np.ndarray,
+    V: np.ndarray,
+    *,
+    check: bool = True,
+    heights: tuple[float, ...] = _CHECK_HEIGHTS,
+) -> np.ndarray:
     """Triangles between loop la (lower slice) and loop lb (upper), both like-oriented.
 
     The arc-length tiling first; where its section folds at some height (two loops of
@@ -151,7 +161,7 @@ def _tile(la: np.ndarray, lb: np.ndarray, V: np.ndarray, *, check: bool = True) 
     steps = _arc_length_steps(la, lb, V)
     if not check or len(la) * len(lb) > _MAX_DP_CELLS:
         return _triangles(la, lb, steps)
-    bad = _folds(la, lb, steps, V)
+    bad = _folds(la, lb, steps, V, heights)
     if not bad:
         return _triangles(la, lb, steps)
     best = (_folds(la, lb, steps, V, _DENSE_HEIGHTS), la, lb, steps)
@@ -221,6 +231,7 @@ def _band(
         return out
 
     step = prm.branch_offset * dz
+    bands: list[np.ndarray] = []
     for ga, gb in _components(len(lo), len(hi), pairs):
         if not ga or not gb:
             continue
@@ -229,7 +240,8 @@ def _band(
         # bridged without crossing the rings between them. Keep the siblings of the
         # largest ring on each side; the rest stay unmatched and are capped.
         ga, gb = _siblings(ga, lo), _siblings(gb, hi)
-        if len(ga) > 1 or len(gb) > 1:
+        branching = len(ga) > 1 or len(gb) > 1
+        if branching:
             info["branchings"] += 1
         if len(ga) == 1:
             la = lo_loops[ga[0]]
@@ -243,13 +255,19 @@ def _band(
             copies = lifted([hi_loops[j] for j in gb], -step)
             lb, corridor = _composite(copies, Vx, top=True)
             faces.append(corridor)
-        tri = _tile(la, lb, Vx)
+        # a plain 1:1 band between two sections of one tube is checked at a few heights;
+        # a band with a branching's composite, where every fold seen so far was, at all
+        tri = _tile(la, lb, Vx, heights=_CHECK_HEIGHTS if branching else _QUICK_HEIGHTS)
         faces.append(tri)
         if prm.caps is CapMode.DOME:
-            info.setdefault("swept", []).extend(_swept(tri, Vx))
+            bands.append(tri)
         ma.update(ga)
         mb.update(gb)
         info.setdefault("tiled", []).append((ga, gb))
+    # the bands' sections bound the domes that rise into this slab: only kept when some
+    # contour of the slab has no partner across it (a dome will rise here)
+    if bands and (len(ma) < len(lo) or len(mb) < len(hi)):
+        info["swept"] = [p for tri in bands for p in _swept(tri, Vx)]
     new_v = np.vstack(extra) if extra else np.zeros((0, 3))
     return faces, ma, mb, info, new_v
 
