@@ -34,7 +34,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -407,7 +407,7 @@ def _read(source: Any, cfg: RunConfig, ex: Any) -> Stack:
 
 
 def _loft(
-    contours: list[list[Contour]], z: np.ndarray, cfg: RunConfig, frame: Any
+    contours: list[list[Contour]], z: np.ndarray, cfg: RunConfig, frame: Any, stems: list[str]
 ) -> tuple[Any, dict[str, Any] | None, bool]:
     """Loft the good slices: (mesh in output coordinates or None, report entry, internal)."""
     from .loft import loft, mesh_summary
@@ -431,6 +431,8 @@ def _loft(
         **mesh_summary(mesh),
         "method_per_slab": [s["method"] for s in res.slabs],
         "branching_slabs": [s["slab"] for s in res.slabs if s.get("branchings")],
+        # dome caps that had to close flat, and why (issue 16)
+        "cap_fallbacks": [{**asdict(f), "stem": stems[f.slice]} for f in res.cap_fallbacks],
     }
     return mesh, info, False
 
@@ -633,7 +635,9 @@ def _run(
     zz = np.array([slices[k].z for k in good])
     with atomic_dir(out, force=cfg.force) as tmp:
         pending = _submit_plots(tmp / "plots", slices, outcomes, ex) if cfg.plots else []
-        mesh, mesh_info, mesh_bug = _loft(contours, zz, cfg, stack.frame)
+        mesh, mesh_info, mesh_bug = _loft(
+            contours, zz, cfg, stack.frame, [slices[k].stem for k in good]
+        )
         if mesh is not None:
             write_mesh(tmp / f"mesh.{cfg.mesh_format}", mesh)
         t0 = lap("lofting", t0)

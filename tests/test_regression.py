@@ -10,7 +10,9 @@ the last measured figure plus a margin:
   Hausdorff ≤ noise + 1 δn;
 * the mesh watertight, consistently wound, with the true bodies and Euler number;
 * the mesh no farther from the true surface, on average, than the samples are: mean
-  |SDF| of its vertices ≤ the mean |noise| (half the amplitude of uniform noise).
+  |SDF| of its vertices ≤ the mean |noise| (half the amplitude of uniform noise);
+* the mesh valid (issue 13): no self-intersecting face by the independent checker, and
+  its sections at the slices give back their regions (IoU ≥ 0.999).
 
 Where today's code misses a requirement the test is a strict xfail with the measured
 figure (issue 16).
@@ -24,9 +26,11 @@ import trimesh
 from click.testing import CliRunner
 
 from ellipca_cli.cli import main
-from ellipca_cli.io import read_contours_csv
+from ellipca_cli.io import read_contours_csv, read_contours_dir
 from ellipca_cli.metrics import best_match_iou, curve_hausdorff
 from ellipca_cli.synth import MODELS
+
+from .conftest import reslice_ious, self_intersecting_faces
 
 NAMES = ["hand", "pelvis", "skull"]
 _RUNS: dict = {}
@@ -134,3 +138,17 @@ def test_hand_repairs_are_worker_invariant_and_optional(tmp_path):
     c = run(tmp_path / "raw", "--no-repair")
     assert c["parameters"]["repair"] is False
     assert not any("repaired_from" in s for s in c["slices"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_mesh_of_the_reconstruction_is_valid(name, stack_run):
+    # issue 13: no self-intersections by the independent checker, and the mesh's
+    # sections at the slices give back the slices' regions
+    _, _, out = stack_run(name)
+    mesh = trimesh.load(out / "mesh.stl", force="mesh")
+    bad = self_intersecting_faces(mesh)
+    assert len(bad) == 0, f"{len(bad)} self-intersecting faces"
+    cs, z, _ = read_contours_dir(out / "contours")
+    ious = reslice_ious(mesh, cs, z)
+    assert ious.min() >= 0.999, f"plane {int(np.argmin(ious))}: IoU {ious.min():.4f}"

@@ -1,0 +1,326 @@
+"""Tiling: the band of triangles between two loops of consecutive slices.
+
+Vertices are matched by normalised arc length from a common start (the closest vertex
+pair), advancing on whichever loop is behind; O(m + n) and every triangle uses contour
+vertices only, so cutting the mesh at a slice returns the slice's contours exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..contour import Contour
+from ..params import CapMode, LoftParams
+from .branching import _composite, _siblings
+from .correspondence import _components, _match
+
+#: heights (fractions of a band) at which a band's section is checked to be simple: a
+#: band between two loops is free of self-intersections exactly when its section at every
+#: height is a simple polygon (each triangle cuts a height in one segment between two
+#: spans), and a fold shows over a range of heights; denser near the ends, where a fold
+#: against a branching's thin corridor shows only close to its level
+_CHECK_HEIGHTS = (
+    0.001,
+    0.004,
+    0.015,
+    0.05,
+    1 / 6,
+    2 / 6,
+    3 / 6,
+    4 / 6,
+    5 / 6,
+    0.95,
+    0.985,
+    0.996,
+    0.999,
+)
+
+#: the heights a plain 1:1 band is checked at
+_QUICK_HEIGHTS = (0.25, 0.5, 0.75)
+
+#: a band that folded once is a hard one: its retilings are checked at many more heights
+#: (a fold seen only between 0.21 and 0.25 of a branching band: blobs seed 16)
+_DENSE_HEIGHTS = tuple(sorted(set(_CHECK_HEIGHTS) | {k / 65 for k in range(1, 65)}))
+
+#: the optimal (shortest spans) tiling costs O(m·n); above this many cells a band keeps
+#: the arc-length tiling even when it folds
+_MAX_DP_CELLS = 4_000_000
+
+#: how many start pairs a folding band tries for its shortest-span tiling
+_RESTARTS = 8
+
+
+def _start_pair(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Roll both loops to start at their closest vertex pair once centred.
+
+    An oblique tube's sections do not overlap; the raw closest pair would twist it.
+    """
+    A, B = V[la, :2], V[lb, :2]
+    A = A - A.mean(axis=0)
+    B = B - B.mean(axis=0)
+    d, j = cKDTree(B).query(A)
+    i0 = int(np.argmin(d))
+    return np.roll(la, -i0), np.roll(lb, -int(j[i0]))
+
+
+def _arc_length_steps(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Match vertices by normalised arc length: the steps (True: advance on la)."""
+    m = len(la)
+
+    def cum(P):
+        q = np.vstack([P, P[:1]])
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(q, axis=0).T))])
+        return s / s[-1] if s[-1] > 0 else np.linspace(0, 1, len(q))
+
+    sa, sb = cum(V[la, :2]), cum(V[lb, :2])
+    # merge the two parameter sequences: advance on whichever loop's next vertex comes
+    # first (a stable sort of both; on a tie the lower loop advances first)
+    order = np.argsort(np.concatenate([sa[1:], sb[1:]]), kind="stable")
+    return order < m
+
+
+def _shortest_span_steps(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Tile with the least total span length (Fuchs–Kedem–Uselton style): the steps.
+
+    A shortest path through the (m + 1) × (n + 1) grid of spans (a_i, b_j), each row
+    relaxed at once: D[i, j] = S[j] + min_{k ≤ j}(D[i−1, k] + s[i, k] − S[k]) with S the
+    running sum of the row's span lengths s[i, ·].
+    """
+    m, n = len(la), len(lb)
+    A = V[np.append(la, la[0])]
+    B = V[np.append(lb, lb[0])]
+    D = np.empty((m + 1, n + 1))
+    s0 = np.linalg.norm(B - A[0], axis=1)
+    D[0] = np.concatenate([[0.0], np.cumsum(s0[1:])])
+    for i in range(1, m + 1):
+        si = np.linalg.norm(B - A[i], axis=1)
+        S = np.cumsum(si)
+        D[i] = S + np.minimum.accumulate(D[i - 1] + si - S)
+    steps = np.empty(m + n, dtype=bool)
+    i, j = m, n
+    for t in range(m + n - 1, -1, -1):
+        up = i > 0 and (j == 0 or D[i - 1, j] <= D[i, j - 1])
+        steps[t] = up
+        if up:
+            i -= 1
+        else:
+            j -= 1
+    return steps
+
+
+def _triangles(la: np.ndarray, lb: np.ndarray, adv_a: np.ndarray) -> np.ndarray:
+    m, n = len(la), len(lb)
+    ia = np.arange(m + 1) % m
+    ib = np.arange(n + 1) % n
+    ca = np.concatenate([[0], np.cumsum(adv_a)])[:-1]
+    cb = np.concatenate([[0], np.cumsum(~adv_a)])[:-1]
+    ai, ai1 = la[ia[ca]], la[ia[np.minimum(ca + 1, m)]]
+    bj, bj1 = lb[ib[cb]], lb[ib[np.minimum(cb + 1, n)]]
+    tri_a = np.column_stack([ai, ai1, bj])
+    tri_b = np.column_stack([ai, bj1, bj])
+    return np.where(adv_a[:, None], tri_a, tri_b)
+
+
+def _folds(
+    la: np.ndarray,
+    lb: np.ndarray,
+    adv_a: np.ndarray,
+    V: np.ndarray,
+    heights: tuple[float, ...] = _CHECK_HEIGHTS,
+) -> int:
+    """At how many of the heights the band's section is not a simple polygon."""
+    import shapely
+
+    m, n = len(la), len(lb)
+    ca = np.concatenate([[0], np.cumsum(adv_a)])[:-1] % m
+    cb = np.concatenate([[0], np.cumsum(~adv_a)])[:-1] % n
+    A, B = V[la[ca], :2], V[lb[cb], :2]
+    t = np.asarray(heights)[:, None, None]
+    P = ((1 - t) * A[None] + t * B[None]).reshape(-1, 2)
+    rings = shapely.linearrings(P, indices=np.repeat(np.arange(len(heights)), len(A)))
+    return int(np.count_nonzero(~shapely.is_simple(rings)))
+
+
+def _tile(
+    la: np.ndarray,
+    lb: np.ndarray,
+    V: np.ndarray,
+    *,
+    check: bool = True,
+    heights: tuple[float, ...] = _CHECK_HEIGHTS,
+) -> np.ndarray:
+    """Triangles between loop la (lower slice) and loop lb (upper), both like-oriented.
+
+    The arc-length tiling first; where its section folds at some height (two loops of
+    different shape: a branching's composite against one contour with a deep notch),
+    the tiling with the shortest spans, if that one does not fold, or folds less.
+    ``check=False`` for loops known to be alike (a ring and its own copy).
+    """
+    la, lb = _start_pair(la, lb, V)
+    steps = _arc_length_steps(la, lb, V)
+    if not check or len(la) * len(lb) > _MAX_DP_CELLS:
+        return _triangles(la, lb, steps)
+    bad = _folds(la, lb, steps, V, heights)
+    if not bad:
+        return _triangles(la, lb, steps)
+    best = (_folds(la, lb, steps, V, _DENSE_HEIGHTS), la, lb, steps)
+    # the shortest-span tiling from the same start, then from other starts spread along
+    # la (each with its nearest vertex on lb): the start pair is fixed in the tiling, and
+    # a start inside a fold forces one
+    tree = cKDTree(V[lb, :2])
+    for shift in range(0, len(la), max(len(la) // _RESTARTS, 1)):
+        a = np.roll(la, -shift)
+        b = lb if shift == 0 else np.roll(lb, -int(tree.query(V[a[0], :2])[1]))
+        alt = _shortest_span_steps(a, b, V)
+        f = _folds(a, b, alt, V, _DENSE_HEIGHTS)
+        if f < best[0]:
+            best = (f, a, b, alt)
+        if f == 0:
+            break
+    _, la, lb, steps = best
+    return _triangles(la, lb, steps)
+
+
+def _band(
+    lo: list[Contour],
+    lo_loops: list[np.ndarray],
+    hi: list[Contour],
+    hi_loops: list[np.ndarray],
+    V: np.ndarray,
+    prm: LoftParams,
+    dz: float,
+) -> tuple[list[np.ndarray], set[int], set[int], dict, np.ndarray]:
+    """Faces between two levels of contours (lower ``lo``, upper ``hi``).
+
+    A side with several contours in one component is merged into a composite loop a
+    little inside the slab (``prm.branch_offset`` of the spacing): the side's rings are
+    first carried straight to that level by walls of quads, and the composite's crotch
+    corridor lies there, off the slice plane. So the section of the mesh at a slice is
+    the slice's rings alone (no corridor), and the corridor never lies in the plane of a
+    cap.
+
+    Returns the faces, the indices of the contours of each level that got a partner,
+    counts for the report, and the new vertices of the composites' levels (faces index
+    them from ``len(V)`` on).
+    """
+    faces: list[np.ndarray] = []
+    pairs = _match(lo, hi, prm, dz)
+    info = {"pairs": len(pairs), "branchings": 0}
+    ma: set[int] = set()
+    mb: set[int] = set()
+    extra: list[np.ndarray] = []
+    n_v = len(V)
+    Vx = V
+
+    def lifted(loops: list[np.ndarray], dzs: float) -> list[np.ndarray]:
+        # copies of the loops' vertices shifted by dzs, and the walls up (or down) to them
+        nonlocal n_v, Vx
+        out = []
+        for lp in loops:
+            p = V[lp].copy()
+            p[:, 2] += dzs
+            extra.append(p)
+            out.append(np.arange(n_v, n_v + len(lp)))
+            n_v += len(lp)
+        Vx = np.vstack([V, *extra])
+        for lp, cp in zip(loops, out, strict=True):
+            faces.append(
+                _tile(lp, cp, Vx, check=False) if dzs > 0 else _tile(cp, lp, Vx, check=False)
+            )
+        return out
+
+    step = prm.branch_offset * dz
+    bands: list[np.ndarray] = []
+    for ga, gb in _components(len(lo), len(hi), pairs):
+        if not ga or not gb:
+            continue
+        # a composite joins rings of one face of the slice's nesting (siblings): rings
+        # with different parents (an island in a hole beside an outer ring) cannot be
+        # bridged without crossing the rings between them. Keep the siblings of the
+        # largest ring on each side; the rest stay unmatched and are capped.
+        ga, gb = _siblings(ga, lo), _siblings(gb, hi)
+        branching = len(ga) > 1 or len(gb) > 1
+        if branching:
+            info["branchings"] += 1
+        if len(ga) == 1:
+            la = lo_loops[ga[0]]
+        else:
+            copies = lifted([lo_loops[i] for i in ga], step)
+            la, corridor = _composite(copies, Vx, top=False)
+            faces.append(corridor)
+        if len(gb) == 1:
+            lb = hi_loops[gb[0]]
+        else:
+            copies = lifted([hi_loops[j] for j in gb], -step)
+            lb, corridor = _composite(copies, Vx, top=True)
+            faces.append(corridor)
+        # a plain 1:1 band between two sections of one tube is checked at a few heights;
+        # a band with a branching's composite, where every fold seen so far was, at all
+        tri = _tile(la, lb, Vx, heights=_CHECK_HEIGHTS if branching else _QUICK_HEIGHTS)
+        faces.append(tri)
+        if prm.caps is CapMode.DOME:
+            bands.append(tri)
+        ma.update(ga)
+        mb.update(gb)
+        info.setdefault("tiled", []).append((ga, gb))
+    # the bands' sections bound the domes that rise into this slab: only kept when some
+    # contour of the slab has no partner across it (a dome will rise here)
+    if bands and (len(ma) < len(lo) or len(mb) < len(hi)):
+        info["swept"] = [p for tri in bands for p in _swept(tri, Vx)]
+    new_v = np.vstack(extra) if extra else np.zeros((0, 3))
+    return faces, ma, mb, info, new_v
+
+
+#: heights (fractions of a band) at which its section is kept for the domes beside it,
+#: and at most how many of its spans make that section (every k-th)
+_SWEPT_HEIGHTS = (0.05, 0.15, 0.3, 0.5, 0.75)
+_SWEPT_SPANS = 2000
+
+
+def _swept(tri: np.ndarray, V: np.ndarray) -> list[tuple[float, np.ndarray]]:
+    """Sample a band's sections at a few heights: (z, ring points), for the domes beside it.
+
+    A dome over a region without a partner rises into the slab; a neighbouring tube that
+    leans over the region there must bound it (see the loft's dome ceiling). The spans
+    are read off the triangles: each triangle (a, ·, b) starts at span (a, b).
+    """
+    S = tri[:: max(len(tri) // _SWEPT_SPANS, 1), [0, 2]]
+    A, B = V[S[:, 0]], V[S[:, 1]]
+    return [
+        (float((1 - t) * A[0, 2] + t * B[0, 2]), (1 - t) * A[:, :2] + t * B[:, :2])
+        for t in _SWEPT_HEIGHTS
+    ]
+
+
+def _band_job(args: tuple) -> tuple[list[np.ndarray], set[int], set[int], dict, np.ndarray]:
+    """One slab's :func:`_band` on its own vertices (offset ``s0`` in the global array).
+
+    Faces index the slab's vertices below ``len(V)`` and its new vertices from
+    ``len(V)`` on; the caller maps both once it knows where the new vertices go (see
+    :func:`_to_global`).
+    """
+    lo, lo_loops, hi, hi_loops, V, prm, dz, _s0 = args
+    return _band(lo, lo_loops, hi, hi_loops, V, prm, dz)
+
+
+def _to_global(f: np.ndarray, n_local: int, s0: int, base: int) -> np.ndarray:
+    """Slab-local vertex indices to global: old vertices shift by s0, new ones to base."""
+    return np.where(f < n_local, f + s0, f - n_local + base)
+
+
+def _drop_cancelling(F: np.ndarray) -> np.ndarray:
+    """Remove pairs of identical faces of opposite winding.
+
+    Applied to the flat caps: a ring without a partner on either side gets the same cap
+    facing up and facing down, a sheet of zero thickness that belongs to no surface.
+    """
+    key = np.sort(F, axis=1)
+    if len(F) and int(key.max()) < (1 << 21):
+        # one int64 per face: a 1-D unique is several times faster than a row unique
+        key = (key[:, 0] << 42) | (key[:, 1] << 21) | key[:, 2]
+        _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    else:
+        _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    dup = cnt[inv.reshape(-1)] == 2
+    return F[~dup]
