@@ -149,18 +149,45 @@ def _offsets(
     h = tn.refine_window * R
     lo = np.searchsorted(arc, s - h, side="left")
     hi = np.searchsorted(arc, s + h, side="right")
-    sigma2 = (0.5 * h) ** 2
-    for i in range(len(p)):
-        if frozen[i] or hi[i] - lo[i] < tn.refine_min_points:
-            continue
-        d = pts[lo[i] : hi[i]] - p[i]
-        u, w = d @ t[i], d @ n[i]
-        if np.count_nonzero(u > 0) < 2 or np.count_nonzero(u < 0) < 2:
-            continue
-        wt = np.sqrt(np.exp(-(u * u) / (2.0 * sigma2)))
-        A = np.column_stack([np.ones_like(u), u, u * u]) * wt[:, None]
-        coef, *_ = np.linalg.lstsq(A, w * wt, rcond=None)
-        off[i] = float(np.clip(coef[0], -band, band))
+    cnt = hi - lo
+    ok = ~frozen & (cnt >= tn.refine_min_points)
+    if not ok.any():
+        return off
+    # every (vertex, owned point in its window) pair at once; the weighted least-squares
+    # parabola of each window from its normal equations (u scaled by h)
+    v = np.flatnonzero(ok)
+    c = cnt[v]
+    vi = np.repeat(v, c)
+    first = np.repeat(np.cumsum(c) - c, c)
+    j = np.repeat(lo[v], c) + (np.arange(int(c.sum())) - first)
+    d = pts[j] - p[vi]
+    u = np.einsum("ij,ij->i", d, t[vi]) / h
+    w = np.einsum("ij,ij->i", d, n[vi])
+    wt = np.exp(-2.0 * u * u)  # Gaussian of width h/2: exp(-(u h)² / (2 (h/2)²))
+    m = len(p)
+
+    def total_of(x):
+        return np.bincount(vi, weights=x, minlength=m)[v]
+
+    S = [total_of(wt * u**k) for k in range(5)]
+    B = [total_of(wt * w * u**k) for k in range(3)]
+    sides = np.minimum(
+        np.bincount(vi, weights=(u > 0), minlength=m)[v],
+        np.bincount(vi, weights=(u < 0), minlength=m)[v],
+    )
+    M = np.stack(
+        [
+            np.stack([S[0], S[1], S[2]], -1),
+            np.stack([S[1], S[2], S[3]], -1),
+            np.stack([S[2], S[3], S[4]], -1),
+        ],
+        1,
+    )
+    det = np.linalg.det(M)
+    good = (sides >= 2) & (np.abs(det) > 1e-12 * np.maximum(S[0], 1e-300) ** 3)
+    if good.any():
+        coef = np.linalg.solve(M[good], np.stack(B, -1)[good][:, :, None])[:, 0, 0]
+        off[v[good]] = np.clip(coef, -band, band)
     return off
 
 

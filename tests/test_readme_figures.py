@@ -26,9 +26,27 @@ def test_readme_block_is_from_benchmarks():
     )
 
 
+def _figures(text):
+    """A few figures of BENCHMARKS.md the block quotes, as they are written there."""
+    import re
+
+    pats = [
+        r"2 workers vs 1: (\*\*[\d.]+×\*\*)",  # §6 speed-up
+        r"Fitted growth exponent[^*]*(\*\*[\d.]+\*\*)",  # §4
+        r"(\| \d+% \| \d+% \|)",  # §8: ours and the concave hull, first family
+        r"(\| \d/5 \|)",  # §1: a paper experiment's count
+    ]
+    out = []
+    for pat in pats:
+        m = re.search(pat, text)
+        assert m, f"no figure matching {pat} in BENCHMARKS.md"
+        out.append(m.group(1))
+    return out
+
+
 def test_every_figure_of_the_block_follows_benchmarks():
     # a figure changed in BENCHMARKS.md changes the block, wherever it is
-    for old in ("**1.65×**", "| 97% | 83% |", "**1.03**", "| 2/5 |"):
+    for old in _figures(BENCH):
         assert old in BENCH, old
         bumped = old.translate(str.maketrans("0123456789", "1234567890"))
         changed = BENCH.replace(old, bumped, 1)
