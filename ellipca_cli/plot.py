@@ -74,7 +74,10 @@ def plot_slice(
 
     # a fixed layout (the legend in the right-hand strip): one draw when saving, where
     # bbox_inches="tight" costs a second one
-    fig = plt.figure(figsize=(8.5, 6.5), dpi=100)
+    # (the height follows the sample's aspect, so a long slice is not a strip in a square)
+    ext = np.ptp(points, axis=0) if len(points) else np.ones(2)
+    aspect = float(np.clip(ext[1] / max(float(ext[0]), 1e-12), 0.35, 1.2))
+    fig = plt.figure(figsize=(8.5, max(3.2, 8.5 * 0.66 * aspect / 0.84)), dpi=100)
     ax = fig.add_axes((0.09, 0.08, 0.66, 0.84))
     # the points on top, in a dark grey; supports a thin, faint overlay beneath them
     ax.scatter(
@@ -135,7 +138,7 @@ def plot_slice(
     if crossings:
         xy = np.array([c.point for c in crossings])
         ax.plot(
-            xy[:, 0], xy[:, 1], "kx", ms=8, mew=2, zorder=4, label=_n(len(xy), "split crossing")
+            xy[:, 0], xy[:, 1], "kx", ms=5, mew=1.2, zorder=4, label=_n(len(xy), "split crossing")
         )
     ax.set_aspect("equal")
     ax.autoscale_view()
