@@ -247,6 +247,9 @@ class Tuning:
         is its last steps' median length over this, where that is at least twice the
         slice's R (set by a much denser part of the slice, so the bridges at a sparse
         end reach as far as its own sampling asks) (0.5).
+    end_support_ratio : float
+        ... where that support is at least this many times the slice's R: the jitter
+        of ordinary steps (λ R, give or take) never reaches it (2.0).
     smooth_min_radius : float
         Least mean radius of curvature (length over total turning) of a smooth
         (Hermite) bridge (R): the tracer follows bends as tight as its support, so a
@@ -354,6 +357,7 @@ class Tuning:
     max_gap: float = 8.0
     end_radius: float = 5.0
     end_step: float = 0.5
+    end_support_ratio: float = 2.0
     free_gap: float = 2.0
     support_spacings: float = 1.0
     corner_reach: float = 3.0

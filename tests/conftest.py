@@ -124,6 +124,18 @@ def _disk(x, y, r):
     return shapely.Point(x, y).buffer(r, quad_segs=32)
 
 
+def hollow_sphere_stack():
+    """A sphere of radius 20 with a spherical cavity of radius 10: rings nested 2 deep."""
+    z = np.linspace(-20, 20, 22)[1:-1]
+    cs = []
+    for zk in z:
+        cur = [Contour(ring(0, 0, np.sqrt(400 - zk * zk), 120), closed=True)]
+        if abs(zk) < 10:
+            cur.append(Contour(ring(0, 0, np.sqrt(100 - zk * zk), 120, ccw=False), closed=True))
+        cs.append(cur)
+    return cs, z
+
+
 def blobs_stack(slices=14, seed=0):
     """Many contours per plane: 16 drifting disks whose union merges and splits them."""
     import shapely

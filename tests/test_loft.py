@@ -11,6 +11,7 @@ from ellipca_cli.metrics import curve_hausdorff
 from ellipca_cli.synth import spheres_stack, torus_stack
 
 from .conftest import (
+    hollow_sphere_stack,
     ring,
     self_intersecting_faces,
 )
@@ -70,13 +71,7 @@ def test_two_spheres_one_contour_splitting_into_two():
 
 
 def test_hollow_sphere_nested():
-    z = np.linspace(-20, 20, 22)[1:-1]
-    cs = []
-    for zk in z:
-        cur = [Contour(ring(0, 0, np.sqrt(400 - zk * zk), 120), closed=True)]
-        if abs(zk) < 10:
-            cur.append(Contour(ring(0, 0, np.sqrt(100 - zk * zk), 120, ccw=False), closed=True))
-        cs.append(cur)
+    cs, z = hollow_sphere_stack()
     s = check_mesh(loft(cs, z).mesh, bodies=1, euler=4)
     assert s["components"] == 2
 

@@ -22,6 +22,7 @@ from ellipca_cli.synth import spheres_stack, torus_stack
 from .conftest import (
     blobs_stack,
     branching_stack,
+    hollow_sphere_stack,
     nested_stack,
     reslice_ious,
     ring,
@@ -71,17 +72,6 @@ def test_checker_finds_a_vertex_touching_a_face():
 # ---------------------------------------------------------------- the stacks
 
 
-def _hollow_sphere():
-    z = np.linspace(-20, 20, 22)[1:-1]
-    cs = []
-    for zk in z:
-        cur = [Contour(ring(0, 0, np.sqrt(400 - zk * zk), 120), closed=True)]
-        if abs(zk) < 10:
-            cur.append(Contour(ring(0, 0, np.sqrt(100 - zk * zk), 120, ccw=False), closed=True))
-        cs.append(cur)
-    return cs, z
-
-
 def _one_three_one():
     big = [Contour(ring(0, 0, 30, 150), closed=True)]
     three = [Contour(ring(x, 0, 8, 60), closed=True) for x in (-18, 0, 18)]
@@ -96,7 +86,7 @@ def _truth(name):
 STACKS = {
     "torus": lambda: torus_stack(20, n=120),
     "two spheres": lambda: spheres_stack(20, n=300),
-    "hollow sphere": _hollow_sphere,
+    "hollow sphere": hollow_sphere_stack,
     "1-3-1 aligned": _one_three_one,
     "1-3-1 drifting": branching_stack,
     "nested 4 deep": nested_stack,

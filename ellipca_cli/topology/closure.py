@@ -169,7 +169,7 @@ def close_curves(
         # part of the slice: near-duplicate clusters of a mesh's vertices beside sparse
         # edges); the spacing there is then at least that support's share (R = 5 δ)
         own = np.array([_end_step(opened[e // 2], e % 2 == 0) / tn.end_step for e in range(2 * m)])
-        Rend = np.where(own >= 2.0 * R, own, R)
+        Rend = np.where(own >= tn.end_support_ratio * R, own, R)
         spacing = np.array([sup.spacing(X[e], T[e], Rend[e]) for e in range(2 * m)])
         spacing = np.maximum(spacing, np.where(Rend > R, Rend / tn.end_radius, 0.0))
         reach = float(np.max(tn.max_gap * spacing + tn.corner_reach * Rend))
