@@ -250,6 +250,18 @@ class Tuning:
     end_support_ratio : float
         ... where that support is at least this many times the slice's R: the jitter
         of ordinary steps (λ R, give or take) never reaches it (2.0).
+    thin_reach : float
+        A curve left open as a sliver in closed mode is the middle of a thin section
+        or slot; the points within this many noise bands of it (and nearer it than to
+        any other curve) are its two sides: a sliver is thinner than one band, so its
+        sides and their noise lie within two (2.0).
+    thin_max_gap : float
+        ... and is explained along its whole length: no stretch longer than this many
+        sampling intervals without a point (its two sides sample it twice as densely
+        as one curve; random gaps of 4 δ are rare there) (4.0).
+    thin_min_half : float
+        Least half-width of such a thin region, in noise bands: sides closer than that
+        are one band, and the region must still hold its points' noise (0.5).
     smooth_min_radius : float
         Least mean radius of curvature (length over total turning) of a smooth
         (Hermite) bridge (R): the tracer follows bends as tight as its support, so a
@@ -358,6 +370,9 @@ class Tuning:
     end_radius: float = 5.0
     end_step: float = 0.5
     end_support_ratio: float = 2.0
+    thin_reach: float = 2.0
+    thin_max_gap: float = 4.0
+    thin_min_half: float = 0.5
     free_gap: float = 2.0
     support_spacings: float = 1.0
     corner_reach: float = 3.0

@@ -386,13 +386,15 @@ def _trim_hooks(p: np.ndarray, R: float) -> np.ndarray | None:
 
 
 def _is_sliver(p: np.ndarray, band: float) -> bool:
-    """Whether a closed ring is thinner than the noise band or its own steps.
+    """Whether a closed ring is thinner than the noise band or half its own steps.
 
     Its mean width 2A/L (the radius, for a circle) is compared with the noise band and
-    with its median edge: a loop of the sample is wider than both (the tracer steps
-    half a support, and loops tighter than a support are fitted, not traced); a
+    with half its median edge: a loop of the sample is wider than both (the tracer
+    steps half a support, and loops tighter than a support are fitted, not traced); a
     thinner ring is one stretch traced there and back (two directions from a seed, a
-    retrace closed on itself).
+    retrace closed on itself). Half the edge, not the whole: a thin section traced
+    with steps grown in a sparse stretch (a label volume's vertex lattice) is as wide
+    as a step or less and still a loop.
     """
     import shapely
 
@@ -402,7 +404,7 @@ def _is_sliver(p: np.ndarray, band: float) -> bool:
     if L <= 0 or len(p) < 3 or not shapely.LinearRing(p).is_simple:
         return False  # a self-crossing ring's signed area says nothing of its width
     step = float(np.median(np.hypot(*np.diff(np.vstack([p, p[:1]]), axis=0).T)))
-    return 2.0 * abs(signed_area(p)) / L < max(band, step)
+    return 2.0 * abs(signed_area(p)) / L < max(band, 0.5 * step)
 
 
 def _sliver_side(p: np.ndarray) -> np.ndarray:

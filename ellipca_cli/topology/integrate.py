@@ -15,6 +15,10 @@
    paired (greedily, cheapest first) and bridged (corner, smooth or straight) where
    the sample supports the bridge; with ``closed=True`` every curve must close, and
    one that cannot is reported with where and why.
+   With ``closed=True``, a curve left open as a sliver is the middle of a section or
+   slot thinner than the band; it becomes that thin region
+   (:func:`~ellipca_cli.topology.thicken.thicken_slivers`: added as material outside
+   the contours, cut out as a slot inside them).
 7. **Clean-up**: open curves shorter than ``min_open_length`` R and closed curves with a
    perimeter under ``min_closed_length`` R are dropped (counted in the stats with the
    points they covered); rounded corners are sharpened
@@ -48,6 +52,7 @@ from .crossings import Crossing, resolve_crossings
 from .curves import Curve, _drop_close_duplicates
 from .join import join_fragments
 from .sections import fit_small_sections
+from .thicken import thicken_slivers
 
 __all__ = ["IntegrationResult", "SliceResult", "integrate", "reconstruct", "reconstruct_slice"]
 
@@ -165,6 +170,18 @@ def integrate(
         # second trace of them (across nearly touching loops): it goes
         curves, n_extra = _drop_spurs(curves, pts, band, R, prm.tuning, any_length=True)
         n_spur += n_extra
+    n_thin = 0
+    if prm.closed and len(pts) and closure.unclosed:
+        # an open sliver is the middle of a section or slot thinner than the band
+        curves, n_thin = thicken_slivers(
+            curves,
+            pts,
+            closure.unclosed,
+            band=band,
+            noise=0.5 * band if noise is None else noise,
+            delta=delta if delta is not None else 0.2 * R,
+            tuning=prm.tuning,
+        )
     kept: list[Curve] = []
     dropped_len: list[np.ndarray] = []
     for p, c in curves:
@@ -218,6 +235,7 @@ def integrate(
         "gaps_closed": sum(closure.kinds.values()) + sum(early.kinds.values()),
         "bridges": {k: closure.kinds[k] + early.kinds[k] for k in closure.kinds},
         "spurs_dropped": n_spur,
+        "thin_thickened": n_thin,
         "small_sections": n_small,
         "corners_sharpened": n_corner,
         "unclosed": len(unclosed),

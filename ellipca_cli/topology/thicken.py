@@ -1,0 +1,204 @@
+"""Thin features traced as one curve: thickened into the region they bound (closed mode).
+
+A section thinner than the noise band resolves (a leg cut across, a thin wall) or a
+slot narrower than that (the gap between two fingers, a saw cut) is traced once, down
+its middle: its two sides lie within one band of each other, so the support averages
+them (see :meth:`ellipca_cli.trace._Tracer._own_band` for where they are far enough
+apart to be kept apart). Such a curve cannot be closed by a chord between its ends: the
+ring would be a sliver (:func:`~ellipca_cli.topology.closure.close_curves` reports it
+so). When every curve must close (a stack of closed sections), it is the medial curve
+of a thin region, and the region is what the sample shows:
+
+- it is sampled along its whole length (no stretch of it without points: a curve
+  that jumped a gap is not the middle of anything);
+- its half-width is measured from the points the curve explains (their mean squared
+  distance to it, less the noise's share), at least half the noise band;
+- it is the curve's buffer by that half-width (round ends);
+- outside the material of the slice's closed contours it is material (a thin section,
+  added: joined to a contour it touches); inside, it is a slot, cut out, and an end
+  within reach of the material's boundary opens the slot through it. A slot has two
+  sides: a curve inside whose points form one band is a stretch of boundary left open
+  (one side of a notch traced there and back), and stays open.
+
+The contours the region changes are replaced by the region's rings; the others stay as
+they were. O(M log M) in the curves' vertices (shapely's overlay).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..params import Tuning
+from .closure import OpenEnd
+from .curves import Curve
+
+__all__ = ["thicken_slivers"]
+
+
+def thicken_slivers(
+    curves: list[Curve],
+    points: np.ndarray,
+    unclosed: list[OpenEnd],
+    *,
+    band: float,
+    noise: float,
+    delta: float,
+    tuning: Tuning | None = None,
+) -> tuple[list[Curve], int]:
+    """Replace the open curves reported as slivers by the thin region they are the middle of.
+
+    Parameters
+    ----------
+    curves : list of (ndarray of shape (M, 2), bool)
+        Simple, pairwise disjoint curves and their closed flags (after the closure).
+    points : ndarray of shape (N, 2)
+        The slice's sample.
+    unclosed : list of OpenEnd
+        The closure's report: curves with reason ``sliver`` are thickened.
+    band : float
+        Half-width of the noise band (input units).
+    noise : float
+        Noise half-width of the slice (input units).
+    delta : float
+        Sampling interval of the slice (input units).
+    tuning : Tuning, optional
+
+    Returns
+    -------
+    curves : list of (ndarray, bool)
+        The curves, with each thickened sliver gone and the closed curves it changed
+        replaced by the new region's rings.
+    count : int
+        How many slivers were thickened.
+
+    Examples
+    --------
+    A thin leg beside a square: its points lie in two rows 0.6 apart, traced as one
+    line down the middle; it comes back as a thin closed loop around them.
+
+    >>> sq = np.array([[0.0, 0], [10, 0], [10, 10], [0, 10]])
+    >>> leg = np.array([[15.0, 0], [15, 10]])
+    >>> y = np.linspace(0, 10, 21)
+    >>> pts = np.vstack([np.column_stack([np.full(21, 14.7), y]),
+    ...                  np.column_stack([np.full(21, 15.3), y])])
+    >>> end = OpenEnd((15.0, 0.0), (15.0, 10.0), "sliver")
+    >>> out, n = thicken_slivers([(sq, True), (leg, False)], pts, [end], band=0.5, noise=0.1,
+    ...                          delta=0.5)
+    >>> n, [c for _, c in out]
+    (1, [True, True])
+    """
+    import shapely
+    from shapely.ops import nearest_points
+
+    tn = tuning or Tuning()
+    ends = {(u.start, u.end) for u in unclosed if u.reason == "sliver"}
+    targets = [
+        k
+        for k, (p, c) in enumerate(curves)
+        if not c and len(p) >= 2 and ((tuple(p[0]), tuple(p[-1])) in ends)
+    ]
+    if not targets:
+        return curves, 0
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    lines = {k: shapely.LineString(curves[k][0]) for k in targets}
+    others = [
+        shapely.LinearRing(p) if c else shapely.LineString(p)
+        for k, (p, c) in enumerate(curves)
+        if k not in lines and len(p) >= (3 if c else 2)
+    ]
+    where = shapely.points(pts)
+    # the distance of every point to the nearest other curve: a point explained by one
+    # of them is not the thin feature's
+    d_other = (
+        np.min(np.stack([shapely.distance(where, g) for g in others]), axis=0)
+        if others
+        else np.full(len(pts), np.inf)
+    )
+    closed = [(k, p) for k, (p, c) in enumerate(curves) if c and len(p) >= 3]
+    material = _even_odd([p for _, p in closed])
+    cuts = []
+    done: set[int] = set()
+    for k in targets:
+        line = lines[k]
+        d = shapely.distance(where, line)
+        own = (d <= tn.thin_reach * band) & (d <= d_other)
+        if np.count_nonzero(own) < 3:
+            continue
+        # the middle of a thin feature is sampled along its whole length (by both
+        # sides); a curve with a stretch no point explains jumped a gap: not thin
+        along = np.sort(shapely.line_locate_point(line, where[own]))
+        holes = np.diff(np.concatenate([[0.0], along, [line.length]]))
+        if float(holes.max()) > tn.thin_max_gap * delta:
+            continue
+        # two sides at ±w under noise of variance σ² (a uniform band of half-width a:
+        # σ² = a²/3): the mean squared distance to the middle is w² + σ²
+        w2 = float(np.mean(d[own] ** 2)) - noise**2 / 3.0
+        w = float(np.sqrt(max(w2, 0.0)))
+        h = max(w, tn.thin_min_half * band)
+        mid = line.interpolate(0.5, normalized=True)
+        inside = material is not None and bool(material.contains(mid))
+        if inside and w < tn.thin_min_half * band:
+            # one band, not two sides: a stretch of boundary left open inside the
+            # material (one side of a notch traced out and back), not a slot
+            continue
+        shape = line
+        if inside:
+            # a slot: an end within reach of the boundary opens it through the boundary
+            edge = material.boundary
+            for e in (curves[k][0][0], curves[k][0][-1]):
+                q = nearest_points(edge, shapely.Point(e))[0]
+                gap = float(q.distance(shapely.Point(e)))
+                if gap <= h + band:
+                    v = np.array(q.coords[0]) - e
+                    n = float(np.hypot(*v))
+                    tip = np.array(q.coords[0]) + (v / n * h if n > 0 else 0.0)
+                    shape = shapely.union(shape, shapely.LineString([e, tip]))
+        region = shape.buffer(h, quad_segs=4)
+        if material is None:
+            material = region
+        elif inside:
+            material = shapely.difference(material, region)
+        else:
+            material = shapely.union(material, region)
+        cuts.append(region)
+        done.add(k)
+    if not done:
+        return curves, 0
+    touched = shapely.union_all(cuts)
+    out: list[Curve] = []
+    for k, (p, c) in enumerate(curves):
+        if k in done:
+            continue
+        if c and len(p) >= 3 and shapely.LinearRing(p).intersects(touched):
+            continue  # replaced by the region's ring through it
+        out.append((p, c))
+    for ring in _rings(material):
+        if ring.intersects(touched):
+            q = np.asarray(ring.coords)[:-1]
+            if len(q) >= 3:
+                out.append((np.ascontiguousarray(q, dtype=np.float64), True))
+    return out, len(done)
+
+
+def _even_odd(rings: list[np.ndarray]):
+    """Even-odd region of disjoint simple rings (None without any)."""
+    import shapely
+
+    geom = None
+    for p in rings:
+        poly = shapely.Polygon(p)
+        geom = poly if geom is None else shapely.symmetric_difference(geom, poly)
+    return geom
+
+
+def _rings(geom) -> list:
+    """Exterior and interior rings of every polygon of a shapely geometry."""
+    import shapely
+
+    out = []
+    for poly in shapely.get_parts(geom):
+        if poly.geom_type != "Polygon" or poly.is_empty:
+            continue
+        out.append(poly.exterior)
+        out.extend(poly.interiors)
+    return out

@@ -1,0 +1,101 @@
+"""Thin features traced as one curve become the thin region they are the middle of (closed mode)."""
+
+import numpy as np
+import pytest
+import shapely
+
+from ellipca_cli.topology.closure import OpenEnd
+from ellipca_cli.topology.thicken import thicken_slivers
+
+BAND, NOISE, DELTA = 0.5, 0.2, 0.5
+
+
+def _rows(x0, x1, ys, n=41, rng=None):
+    """Points in rows along x at heights ys (the two sides of a thin feature)."""
+    rng = rng or np.random.default_rng(0)
+    x = np.linspace(x0, x1, n)
+    return np.vstack([np.column_stack([x, y + rng.uniform(-NOISE, NOISE, n)]) for y in ys])
+
+
+def _sliver(p):
+    return OpenEnd(tuple(p[0]), tuple(p[-1]), "sliver")
+
+
+SQUARE = np.array([[0.0, 0], [20, 0], [20, 20], [0, 20]])
+
+
+def _region(curves):
+    geom = shapely.Polygon()
+    for p, c in curves:
+        assert c, "every curve is closed"
+        geom = shapely.symmetric_difference(geom, shapely.Polygon(p))
+    return geom
+
+
+def test_a_thin_section_outside_the_material_becomes_a_loop_around_its_two_sides():
+    mid = np.array([[25.0, 10], [35, 10]])
+    pts = np.vstack([_rows(0, 20, [0, 20]), _rows(25, 35, [9.6, 10.4])])
+    out, n = thicken_slivers(
+        [(SQUARE, True), (mid, False)], pts, [_sliver(mid)], band=BAND, noise=NOISE, delta=DELTA
+    )
+    assert n == 1 and len(out) == 2
+    leg = _region([c for c in out if not np.array_equal(c[0], SQUARE)])
+    # the two sides lie 0.4 off the middle: the loop holds them, not much more
+    side = _rows(25, 35, [9.6, 10.4])
+    assert shapely.contains_xy(leg.buffer(NOISE), side[:, 0], side[:, 1]).mean() >= 0.95
+    assert 0.3 * 2 <= leg.area / 10.0 <= 2 * (0.4 + NOISE) * 1.5  # mean width in band
+    assert any(np.array_equal(p, SQUARE) for p, _ in out), "the square is left as it was"
+
+
+def test_a_thin_section_touching_a_contour_is_joined_to_it():
+    mid = np.array([[19.6, 10], [30, 10]])
+    pts = np.vstack([_rows(0, 20, [0, 20]), _rows(20, 30, [9.6, 10.4])])
+    out, n = thicken_slivers(
+        [(SQUARE, True), (mid, False)], pts, [_sliver(mid)], band=BAND, noise=NOISE, delta=DELTA
+    )
+    assert n == 1 and len(out) == 1, "one body: the square with its leg"
+    reg = _region(out)
+    assert reg.contains(shapely.Point(27, 10)) and reg.contains(shapely.Point(10, 10))
+
+
+def test_a_slot_inside_the_material_is_cut_out_and_opened_through_the_boundary():
+    # a slot 1 wide from the top edge down to y = 8: its walls traced as one middle line
+    mid = np.array([[10.0, 19.5], [10, 8]])
+    walls = np.vstack([_rows(8, 19.5, [9.5, 10.5])[:, ::-1]])
+    pts = np.vstack([_rows(0, 20, [0]), walls])
+    out, n = thicken_slivers(
+        [(SQUARE, True), (mid, False)], pts, [_sliver(mid)], band=BAND, noise=NOISE, delta=DELTA
+    )
+    assert n == 1 and len(out) == 1, "the slot opens the square: one U, no hole"
+    reg = _region(out)
+    assert not reg.contains(shapely.Point(10, 15)), "the slot is empty"
+    assert not reg.contains(shapely.Point(10, 19.9)), "the slot is open at the top"
+    assert reg.contains(shapely.Point(5, 15)) and reg.contains(shapely.Point(15, 15))
+    assert reg.area == pytest.approx(400 - 11.5 * 1.0, rel=0.03)
+
+
+def test_one_band_inside_the_material_stays_open():
+    # one side of a notch traced there and back: a single band, not two sides
+    mid = np.array([[10.0, 19.5], [10, 8]])
+    pts = np.vstack([_rows(0, 20, [0]), _rows(8, 19.5, [10.0])[:, ::-1]])
+    curves = [(SQUARE, True), (mid, False)]
+    out, n = thicken_slivers(curves, pts, [_sliver(mid)], band=BAND, noise=NOISE, delta=DELTA)
+    assert n == 0 and out is curves
+
+
+def test_a_curve_with_a_stretch_no_point_explains_stays_open():
+    # the middle line runs on 6 sampling intervals past its points: it jumped a gap
+    mid = np.array([[25.0, 10], [38, 10]])
+    pts = np.vstack([_rows(0, 20, [0, 20]), _rows(25, 35, [9.6, 10.4])])
+    curves = [(SQUARE, True), (mid, False)]
+    out, n = thicken_slivers(curves, pts, [_sliver(mid)], band=BAND, noise=NOISE, delta=DELTA)
+    assert n == 0 and out is curves
+
+
+def test_only_curves_reported_as_slivers_are_thickened():
+    mid = np.array([[25.0, 10], [35, 10]])
+    pts = np.vstack([_rows(0, 20, [0, 20]), _rows(25, 35, [9.6, 10.4])])
+    curves = [(SQUARE, True), (mid, False)]
+    other = OpenEnd(tuple(mid[0]), tuple(mid[-1]), "crosses")
+    out, n = thicken_slivers(curves, pts, [other], band=BAND, noise=NOISE, delta=DELTA)
+    assert n == 0 and out is curves
