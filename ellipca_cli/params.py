@@ -250,6 +250,15 @@ class Tuning:
     end_support_ratio : float
         ... where that support is at least this many times the slice's R: the jitter
         of ordinary steps (λ R, give or take) never reaches it (2.0).
+    mouth_reach : float
+        In closed mode, two stretches of different contours that no sample point
+        supports (bridges) and face each other within this many R, with no point
+        between them, bound material the sample does not show: the mouth of a slot
+        traced across by the outline and closed off as a hole by its walls' chord
+        (both bridges overshoot by up to a support, so 1.5).
+    mouth_min_run : float
+        ... each such stretch at least this many sampling intervals long: shorter bare
+        stretches are the ordinary spacing between points (2.0).
     thin_reach : float
         A curve left open as a sliver in closed mode is the middle of a thin section
         or slot; the points within this many noise bands of it (and nearer it than to
@@ -370,6 +379,8 @@ class Tuning:
     end_radius: float = 5.0
     end_step: float = 0.5
     end_support_ratio: float = 2.0
+    mouth_reach: float = 1.5
+    mouth_min_run: float = 2.0
     thin_reach: float = 2.0
     thin_max_gap: float = 4.0
     thin_min_half: float = 0.5

@@ -18,7 +18,9 @@
    With ``closed=True``, a curve left open as a sliver is the middle of a section or
    slot thinner than the band; it becomes that thin region
    (:func:`~ellipca_cli.topology.thicken.thicken_slivers`: added as material outside
-   the contours, cut out as a slot inside them).
+   the contours, cut out as a slot inside them), and a strip of material between two
+   bridges of different contours that no point shows is cut out
+   (:func:`~ellipca_cli.topology.mouths.open_mouths`: a slot's mouth).
 7. **Clean-up**: open curves shorter than ``min_open_length`` R and closed curves with a
    perimeter under ``min_closed_length`` R are dropped (counted in the stats with the
    points they covered); rounded corners are sharpened
@@ -51,6 +53,7 @@ from .corners import sharpen_corners
 from .crossings import Crossing, resolve_crossings
 from .curves import Curve, _drop_close_duplicates
 from .join import join_fragments
+from .mouths import open_mouths
 from .sections import fit_small_sections
 from .thicken import thicken_slivers
 
@@ -182,6 +185,17 @@ def integrate(
             delta=delta if delta is not None else 0.2 * R,
             tuning=prm.tuning,
         )
+    n_mouth = 0
+    if prm.closed and len(pts):
+        # a slot traced across its mouth and closed off as a hole opens again
+        curves, n_mouth = open_mouths(
+            curves,
+            pts,
+            radius=R,
+            band=band,
+            delta=delta if delta is not None else 0.2 * R,
+            tuning=prm.tuning,
+        )
     kept: list[Curve] = []
     dropped_len: list[np.ndarray] = []
     for p, c in curves:
@@ -236,6 +250,7 @@ def integrate(
         "bridges": {k: closure.kinds[k] + early.kinds[k] for k in closure.kinds},
         "spurs_dropped": n_spur,
         "thin_thickened": n_thin,
+        "mouths_opened": n_mouth,
         "small_sections": n_small,
         "corners_sharpened": n_corner,
         "unclosed": len(unclosed),

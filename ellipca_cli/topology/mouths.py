@@ -1,0 +1,183 @@
+"""Mouths: material the sample does not show, between a hole and the outside (closed mode).
+
+At the mouth of a slot the tracer of the outline runs straight on across the empty
+mouth (the support reaches the far side), and the slot's walls, traced apart, are
+closed by a chord of their own near the outline: the slot comes out as a hole, cut off
+from the outside by a strip of "material" that no point shows. Such a strip has two
+marks: both its long sides are stretches of contour that no sample point supports
+(a bridge across the mouth on each), nothing lies between them, and its two short
+sides are sampled (the slot's walls run through the mouth; across plain material
+between two rings with gaps side by side, nothing is sampled). Where two
+unsupported stretches of different contours face each other within ``mouth_reach``
+supports, the strip between them holds no point and the walls run through it, the
+strip is cut out of the material, and the hole opens into the slot it is.
+
+A thin-walled part whose wall is cut through by a gap of the sample and by a cross
+wall at the same place would look the same: gaps of several spacings on both sides
+of the wall within one support, with sampled walls at both ends (BENCHMARKS §8
+measures the net effect).
+O(M log M) in the contours' vertices (a k-d tree of the points, shapely's overlay).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..geometry import densify
+from ..params import Tuning
+from .curves import Curve
+
+__all__ = ["open_mouths"]
+
+
+def open_mouths(
+    curves: list[Curve],
+    points: np.ndarray,
+    *,
+    radius: float,
+    band: float,
+    delta: float,
+    tuning: Tuning | None = None,
+) -> tuple[list[Curve], int]:
+    """Cut out the unsupported strips between the slice's closed contours (module docstring).
+
+    Parameters
+    ----------
+    curves : list of (ndarray of shape (M, 2), bool)
+        Simple, pairwise disjoint curves and their closed flags.
+    points : ndarray of shape (N, 2)
+        The slice's sample.
+    radius : float
+        Support radius R of the tracer (input units).
+    band : float
+        Half-width of the noise band (input units).
+    delta : float
+        Sampling interval of the slice (input units).
+    tuning : Tuning, optional
+
+    Returns
+    -------
+    curves : list of (ndarray, bool)
+        The curves, the closed ones a strip changed replaced by the new region's rings.
+    count : int
+        How many strips were cut out.
+
+    Examples
+    --------
+    A square with a slot from its top edge, traced as the square's outline (running
+    across the slot's mouth) and the slot closed as a hole just below it:
+
+    >>> sq = np.array([[0.0, 0], [20, 0], [20, 20], [0, 20]])
+    >>> hole = np.array([[9.0, 8], [11, 8], [11, 18.5], [9, 18.5]])
+    >>> t = np.linspace(0, 1, 81)[:, None]
+    >>> edges = [(sq[k], sq[(k + 1) % 4]) for k in range(4)]
+    >>> pts = np.vstack([a + t * (b - a) for a, b in edges])
+    >>> pts = pts[~((pts[:, 1] == 20) & (pts[:, 0] > 8.5) & (pts[:, 0] < 11.5))]
+    >>> walls = [((9.0, 8), (9.0, 20)), ((11.0, 8), (11.0, 20)), ((9.0, 8), (11.0, 8))]
+    >>> pts = np.vstack([pts] + [np.add(a, t * np.subtract(b, a)) for a, b in walls])
+    >>> out, n = open_mouths([(sq, True), (hole, True)], pts, radius=2.0, band=0.3,
+    ...                      delta=0.25)
+    >>> n, len(out)
+    (1, 1)
+    """
+    import shapely
+
+    tn = tuning or Tuning()
+    rings = [(k, np.asarray(p, dtype=np.float64)) for k, (p, c) in enumerate(curves) if c]
+    rings = [(k, p) for k, p in rings if len(p) >= 3]
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(rings) < 2 or len(pts) < 3:
+        return curves, 0
+    tree = cKDTree(pts)
+    step = 0.5 * band
+    min_run = tn.mouth_min_run * delta
+    runs = []  # (ring index, LineString of an unsupported stretch)
+    for r, (_, p) in enumerate(rings):
+        d = densify(p, closed=True, step=step)
+        dist, _ = tree.query(d, k=1)
+        bare = dist > band
+        if not bare.any() or bare.all():
+            continue
+        # runs of bare samples around the ring (rolled to start on a supported one)
+        s = int(np.argmin(bare))
+        b = np.roll(bare, -s)
+        q = np.roll(d, -s, axis=0)
+        edges = np.flatnonzero(np.diff(b.astype(np.int8)))
+        for a, z in zip(edges[::2] + 1, edges[1::2] + 1, strict=False):
+            seg = q[max(a - 1, 0) : z + 1]
+            if len(seg) >= 2 and (z - a) * step >= min_run:
+                runs.append((r, shapely.LineString(seg)))
+    if len(runs) < 2:
+        return curves, 0
+    material = None
+    for _, p in rings:
+        poly = shapely.Polygon(p)
+        material = poly if material is None else shapely.symmetric_difference(material, poly)
+    reach = tn.mouth_reach * radius
+    index = shapely.STRtree([g for _, g in runs])
+    strips = []
+    for a, (ra, ga) in enumerate(runs):
+        for b in index.query(ga, predicate="dwithin", distance=reach).tolist():
+            rb, gb = runs[b]
+            if b <= a or rb == ra:
+                continue
+            strip = shapely.convex_hull(shapely.union(ga, gb))
+            if strip.area <= 0 or not material.buffer(band).contains(strip):
+                continue
+            # nothing between the two stretches: no point farther than the band from both
+            near = tree.query_ball_point(
+                np.asarray(strip.centroid.coords[0]),
+                float(np.hypot(*np.subtract(*np.reshape(strip.bounds, (2, 2))))),
+            )
+            inside = [
+                i
+                for i in near
+                if strip.contains(shapely.Point(pts[i]))
+                and ga.distance(shapely.Point(pts[i])) > band
+                and gb.distance(shapely.Point(pts[i])) > band
+            ]
+            if inside:
+                continue
+            # the walls run through the mouth: the strip's two short sides (each end of
+            # one stretch to the near end of the other) are sampled; across the
+            # material between two rings that merely have gaps side by side, they
+            # are not (the inside of material holds no points)
+            a0, a1 = np.asarray(ga.coords[0]), np.asarray(ga.coords[-1])
+            b0, b1 = np.asarray(gb.coords[0]), np.asarray(gb.coords[-1])
+            if np.hypot(*(a0 - b0)) + np.hypot(*(a1 - b1)) > np.hypot(*(a0 - b1)) + np.hypot(
+                *(a1 - b0)
+            ):
+                b0, b1 = b1, b0
+            if not (_sampled(a0, b0, tree, band, delta) and _sampled(a1, b1, tree, band, delta)):
+                continue
+            strips.append(strip)
+    if not strips:
+        return curves, 0
+    cut = shapely.union_all(strips)
+    material = shapely.difference(material, cut)
+    touched = cut.buffer(band)
+    out: list[Curve] = []
+    for p, c in curves:
+        if c and len(p) >= 3 and shapely.LinearRing(p).intersects(touched):
+            continue  # replaced by the region's ring through it
+        out.append((p, c))
+    for poly in shapely.get_parts(material):
+        if poly.geom_type != "Polygon" or poly.is_empty:
+            continue
+        for ring in [poly.exterior, *poly.interiors]:
+            if ring.intersects(touched):
+                q = np.asarray(ring.coords)[:-1]
+                if len(q) >= 3:
+                    out.append((np.ascontiguousarray(q, dtype=np.float64), True))
+    return out, len(strips)
+
+
+def _sampled(a: np.ndarray, b: np.ndarray, tree: cKDTree, band: float, delta: float) -> bool:
+    """Whether the segment a–b is a sampled stretch: a point within the band of half of it."""
+    n = max(2, int(np.ceil(np.hypot(*(b - a)) / (0.5 * band))) + 1)
+    if np.hypot(*(b - a)) <= 2.0 * max(band, delta):
+        return True  # as short as the spacing: nothing to sample
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    dist, _ = tree.query(a + t * (b - a), k=1)
+    return bool(np.mean(dist <= band) >= 0.5)
