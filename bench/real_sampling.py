@@ -3,7 +3,7 @@
 The cases come from :mod:`corpus` (2D random-position families and slabs of meshes
 shipped inside pyvista and made with trimesh). Each slice is reconstructed by
 
-* **ours**: ``ellipca_cli.topology.reconstruct(points, closed=True)``: a slice of a stack
+* **ours**: ``ellipca_cli.reconstruct(points, closed=True)``: a slice of a stack
   of closed sections, where every curve must close;
 * **concave hull** (the yardstick): ``shapely.concave_hull(MultiPoint(points),
   ratio=0.2)``; its polygon's exterior and interiors are its contours (shapely's default
@@ -141,7 +141,7 @@ def score(curves: list[tuple[np.ndarray, bool]], case: C.Case, *, seconds: float
 
 def ours(points: np.ndarray) -> list[tuple[np.ndarray, bool]]:
     """Our reconstruction of a slice of a stack of closed sections."""
-    from ellipca_cli.topology import reconstruct
+    from ellipca_cli.reconstruction import reconstruct
 
     return [(c.points, c.closed) for c in reconstruct(points, closed=True)]
 

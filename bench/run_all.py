@@ -31,6 +31,7 @@ from readme_figures import update_readme
 
 from ellipca_cli.contour import Contour
 from ellipca_cli.metrics import best_match_iou, curve_hausdorff, topology_counts
+from ellipca_cli.reconstruction import reconstruct_slice
 from ellipca_cli.synth import (
     CURVES,
     MODELS,
@@ -41,7 +42,7 @@ from ellipca_cli.synth import (
     torus_distance,
     torus_stack,
 )
-from ellipca_cli.topology import check_manifold, reconstruct_slice
+from ellipca_cli.topology import check_manifold
 from ellipca_cli.trace import trace
 
 ROOT = Path(__file__).resolve().parent.parent

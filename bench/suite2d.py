@@ -15,8 +15,9 @@ from collections import defaultdict
 import numpy as np
 
 from ellipca_cli.metrics import curve_hausdorff, topology_counts
+from ellipca_cli.reconstruction import reconstruct
 from ellipca_cli.synth import CURVES, sample_contours
-from ellipca_cli.topology import check_manifold, reconstruct
+from ellipca_cli.topology import check_manifold
 
 
 def run_case(name, noise, model, seed, fn=reconstruct):

@@ -21,8 +21,8 @@ from .errors import (
 from .io import read_contours_csv, read_slice, read_stack, write_contours_csv
 from .loft import LoftResult, loft, mesh_summary
 from .params import CapMode, LoftMethod, LoftParams, SplitMode, TopologyParams, TraceParams
+from .reconstruction import reconstruct, reconstruct_slice
 from .slicing import Frame, SliceAxis, SliceParams, SlicingResult, slice_cloud
-from .topology import reconstruct, reconstruct_slice
 from .trace import Fragment, TraceResult, trace
 
 __all__ = [

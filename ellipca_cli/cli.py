@@ -414,8 +414,8 @@ def contours(slice_file, out, plot, z_level, closed, force, columns, **kw):
     """Reconstruct the contours of one slice file."""
     from .io import read_slice, write_contours_csv
     from .pipeline import describe_unclosed, unclosed_entries
+    from .reconstruction import reconstruct_slice
     from .tables import parse_columns
-    from .topology import reconstruct_slice
 
     try:
         cols = parse_columns(columns)

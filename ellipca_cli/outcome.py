@@ -30,7 +30,7 @@ class SliceOutcome:
         Time spent reconstructing it (the first pass, in its worker).
     contours : list of Contour
     stats : dict
-        :attr:`ellipca_cli.topology.SliceResult.stats` of its reconstruction.
+        :attr:`ellipca_cli.reconstruction.SliceResult.stats` of its reconstruction.
     crossings : list of Crossing
         Crossings split (empty after a repair).
     unclosed : list of OpenEnd

@@ -261,7 +261,7 @@ def _slice_job(args: tuple[np.ndarray, float, RunConfig, bool]) -> SliceOutcome:
 
     Also formats the slice's contour CSV, so that the parent only writes bytes.
     """
-    from .topology import reconstruct_slice
+    from .reconstruction import reconstruct_slice
 
     points, z, cfg, keep_trace = args
     t0 = time.perf_counter()

@@ -31,7 +31,8 @@ from .io import Slice, Stack
 from .outcome import SliceOutcome
 from .params import TopologyParams, TraceParams
 from .pca import Scale
-from .topology import check_manifold, integrate, reconstruct_slice
+from .reconstruction import reconstruct_slice
+from .topology import check_manifold, integrate
 from .trace import trace, validate_points
 
 __all__ = [

@@ -146,16 +146,16 @@ def test_fill_missing_help_says_failed_slices_are_not_filled():
 
 def test_programming_error_in_a_slice_job_is_an_internal_error(tmp_path, monkeypatch):
     # fault injection: a bug (IndexError) inside the slice job on one slice
-    import ellipca_cli.topology as topology
+    import ellipca_cli.reconstruction as reconstruction
 
-    real = topology.reconstruct_slice
+    real = reconstruction.reconstruct_slice
 
     def buggy(points, **kw):
         if abs(points[:, 0].max() - 20.0) < 1e-9 and len(points) == 161:
             raise IndexError("index 7 is out of bounds for axis 0 with size 3")
         return real(points, **kw)
 
-    monkeypatch.setattr(topology, "reconstruct_slice", buggy)
+    monkeypatch.setattr(reconstruction, "reconstruct_slice", buggy)
     monkeypatch.chdir(tmp_path)
     write_rings(tmp_path / "in", [0, 1, 2])
     a = np.loadtxt("in/s1.xyz")

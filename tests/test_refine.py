@@ -5,8 +5,8 @@ import shapely
 
 from ellipca_cli.contour import Contour
 from ellipca_cli.params import TopologyParams
+from ellipca_cli.reconstruction import reconstruct_slice
 from ellipca_cli.refine import refine_contours
-from ellipca_cli.topology import reconstruct_slice
 
 
 def _ring(r, n=60, c=(0.0, 0.0)):

@@ -25,8 +25,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ellipca_cli.params import TopologyParams
+from ellipca_cli.reconstruction import reconstruct
 from ellipca_cli.synth import sample_random_positions
-from ellipca_cli.topology import reconstruct
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 

@@ -8,6 +8,7 @@ from ellipca_cli.contour import Contour
 from ellipca_cli.errors import InputError, NoCurveWarning
 from ellipca_cli.metrics import curve_hausdorff, topology_counts
 from ellipca_cli.params import SplitMode, TopologyParams
+from ellipca_cli.reconstruction import reconstruct, reconstruct_slice
 from ellipca_cli.stack import reconstruct_with_prior
 from ellipca_cli.synth import CURVES, sample_contours
 from ellipca_cli.topology import (
@@ -15,8 +16,6 @@ from ellipca_cli.topology import (
     find_crossings,
     integrate,
     join_fragments,
-    reconstruct,
-    reconstruct_slice,
     resolve_crossings,
 )
 

@@ -18,11 +18,11 @@ The stages, one module each, in the order :func:`integrate` runs them:
 - :mod:`~ellipca_cli.topology.crossings`: crossings found and split through an arc
   graph (Fig. 4(d)).
 - :mod:`~ellipca_cli.topology.integrate`: the whole integration, orientation and
-  nesting, and the per-slice entry points :func:`reconstruct_slice` and
-  :func:`reconstruct`.
+  nesting.
 
-The stack-level reconstruction with a neighbouring slice as a prior lives in
-:mod:`ellipca_cli.stack`.
+The per-slice entry points (trace, integrate, refine) are in
+:mod:`ellipca_cli.reconstruction`; the stack-level reconstruction with a neighbouring
+slice as a prior lives in :mod:`ellipca_cli.stack`.
 """
 
 from .cleanup import check_manifold, drop_redundant
@@ -30,7 +30,7 @@ from .closure import ClosureResult, OpenEnd, close_curves
 from .corners import sharpen_corners
 from .crossings import Arc, ArcGraph, Crossing, find_crossings, resolve_crossings
 from .curves import Curve
-from .integrate import IntegrationResult, SliceResult, integrate, reconstruct, reconstruct_slice
+from .integrate import IntegrationResult, integrate
 from .join import join_fragments
 from .sections import fit_small_sections
 
@@ -42,7 +42,6 @@ __all__ = [
     "Curve",
     "IntegrationResult",
     "OpenEnd",
-    "SliceResult",
     "check_manifold",
     "close_curves",
     "drop_redundant",
@@ -50,8 +49,6 @@ __all__ = [
     "fit_small_sections",
     "integrate",
     "join_fragments",
-    "reconstruct",
-    "reconstruct_slice",
     "resolve_crossings",
     "sharpen_corners",
 ]

@@ -1,4 +1,4 @@
-"""The whole integration of one slice, and the per-slice entry points.
+"""The whole integration of one slice.
 
 :func:`integrate` runs the stages in order (M fragment vertices, C corners):
 
@@ -24,23 +24,20 @@
 8. **Orientation and nesting** by even-odd depth (:func:`ellipca_cli.contour.nest`).
 
 Every stage but the corners is O(M log M) (the crossing flips re-walk the arc graph
-once per flip). :func:`reconstruct_slice` traces a slice (Algorithm 1) and integrates
-it, keeping every intermediate result; :func:`reconstruct` returns only the contours.
+once per flip). The per-slice entry points (trace, integrate, refine) are in
+:mod:`ellipca_cli.reconstruction`.
 """
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..contour import Contour, nest, polyline_length, signed_area
-from ..errors import InvariantError, NoCurveWarning
+from ..errors import InvariantError
 from ..geometry import near_curves
-from ..params import TopologyParams, TraceParams, is_strict, split_kwargs
-from ..refine import RefineResult, refine_contours
-from ..trace import TraceResult, trace, validate_points
+from ..params import TopologyParams, is_strict
 from .cleanup import _drop_spurs, _guard, check_manifold, drop_redundant
 from .closure import OpenEnd, close_curves
 from .corners import sharpen_corners
@@ -49,10 +46,7 @@ from .curves import Curve, _drop_close_duplicates
 from .join import join_fragments
 from .sections import fit_small_sections
 
-__all__ = ["IntegrationResult", "SliceResult", "integrate", "reconstruct", "reconstruct_slice"]
-
-# fewer points than this cannot make a curve (two points make a segment, not a curve)
-_MIN_CURVE_POINTS = 3
+__all__ = ["IntegrationResult", "integrate"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -238,139 +232,3 @@ def _least(p: np.ndarray) -> tuple[float, float]:
     """Lexicographically least vertex of a ring."""
     k = np.lexsort((p[:, 1], p[:, 0]))[0]
     return float(p[k, 0]), float(p[k, 1])
-
-
-@dataclass(frozen=True, eq=False)
-class SliceResult:
-    """Everything known about one reconstructed slice.
-
-    Attributes
-    ----------
-    contours : list of Contour
-    trace : TraceResult
-        Fragments (with the support used at every vertex) and tracer statistics.
-    integration : IntegrationResult
-    refinement : RefineResult or None
-        What the refinement did (None when it was off); ``contours`` are its output.
-    """
-
-    contours: list[Contour]
-    trace: TraceResult
-    integration: IntegrationResult
-    refinement: RefineResult | None = None
-
-    @property
-    def stats(self) -> dict:
-        """Tracer and integration statistics merged, plus the scale estimate."""
-        s = dict(self.trace.stats)
-        s.update(self.integration.stats)
-        sc = self.trace.scale
-        s.update(
-            delta=sc.delta, noise=sc.noise, radius=sc.radius, lower_bound=self.trace.lower_bound
-        )
-        if self.refinement is not None:
-            s.update(
-                refine_mean_displacement=self.refinement.mean_displacement,
-                refine_moved=self.refinement.moved,
-                refine_kept=self.refinement.kept,
-                refine_vertices_in=self.refinement.vertices_in,
-                refine_vertices_out=self.refinement.vertices_out,
-            )
-        return s
-
-
-def reconstruct_slice(
-    points: np.ndarray,
-    *,
-    reference: object | None = None,
-    trace_params: TraceParams | None = None,
-    topology_params: TopologyParams | None = None,
-    trace_result: TraceResult | None = None,
-) -> SliceResult:
-    """Trace and integrate one slice, keeping every intermediate result.
-
-    Parameters
-    ----------
-    points : ndarray of shape (N, 2)
-    reference : shapely geometry, optional
-        Material region of neighbouring slices, for ``split=auto``.
-    trace_params, topology_params : optional
-    trace_result : TraceResult, optional
-        Reuse fragments already traced (the pipeline's second, neighbour-aware pass).
-
-    Returns
-    -------
-    SliceResult
-    """
-    tr = trace_result if trace_result is not None else trace(points, params=trace_params)
-    sc = tr.scale
-    pts = validate_points(points)
-    ig = integrate(
-        [f.points for f in tr.fragments],
-        radius=sc.radius,
-        band=max(2.0 * sc.noise, sc.delta),
-        params=topology_params,
-        reference=reference,
-        points=pts,
-        delta=sc.delta,
-        noise=sc.noise,
-    )
-    gp = topology_params or TopologyParams()
-    if not gp.refine:
-        return SliceResult(ig.contours, tr, ig)
-    rf = refine_contours(
-        ig.contours,
-        pts,
-        radius=sc.radius,
-        band=max(2.0 * sc.noise, sc.delta),
-        fixed=ig.fitted,
-        tuning=gp.tuning,
-    )
-    return SliceResult(rf.contours, tr, ig, rf)
-
-
-def reconstruct(points: np.ndarray, **params: object) -> list[Contour]:
-    """Reconstruct the curves of one noisy planar slice sample as a 1-manifold.
-
-    Parameters
-    ----------
-    points : ndarray of shape (N, 2), or (N, 3) with a constant z
-        Unorganised noisy sample (any order) of one slice, in input units.
-    **params
-        Fields of :class:`~ellipca_cli.params.TraceParams` and
-        :class:`~ellipca_cli.params.TopologyParams` (``radius``, ``split``, ...), each
-        with an automatic default.
-
-    Returns
-    -------
-    list of Contour
-        Simple, pairwise disjoint curves; closed ones oriented by nesting depth. Empty
-        (with a :class:`NoCurveWarning` saying why) when no curve could be traced, e.g.
-        from fewer than 3 points.
-
-    Raises
-    ------
-    InputError
-        For malformed points (not (N, 2), or (N, 3) with a constant z) or an unknown
-        or invalid parameter.
-
-    Examples
-    --------
-    >>> t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
-    >>> rings = [np.column_stack([np.cos(t), np.sin(t)]) * r for r in (60.0, 30.0)]
-    >>> cs = reconstruct(np.vstack(rings))
-    >>> [(c.closed, c.depth, c.area > 0) for c in cs]
-    [(True, 0, True), (True, 1, False)]
-    """
-    tp, gp = split_kwargs(dict(params))
-    res = reconstruct_slice(points, trace_params=tp, topology_params=gp)
-    if not res.contours:
-        n = res.stats.get("n_points", 0)
-        why = (
-            f"{n} points are too few to trace: a curve needs at least {_MIN_CURVE_POINTS}"
-            if n < _MIN_CURVE_POINTS
-            else f"no support of radius {res.stats['radius']:.4g} found a clear tangent in "
-            f"{n} points ({res.stats['seeds']} seeds)"
-        )
-        warnings.warn(f"reconstruct: no curve: {why}", NoCurveWarning, stacklevel=2)
-    return res.contours
