@@ -191,7 +191,40 @@ def _offsets(
     return off
 
 
-def _valid(q: np.ndarray, closed: bool, sign: float, others: list) -> bool:
+class _Others:
+    """The slice's contours, STRtree-indexed, for "does g touch any contour but k".
+
+    ``geoms`` holds every contour's current geometry and is updated as contours are
+    refined; the tree indexes them as they came in. A contour refined since lies within
+    ``margin`` of its input (no vertex moves farther than the band, and thinning keeps a
+    subset of the vertices), so its input's envelope grown by ``margin`` holds it: the
+    candidates of a query are the indexed envelopes meeting the query's envelope grown
+    by ``margin``, and only those are tested exactly. A check then costs O(log K + its
+    candidates), and the whole slice O(K log K) for K contours, where testing every
+    other contour cost O(K²).
+    """
+
+    def __init__(self, geoms: list, margin: float) -> None:
+        import shapely
+
+        self.geoms = np.empty(len(geoms), dtype=object)
+        self.geoms[:] = geoms
+        self.tree = shapely.STRtree(self.geoms)
+        self.margin = float(margin)
+
+    def touch(self, g, k: int) -> bool:
+        """Whether g meets the current geometry of any contour other than k."""
+        import shapely
+
+        x0, y0, x1, y1 = g.bounds
+        m = self.margin
+        near = self.tree.query(shapely.box(x0 - m, y0 - m, x1 + m, y1 + m))
+        near = near[near != k]
+        return bool(len(near)) and bool(shapely.intersects(g, self.geoms[near]).any())
+
+
+def _valid(q: np.ndarray, closed: bool, sign: float, others: _Others, k: int) -> bool:
+    """Check that q is simple, keeps its orientation and touches no contour but k."""
     import shapely
 
     if closed:
@@ -200,7 +233,7 @@ def _valid(q: np.ndarray, closed: bool, sign: float, others: list) -> bool:
         g = shapely.LinearRing(q)
     else:
         g = shapely.LineString(q)
-    return bool(g.is_simple) and not any(g.intersects(o) for o in others)
+    return bool(g.is_simple) and not others.touch(g, k)
 
 
 def refine_contours(
@@ -271,10 +304,16 @@ def refine_contours(
     own_of[ok] = np.concatenate(owner)[j[ok]]
     own_arc = np.zeros(len(pts))
     own_arc[ok] = np.concatenate(where)[j[ok]]
+    # each contour's points, in input order (a stable sort by owner, once: a mask per
+    # contour cost O(K N) for K contours)
+    by_owner = np.argsort(own_of, kind="stable")
+    first = np.searchsorted(own_of[by_owner], np.arange(len(contours) + 1))
 
     geoms = [
         shapely.LinearRing(c.points) if c.closed else shapely.LineString(c.points) for c in contours
     ]
+    # twice the band: a refined vertex moves at most one band (the offsets are clipped)
+    others = _Others(geoms, 2.0 * band)
     out: list[Contour] = []
     moved = kept = 0
     total = 0.0
@@ -286,30 +325,31 @@ def refine_contours(
             out.append(c)
             nout += len(p)
             continue
-        mine = own_of == k
+        mine = by_owner[first[k] : first[k + 1]]
         off = _offsets(p, c.closed, pts[mine], own_arc[mine], R, band, tn)
         sign = float(np.sign(signed_area(p))) if c.closed else 0.0
-        others = geoms[:k] + geoms[k + 1 :]
         q = p
         if off.any():
             _, n, _ = _frames(p, c.closed)
             for scale in (1.0, 0.5, 0.0):
                 q = p + (scale * off)[:, None] * n
-                if scale == 0.0 or _valid(q, c.closed, sign, others):
+                if scale == 0.0 or _valid(q, c.closed, sign, others, k):
                     break
             if scale:
                 moved += int(np.count_nonzero(off))
                 total += float(np.abs(scale * off).sum())
             else:
                 kept += 1
-        q = _thin(q, c.closed, sign, others, tn.refine_chord * band)
+        q = _thin(q, c.closed, sign, others, k, tn.refine_chord * band)
         out.append(c if q is p else Contour(q, c.closed, c.depth, c.parent))
-        geoms[k] = shapely.LinearRing(q) if c.closed else shapely.LineString(q)
+        others.geoms[k] = shapely.LinearRing(q) if c.closed else shapely.LineString(q)
         nout += len(q)
     return RefineResult(out, total / max(nvert, 1), moved, kept, nvert, nout)
 
 
-def _thin(q: np.ndarray, closed: bool, sign: float, others: list, tol: float) -> np.ndarray:
+def _thin(
+    q: np.ndarray, closed: bool, sign: float, others: _Others, k: int, tol: float
+) -> np.ndarray:
     """Drop the vertices a chord replaces within ``tol`` (Douglas-Peucker; checked).
 
     Spacing then follows curvature: straight stretches keep few vertices, bends and
@@ -324,6 +364,6 @@ def _thin(q: np.ndarray, closed: bool, sign: float, others: list, tol: float) ->
     t = np.asarray(shapely.simplify(g, tol, preserve_topology=True).coords)
     if closed:
         t = t[:-1]
-    if len(t) >= len(q) or len(t) < (4 if closed else 2) or not _valid(t, closed, sign, others):
+    if len(t) >= len(q) or len(t) < (4 if closed else 2) or not _valid(t, closed, sign, others, k):
         return q
     return t

@@ -2,6 +2,7 @@
 
 import numpy as np
 import shapely
+import shapely.affinity
 
 from ellipca_cli.contour import Contour
 from ellipca_cli.params import TopologyParams
@@ -86,6 +87,36 @@ def test_refinement_never_makes_two_contours_touch():
     a, b = (shapely.LinearRing(c.points) for c in res.contours)
     assert a.is_simple and b.is_simple and not a.intersects(b)
     assert [np.sign(shapely.Polygon(c.points).area) for c in res.contours] == [1.0, 1.0]
+
+
+def test_touching_check_sees_every_contour_as_refined_so_far():
+    # the check looks only at the contours an STRtree of their input geometry puts near
+    # the query (grown by the margin); it must answer as a test against every other
+    # contour's current geometry does, after contours moved by up to half the margin
+    from ellipca_cli.refine import _Others
+
+    rng = np.random.default_rng(6)
+
+    def ring(c, r):
+        return shapely.LinearRing(_ring(r, 24, c))
+
+    geoms = [ring(rng.uniform(0, 100, 2), rng.uniform(1, 3)) for _ in range(200)]
+    others = _Others(geoms, margin=2.0)
+    current = list(geoms)
+    answers = []
+    for _ in range(400):
+        j = int(rng.integers(200))  # contour j is refined: it moves by up to 1
+        moved = shapely.affinity.translate(current[j], *rng.uniform(-0.7, 0.7, 2))
+        others.geoms[j] = current[j] = moved
+        k = int(rng.integers(200))
+        # a probe near contour k, often crossing it: k itself does not count
+        g = ring(
+            np.asarray(current[k].centroid.coords[0]) + rng.uniform(-2, 2, 2), rng.uniform(1, 4)
+        )
+        want = any(g.intersects(o) for i, o in enumerate(current) if i != k)
+        assert others.touch(g, k) == want
+        answers.append(want)
+    assert 0.2 < np.mean(answers) < 0.8  # both answers were exercised
 
 
 def test_refinement_is_on_by_default_and_can_be_turned_off():

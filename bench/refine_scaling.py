@@ -1,0 +1,62 @@
+"""Refinement cost against the number of contours in a slice (the touching check).
+
+K circles of radius 10, 25 apart on a grid, each sampled by 600 points with noise ±0.5
+and traced 0.4 inside; :func:`ellipca_cli.refine.refine_contours` moves them back. The
+refinement is linear in the points and O(K log K) in the contours (each refined
+contour's touching check looks at the contours an STRtree puts near it), so the time
+per contour should stay flat as K grows: the table's last column is each K's time per
+contour over the smallest K's, in the same run.
+
+    python bench/refine_scaling.py [--sizes 50 200 800] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from ellipca_cli.contour import Contour
+from ellipca_cli.refine import refine_contours
+
+
+def rings(k: int, seed: int = 0) -> tuple[list[Contour], np.ndarray]:
+    """K traced circles on a grid and their noisy samples."""
+    rng = np.random.default_rng(seed)
+    side = int(np.ceil(np.sqrt(k)))
+    t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    unit = np.column_stack([np.cos(t), np.sin(t)])
+    cs, pts = [], []
+    for i in range(k):
+        c = np.array([i % side, i // side]) * 25.0
+        cs.append(Contour(c + 9.6 * unit, True))
+        a = rng.uniform(0, 2 * np.pi, 600)
+        r = 10 + rng.uniform(-0.5, 0.5, 600)
+        pts.append(c + np.column_stack([r * np.cos(a), r * np.sin(a)]))
+    return cs, np.vstack(pts)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[50, 200, 800])
+    ap.add_argument("--repeat", type=int, default=3)
+    a = ap.parse_args()
+    rows = []
+    for k in a.sizes:
+        cs, pts = rings(k)
+        best = np.inf
+        for _ in range(a.repeat):
+            t0 = time.perf_counter()
+            refine_contours(cs, pts, radius=3.0, band=1.0)
+            best = min(best, time.perf_counter() - t0)
+        rows.append((k, best, best / k))
+    base = rows[0][2]
+    print("| contours | seconds (best) | ms per contour | per contour vs smallest |")
+    print("|---:|---:|---:|---:|")
+    for k, s, per in rows:
+        print(f"| {k} | {s:.3f} | {1e3 * per:.2f} | {per / base:.2f}× |")
+
+
+if __name__ == "__main__":
+    main()
