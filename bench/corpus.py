@@ -1,9 +1,10 @@
 """Real-sampling corpus for BENCHMARKS.md section 8 (issue 11): slices sampled as real data is.
 
 Every case is one planar slice: an unorganised point sample, its truth (closed rings whose
-even-odd region is the material), the mean sample spacing ``s`` along the curves, the
-noise half-width, and where it came from. Cases come in families; each family is a
-function ``family(seed, quick=False) -> list[Case]``, deterministic in its seed.
+even-odd region, :func:`ellipca_cli.geometry.even_odd_region`, is the material), the
+mean sample spacing ``s`` along the curves, the noise half-width, and where it came
+from. Cases come in families; each family is a function
+``family(seed, quick=False) -> list[Case]``, deterministic in its seed.
 
 2D random-position families (:func:`ellipca_cli.synth.sample_random_positions`: uniformly
 random arc positions, so gaps occur; noise across the curve, uniform or gaussian at
@@ -134,23 +135,6 @@ def _case(points, truth, noise, family, seed, index, meta, *, min_area=None) -> 
 
 
 # ---------------------------------------------------------------- even-odd truth
-
-
-def region(rings: list[np.ndarray]):
-    """Even-odd region of closed rings (shapely geometry).
-
-    Examples
-    --------
-    >>> sq = np.array([[0.0, 0], [4, 0], [4, 4], [0, 4]])
-    >>> float(region([sq, sq / 2 + 1]).area)
-    12.0
-    """
-    import shapely
-
-    out = shapely.Polygon()
-    for r in rings:
-        out = shapely.symmetric_difference(out, shapely.make_valid(shapely.Polygon(r)))
-    return out
 
 
 def _crossings_right(x: np.ndarray, y: np.ndarray, curves: list[np.ndarray]) -> np.ndarray:

@@ -56,6 +56,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ellipca_cli.geometry import filled
+
 sys.path.insert(0, str(Path(__file__).parent))
 
 import corpus as C
@@ -76,13 +78,6 @@ class Score:
     hausdorff: float  # in input units
     seconds: float
     raised: bool = False  # the reconstruction raised (the reason is its message)
-
-
-def _filled(points: np.ndarray):
-    import shapely
-
-    g = shapely.Polygon(points)
-    return g if g.is_valid else shapely.make_valid(g)
 
 
 def score(curves: list[tuple[np.ndarray, bool]], case: C.Case, *, seconds: float = 0.0) -> Score:
@@ -106,9 +101,9 @@ def score(curves: list[tuple[np.ndarray, bool]], case: C.Case, *, seconds: float
 
     closed = [p for p, c in curves if c and len(p) >= 3]
     n_open = sum(1 for p, c in curves if not c)
-    truth = [_filled(r) for r in case.truth]
+    truth = [filled(r) for r in case.truth]
     counted = [t for t in truth if t.area >= case.min_area]
-    got = [_filled(p) for p in closed]
+    got = [filled(p) for p in closed]
     iou = np.zeros((len(counted), len(got)))
     for i, t in enumerate(counted):
         for j, g in enumerate(got):

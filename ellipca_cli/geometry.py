@@ -1,16 +1,163 @@
-"""Shared geometric helpers: densified polylines and the points near them.
+"""Shared geometric helpers, each written once and used everywhere.
 
-Written once and used everywhere: by the integration (redundancy, spurs, dropped-point
-counts), the stack repair (explained fraction), the SDF loft and the tests and benchmarks
-(through :mod:`ellipca_cli.metrics`).
+- :func:`second_moments`, :func:`principal_axes` (and its scalar twin
+  :func:`principal_axes_scalar`), :func:`pca`: PCA of a planar point set, in the closed
+  form of the 2×2 covariance (Sect. 3.1 of the paper: ρ = (λ1 − λ2)/(λ1 + λ2)); used
+  by the scale estimate and the tracer. (The corner sharpening's side lines and the
+  small sections' moment ellipses call LAPACK's ``eigh``, whose eigenvector signs and
+  exact axis-parallel directions their outputs depend on; see the comments there.)
+- :func:`densify`, :func:`near_curves`: densified polylines and the points near them
+  (the integration's redundancy, spur and dropped-point counts, the stack repair's
+  explained fraction, the refinement's ownership, the SDF loft).
+- :func:`filled`, :func:`even_odd_region`: the material of closed rings by even-odd
+  nesting (``split=auto``'s reference, the benchmarks' and tests' truth).
+- :func:`unique_rows`: exact duplicate points dropped (the tracer's input).
+- :func:`inradius`: the largest circle inside a region (the loft's domes).
+
+:mod:`ellipca_cli.metrics` (evaluation against ground truth) builds on these and serves
+the tests and the benchmarks only; no algorithm module imports it.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["densify", "near_curves"]
+__all__ = [
+    "densify",
+    "even_odd_region",
+    "filled",
+    "inradius",
+    "near_curves",
+    "pca",
+    "principal_axes",
+    "principal_axes_scalar",
+    "second_moments",
+    "unique_rows",
+]
+
+
+# ---------------------------------------------------------------- PCA
+
+
+def second_moments(points: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+    """Centroid and second moments (sums, not means) of a planar point set about it.
+
+    Parameters
+    ----------
+    points : ndarray of shape (K, 2)
+
+    Returns
+    -------
+    centroid : ndarray of shape (2,)
+    sxx, sxy, syy : float
+        Σ dx², Σ dx·dy, Σ dy² over the points, d = point − centroid.
+
+    Examples
+    --------
+    >>> c, sxx, sxy, syy = second_moments(np.array([[0.0, 0.0], [2.0, 0.0]]))
+    >>> c.tolist(), sxx, sxy, syy
+    ([1.0, 0.0], 2.0, 0.0, 0.0)
+    """
+    p = np.asarray(points, dtype=np.float64)
+    c = p.mean(axis=0)
+    d = p - c
+    return c, float(d[:, 0] @ d[:, 0]), float(d[:, 0] @ d[:, 1]), float(d[:, 1] @ d[:, 1])
+
+
+def principal_axes(
+    sxx: np.ndarray | float, sxy: np.ndarray | float, syy: np.ndarray | float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Eigen-decomposition of 2×2 covariances [[sxx, sxy], [sxy, syy]] in closed form.
+
+    With tr = sxx + syy and root = hypot(sxx − syy, 2 sxy) the eigenvalues are
+    λ1,2 = (tr ± root)/2 and the major axis is at θ = ½ atan2(2 sxy, sxx − syy); the
+    paper's slope-free correlation (Sect. 3.1) is ρ = (λ1 − λ2)/(λ1 + λ2) = root/tr.
+    Works elementwise on arrays (any shape) or on scalars (0-d results).
+
+    Parameters
+    ----------
+    sxx, sxy, syy : float or ndarray
+        Second moments about the centroid (sums or means: ρ and the axis do not care,
+        the eigenvalues scale with them).
+
+    Returns
+    -------
+    rho : ndarray
+        root/tr, 0 where tr ≤ 0 (fewer than two distinct points).
+    direction : ndarray of shape (..., 2)
+        Unit major axis (cos θ, sin θ); the minor axis is (−sin θ, cos θ).
+    lam1, lam2 : ndarray
+        Larger and smaller eigenvalue, λ2 clipped at 0.
+
+    Examples
+    --------
+    >>> rho, v, l1, l2 = principal_axes(2.0, 2.0, 2.0)  # three points on y = x
+    >>> float(rho), np.round(v, 4).tolist(), float(l1), float(l2)
+    (1.0, [0.7071, 0.7071], 4.0, 0.0)
+    """
+    sxx, sxy, syy = (np.asarray(a, dtype=np.float64) for a in (sxx, sxy, syy))
+    tr = sxx + syy
+    diff = sxx - syy
+    root = np.hypot(diff, 2.0 * sxy)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = np.where(tr > 0, root / np.where(tr > 0, tr, 1.0), 0.0)
+    th = 0.5 * np.arctan2(2.0 * sxy, diff)
+    direction = np.stack([np.cos(th), np.sin(th)], axis=-1)
+    return rho, direction, 0.5 * (tr + root), np.maximum(0.5 * (tr - root), 0.0)
+
+
+def principal_axes_scalar(sxx: float, sxy: float, syy: float) -> tuple[float, float, float, float]:
+    """:func:`principal_axes` of one covariance, in Python floats: ρ, ux, uy and λ2.
+
+    The same closed form, for the tracer's inner loop, where each step fits a support of
+    a few dozen points and numpy's per-call overhead (about a microsecond a ufunc on a
+    scalar) would cost more than the arithmetic. :mod:`math`'s hypot and atan2 may
+    differ from numpy's in the last bit; the tests check that the two agree to 1e-12.
+
+    Examples
+    --------
+    >>> principal_axes_scalar(2.0, 0.0, 0.0)
+    (1.0, 1.0, 0.0, 0.0)
+    """
+    tr = sxx + syy
+    if tr <= 0.0:
+        return 0.0, 1.0, 0.0, 0.0
+    diff = sxx - syy
+    root = math.hypot(diff, 2.0 * sxy)
+    th = 0.5 * math.atan2(2.0 * sxy, diff)
+    return root / tr, math.cos(th), math.sin(th), max(0.5 * (tr - root), 0.0)
+
+
+def pca(points: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """PCA of a planar point set: ``[ρ, p, v] = pca(S)`` of Algorithm 1.
+
+    Parameters
+    ----------
+    points : ndarray of shape (K, 2)
+
+    Returns
+    -------
+    rho : float
+        (λ1 − λ2)/(λ1 + λ2) in [0, 1]; 0 for fewer than 2 distinct points.
+    centroid : ndarray of shape (2,)
+    direction : ndarray of shape (2,)
+        Unit principal direction (sign arbitrary).
+
+    Examples
+    --------
+    >>> rho, c, v = pca(np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]))
+    >>> round(rho, 6), c.tolist(), np.round(np.abs(v), 4).tolist()
+    (1.0, [1.0, 1.0], [0.7071, 0.7071])
+    """
+    c, sxx, sxy, syy = second_moments(points)
+    rho, v, _, _ = principal_axes(sxx, sxy, syy)
+    return float(rho), c, v
+
+
+# ---------------------------------------------------------------- polylines
 
 
 def densify(points: np.ndarray, *, closed: bool, step: float) -> np.ndarray:
@@ -70,3 +217,123 @@ def near_curves(
     dense = np.vstack([densify(p, closed=c, step=step) for p, c in curves])
     d, _ = cKDTree(dense).query(pts, distance_upper_bound=within)
     return np.isfinite(d)
+
+
+# ---------------------------------------------------------------- points
+
+
+def unique_rows(p: np.ndarray) -> np.ndarray:
+    """``np.unique(p, axis=0)`` for (N, 2) floats, by a lexsort (several times faster).
+
+    Parameters
+    ----------
+    p : ndarray of shape (N, 2)
+
+    Returns
+    -------
+    ndarray of shape (M, 2)
+        The distinct rows in lexicographic order (x, then y).
+
+    Examples
+    --------
+    >>> unique_rows(np.array([[1.0, 0.0], [0.0, 2.0], [1.0, 0.0]])).tolist()
+    [[0.0, 2.0], [1.0, 0.0]]
+    """
+    if len(p) < 2:
+        return p.copy()
+    q = p[np.lexsort((p[:, 1], p[:, 0]))]
+    keep = np.ones(len(q), dtype=bool)
+    keep[1:] = (q[1:] != q[:-1]).any(axis=1)
+    return q[keep]
+
+
+# ---------------------------------------------------------------- regions
+
+
+def filled(ring: np.ndarray):
+    """Fill a closed ring: its polygon (shapely), made valid where the ring crosses itself.
+
+    Parameters
+    ----------
+    ring : ndarray of shape (M, 2)
+        M ≥ 3; the first vertex is not repeated.
+
+    Returns
+    -------
+    shapely Polygon or MultiPolygon
+
+    Examples
+    --------
+    >>> bow = np.array([[0.0, 0], [2, 2], [2, 0], [0, 2]])  # a bow tie
+    >>> g = filled(bow)
+    >>> g.geom_type, g.area
+    ('MultiPolygon', 2.0)
+    """
+    import shapely
+
+    g = shapely.Polygon(ring)
+    return g if g.is_valid else shapely.make_valid(g)
+
+
+def even_odd_region(rings: list[np.ndarray]):
+    """Return the even-odd region of closed rings: points inside an odd number of them.
+
+    The symmetric difference of the rings' filled polygons (:func:`filled`), so nesting
+    needs no depths: a ring inside one other is a hole, inside two an island.
+
+    Parameters
+    ----------
+    rings : list of ndarray of shape (M, 2)
+        Closed rings (first vertex not repeated); rings of fewer than 3 vertices bound
+        nothing and are skipped.
+
+    Returns
+    -------
+    shapely geometry
+        An empty Polygon when no ring bounds anything.
+
+    Examples
+    --------
+    >>> sq = np.array([[0.0, 0], [4, 0], [4, 4], [0, 4]])
+    >>> even_odd_region([sq, sq / 4 + 1]).area
+    15.0
+    >>> even_odd_region([]).is_empty
+    True
+    """
+    import shapely
+
+    geom = None
+    for r in rings:
+        if len(r) < 3:
+            continue
+        p = filled(r)
+        geom = p if geom is None else shapely.symmetric_difference(geom, p)
+    return shapely.Polygon() if geom is None else geom
+
+
+def inradius(geom) -> float:
+    """Radius of the largest circle inside a polygonal region (0 when there is none).
+
+    Parameters
+    ----------
+    geom : shapely geometry or None
+        A (Multi)Polygon; None, an empty geometry or one GEOS cannot handle give 0.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> import shapely
+    >>> round(inradius(shapely.box(0, 0, 4, 2)), 6)
+    1.0
+    """
+    import shapely
+
+    if geom is None or geom.is_empty:
+        return 0.0
+    try:
+        return float(shapely.maximum_inscribed_circle(geom).length)
+    except shapely.errors.GEOSException:
+        return 0.0

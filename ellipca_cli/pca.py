@@ -15,46 +15,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .geometry import pca, principal_axes
+
 __all__ = ["Scale", "estimate_scale", "pca", "pca_batch", "rho_rotate_regress"]
 
 _K_START = 8  # neighbours behind the spacing at which the search for R starts
 _GROWTH_STEPS = 24  # R grows by 1.25× a step from there: up to 1.25²³ ≈ 170× the start
-
-
-def pca(points: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """PCA of a planar point set: ``[ρ, p, v] = pca(S)`` of Algorithm 1.
-
-    Parameters
-    ----------
-    points : ndarray of shape (K, 2)
-
-    Returns
-    -------
-    rho : float
-        (λ1 − λ2)/(λ1 + λ2) in [0, 1]; 0 for fewer than 2 distinct points.
-    centroid : ndarray of shape (2,)
-    direction : ndarray of shape (2,)
-        Unit principal direction (sign arbitrary).
-
-    Examples
-    --------
-    >>> rho, c, v = pca(np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]))
-    >>> round(rho, 6), c.tolist(), np.round(np.abs(v), 4).tolist()
-    (1.0, [1.0, 1.0], [0.7071, 0.7071])
-    """
-    p = np.asarray(points, dtype=np.float64)
-    c = p.mean(axis=0)
-    d = p - c
-    sxx = float(d[:, 0] @ d[:, 0])
-    syy = float(d[:, 1] @ d[:, 1])
-    sxy = float(d[:, 0] @ d[:, 1])
-    tr = sxx + syy
-    if tr <= 0.0:
-        return 0.0, c, np.array([1.0, 0.0])
-    diff = sxx - syy
-    root = np.hypot(diff, 2.0 * sxy)
-    th = 0.5 * np.arctan2(2.0 * sxy, diff)
-    return float(root / tr), c, np.array([np.cos(th), np.sin(th)])
 
 
 def pca_batch(sums: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -85,18 +51,8 @@ def pca_batch(sums: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     sxx = sums[:, 3] / n - mx * mx
     syy = sums[:, 5] / n - my * my
     sxy = sums[:, 4] / n - mx * my
-    tr = sxx + syy
-    root = np.hypot(sxx - syy, 2.0 * sxy)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rho = np.where(tr > 0, root / np.where(tr > 0, tr, 1.0), 0.0)
-    th = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-    lam2 = np.maximum(0.5 * (tr - root), 0.0)
-    return (
-        np.clip(rho, 0.0, 1.0),
-        np.column_stack([mx, my]),
-        np.column_stack([np.cos(th), np.sin(th)]),
-        lam2,
-    )
+    rho, direction, _, lam2 = principal_axes(sxx, sxy, syy)
+    return np.clip(rho, 0.0, 1.0), np.column_stack([mx, my]), direction, lam2
 
 
 def rho_rotate_regress(points: np.ndarray, *, iterations: int = 3) -> float:
@@ -104,7 +60,7 @@ def rho_rotate_regress(points: np.ndarray, *, iterations: int = 3) -> float:
 
     (a) fit y = m0 x + b0, (b) rotate so the trend has slope 1, (c) compute the standard
     regression correlation; repeated a few times as the tentative trend improves. Used to
-    validate the closed form in :func:`pca`; not used by the tracer.
+    validate the closed form of :func:`ellipca_cli.geometry.pca`; not used by the tracer.
 
     Parameters
     ----------

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .contour import Contour, nest, polyline_length
-from .geometry import densify, near_curves
+from .geometry import densify, even_odd_region, near_curves, unique_rows
 from .io import Slice, Stack
 from .outcome import SliceOutcome
 from .params import TopologyParams, TraceParams
@@ -172,7 +172,7 @@ def fill_missing(stack: Stack) -> Stack:
     for a, b in zip(stack.slices, stack.slices[1:], strict=False):
         gap = b.z - a.z
         if abs(gap - 2 * h) <= 0.25 * h:
-            pts = np.unique(np.vstack([a.points, b.points]), axis=0)
+            pts = unique_rows(np.vstack([a.points, b.points]))
             zm = 0.5 * (a.z + b.z)
             out.append(
                 Slice(
@@ -207,16 +207,8 @@ def material_region(contours: list[Contour]) -> object | None:
     >>> material_region([Contour(sq, closed=True), Contour(sq / 4 + 1, closed=True)]).area
     15.0
     """
-    import shapely
-
-    polys = [shapely.Polygon(c.points) for c in contours if c.closed and len(c.points) >= 3]
-    if not polys:
-        return None
-    geom = None
-    for p in polys:  # even-odd: symmetric difference of the regions
-        p = p if p.is_valid else shapely.make_valid(p)
-        geom = p if geom is None else shapely.symmetric_difference(geom, p)
-    return geom
+    rings = [c.points for c in contours if c.closed and len(c.points) >= 3]
+    return even_odd_region(rings) if rings else None
 
 
 def _explained(points: np.ndarray, contours: list[Contour], band: float) -> float:

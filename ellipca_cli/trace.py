@@ -39,7 +39,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import InputError
-from .geometry import near_curves
+from .geometry import near_curves, principal_axes_scalar, unique_rows
 from .params import TraceParams
 from .pca import Scale, estimate_scale
 
@@ -241,22 +241,18 @@ class _Tracer:
         """ρ, mean, major axis and λ2 of points D given relative to a nearby origin.
 
         The moments are taken about that origin (two numpy calls) and centred after;
-        the origin is the support's centre, so the cancellation is harmless.
+        the origin is the support's centre, so the cancellation is harmless. The axes
+        come from :func:`~ellipca_cli.geometry.principal_axes_scalar`, the Python-float
+        form of the one PCA (this runs once or more per step, on a few dozen points).
         """
         k = len(D)
         sx, sy = D.sum(axis=0)
         c = D.T @ D
         mx, my = sx / k, sy / k
-        sxx = c[0, 0] - sx * mx
-        sxy = c[0, 1] - sx * my
-        syy = c[1, 1] - sy * my
-        tr = sxx + syy
-        if tr <= 0.0:
-            return 0.0, mx, my, 1.0, 0.0, 0.0
-        diff = sxx - syy
-        root = math.hypot(diff, 2.0 * sxy)
-        th = 0.5 * math.atan2(2.0 * sxy, diff)
-        return root / tr, mx, my, math.cos(th), math.sin(th), max(0.5 * (tr - root), 0.0) / k
+        rho, ux, uy, lam2 = principal_axes_scalar(
+            c[0, 0] - sx * mx, c[0, 1] - sx * my, c[1, 1] - sy * my
+        )
+        return rho, mx, my, ux, uy, lam2 / k
 
     def _mark(
         self, idx: np.ndarray, in_band: np.ndarray, ux: float, uy: float, frag: int, pos: float
@@ -622,16 +618,6 @@ class _ScaledTree:
         return self._tree.query_ball_point((x[0] * u, x[1] * u), r * u)
 
 
-def _unique_rows(p: np.ndarray) -> np.ndarray:
-    """np.unique(p, axis=0) for (N, 2) floats, by a lexsort (several times faster)."""
-    if len(p) < 2:
-        return p.copy()
-    q = p[np.lexsort((p[:, 1], p[:, 0]))]
-    keep = np.ones(len(q), dtype=bool)
-    keep[1:] = (q[1:] != q[:-1]).any(axis=1)
-    return q[keep]
-
-
 def _lower_bound(sc: Scale, prm: TraceParams) -> float:
     """Lower_Bound: ρ of a support twice as thick (relative to its length) as a clean one.
 
@@ -685,7 +671,7 @@ def trace(
     elif kwargs:
         raise InputError("give either params or keyword parameters, not both")
     pts = validate_points(points)
-    pts = _unique_rows(pts)  # lexicographic order, no duplicates
+    pts = unique_rows(pts)  # lexicographic order, no duplicates
     n = len(pts)
     empty_stats = {
         "point_accesses_inclusion": 0,

@@ -3,6 +3,7 @@ import pytest
 
 from ellipca_cli import params
 from ellipca_cli.contour import Contour
+from ellipca_cli.geometry import even_odd_region
 
 
 @pytest.fixture(autouse=True)
@@ -56,17 +57,6 @@ def self_intersecting_faces(mesh):
     return np.unique(pairs)
 
 
-def even_odd(polylines):
-    """The even-odd region of closed polylines (shapely)."""
-    import shapely
-
-    geom = shapely.Polygon()
-    for p in polylines:
-        if len(p) >= 3:
-            geom = geom.symmetric_difference(shapely.make_valid(shapely.Polygon(p)))
-    return geom
-
-
 def section_region(mesh, z):
     """The even-odd region of the mesh's section by the plane at height z."""
     import trimesh
@@ -77,8 +67,8 @@ def section_region(mesh, z):
     part = trimesh.Trimesh(mesh.vertices, mesh.faces[near], process=False)
     sec = part.section(plane_origin=[0, 0, z], plane_normal=[0, 0, 1])
     if sec is None:
-        return even_odd([])
-    return even_odd([d[:, :2] for d in sec.discrete])
+        return even_odd_region([])
+    return even_odd_region([d[:, :2] for d in sec.discrete])
 
 
 def iou(a, b):
@@ -97,7 +87,7 @@ def reslice_ious(mesh, contours, z):
     dz = float(np.min(np.diff(z))) if len(z) > 1 else 1.0
     out = []
     for cs, zk in zip(contours, z, strict=True):
-        want = even_odd([c.points for c in cs if c.closed])
+        want = even_odd_region([c.points for c in cs if c.closed])
         got = [section_region(mesh, zk + s * 1e-4 * dz) for s in (-1, 1)]
         out.append(min(iou(want, g) for g in got))
     return np.array(out)

@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 import shapely
 
+from ellipca_cli.geometry import even_odd_region
+
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
 
 import corpus as C
@@ -28,7 +30,7 @@ def _check_truth(case):
     for r in case.truth:
         assert r.ndim == 2 and r.shape[1] == 2 and len(r) >= 3
         assert shapely.LinearRing(r).is_simple
-    reg = C.region(case.truth)
+    reg = even_odd_region(case.truth)
     assert reg.is_valid and reg.area > 0
     perimeter = sum(shapely.LinearRing(r).length for r in case.truth)
     assert case.spacing == pytest.approx(perimeter / len(case.points))
@@ -71,7 +73,7 @@ def test_limacon_truth_is_its_outer_loop_with_the_inner_loop_as_a_hole():
     assert c.meta["shape"] == "limacon"
     assert len(c.truth) == 2
     areas = sorted(shapely.Polygon(r).area for r in c.truth)
-    assert C.region(c.truth).area == pytest.approx(areas[1] - areas[0], rel=1e-6)
+    assert even_odd_region(c.truth).area == pytest.approx(areas[1] - areas[0], rel=1e-6)
 
 
 def test_cad_slabs_lie_on_their_section():

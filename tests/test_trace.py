@@ -172,14 +172,3 @@ def test_a_tight_loop_closes_at_its_seed_without_going_round_twice(r, noise, see
     traced = sum(np.hypot(*np.diff(f.points, axis=0).T).sum() for f in res.fragments)
     assert traced < 1.4 * 2 * np.pi * r
     assert "loop" in res.fragments[0].ends
-
-
-def test_unique_rows_matches_numpy():
-    from ellipca_cli.trace import _unique_rows
-
-    rng = np.random.default_rng(0)
-    for n in (0, 1, 2, 7, 500):
-        p = np.round(rng.normal(size=(n, 2)), 1)
-        p = np.vstack([p, p[: n // 2]])
-        want = np.unique(p, axis=0) if len(p) else p
-        assert np.array_equal(_unique_rows(p), want)

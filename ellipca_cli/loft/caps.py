@@ -15,6 +15,7 @@ import numpy as np
 
 from ..contour import Contour, resample, signed_area
 from ..errors import InvariantError
+from ..geometry import inradius
 from ..params import LoftParams
 from .correspondence import _with_parents
 from .tiling import _band
@@ -93,18 +94,6 @@ def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
     return np.vstack([tri[keep], np.asarray(extra, dtype=np.int64)])
 
 
-def _inradius(geom) -> float:
-    """Radius of the largest circle inside a polygonal region (0 when there is none)."""
-    import shapely
-
-    if geom is None or geom.is_empty:
-        return 0.0
-    try:
-        return float(shapely.maximum_inscribed_circle(geom).length)
-    except shapely.errors.GEOSException:
-        return 0.0
-
-
 #: a dome whose first offset changes the region's topology retries with the step halved
 #: up to this many times (1/16 of the usual step) before closing flat
 _FIRST_STEP_HALVINGS = 4
@@ -180,7 +169,7 @@ def _dome(
     reach = 0.5 * dz
     if trend is not None:
         prev, s_prev = trend
-        rp = _inradius(prev)
+        rp = inradius(prev)
         if rp > 1.05 * rmax:
             reach = float(np.clip(s_prev * rmax**2 / (rp**2 - rmax**2), 0.25 * dz, dz))
     # never up into a neighbouring tube that leans over the region

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import inradius
 from ..params import LoftParams
-from .caps import _FIRST_STEP_HALVINGS, _cap, _dome, _inradius
+from .caps import _FIRST_STEP_HALVINGS, _cap, _dome
 from .tiling import _tile
 
 #: heights at which the domes' upper bands, tiled in one batch, are checked for folds
@@ -34,7 +35,7 @@ def _reach(rmax: np.ndarray, trends: list, dz: np.ndarray) -> np.ndarray:
     try:
         rp = shapely.length(shapely.maximum_inscribed_circle(geoms))
     except shapely.errors.GEOSException:
-        rp = np.array([_inradius(g) for g in geoms])
+        rp = np.array([inradius(g) for g in geoms])
     rp = np.nan_to_num(np.asarray(rp, dtype=np.float64))
     for i, r in zip(have, rp.tolist(), strict=True):
         s_prev = trends[i][1]

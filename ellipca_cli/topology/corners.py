@@ -36,6 +36,10 @@ def _line(q: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """PCA line of points q: centroid, unit direction, RMS distance across it."""
     c = q.mean(axis=0)
     d = q - c
+    # LAPACK's eigh rather than geometry.principal_axes: it returns an axis-parallel
+    # side's direction exactly (it deflates a negligible off-diagonal), so a corner of
+    # axis-parallel sides lands on its exact coordinates (the doctest below); the
+    # closed form is off by ~1e-15 there (kept as it is, to change no output)
     w, v = np.linalg.eigh(d.T @ d / len(q))
     return c, v[:, 1], math.sqrt(max(float(w[0]), 0.0))
 

@@ -36,6 +36,10 @@ def _ellipse(sub: np.ndarray, noise: float, tn: Tuning) -> np.ndarray | None:
 
     ctr = sub.mean(axis=0)
     d = sub - ctr
+    # LAPACK's eigh rather than geometry.principal_axes: the axes' signs (eigh's
+    # convention) set where the moments' ring starts and which way it runs, and the
+    # loft tiles from there; the closed form gives the same ring from another vertex,
+    # which moved the hand mesh's volume by 1.4e-5 (kept as it is, to change no output)
     lam, vec = np.linalg.eigh(d.T @ d / len(sub))  # ascending: minor axis first
     ab = np.sqrt(np.maximum(2.0 * (lam - noise * noise / 3.0), 0.0))
     if ab[1] <= 0 or ab[0] < tn.small_min_aspect * ab[1]:
