@@ -6,9 +6,10 @@
   by the scale estimate and the tracer. (The corner sharpening's side lines and the
   small sections' moment ellipses call LAPACK's ``eigh``, whose eigenvector signs and
   exact axis-parallel directions their outputs depend on; see the comments there.)
-- :func:`densify`, :func:`near_curves`: densified polylines and the points near them
-  (the integration's redundancy, spur and dropped-point counts, the stack repair's
-  explained fraction, the refinement's ownership, the SDF loft).
+- :func:`densify`, :class:`DenseCurves`, :func:`near_curves`: densified polylines, an
+  index of them (which curve is nearest a point, and where along it), and the points
+  near them (the integration's redundancy, spur and dropped-point counts, the stack
+  repair's guides and explained fraction, the refinement's ownership, the SDF loft).
 - :func:`filled`, :func:`even_odd_region`: the material of closed rings by even-odd
   nesting (``split=auto``'s reference, the benchmarks' and tests' truth).
 - :func:`unique_rows`: exact duplicate points dropped (the tracer's input).
@@ -21,11 +22,13 @@ the tests and the benchmarks only; no algorithm module imports it.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 __all__ = [
+    "DenseCurves",
     "densify",
     "even_odd_region",
     "filled",
@@ -189,6 +192,49 @@ def densify(points: np.ndarray, *, closed: bool, step: float) -> np.ndarray:
     return np.vstack([q[i] + (q[i + 1] - q[i]) * t[:, None], q[-1:]])
 
 
+@dataclass(frozen=True, eq=False)
+class DenseCurves:
+    """Polylines densified every ``step`` and indexed (one cKDTree over all of them).
+
+    Attributes
+    ----------
+    points : ndarray of shape (M, 2)
+        The dense samples of every curve (:func:`densify`), curve after curve.
+    owner : ndarray of int, shape (M,)
+        Which curve each sample lies on (its index in the list given).
+    arc : ndarray of shape (M,)
+        Arc position of each sample along its curve (0 at the curve's first vertex).
+    tree : cKDTree or None
+        Over ``points``; None without any.
+
+    Examples
+    --------
+    >>> dc = DenseCurves.of([(np.array([[0.0, 0], [4, 0]]), False)], step=1.0)
+    >>> d, i = dc.tree.query([[2.2, 0.5]])
+    >>> int(dc.owner[i[0]]), float(dc.arc[i[0]])
+    (0, 2.0)
+    """
+
+    points: np.ndarray
+    owner: np.ndarray
+    arc: np.ndarray
+    tree: cKDTree | None
+
+    @classmethod
+    def of(cls, curves: list[tuple[np.ndarray, bool]], *, step: float) -> DenseCurves:
+        """Densify ``(points, closed)`` curves every ``step`` and index them."""
+        dense = [densify(p, closed=c, step=step) for p, c in curves]
+        if not dense:
+            z = np.zeros(0)
+            return cls(np.zeros((0, 2)), z.astype(np.int64), z, None)
+        owner = np.concatenate([np.full(len(d), k) for k, d in enumerate(dense)])
+        arc = np.concatenate(
+            [np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(d, axis=0).T))]) for d in dense]
+        )
+        pts = np.vstack(dense)
+        return cls(pts, owner, arc, cKDTree(pts))
+
+
 def near_curves(
     points: np.ndarray, curves: list[tuple[np.ndarray, bool]], *, within: float, step: float
 ) -> np.ndarray:
@@ -214,8 +260,7 @@ def near_curves(
     pts = np.asarray(points, dtype=np.float64)
     if not curves or not len(pts):
         return np.zeros(len(pts), dtype=bool)
-    dense = np.vstack([densify(p, closed=c, step=step) for p, c in curves])
-    d, _ = cKDTree(dense).query(pts, distance_upper_bound=within)
+    d, _ = DenseCurves.of(curves, step=step).tree.query(pts, distance_upper_bound=within)
     return np.isfinite(d)
 
 

@@ -36,10 +36,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .contour import Contour, signed_area
-from .geometry import densify
+from .geometry import DenseCurves
 from .params import Tuning
 
 __all__ = ["RefineResult", "refine_contours"]
@@ -291,19 +290,13 @@ def refine_contours(
         return RefineResult(list(contours), 0.0, 0, 0, nv, nv)
     # ownership: each point goes to the contour nearest to it (via a dense sampling),
     # at the arc position of the nearest dense sample
-    dense, owner, where = [], [], []
-    for k, c in enumerate(contours):
-        d = densify(c.points, closed=c.closed, step=0.25 * band)
-        seg = np.hypot(*np.diff(d, axis=0).T)
-        dense.append(d)
-        owner.append(np.full(len(d), k))
-        where.append(np.concatenate([[0.0], np.cumsum(seg)]))
-    dist, j = cKDTree(np.vstack(dense)).query(pts, distance_upper_bound=2.0 * band)
+    dc = DenseCurves.of([(c.points, c.closed) for c in contours], step=0.25 * band)
+    dist, j = dc.tree.query(pts, distance_upper_bound=2.0 * band)
     ok = np.isfinite(dist)
     own_of = np.full(len(pts), -1)
-    own_of[ok] = np.concatenate(owner)[j[ok]]
+    own_of[ok] = dc.owner[j[ok]]
     own_arc = np.zeros(len(pts))
-    own_arc[ok] = np.concatenate(where)[j[ok]]
+    own_arc[ok] = dc.arc[j[ok]]
     # each contour's points, in input order (a stable sort by owner, once: a mask per
     # contour cost O(K N) for K contours)
     by_owner = np.argsort(own_of, kind="stable")

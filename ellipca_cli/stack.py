@@ -23,10 +23,9 @@ import logging
 from collections.abc import Callable, Iterable
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .contour import Contour, nest, polyline_length
-from .geometry import densify, even_odd_region, near_curves, unique_rows
+from .geometry import DenseCurves, even_odd_region, near_curves, unique_rows
 from .io import Slice, Stack
 from .outcome import SliceOutcome
 from .params import TopologyParams, TraceParams
@@ -109,10 +108,9 @@ def reconstruct_with_prior(
         # assign every point to the nearest guide curve: the prior first, then what each
         # group traced (a neighbour's contour may be smaller or shifted; the traces of
         # the groups are where the curves of this slice are)
-        dense = [densify(p, closed=c, step=step) for p, c in guides]
-        owner = np.concatenate([np.full(len(d), g) for g, d in enumerate(dense)])
-        _, near = cKDTree(np.vstack(dense)).query(pts)
-        new_label = owner[near]
+        dc = DenseCurves.of(guides, step=step)
+        _, near = dc.tree.query(pts)
+        new_label = dc.owner[near]
         if label is not None and np.array_equal(new_label, label):
             break
         label = new_label

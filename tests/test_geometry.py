@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from ellipca_cli.geometry import (
+    DenseCurves,
     even_odd_region,
     filled,
     inradius,
@@ -82,6 +83,28 @@ def test_pca_of_a_thin_band_follows_it(rng):
     assert rho == pytest.approx(399 / 401, abs=0.01)
     assert c == pytest.approx([5.0, -2.0], abs=0.5)
     assert abs(v @ [np.cos(ang), np.sin(ang)]) == pytest.approx(1.0, abs=1e-3)
+
+
+# ---------------------------------------------------------------- dense curves
+
+
+def test_dense_curves_say_which_curve_is_nearest_and_where_along_it():
+    square = _square(10.0)  # closed: 40 long, back to its start
+    line = np.array([[20.0, 0.0], [20.0, 10.0]])  # open: 10 long
+    dc = DenseCurves.of([(square, True), (line, False)], step=1.0)
+    assert len(dc.points) == len(dc.owner) == len(dc.arc) == 41 + 11
+    q = np.array([[5.0, -0.3], [10.2, 5.0], [0.1, 9.0], [19.6, 7.0], [20.0, 12.0]])
+    _, i = dc.tree.query(q)
+    assert dc.owner[i].tolist() == [0, 0, 0, 1, 1]
+    assert dc.arc[i].tolist() == [5.0, 15.0, 31.0, 7.0, 10.0]
+    # within a bound: the far point has no curve
+    d, _ = dc.tree.query(q, distance_upper_bound=1.0)
+    assert np.isfinite(d).tolist() == [True, True, True, True, False]
+
+
+def test_dense_curves_of_nothing():
+    dc = DenseCurves.of([], step=1.0)
+    assert dc.tree is None and dc.points.shape == (0, 2) and len(dc.owner) == len(dc.arc) == 0
 
 
 # ---------------------------------------------------------------- unique rows

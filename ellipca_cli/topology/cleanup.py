@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..contour import Contour, polyline_length
-from ..geometry import densify
+from ..geometry import DenseCurves, densify
 from ..params import Tuning
 from .curves import Curve
 
@@ -42,9 +42,8 @@ def drop_redundant(curves: list[Curve], band: float, R: float) -> tuple[list[Cur
     order = np.argsort(lens, kind="stable")
     rank = np.empty(len(curves), dtype=np.int64)
     rank[order] = np.arange(len(curves))
-    dense = [densify(p, closed=c, step=band * 0.5) for p, c in curves]
-    owner = np.concatenate([np.full(len(d), k) for k, d in enumerate(dense)])
-    tree = cKDTree(np.vstack(dense))
+    dc = DenseCurves.of(curves, step=band * 0.5)
+    owner, tree = dc.owner, dc.tree
     alive = np.ones(len(curves), dtype=bool)
     out: list[Curve] = []
     changed = 0
