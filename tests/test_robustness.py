@@ -265,8 +265,8 @@ def test_narrow_slot_walls_stay_separate(width, seed):
     # the slot's mid-line, from the mouth to one slot width above the bottom, lies
     # outside the reconstructed material (the two walls were not merged into one trace)
     mid = place(np.column_stack([np.full(50, 20.0), np.linspace(12 + gap, 40, 50)]))
-    filled = shapely.union_all([filled(p) for p, c in curves if c])
-    inside = shapely.contains_xy(filled, mid[:, 0], mid[:, 1])
+    material = shapely.union_all([filled(p) for p, c in curves if c])
+    inside = shapely.contains_xy(material, mid[:, 0], mid[:, 1])
     assert not inside.any(), (
         f"slot {width} bands wide, seed {seed}: mid-line {inside.mean():.0%} inside"
     )
