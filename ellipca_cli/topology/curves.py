@@ -33,3 +33,33 @@ def _drop_close_duplicates(p: np.ndarray, *, closed: bool) -> np.ndarray:
     if closed and len(p) > 1 and seg[-1] <= 1e-6 * scale:
         keep[-1] = False
     return p[keep]
+
+
+def replace_by_region(
+    curves: list[Curve], region, touched, *, drop: set[int] = frozenset()
+) -> list[Curve]:
+    """Replace the closed curves an edit touched by the edited region's rings.
+
+    ``region`` is the slice's material after an edit (shapely), ``touched`` the area the
+    edit changed (shapely): closed curves that meet it are replaced by the rings of
+    ``region`` that meet it; the others, and every open curve but those in ``drop``,
+    stay as they were (same arrays).
+    """
+    import shapely
+
+    out: list[Curve] = []
+    for k, (p, c) in enumerate(curves):
+        if k in drop:
+            continue
+        if c and len(p) >= 3 and shapely.LinearRing(p).intersects(touched):
+            continue  # replaced by the region's ring through it
+        out.append((p, c))
+    for poly in shapely.get_parts(region):
+        if poly.geom_type != "Polygon" or poly.is_empty:
+            continue
+        for ring in [poly.exterior, *poly.interiors]:
+            if ring.intersects(touched):
+                q = np.asarray(ring.coords)[:-1]
+                if len(q) >= 3:
+                    out.append((np.ascontiguousarray(q, dtype=np.float64), True))
+    return out

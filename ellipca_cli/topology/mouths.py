@@ -24,9 +24,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..geometry import densify
+from ..geometry import densify, even_odd_region
 from ..params import Tuning
-from .curves import Curve
+from .curves import Curve, replace_by_region
 
 __all__ = ["open_mouths"]
 
@@ -110,10 +110,7 @@ def open_mouths(
                 runs.append((r, shapely.LineString(seg)))
     if len(runs) < 2:
         return curves, 0
-    material = None
-    for _, p in rings:
-        poly = shapely.Polygon(p)
-        material = poly if material is None else shapely.symmetric_difference(material, poly)
+    material = even_odd_region([p for _, p in rings])
     reach = tn.mouth_reach * radius
     index = shapely.STRtree([g for _, g in runs])
     strips = []
@@ -156,21 +153,7 @@ def open_mouths(
         return curves, 0
     cut = shapely.union_all(strips)
     material = shapely.difference(material, cut)
-    touched = cut.buffer(band)
-    out: list[Curve] = []
-    for p, c in curves:
-        if c and len(p) >= 3 and shapely.LinearRing(p).intersects(touched):
-            continue  # replaced by the region's ring through it
-        out.append((p, c))
-    for poly in shapely.get_parts(material):
-        if poly.geom_type != "Polygon" or poly.is_empty:
-            continue
-        for ring in [poly.exterior, *poly.interiors]:
-            if ring.intersects(touched):
-                q = np.asarray(ring.coords)[:-1]
-                if len(q) >= 3:
-                    out.append((np.ascontiguousarray(q, dtype=np.float64), True))
-    return out, len(strips)
+    return replace_by_region(curves, material, cut.buffer(band)), len(strips)
 
 
 def _sampled(a: np.ndarray, b: np.ndarray, tree: cKDTree, band: float, delta: float) -> bool:

@@ -28,9 +28,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import even_odd_region
 from ..params import Tuning
 from .closure import OpenEnd
-from .curves import Curve
+from .curves import Curve, replace_by_region
 
 __all__ = ["thicken_slivers"]
 
@@ -114,8 +115,8 @@ def thicken_slivers(
         if others
         else np.full(len(pts), np.inf)
     )
-    closed = [(k, p) for k, (p, c) in enumerate(curves) if c and len(p) >= 3]
-    material = _even_odd([p for _, p in closed])
+    rings = [p for p, c in curves if c and len(p) >= 3]
+    material = even_odd_region(rings) if rings else None
     cuts = []
     done: set[int] = set()
     for k in targets:
@@ -164,41 +165,4 @@ def thicken_slivers(
         done.add(k)
     if not done:
         return curves, 0
-    touched = shapely.union_all(cuts)
-    out: list[Curve] = []
-    for k, (p, c) in enumerate(curves):
-        if k in done:
-            continue
-        if c and len(p) >= 3 and shapely.LinearRing(p).intersects(touched):
-            continue  # replaced by the region's ring through it
-        out.append((p, c))
-    for ring in _rings(material):
-        if ring.intersects(touched):
-            q = np.asarray(ring.coords)[:-1]
-            if len(q) >= 3:
-                out.append((np.ascontiguousarray(q, dtype=np.float64), True))
-    return out, len(done)
-
-
-def _even_odd(rings: list[np.ndarray]):
-    """Even-odd region of disjoint simple rings (None without any)."""
-    import shapely
-
-    geom = None
-    for p in rings:
-        poly = shapely.Polygon(p)
-        geom = poly if geom is None else shapely.symmetric_difference(geom, poly)
-    return geom
-
-
-def _rings(geom) -> list:
-    """Exterior and interior rings of every polygon of a shapely geometry."""
-    import shapely
-
-    out = []
-    for poly in shapely.get_parts(geom):
-        if poly.geom_type != "Polygon" or poly.is_empty:
-            continue
-        out.append(poly.exterior)
-        out.extend(poly.interiors)
-    return out
+    return replace_by_region(curves, material, shapely.union_all(cuts), drop=done), len(done)
