@@ -78,6 +78,7 @@ AREA_RADIUS_MIN = 10
 INSIDE_GOAL = (0.45, 0.55)
 VOLUME_GOAL = 0.01
 CIRCLE_GOAL = 0.04
+AREA_SCALE = 8.0  # the figure's area panel spans ±8 %
 
 
 # ---------------------------------------------------------------- true curves
@@ -484,9 +485,10 @@ def markdown(res: dict, *, quick: bool, figure: str | None = None) -> list[str]:
             "Issue 12's measurement (the issue calls it section 9, which the point clouds "
             "took): where the contours sit against the truth, with refinement (the default) "
             "and without (`--no-refine`, `TopologyParams(refine=False)`) side by side, from "
-            "the same trace of each sample. `bench/accuracy.py` "
-            f"(`python bench/accuracy.py{' --quick' if quick else ''} --markdown`, or "
-            "`python bench/run_all.py --only accuracy`); fixed seeds."
+            "the same trace of each sample. `bench/accuracy.py`, section `accuracy` of "
+            "`make bench`; alone, `python bench/accuracy.py"
+            f"{' --quick' if quick else ''} --figure {figure or 'PATH'} --markdown` "
+            "prints this section. Fixed seeds: the section is deterministic."
         ),
         "",
         "### Test curves",
@@ -754,6 +756,7 @@ def figure(res: dict, path: str | Path) -> None:
         ("closed curves: area error", CLOSED_SHAPES, "area"),
     )
     for ax, (title, shapes, field) in zip(axes, panels, strict=True):
+        off_scale = set()
         for r, col in zip(res["radii"], colours, strict=True):
             for key, style in (("off", "--"), ("on", "-")):
                 ys = []
@@ -761,6 +764,8 @@ def figure(res: dict, path: str | Path) -> None:
                     recs = [x for s in shapes for x in cells.get((s, r, k), [])]
                     y = _agg(recs, key, field)
                     ys.append(100 * (y - 1) if field == "area" else y)
+                if field == "area" and np.nanmax(np.abs(ys), initial=0) > AREA_SCALE:
+                    off_scale.add(r)
                 ax.plot(
                     res["noises"],
                     ys,
@@ -777,12 +782,19 @@ def figure(res: dict, path: str | Path) -> None:
             ax.axhspan(-100 * AREA_GOAL, 100 * AREA_GOAL, color="0.85", zorder=0)
             ax.axhline(0, color="0.4", lw=0.8)
             ax.set_ylabel("area output / true − 1 (%)")
+            # the tightest bends under heavy noise are tens of per cent off: keep the
+            # scale where the bound (±1 %) can be read, and say what leaves it
+            ax.set_ylim(-AREA_SCALE, AREA_SCALE)
+            note = "grey band: ±1 % (issue 12)"
+            if off_scale:
+                radii = ", ".join(f"{r:g}" for r in sorted(off_scale))
+                note += f"; r = {radii} δn leave the scale at some noise levels"
+            ax.text(0.02, 0.03, note, transform=ax.transAxes, fontsize=8)
         else:
             ax.set_ylabel("mean distance to the true curve (δn)")
     axes[0].plot([], [], "k-", label="refined (default)")
     axes[0].plot([], [], "k--", label="--no-refine")
     axes[0].legend(fontsize=8, ncol=2)
-    axes[2].text(0.02, 0.03, "grey band: ±1 % (issue 12)", transform=axes[2].transAxes, fontsize=8)
     fig.suptitle(
         f"Accuracy against noise, refinement on (solid) and off (dashed); "
         f"{res['seeds']} seeds × 2 samplings per point, runs with the right topology",

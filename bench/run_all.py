@@ -964,6 +964,16 @@ def section_cloud(quick):
     ]
 
 
+def section_accuracy(quick):
+    """Issue 12: where the contours sit, refinement on and off (bench/accuracy.py)."""
+    import accuracy
+
+    res = accuracy.run(quick=quick, workers=2)
+    fig = FIG / "accuracy.png"
+    accuracy.figure(res, fig)
+    return accuracy.markdown(res, quick=quick, figure=str(fig.relative_to(ROOT)))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -1012,6 +1022,7 @@ def main(argv=None):
         "stacks": section_stacks,
         "real": lambda quick: section_real(quick, seed_base),
         "cloud": section_cloud,
+        "accuracy": section_accuracy,
     }
     for key, fn in sections.items():
         if a.only and key not in a.only:
