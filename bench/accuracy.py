@@ -55,7 +55,7 @@ from ellipca_cli.topology import reconstruct_slice
 
 ROOT = Path(__file__).resolve().parent.parent
 
-RADII = (3, 5, 10, 20, 50, 100)
+RADII = (3, 5, 10, 30, 100)  # time grows with length: r = 20 and 50 cost a third more
 NOISES = (0.5, 1, 2, 3, 4, 6)
 SEEDS = 10
 RADII_QUICK = (3, 10, 100)
@@ -797,7 +797,8 @@ def figure(res: dict, path: str | Path) -> None:
     axes[0].legend(fontsize=8, ncol=2)
     fig.suptitle(
         f"Accuracy against noise, refinement on (solid) and off (dashed); "
-        f"{res['seeds']} seeds × 2 samplings per point, runs with the right topology",
+        f"{res['seeds']} seeds × 2 samplings per point, over the runs with the right "
+        "topology (a gap: none)",
         fontsize=11,
     )
     fig.tight_layout()

@@ -279,7 +279,7 @@ def scenes(draw):
         if inner.geom_type != "Polygon" or inner.area < 50:
             inner = None
         else:
-            rings.append(np.asarray(inner.exterior.coords)[:-1][::-1])  # a hole: clockwise
+            rings.append(np.asarray(inner.exterior.coords)[:-1])
     elif kind == "touching":
         gap = draw(st.floats(0.02, 1.0)) * band
         other = _star(draw(st.floats(12.0, 40.0)), (0.0, 0.0), hs[::-1], 2000)
@@ -301,9 +301,9 @@ def scenes(draw):
         q = np.asarray(shrunk.exterior.segmentize(radius / 2).coords)[:-1]
         q = shapely.simplify(shapely.LinearRing(q), 0.01 * radius).coords[:-1]
         q = np.asarray(q)
-        if signed_area(q) * signed_area(ring) < 0:
-            q = q[::-1]
         depth = 1 if (kind == "nested" and k == 1) else 0
+        if (signed_area(q) > 0) == bool(depth):  # outlines counter-clockwise, holes not
+            q = q[::-1]
         contours.append(Contour(q, True, depth, 0 if depth else None))
     return contours, pts, radius, band
 
