@@ -11,7 +11,8 @@ xfail whose reason is the figure measured on this grid.
   than unrefined (per curve and radius);
 * area error ≤ 1 % for closed curves at noise ≤ 3 δn, radii ≥ 10 δn;
 * the fraction of the sample inside a closed contour within 45-55 %;
-* the hand stack's mesh volume within 1 % of the true mesh's;
+* the hand stack's mesh volume within 1 % of the true mesh's, and half of each slice's
+  points inside its contours (the issue's finger measure);
 * the unit circle of 100 points with "noise of 0.5 across it" (read as a band 0.5 wide,
   ±0.25, as the issue words it): mean radial error ≤ 0.04; the ±0.5 reading as well.
 
@@ -161,22 +162,29 @@ def test_half_the_sample_inside_each_closed_contour(noise):
 
 
 @pytest.fixture(scope="module")
-def hand_mesh(tmp_path_factory):
+def hand_run(tmp_path_factory):
     """The committed hand stack through run_stack (refinement on, the default)."""
     import trimesh
 
     from ellipca_cli.pipeline import run_stack
 
-    out = tmp_path_factory.mktemp("accuracy") / "hand"
-    res = run_stack(ROOT / "sample_data" / "hand", out, workers=2, topology_params=TopologyParams())
-    assert res.exit_code == 0
     src = ROOT / "sample_data" / "hand"
+    out = tmp_path_factory.mktemp("accuracy") / "hand"
+    res = run_stack(src, out, workers=2, topology_params=TopologyParams())
+    assert res.exit_code == 0
     man = json.loads((src / "manifest.json").read_text())
-    return (
-        trimesh.load(out / "mesh.stl", force="mesh"),
-        trimesh.load(src / "truth" / "mesh.ply", force="mesh"),
-        (float(man["z"][0]), float(man["z"][-1])),
-    )
+    return {
+        "outcome": res,
+        "manifest": man,
+        "mesh": trimesh.load(out / "mesh.stl", force="mesh"),
+        "truth": trimesh.load(src / "truth" / "mesh.ply", force="mesh"),
+        "slab": (float(man["z"][0]), float(man["z"][-1])),
+    }
+
+
+@pytest.fixture(scope="module")
+def hand_mesh(hand_run):
+    return hand_run["mesh"], hand_run["truth"], hand_run["slab"]
 
 
 @pytest.mark.slow
@@ -201,6 +209,34 @@ def test_hand_mesh_volume_between_the_end_slices_within_one_percent(hand_mesh):
     assert abs(err) <= A.VOLUME_GOAL, f"{100 * err:+.2f} %"
 
 
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="hand_012 0.402, hand_018 0.323, hand_020 0.333 (area -2.6, -4.4, -2.6 %): the "
+    "slices the neighbour repair reconstructs (stack.reconstruct_with_prior) are not refined; "
+    "every other slice 0.452-0.549; issue 12",
+)
+def test_every_hand_slice_holds_half_its_points(hand_run):
+    # the issue's finger measure, per slice: of each true contour's own points (those
+    # nearest to it), the fraction inside the contour matched to it, averaged over the slice
+    from ellipca_cli.io import read_contours_csv, read_slice
+
+    src = ROOT / "sample_data" / "hand"
+    man, res = hand_run["manifest"], hand_run["outcome"]
+    lo, hi = A.INSIDE_GOAL
+    bad = {}
+    for k, f in enumerate(man["files"]):
+        truth, _ = read_contours_csv(src / "truth" / f.replace(".xyz", ".csv"))
+        j = int(np.argmin(np.abs(res.z - man["z"][k])))
+        ms = A.contour_matches(res.contours[j], truth, read_slice(src / f).points)
+        assert all(m["matched"] for m in ms), f
+        frac = float(np.mean([m["inside"] for m in ms]))
+        if not lo <= frac <= hi:
+            bad[f] = round(frac, 3)
+    assert not bad, f"inside fraction: {bad}"
+
+
 def test_slab_volume_is_the_volume_between_the_planes():
     import trimesh
 
@@ -215,11 +251,14 @@ def test_slab_volume_is_the_volume_between_the_planes():
 @pytest.mark.parametrize(
     "half_width",
     [
-        0.25,  # a band 0.5 wide: "noise of 0.5 across it", the issue's wording
+        # a band 0.5 wide: "noise of 0.5 across it", the issue's wording (met, 0.03, by the
+        # small-section fit, with or without refinement; the issue's "today 0.11" is the
+        # ±0.5 reading's figure)
+        0.25,
         _miss(
             0.5,
             "mean radial error 0.070 (even), 0.075 (random), the same without refinement: "
-            "a loop shorter than refine_min_loop R is fitted whole, not refined",
+            "a section within small_extent R is fitted whole (a 24-gon) and left unrefined",
         ),
     ],
 )
