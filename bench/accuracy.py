@@ -50,8 +50,8 @@ from ellipca_cli.contour import Contour, resample, signed_area
 from ellipca_cli.errors import EllipcaError
 from ellipca_cli.geometry import densify
 from ellipca_cli.params import TopologyParams
+from ellipca_cli.reconstruction import reconstruct_slice
 from ellipca_cli.synth import sample_contours, sample_random_positions
-from ellipca_cli.topology import reconstruct_slice
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -148,7 +148,7 @@ def test_closed_contour_area_within_one_percent(noise):
         _miss(2, "ellipse r = 10: 0.399"),
         3,
         _miss(4, "circle r = 10: 0.405"),
-        _miss(6, "circle r = 10: 0.429"),
+        6,
     ],
 )
 def test_half_the_sample_inside_each_closed_contour(noise):

@@ -62,7 +62,14 @@ def _ellipse(sub: np.ndarray, noise: float, tn: Tuning) -> np.ndarray | None:
                 cands.append(c)
     pts = shapely.points(x)
     err = [float(np.median(shapely.distance(pts, shapely.LinearRing(c)))) for c in cands]
-    return ctr + scale * cands[int(np.argmin(err))]
+    best = cands[int(np.argmin(err))]
+    # an n-gon inscribed in the ellipse holds n sin(2π/n) / 2π of its area (1.1 % short
+    # for 24): grown about its centre by the root of the inverse, it holds all of it,
+    # its vertices as far outside the ellipse as its edges' middles are inside
+    n = len(th)
+    grow = float(np.sqrt(2.0 * np.pi / (n * np.sin(2.0 * np.pi / n))))
+    mid = best.mean(axis=0)
+    return ctr + scale * (mid + grow * (best - mid))
 
 
 def _fit_ellipse(x: np.ndarray, th: np.ndarray) -> np.ndarray | None:
