@@ -50,6 +50,7 @@ __all__ = [
     "atomic_file",
     "format_contours_csv",
     "natural_key",
+    "read_contour_objects",
     "read_contours_csv",
     "read_contours_dir",
     "read_slice",
@@ -651,18 +652,30 @@ def atomic_dir(path: str | os.PathLike, *, force: bool = False) -> Iterator[Path
 # ---------------------------------------------------------------- contours CSV
 
 CONTOUR_HEADER = "contour,closed,x,y,z"
+#: the header of a stack's contour CSV (``ellipca run``): with each contour's object ID
+CONTOUR_HEADER_OBJECTS = "contour,object,closed,x,y,z"
 
 
-def write_contours_csv(path: str | os.PathLike, contours: Sequence[Contour], z: float) -> None:
+def write_contours_csv(
+    path: str | os.PathLike,
+    contours: Sequence[Contour],
+    z: float,
+    *,
+    objects: Sequence[int | None] | None = None,
+) -> None:
     """Write one slice's contours: header ``contour,closed,x,y,z``, one row per vertex.
 
-    Closed contours do not repeat their first vertex. Written atomically.
+    Closed contours do not repeat their first vertex. With ``objects`` (a stack's
+    object IDs, :func:`ellipca_cli.stack.object_ids`) the header is
+    ``contour,object,closed,x,y,z``. Written atomically.
 
     Parameters
     ----------
     path : path-like
     contours : sequence of Contour
     z : float
+    objects : sequence of int or None, optional
+        Each contour's object ID (None, written as an empty field: an open curve).
 
     Examples
     --------
@@ -672,8 +685,11 @@ def write_contours_csv(path: str | os.PathLike, contours: Sequence[Contour], z: 
     >>> write_contours_csv(p, [c], 2.5)
     >>> p.read_text().splitlines()[:2]
     ['contour,closed,x,y,z', '0,1,0,0,2.5']
+    >>> write_contours_csv(p, [c], 2.5, objects=[4])
+    >>> p.read_text().splitlines()[:2]
+    ['contour,object,closed,x,y,z', '0,4,1,0,0,2.5']
     """
-    text = format_contours_csv(contours, z)
+    text = format_contours_csv(contours, z, objects=objects)
     with atomic_file(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
 
@@ -682,22 +698,33 @@ _TRAILING_ZERO = re.compile(r"(?<=\d)\.0(?=,|$)", re.MULTILINE)
 
 
 def format_contours_csv(
-    contours: Sequence[Contour], z: float, *, frame: Frame | None = None
+    contours: Sequence[Contour],
+    z: float,
+    *,
+    frame: Frame | None = None,
+    objects: Sequence[int | None] | None = None,
 ) -> str:
     """Format contours as the CSV text :func:`write_contours_csv` writes.
 
     With a ``frame`` the contours (in slice coordinates, at level ``z``) are written in
     world coordinates: x, y, z of every vertex (z then varies along a contour of a
-    plane that is not horizontal).
+    plane that is not horizontal). With ``objects``, each contour's object ID goes in an
+    ``object`` column after ``contour``.
     """
-    lines = [CONTOUR_HEADER]
+    if objects is not None and len(objects) != len(contours):
+        raise ValueError(f"objects must have {len(contours)} entries, got {len(objects)}")
+    lines = [CONTOUR_HEADER if objects is None else CONTOUR_HEADER_OBJECTS]
     for k, c in enumerate(contours):
         cl = int(bool(c.closed))
+        if objects is None:
+            head = f"{k},{cl}"
+        else:
+            head = f"{k},{'' if objects[k] is None else int(objects[k])},{cl}"  # type: ignore[arg-type]
         if frame is None or frame.is_identity():
-            lines.extend(f"{k},{cl},{x!r},{y!r},{z!r}" for x, y in c.points.tolist())
+            lines.extend(f"{head},{x!r},{y!r},{z!r}" for x, y in c.points.tolist())
             continue
         pts = frame.to_world(np.column_stack([c.points, np.full(len(c.points), z)]))
-        lines.extend(f"{k},{cl},{x!r},{y!r},{w!r}" for x, y, w in pts.tolist())
+        lines.extend(f"{head},{x!r},{y!r},{w!r}" for x, y, w in pts.tolist())
     # repr of floats is the shortest round-tripping form; drop a trailing ".0"
     return _TRAILING_ZERO.sub("", "\n".join(lines) + "\n")
 
@@ -707,8 +734,11 @@ def read_contours_csv(
 ) -> tuple[list[Contour], float | None]:
     """Read a contour CSV written by :func:`write_contours_csv`.
 
-    Nesting depth and parents are recomputed from geometry by the caller when needed
-    (:func:`ellipca_cli.topology.nest`); here every contour has depth 0.
+    Reads both headers, ``contour,closed,x,y,z`` and a stack's
+    ``contour,object,closed,x,y,z`` (the object IDs are checked, not returned: see
+    :func:`read_contour_objects`). Nesting depth and parents are recomputed from
+    geometry by the caller when needed (:func:`ellipca_cli.topology.nest`); here every
+    contour has depth 0.
 
     Parameters
     ----------
@@ -727,25 +757,70 @@ def read_contours_csv(
     ------
     SliceFileError
     """
+    contours, z, _ = _read_contours(path, frame)
+    return contours, z
+
+
+def read_contour_objects(path: str | os.PathLike) -> list[int | None]:
+    """Read each contour's object ID from a stack's contour CSV (``ellipca run``).
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    list of int or None
+        In the file's contour order; None for an open curve, and for every contour of a
+        file without the ``object`` column.
+
+    Raises
+    ------
+    SliceFileError
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "c.csv"
+    >>> c = Contour(np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), closed=True)
+    >>> write_contours_csv(p, [c, c], 0.0, objects=[3, None])
+    >>> read_contour_objects(p)
+    [3, None]
+    """
+    return _read_contours(path, None)[2]
+
+
+def _read_contours(
+    path: str | os.PathLike, frame: Frame | None
+) -> tuple[list[Contour], float | None, list[int | None]]:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
         raise SliceFileError(str(p), f"cannot read file: {err}") from err
     lines = text.splitlines()
-    if not lines or lines[0].strip().replace(" ", "") != CONTOUR_HEADER:
-        raise SliceFileError(str(p), f"expected header {CONTOUR_HEADER!r}", line=1)
+    header = lines[0].strip().replace(" ", "") if lines else ""
+    if header not in (CONTOUR_HEADER, CONTOUR_HEADER_OBJECTS):
+        raise SliceFileError(
+            str(p), f"expected header {CONTOUR_HEADER!r} or {CONTOUR_HEADER_OBJECTS!r}", line=1
+        )
+    with_obj = header == CONTOUR_HEADER_OBJECTS
+    n_fields = 6 if with_obj else 5
     ids: list[int] = []
+    objs: list[int | None] = []
     closed: list[int] = []
     xyz: list[tuple[float, float, float]] = []
     for lineno, raw in enumerate(lines[1:], start=2):
         if not raw.strip():
             continue
         f = raw.split(",")
-        if len(f) != 5:
-            raise SliceFileError(str(p), f"expected 5 fields, found {len(f)}", line=lineno)
+        if len(f) != n_fields:
+            raise SliceFileError(str(p), f"expected {n_fields} fields, found {len(f)}", line=lineno)
+        if with_obj:
+            o = f.pop(1).strip()
         try:
             ids.append(int(f[0]))
+            objs.append(int(o) if with_obj and o else None)
             closed.append(int(f[1]))
             xyz.append((float(f[2]), float(f[3]), float(f[4])))
         except ValueError:
@@ -753,12 +828,13 @@ def read_contours_csv(
         if not np.isfinite(xyz[-1]).all():
             raise SliceFileError(str(p), f"non-finite value in {raw!r}", line=lineno)
     if not xyz:
-        return [], None
+        return [], None, []
     arr = np.asarray(xyz)
     if frame is not None:
         arr = frame.to_local(arr)
     ida = np.asarray(ids)
     out = []
+    out_objs: list[int | None] = []
     zs = arr[:, 2]
     for k in dict.fromkeys(ids):
         sel = ida == k
@@ -767,8 +843,12 @@ def read_contours_csv(
         cl = {closed[i] for i in np.flatnonzero(sel)}
         if len(cl) != 1:
             raise SliceFileError(str(p), f"contour {k} has mixed closed flags")
+        ob = {objs[i] for i in np.flatnonzero(sel)}
+        if len(ob) != 1:
+            raise SliceFileError(str(p), f"contour {k} has mixed object IDs")
         out.append(Contour(arr[sel, :2], closed=bool(cl.pop())))
-    return out, float(np.median(zs))
+        out_objs.append(ob.pop())
+    return out, float(np.median(zs)), out_objs
 
 
 def read_contours_dir(

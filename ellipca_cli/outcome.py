@@ -37,9 +37,9 @@ class SliceOutcome:
         Curves that could not close.
     trace : TraceResult or None
         The tracer's fragments, kept for the plots and for ``split=auto``.
-    csv : str or None
-        Its contour CSV in slice coordinates, formatted in the worker (None: format it
-        when writing).
+    objects : list of int or None
+        The object ID of each contour (:func:`ellipca_cli.stack.object_ids`): the same
+        body keeps its ID from slice to slice; None for an open curve.
     error : str or None
         Why it failed, e.g. ``"ReconstructionError: no closed contour"``.
     traceback : str or None
@@ -62,7 +62,7 @@ class SliceOutcome:
     crossings: list[Any] = field(default_factory=list)
     unclosed: list[OpenEnd] = field(default_factory=list)
     trace: Any = None
-    csv: str | None = None
+    objects: list[int | None] = field(default_factory=list)
     error: str | None = None
     traceback: str | None = None
     repaired_from: int | None = None

@@ -646,3 +646,12 @@ def split_kwargs(kwargs: dict[str, Any]) -> tuple[TraceParams, TopologyParams]:
     t = replace(TraceParams(), **{k: v for k, v in kwargs.items() if k in tnames})
     g = replace(TopologyParams(), **{k: v for k, v in kwargs.items() if k in gnames})
     return t, g
+
+
+#: A contour of a branching or merging slab continues an object of the slice next to
+#: it (keeps its ID, :func:`ellipca_cli.stack.object_ids`) when their overlap is more
+#: than this fraction of each one's region: above a half, a contour continues at most
+#: one contour on each side (two disjoint overlaps cannot both exceed half of it), so
+#: a palm that splits into five fingers of a fifth of its area ends there, each finger
+#: a new object, while a palm that sheds a thumb keeps its ID (0.5).
+OBJECT_CONTINUATION = 0.5

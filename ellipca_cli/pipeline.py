@@ -55,7 +55,13 @@ from .io import (
 from .outcome import SliceOutcome
 from .params import RunConfig, SplitMode, is_strict, strict_scope
 from .report import build_report, file_error_entry, slice_entry, unclosed_entries
-from .stack import fill_missing, find_gaps, repair_from_neighbours, resplit_from_neighbours
+from .stack import (
+    fill_missing,
+    find_gaps,
+    object_ids,
+    repair_from_neighbours,
+    resplit_from_neighbours,
+)
 
 __all__ = [
     "RunConfig",
@@ -257,13 +263,10 @@ def _map_dask(fn: Callable, jobs: list, cfg: RunConfig, desc: str) -> list:
 
 
 def _slice_job(args: tuple[np.ndarray, float, RunConfig, bool]) -> SliceOutcome:
-    """Reconstruct one slice in a worker: a bad slice or a bug is returned, not raised.
-
-    Also formats the slice's contour CSV, so that the parent only writes bytes.
-    """
+    """Reconstruct one slice in a worker: a bad slice or a bug is returned, not raised."""
     from .topology import reconstruct_slice
 
-    points, z, cfg, keep_trace = args
+    points, _z, cfg, keep_trace = args
     t0 = time.perf_counter()
     try:
         with strict_scope(cfg.checks):
@@ -288,7 +291,6 @@ def _slice_job(args: tuple[np.ndarray, float, RunConfig, bool]) -> SliceOutcome:
         unclosed=list(res.integration.unclosed),
         # split=auto integrates a slice with crossings again, reusing its fragments
         trace=res.trace if keep_trace or res.integration.stats["crossings_split"] else None,
-        csv=format_contours_csv(res.contours, z),
     )
 
 
@@ -306,6 +308,9 @@ def reconstruct_stack(
     crossings is integrated again with its neighbours as reference; with
     ``config.repair`` slices that do not correspond one to one with a neighbour are
     reconstructed again with that neighbour as a prior (:mod:`ellipca_cli.stack`).
+    Each reconstructed slice's contours then get their object IDs
+    (:func:`ellipca_cli.stack.object_ids`, ``SliceOutcome.objects``): the same body
+    keeps its ID from slice to slice.
 
     Parameters
     ----------
@@ -344,14 +349,20 @@ def reconstruct_stack(
                 repair_from_neighbours(
                     slices, outcomes, cfg.trace, cfg.topology, map_fn=map_fn, progress=show
                 )
-    for o in outcomes:
-        if not cfg.plots:
-            o.trace = None
-        if o.ok and not any(c.closed for c in o.contours):
-            # a slice fails only without any closed contour (a curve left open beside
-            # a closed one is reported, not fatal); the message says where and why
-            why = describe_unclosed(unclosed_entries(o.unclosed)) if o.unclosed else ""
-            o.error = "ReconstructionError: no closed contour" + (f"; {why}" if why else "")
+        for o in outcomes:
+            if not cfg.plots:
+                o.trace = None
+            if o.ok and not any(c.closed for c in o.contours):
+                # a slice fails only without any closed contour (a curve left open beside
+                # a closed one is reported, not fatal); the message says where and why
+                why = describe_unclosed(unclosed_entries(o.unclosed)) if o.unclosed else ""
+                o.error = "ReconstructionError: no closed contour" + (f"; {why}" if why else "")
+        # object IDs over the slices that are lofted (across a failed one, as the loft)
+        good = [o for o in outcomes if o.ok]
+        zz = np.array([s.z for s, o in zip(slices, outcomes, strict=True) if o.ok])
+        ids = object_ids([o.contours for o in good], zz, params=cfg.loft, map_fn=map_fn)
+        for o, obj in zip(good, ids, strict=True):
+            o.objects = obj
     return outcomes
 
 
@@ -444,9 +455,7 @@ def _write_contours(
     for s, o in zip(slices, outcomes, strict=True):
         if not o.ok:
             continue
-        csv = o.csv
-        if frame is not None or csv is None:
-            csv = format_contours_csv(o.contours, s.z, frame=frame)
+        csv = format_contours_csv(o.contours, s.z, frame=frame, objects=o.objects)
         (tmp / "contours" / f"{s.stem}.csv").write_text(csv, encoding="utf-8")
     if frame is not None:
         # `ellipca loft OUT/contours` maps the world coordinates back into the frame
@@ -458,15 +467,23 @@ def _write_contours(
 def _plot_slice_job(args: tuple) -> None:
     from . import plot
 
-    path, points, contours, fragments, crossings, title = args
-    plot.plot_slice(path, points, contours, fragments=fragments, crossings=crossings, title=title)
+    path, points, contours, objects, fragments, crossings, title = args
+    plot.plot_slice(
+        path,
+        points,
+        contours,
+        objects=objects,
+        fragments=fragments,
+        crossings=crossings,
+        title=title,
+    )
 
 
 def _plot_stack_job(args: tuple) -> None:
     from . import plot
 
-    path, contours, z = args
-    plot.plot_stack(path, contours, z)
+    path, contours, z, objects = args
+    plot.plot_stack(path, contours, z, objects=objects)
 
 
 def _slice_title(s: Slice, o: SliceOutcome, slices: list[Slice]) -> str:
@@ -490,6 +507,7 @@ def _submit_plots(
                 folder / f"{slices[k].stem}.png",
                 slices[k].points,
                 outcomes[k].contours,
+                outcomes[k].objects,
                 outcomes[k].trace.fragments if outcomes[k].trace is not None else None,
                 outcomes[k].crossings,
                 _slice_title(slices[k], outcomes[k], slices),
@@ -500,7 +518,15 @@ def _submit_plots(
     if good:
         zz = np.array([slices[k].z for k in good])
         jobs.append(
-            (_plot_stack_job, (folder / "stack.png", [outcomes[k].contours for k in good], zz))
+            (
+                _plot_stack_job,
+                (
+                    folder / "stack.png",
+                    [outcomes[k].contours for k in good],
+                    zz,
+                    [outcomes[k].objects for k in good],
+                ),
+            )
         )
     if ex is None:
         return [lambda fn=fn, a=a: fn(a) for fn, a in jobs]

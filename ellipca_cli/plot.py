@@ -19,7 +19,7 @@ import numpy as np
 
 from .contour import Contour
 
-__all__ = ["MeshRenderer", "plot_mesh", "plot_slice", "plot_stack", "preload"]
+__all__ = ["MeshRenderer", "object_colour", "plot_mesh", "plot_slice", "plot_stack", "preload"]
 
 log = logging.getLogger(__name__)
 
@@ -41,18 +41,74 @@ def preload() -> None:
     _plt()
 
 
+# the slice figure's width (inches) and resolution; its height follows the sample
+_SLICE_WIDTH = 8.5
+_SLICE_DPI = 100
+# the axes' box in figure fractions: the legend has the right-hand strip
+_SLICE_AXES = (0.09, 0.08, 0.66, 0.84)
+# contours named one by one in a slice's legend; the others are counted
+_LEGEND_CONTOURS = 12
+# the objects' colours (tab10 less its orange and grey, which the ellipse supports and
+# the points use), cycled by object ID
+_OBJECT_COLOURS = (0, 3, 2, 4, 5, 6, 8, 9)
+# one reusable slice figure per process (the pool's workers draw many slices each)
+_SLICE_FIGURE: list = []
+
+
+def object_colour(obj: int | None) -> tuple[float, float, float, float]:
+    """Return the colour of an object ID: the same in every slice plot and the stack figure.
+
+    Examples
+    --------
+    >>> object_colour(3) == object_colour(11), object_colour(None)
+    (True, (0.0, 0.0, 0.0, 1.0))
+    """
+    _plt()
+    from matplotlib import colormaps
+
+    if obj is None:
+        return (0.0, 0.0, 0.0, 1.0)
+    k = _OBJECT_COLOURS[obj % len(_OBJECT_COLOURS)]
+    return tuple(colormaps["tab10"](k))  # type: ignore[return-value]
+
+
+def _slice_figure():
+    """Return this process's slice figure and axes, emptied (made once, then reused).
+
+    A figure of its own canvas (no pyplot figure manager); reusing it keeps the axes'
+    tick and text machinery, which is most of the cost of a new figure.
+    """
+    if not _SLICE_FIGURE:
+        _plt()
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(_SLICE_WIDTH, _SLICE_WIDTH * 0.66), dpi=_SLICE_DPI)
+        FigureCanvasAgg(fig)
+        ax = fig.add_axes(_SLICE_AXES)
+        ax.set_aspect("equal")
+        _SLICE_FIGURE.extend([fig, ax])
+    fig, ax = _SLICE_FIGURE
+    for artist in [*ax.lines, *ax.collections]:
+        artist.remove()
+    if ax.legend_ is not None:
+        ax.legend_.remove()
+    return fig, ax
+
+
 def plot_slice(
     path: str | os.PathLike,
     points: np.ndarray,
     contours: list[Contour],
     *,
+    objects: list[int | None] | None = None,
     fragments: list | None = None,
     crossings: list | None = None,
     title: str = "",
     max_supports: int = 400,
     units: str = "input units",
 ) -> None:
-    """Draw the points, contours by component, split crossings and (thin) the supports.
+    """Draw the points, the contours by object, split crossings and (thin) the supports.
 
     Parameters
     ----------
@@ -60,8 +116,12 @@ def plot_slice(
         PNG to write.
     points : ndarray of shape (N, 2)
     contours : list of Contour
+    objects : list of int or None, optional
+        Each contour's object ID in the stack (:func:`ellipca_cli.stack.object_ids`):
+        its colour (:func:`object_colour`, the same in every slice) and its legend
+        entry. Without it each contour is its own colour. Holes are dashed.
     fragments : list of Fragment, optional
-        Traced fragments; their supports are drawn (disks grey, ellipses orange).
+        Traced fragments; their supports are drawn (disks blue, ellipses orange).
     crossings : list of Crossing, optional
     title : str
     max_supports : int
@@ -69,19 +129,20 @@ def plot_slice(
     units : str
         Axis-label units.
     """
-    plt = _plt()
-    from matplotlib.collections import EllipseCollection
+    from matplotlib.collections import EllipseCollection, LineCollection
+    from matplotlib.lines import Line2D
 
-    # a fixed layout (the legend in the right-hand strip): one draw when saving, where
-    # bbox_inches="tight" costs a second one
+    fig, ax = _slice_figure()
     # (the height follows the sample's aspect, so a long slice is not a strip in a square)
     ext = np.ptp(points, axis=0) if len(points) else np.ones(2)
     aspect = float(np.clip(ext[1] / max(float(ext[0]), 1e-12), 0.35, 1.2))
-    fig = plt.figure(figsize=(8.5, max(3.2, 8.5 * 0.66 * aspect / 0.84)), dpi=100)
-    ax = fig.add_axes((0.09, 0.08, 0.66, 0.84))
+    w, h = _SLICE_AXES[2], _SLICE_AXES[3]
+    fig.set_size_inches(_SLICE_WIDTH, max(3.2, _SLICE_WIDTH * w * aspect / h))
+    handles: list = []
     # the points on top, in a dark grey; supports a thin, faint overlay beneath them
-    ax.scatter(
-        points[:, 0], points[:, 1], s=3, c="0.25", lw=0, zorder=3, label=_n(len(points), "point")
+    ax.scatter(points[:, 0], points[:, 1], s=3, c="0.25", lw=0, zorder=3)
+    handles.append(
+        Line2D([], [], ls="", marker="o", ms=2, c="0.25", label=_n(len(points), "point"))
     )
     if fragments:
         centers = np.vstack([f.center for f in fragments])
@@ -90,67 +151,87 @@ def plot_slice(
         foc = np.concatenate([f.focal for f in fragments])
         disk = np.flatnonzero(foc == 0)[:: max(1, int(np.sum(foc == 0)) // max_supports)]
         ell = np.flatnonzero(foc > 0)
-        if len(disk):
-            d = 2 * rad[disk]
-            ax.add_collection(
-                EllipseCollection(
-                    d,
-                    d,
-                    np.zeros(len(disk)),
-                    units="xy",
-                    offsets=centers[disk],
-                    offset_transform=ax.transData,
-                    facecolors="none",
-                    edgecolors="tab:blue",
-                    linewidths=0.3,
-                    alpha=0.3,
-                    zorder=1,
-                )
-            )
-            ax.plot([], [], c="tab:blue", lw=0.6, alpha=0.5, label=_n(len(disk), "disk support"))
-        if len(ell):
-            a = rad[ell]
-            b = np.sqrt(np.maximum(a * a - (foc[ell] / 2) ** 2, 0.0))
-            ang = np.degrees(np.arctan2(axes[ell][:, 1], axes[ell][:, 0]))
+        for sel, colour, lw, alpha, noun in (
+            (disk, "tab:blue", 0.3, 0.3, "disk support"),
+            (ell, "tab:orange", 0.4, 0.5, "ellipse support"),
+        ):
+            if not len(sel):
+                continue
+            a = rad[sel]
+            b = np.sqrt(np.maximum(a * a - (foc[sel] / 2) ** 2, 0.0))
+            ang = np.degrees(np.arctan2(axes[sel][:, 1], axes[sel][:, 0]))
             ax.add_collection(
                 EllipseCollection(
                     2 * a,
                     2 * b,
                     ang,
                     units="xy",
-                    offsets=centers[ell],
+                    offsets=centers[sel],
                     offset_transform=ax.transData,
                     facecolors="none",
-                    edgecolors="tab:orange",
-                    linewidths=0.4,
-                    alpha=0.5,
+                    edgecolors=colour,
+                    linewidths=lw,
+                    alpha=alpha,
                     zorder=1,
                 )
             )
-            ax.plot([], [], c="tab:orange", lw=0.6, label=_n(len(ell), "ellipse support"))
-    cmap = plt.get_cmap("tab10")
+            handles.append(Line2D([], [], c=colour, lw=0.6, label=_n(len(sel), noun)))
+    # the contours in one collection; a legend entry per contour (the first few)
+    segs, colours, styles, named = [], [], [], []
     for k, c in enumerate(contours):
         p = np.vstack([c.points, c.points[:1]]) if c.closed else c.points
         kind = "hole" if c.closed and c.depth % 2 else ("closed" if c.closed else "open")
-        ax.plot(
-            p[:, 0], p[:, 1], "-", lw=1.4, c=cmap(k % 10), zorder=2, label=f"contour {k} ({kind})"
+        obj = objects[k] if objects is not None else k
+        colour = object_colour(obj)
+        style = "--" if kind == "hole" else (":" if kind == "open" else "-")
+        segs.append(p)
+        colours.append(colour)
+        styles.append(style)
+        if k < _LEGEND_CONTOURS:
+            who = f"object {obj}: " if objects is not None and obj is not None else ""
+            key = (obj if objects is not None and obj is not None else len(contours), k)
+            line = Line2D([], [], c=colour, ls=style, lw=1.4, label=f"{who}contour {k} ({kind})")
+            named.append((key, line))
+    # in object order: the legend reads the same from slice to slice
+    handles += [h for _, h in sorted(named, key=lambda t: t[0])]
+    if len(contours) > _LEGEND_CONTOURS:
+        handles.append(
+            Line2D(
+                [], [], ls="", label=f"and {_n(len(contours) - _LEGEND_CONTOURS, 'more contour')}"
+            )
+        )
+    if segs:
+        ax.add_collection(
+            LineCollection(segs, colors=colours, linestyles=styles, linewidths=1.4, zorder=2)
         )
     if crossings:
         xy = np.array([c.point for c in crossings])
-        ax.plot(
-            xy[:, 0], xy[:, 1], "kx", ms=5, mew=1.2, zorder=4, label=_n(len(xy), "split crossing")
+        ax.plot(xy[:, 0], xy[:, 1], "kx", ms=5, mew=1.2, zorder=4)
+        handles.append(
+            Line2D(
+                [], [], ls="", marker="x", ms=5, mew=1.2, c="k", label=_n(len(xy), "split crossing")
+            )
         )
-    ax.set_aspect("equal")
-    ax.autoscale_view()
+    # the data's box with a small margin (the curves and the points); the aspect is
+    # kept equal by widening the shorter side
+    allp = [points, *segs] if len(points) else segs
+    if allp:
+        q = np.vstack(allp)
+        lo, hi = q.min(axis=0), q.max(axis=0)
+        pad = 0.04 * float(np.max(hi - lo) or 1.0)
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[1] - pad, hi[1] + pad)
     ax.set_xlabel(f"x ({units})")
     ax.set_ylabel(f"y ({units})")
-    ax.set_title(title or "slice reconstruction")
+    # a fixed title position: the automatic one measures every tick label first
+    ax.set_title(title or "slice reconstruction", y=1.0, pad=6)
     # beside the axes, so that it never hides a curve
-    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, framealpha=0.8)
+    ax.legend(
+        handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, framealpha=0.8
+    )
     # light PNG compression: a figure per slice, written in the workers (zlib level 1
     # encodes several times faster, for files about 1.5x larger)
     fig.savefig(path, pil_kwargs={"compress_level": 1})
-    plt.close(fig)
 
 
 def _n(n: int, noun: str) -> str:
@@ -165,37 +246,64 @@ def _n(n: int, noun: str) -> str:
 
 
 def plot_stack(
-    path: str | os.PathLike, contours: list[list[Contour]], z: np.ndarray, *, title: str = ""
+    path: str | os.PathLike,
+    contours: list[list[Contour]],
+    z: np.ndarray,
+    *,
+    objects: list[list[int | None]] | None = None,
+    title: str = "",
 ) -> None:
-    """All contours of a stack drawn in 3D at their levels.
+    """All contours of a stack drawn in 3D at their levels, coloured by object.
 
     Parameters
     ----------
     path : path-like
     contours : list (S) of list of Contour
     z : ndarray of shape (S,)
+    objects : list (S) of list of int or None, optional
+        Each contour's object ID (:func:`ellipca_cli.stack.object_ids`): its colour, as
+        in the slice plots (:func:`object_colour`), and a legend of the objects. Without
+        it the contours are coloured by z.
     title : str
     """
     plt = _plt()
+    from matplotlib.lines import Line2D
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
     fig = plt.figure(figsize=(8, 7), dpi=110)
-    ax = fig.add_subplot(projection="3d")
+    ax = fig.add_axes((0.0, 0.07, 0.84, 0.86), projection="3d")
     cmap = plt.get_cmap("viridis")
     zr = (z.min(), z.max()) if len(z) else (0, 1)
-    for cs, zk in zip(contours, z, strict=True):
-        col = cmap((zk - zr[0]) / ((zr[1] - zr[0]) or 1))
-        for c in cs:
+    # one collection for the whole stack: a line per contour
+    segs, colours = [], []
+    for k, (cs, zk) in enumerate(zip(contours, z, strict=True)):
+        for i, c in enumerate(cs):
             p = np.vstack([c.points, c.points[:1]]) if c.closed else c.points
-            ax.plot(p[:, 0], p[:, 1], zs=zk, lw=0.8, c=col)
+            segs.append(np.column_stack([p, np.full(len(p), zk)]))
+            if objects is not None:
+                colours.append(object_colour(objects[k][i]))
+            else:
+                colours.append(cmap((zk - zr[0]) / ((zr[1] - zr[0]) or 1)))
+    if segs:
+        ax.add_collection3d(Line3DCollection(segs, colors=colours, linewidths=0.8))
     ax.set_xlabel("x (input units)")
     ax.set_ylabel("y (input units)")
     ax.set_zlabel("z (input units)")
     _equal_3d(ax, contours, z)
     n = sum(len(c) for c in contours)
-    ax.set_title(title or f"{_n(n, 'contour')} on {_n(len(z), 'slice')}")
+    ax.set_title(title or f"{_n(n, 'contour')} on {_n(len(z), 'slice')}", y=1.0)
+    if objects is not None:
+        ids = sorted({o for row in objects for o in row if o is not None})
+        shown = ids[:_LEGEND_CONTOURS]
+        handles = [Line2D([], [], c=object_colour(o), lw=1.4, label=f"object {o}") for o in shown]
+        if len(ids) > len(shown):
+            handles.append(Line2D([], [], ls="", label=f"and {len(ids) - len(shown)} more"))
+        if handles:
+            fig.legend(handles=handles, loc="center right", fontsize=7, framealpha=0.8)
     from matplotlib.ticker import MaxNLocator
 
     ax.zaxis.set_major_locator(MaxNLocator(4))
-    fig.savefig(path, bbox_inches="tight", pad_inches=0.3)
+    fig.savefig(path, pil_kwargs={"compress_level": 1})
     plt.close(fig)
 
 

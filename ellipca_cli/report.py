@@ -20,7 +20,14 @@ from .outcome import SliceOutcome
 from .params import RunConfig
 from .topology.closure import OpenEnd
 
-__all__ = ["build_report", "file_error_entry", "slice_entry", "sort_slices", "unclosed_entries"]
+__all__ = [
+    "build_report",
+    "file_error_entry",
+    "object_entries",
+    "slice_entry",
+    "sort_slices",
+    "unclosed_entries",
+]
 
 
 def unclosed_entries(unclosed: Iterable[OpenEnd]) -> list[dict[str, Any]]:
@@ -101,6 +108,8 @@ def slice_entry(s: Slice, o: SliceOutcome, *, prior_stem: str | None = None) -> 
         fragments=st["fragments"],
         crossings_split=st["crossings_split"],
         contours_closed=st["contours_closed"],
+        # each contour's object ID, in the contour CSV's order (None: an open curve)
+        objects=list(o.objects),
         contours_open=st["contours_open"],
         points_unexplained=st["points_unexplained"],
         point_accesses={
@@ -141,6 +150,46 @@ def sort_slices(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 pos = i + 1
         out.insert(pos, e)
     return out
+
+
+def object_entries(entries: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Return one entry per object ID: the slices it spans and its contours.
+
+    Parameters
+    ----------
+    entries : list of dict
+        Slice entries in z order (:func:`slice_entry`); those with ``objects``.
+
+    Returns
+    -------
+    list of dict
+        ``{"object", "first", "last", "slices", "contours"}`` by ID: the stems of its
+        first and last slices, how many slices and contours (outer boundaries and the
+        holes in them) it has.
+
+    Examples
+    --------
+    >>> es = [{"stem": "a", "objects": [0]}, {"stem": "b", "objects": [1, 2, None]}]
+    >>> es += [{"stem": "c", "objects": [2, 2]}]
+    >>> [(o["object"], o["first"], o["last"], o["slices"]) for o in object_entries(es)]
+    [(0, 'a', 'a', 1), (1, 'b', 'b', 1), (2, 'b', 'c', 2)]
+    """
+    out: dict[int, dict[str, Any]] = {}
+    for e in entries:
+        seen = set()
+        for obj in e.get("objects") or []:
+            if obj is None:
+                continue
+            o = out.setdefault(
+                obj,
+                {"object": obj, "first": e["stem"], "last": e["stem"], "slices": 0, "contours": 0},
+            )
+            o["contours"] += 1
+            if obj not in seen:
+                seen.add(obj)
+                o["slices"] += 1
+                o["last"] = e["stem"]
+    return [out[k] for k in sorted(out)]
 
 
 def _machine() -> dict[str, Any]:
@@ -203,6 +252,7 @@ def build_report(
         "frame": frame,
         "slices": entries,
         "gaps": gaps,
+        "objects": object_entries(entries),
         "mesh": mesh,
         "summary": {
             "slices": len(entries),

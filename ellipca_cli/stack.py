@@ -14,6 +14,7 @@ pipeline hands in the map function (a process pool's map) and a progress wrapper
 - :func:`resplit_from_neighbours`: ``split=auto``'s second pass, crossings reconnected
   with the neighbours' material as reference.
 - :func:`find_gaps`: where the z spacing jumps (lofted across, worth a warning).
+- :func:`object_ids`: a stable ID per body across slices, from the loft's correspondence.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from .contour import Contour, nest, polyline_length
 from .geometry import densify, near_curves
 from .io import Slice, Stack
 from .outcome import SliceOutcome
-from .params import TopologyParams, TraceParams
+from .params import OBJECT_CONTINUATION, LoftParams, TopologyParams, TraceParams
 from .pca import Scale
 from .topology import check_manifold, integrate, reconstruct_slice
 from .trace import trace, validate_points
@@ -38,6 +39,7 @@ __all__ = [
     "fill_missing",
     "find_gaps",
     "material_region",
+    "object_ids",
     "reconstruct_with_prior",
     "repair_from_neighbours",
     "resplit_from_neighbours",
@@ -362,7 +364,6 @@ def repair_from_neighbours(
             if r.contours_before is None:
                 r.contours_before = sum(1 for c in r.contours if c.closed)
             r.contours = cs
-            r.csv = None  # formatted when written
             r.repaired_from = j
             r.crossings = []
             r.unclosed = []  # every contour of an accepted repair is closed
@@ -418,7 +419,6 @@ def resplit_from_neighbours(
         )
         r = results[k]
         r.contours = res.contours
-        r.csv = None
         r.stats = res.stats
         r.crossings = res.integration.crossings
         r.unclosed = list(res.integration.unclosed)
@@ -458,3 +458,157 @@ def find_gaps(z: np.ndarray, *, factor: float = 1.5) -> list[tuple[int, int]]:
     if not h > 0:
         return []
     return [(int(i), int(i) + 1) for i in np.flatnonzero(d > factor * h)]
+
+
+# ---------------------------------------------------------------- object IDs
+
+
+def _nested(cs: list[Contour]) -> tuple[list[Contour], list[int]]:
+    """Return the closed contours nested as the loft nests them, and their indices in cs.
+
+    :func:`~ellipca_cli.contour.nest` reorders the curves (by decreasing area) and may
+    reverse them; each nested contour is found again among the originals by its
+    vertices.
+    """
+    idx = [k for k, c in enumerate(cs) if c.closed and len(c.points) >= 3]
+    nested = nest([cs[k].points for k in idx])
+    free = list(idx)
+    orig = []
+    for c in nested:
+        k = next(
+            k
+            for k in free
+            if len(cs[k].points) == len(c.points)
+            and (
+                np.array_equal(cs[k].points, c.points)
+                or np.array_equal(cs[k].points[::-1], c.points)
+            )
+        )
+        free.remove(k)
+        orig.append(k)
+    return nested, orig
+
+
+def _continuation_job(args: tuple) -> list[tuple[int, int]]:
+    """Return the pairs (i, j) of bodies of two consecutive slices where j continues i.
+
+    Runs in a worker. Indices are into each slice's own contour list. The pairs are the
+    loft's correspondence (:mod:`ellipca_cli.loft.correspondence`) between outer
+    boundaries (even depth): every pair of a one-to-one component, and in a branching
+    or merging component the pairs whose overlap exceeds ``OBJECT_CONTINUATION`` of
+    each one's nesting face.
+    """
+    from .loft.correspondence import _components, _faces, _match
+
+    a, b, prm, dz = args
+    (lo, oa), (hi, ob) = _nested(a), _nested(b)
+    if not lo or not hi:
+        return []
+    pairs = _match(lo, hi, prm, dz)
+    pa = pb = None
+    out = []
+    for ga, gb in _components(len(lo), len(hi), pairs):
+        if not ga or not gb or lo[ga[0]].depth % 2:
+            continue  # a contour without a partner, or holes (they follow their body)
+        if len(ga) == 1 and len(gb) == 1:
+            out.append((oa[ga[0]], ob[gb[0]]))
+            continue
+        if pa is None:
+            pa, pb = _faces(lo), _faces(hi)
+        for i, j in pairs:
+            if i not in ga or j not in gb:
+                continue
+            inter = pa[i].intersection(pb[j]).area
+            if inter > OBJECT_CONTINUATION * max(pa[i].area, pb[j].area):
+                out.append((oa[i], ob[j]))
+    return out
+
+
+def object_ids(
+    contours: list[list[Contour]],
+    z: np.ndarray,
+    *,
+    params: LoftParams | None = None,
+    map_fn: Callable[[Callable, Iterable], Iterable] | None = None,
+) -> list[list[int | None]]:
+    """Give every body of a stack an ID that it keeps from slice to slice.
+
+    Two contours of consecutive slices are the same object when the loft pairs them
+    (its correspondence: overlap of the nesting faces) and the pair is the whole of
+    their component, or, where a body branches or merges, when their overlap is more
+    than ``OBJECT_CONTINUATION`` of each one's region: the branch that carries on most
+    of the body keeps its ID, the others start new objects; a body that splits into
+    parts of similar size ends, and each part is a new object. The objects are the
+    components of these continuations (union-find). A hole has the ID of the body it
+    lies in (the contour around it); an open curve, which is not lofted, has none.
+
+    IDs are numbered from 0 by the slice where an object first appears (in z order),
+    then by the position of its contour there (the vertices' mean, x then y): they
+    depend on the contours alone, not on their order in a slice or on the workers.
+
+    Parameters
+    ----------
+    contours : list (S) of list of Contour
+        Per slice, in z order.
+    z : ndarray of shape (S,)
+        Increasing slice levels (the loft's overlap tolerance is in units of their
+        spacing).
+    params : LoftParams, optional
+        The loft's parameters (``proximity``, ``overlap_tolerance``).
+    map_fn : callable, optional
+        ``map``-like function for the slabs (a process pool's ``map``).
+
+    Returns
+    -------
+    list (S) of list of int or None
+        Per slice, the object ID of each contour, in the slice's contour order.
+
+    Examples
+    --------
+    >>> t = np.linspace(0, 2 * np.pi, 32, endpoint=False)
+    >>> ring = np.column_stack([np.cos(t), np.sin(t)])
+    >>> def two(dx):  # two discs dx apart
+    ...     return [Contour(ring - [dx, 0], closed=True), Contour(ring + [dx, 0], closed=True)]
+    >>> object_ids([[Contour(ring * 3, closed=True)], two(1.5), two(1.6)], np.arange(3.0))
+    [[0], [1, 2], [1, 2]]
+    """
+    prm = params if params is not None else LoftParams()
+    z = np.asarray(z, dtype=np.float64)
+    dz = np.diff(z) if len(z) > 1 else np.ones(0)
+    jobs = [(contours[k], contours[k + 1], prm, float(dz[k])) for k in range(len(contours) - 1)]
+    links = list((map_fn or map)(_continuation_job, jobs))
+    # union-find over the bodies (slice, contour); the smaller root wins, so each
+    # object's root is its first contour in z order
+    parent: dict[tuple[int, int], tuple[int, int]] = {}
+
+    def find(x: tuple[int, int]) -> tuple[int, int]:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    nests = [_nested(cs) for cs in contours]
+    for k, (nested, orig) in enumerate(nests):
+        for c, i in zip(nested, orig, strict=True):
+            if c.depth % 2 == 0:
+                parent[(k, i)] = (k, i)
+    for k, pairs in enumerate(links):
+        for i, j in pairs:
+            ra, rb = find((k, i)), find((k + 1, j))
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+    roots = sorted(
+        {find(x) for x in parent},
+        key=lambda r: (r[0], *np.mean(contours[r[0]][r[1]].points, axis=0).tolist(), r[1]),
+    )
+    number = {r: n for n, r in enumerate(roots)}
+    out: list[list[int | None]] = []
+    for k, (nested, orig) in enumerate(nests):
+        ids: list[int | None] = [None] * len(contours[k])
+        for m, i in enumerate(orig):
+            # a hole takes its body's ID: up the nesting to the nearest even depth
+            while nested[m].depth % 2:
+                m = nested[m].parent  # type: ignore[assignment]
+            ids[i] = number[find((k, orig[m]))]
+        out.append(ids)
+    return out
