@@ -297,3 +297,52 @@ def test_tilted_slices_get_the_slicing_json_hint(tmp_path, monkeypatch):
         "hint: slices tilted against z, in world coordinates, are read with a slicing.json"
         in r.stderr
     )
+
+
+def read_objects(csv_path):
+    """Per contour of a run's contour CSV: (object ID, centroid x)."""
+    rows = np.genfromtxt(csv_path, delimiter=",", names=True)
+    return {
+        int(k): (
+            int(rows["object"][rows["contour"] == k][0]),
+            rows["x"][rows["contour"] == k].mean(),
+        )
+        for k in np.unique(rows["contour"])
+    }
+
+
+def test_object_ids_are_stable_across_slices_and_workers(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    hand = Path(__file__).parents[1] / "sample_data" / "hand"
+    expected = json.loads((hand / "manifest.json").read_text())["expected_contours"]
+    ids = {}
+    for w in (1, 2):
+        r = run([str(hand), "-o", f"w{w}", "--workers", str(w), "-q"])
+        assert r.exit_code == 0, r.output
+        files = sorted(Path(f"w{w}/contours").glob("hand_*.csv"))
+        assert all(f.read_text().startswith("contour,object,closed,x,y,z\n") for f in files)
+        ids[w] = [read_objects(f) for f in files]
+    assert ids[1] == ids[2]  # identical with 1 and 2 workers
+    per_slice = ids[1]
+    assert [len(s) for s in per_slice] == expected
+    # the palm and wrist (one contour per slice, slices 0-10) are one object throughout
+    palm = {
+        obj for s, n in zip(per_slice, expected, strict=True) if n == 1 for obj, _ in s.values()
+    }
+    assert {s[0][0] for s in per_slice[:11]} == {0}
+    # each finger (told apart by its x) keeps one ID of its own through its slices
+    fingers: dict[int, set[int]] = {}
+    for s in per_slice[11:]:
+        for obj, x in s.values():
+            fingers.setdefault(round(x / 32.0), set()).add(obj)
+    assert sorted(fingers) == [-2, -1, 0, 1, 2]
+    assert all(len(v) == 1 for v in fingers.values()), fingers
+    finger_ids = [next(iter(v)) for _, v in sorted(fingers.items())]
+    assert finger_ids == [1, 2, 3, 4, 5]  # numbered from 0 in z, then position, order
+    assert palm - {0} == {finger_ids[2]}  # the last slice is the middle finger's tip
+    rep = json.loads(Path("w1/report.json").read_text())
+    assert rep["slices"][0]["objects"] == [0]
+    assert [(o["object"], o["first"], o["last"]) for o in rep["objects"]][:2] == [
+        (0, "hand_000", "hand_010"),
+        (1, "hand_011", "hand_020"),
+    ]

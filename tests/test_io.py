@@ -6,6 +6,7 @@ from ellipca_cli.errors import InputError, SliceFileError
 from ellipca_cli.io import (
     atomic_dir,
     natural_key,
+    read_contour_objects,
     read_contours_csv,
     read_contours_dir,
     read_slice,
@@ -188,6 +189,46 @@ def test_contour_csv_round_trip(tmp_path):
     assert [c.closed for c in back] == [True, False]
     for a, b in zip(cs, back, strict=True):
         np.testing.assert_array_equal(a.points, b.points)  # exact float round trip
+
+
+def test_contour_csv_object_column_round_trip_and_old_files(tmp_path):
+    cs = [
+        Contour(ring(r=3.0, n=7), closed=True),
+        Contour(ring(r=1.0, n=5, ccw=False), closed=True),
+        Contour(np.array([[0.1, 0.2], [1 / 3, 2.0]]), closed=False),
+    ]
+    p = tmp_path / "c.csv"
+    write_contours_csv(p, cs, 1.25, objects=[7, 7, None])
+    lines = p.read_text().splitlines()
+    assert lines[0] == "contour,object,closed,x,y,z"
+    assert lines[1].startswith("0,7,1,") and lines[-1].startswith("2,,0,")
+    back, z = read_contours_csv(p)
+    assert z == 1.25 and [c.closed for c in back] == [True, True, False]
+    for a, b in zip(cs, back, strict=True):
+        np.testing.assert_array_equal(a.points, b.points)
+    assert read_contour_objects(p) == [7, 7, None]
+    # a file of an older run, without the column: read as before, no object IDs
+    old = tmp_path / "old.csv"
+    write_contours_csv(old, cs, 1.25)
+    assert [len(c.points) for c in read_contours_csv(old)[0]] == [7, 5, 2]
+    assert read_contour_objects(old) == [None, None, None]
+
+
+def test_contour_csv_object_column_errors(tmp_path):
+    p = write(tmp_path / "a.csv", "contour,object,closed,x,y,z\n0,1,1,0,0\n")
+    with pytest.raises(SliceFileError, match=r"a.csv:2: expected 6 fields, found 5"):
+        read_contours_csv(p)
+    p = write(tmp_path / "b.csv", "contour,object,closed,x,y,z\n0,x,1,0,0,0\n")
+    with pytest.raises(SliceFileError, match=r"b.csv:2: bad field"):
+        read_contours_csv(p)
+    rows = "0,1,1,0,0,0\n0,2,1,1,0,0\n0,1,1,0,1,0\n"
+    p = write(tmp_path / "c.csv", "contour,object,closed,x,y,z\n" + rows)
+    with pytest.raises(SliceFileError, match="contour 0 has mixed object IDs"):
+        read_contours_csv(p)
+    with pytest.raises(ValueError, match="objects must have 1 entries, got 2"):
+        write_contours_csv(
+            tmp_path / "d.csv", [Contour(ring(n=5), closed=True)], 0.0, objects=[0, 1]
+        )
 
 
 def test_contour_csv_errors(tmp_path):
