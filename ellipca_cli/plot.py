@@ -1,17 +1,20 @@
 """Figures: one slice (paper Figs. 8/14), the contour stack, a shaded mesh render.
 
 matplotlib is imported lazily with the Agg backend; the mesh render uses pyvista off
-screen in a child process (VTK can abort a process when no off-screen context exists)
-and falls back to matplotlib.
+screen in a child process (VTK can abort a process when no off-screen context exists;
+``_render_server.py``) and falls back to matplotlib.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
-import multiprocessing as mp
 import os
+import select
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -51,6 +54,9 @@ _LEGEND_CONTOURS = 12
 # the objects' colours (tab10 less its orange and grey, which the ellipse supports and
 # the points use), cycled by object ID
 _OBJECT_COLOURS = (0, 3, 2, 4, 5, 6, 8, 9)
+# colours of a slice figure's paletted PNG (:func:`_save_png`): the figure's dozen
+# colours and enough of their blends that antialiased edges stay smooth
+_PNG_COLOURS = 128
 # one reusable slice figure per process (the pool's workers draw many slices each)
 _SLICE_FIGURE: list = []
 
@@ -87,6 +93,11 @@ def _slice_figure():
         FigureCanvasAgg(fig)
         ax = fig.add_axes(_SLICE_AXES)
         ax.set_aspect("equal")
+        from matplotlib.ticker import MaxNLocator
+
+        # a handful of ticks: each label is text to lay out and draw in every figure
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_locator(MaxNLocator(6))
         _SLICE_FIGURE.extend([fig, ax])
     fig, ax = _SLICE_FIGURE
     for artist in [*ax.lines, *ax.collections]:
@@ -229,9 +240,26 @@ def plot_slice(
     ax.legend(
         handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, framealpha=0.8
     )
-    # light PNG compression: a figure per slice, written in the workers (zlib level 1
-    # encodes several times faster, for files about 1.5x larger)
-    fig.savefig(path, pil_kwargs={"compress_level": 1})
+    _save_png(fig, path)
+
+
+def _save_png(fig, path: str | os.PathLike) -> None:
+    """Write the figure as a paletted PNG: a third of the size, three times as fast.
+
+    A figure per slice is written in the workers: its few colours (and their
+    antialiased blends) fit a palette of ``_PNG_COLOURS``, which PNG encodes without
+    the per-row filters an RGBA image needs; zlib level 1 (light compression).
+    """
+    from PIL import Image
+
+    canvas = fig.canvas
+    canvas.draw()
+    size = canvas.get_width_height(physical=True)
+    img = Image.frombuffer("RGBA", size, canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
+    pal = img.convert("RGB").quantize(
+        _PNG_COLOURS, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE
+    )
+    pal.save(path, format="png", compress_level=1)
 
 
 def _n(n: int, noun: str) -> str:
@@ -323,42 +351,12 @@ def _equal_3d(ax, contours, z):
     ax.set_box_aspect(span)
 
 
-def _render_server(conn) -> None:
-    """Import pyvista, then render the one (mesh file, png) the parent sends, if any."""
-    # VTK reports its off-screen fallback on stderr; this child's stderr is not the user's
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 2)
-    import pyvista as pv
-
-    pv.OFF_SCREEN = True
-    job = conn.recv()
-    if job is None:
-        return
-    mesh_path, png = job
-    m = pv.read(mesh_path)
-    title = f"{m.n_points} vertices, {m.n_cells} faces"
-    bodies = m.connectivity().get_array("RegionId").max() + 1 if m.n_points else 0
-    if bodies > 1:
-        # shells inside shells (cavities) hide each other: cut away the half nearer the
-        # (isometric, +x +y +z) camera, so the cut shows the inner shells
-        centre = m.center
-        m = m.clip(normal=(0.0, 1.0, 0.0), origin=centre)  # keeps y < centre: faces the camera
-        title += f"; {bodies} shells, cut away at y = {centre[1]:.4g}"
-    p = pv.Plotter(off_screen=True, window_size=(900, 750))
-    p.add_mesh(m, color="#d8c3a5", smooth_shading=True, specular=0.3, show_edges=False)
-    p.show_bounds(xtitle="x", ytitle="y", ztitle="z (input units)", font_size=9, location="outer")
-    p.view_isometric()
-    p.add_text(title, position="upper_edge", font_size=10)
-    p.screenshot(png)
-    p.close()
-    conn.send(True)
-
-
 class MeshRenderer:
     """A pyvista render process, started ahead so that VTK imports while other work runs.
 
     Off screen in a child process of its own (VTK can abort a process when no off-screen
-    context exists), started with SIGINT ignored: Ctrl-C is the parent's, which kills
+    context exists): a Python running ``_render_server.py``, which imports pyvista but
+    not this package. Started with SIGINT ignored: Ctrl-C is the parent's, which kills
     it. Use as a context manager; :meth:`render` once.
 
     Examples
@@ -371,15 +369,18 @@ class MeshRenderer:
     """
 
     def __init__(self) -> None:
-        ctx = mp.get_context("spawn")
-        self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_render_server, args=(child,), daemon=True)
+        server = Path(__file__).with_name("_render_server.py")
         old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # kept across exec
         try:
-            self._proc.start()
+            self._proc = subprocess.Popen(
+                [sys.executable, str(server)],
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                text=True,
+            )
         finally:
             signal.signal(signal.SIGINT, old)
-        child.close()
 
     def __enter__(self) -> MeshRenderer:
         return self
@@ -389,14 +390,16 @@ class MeshRenderer:
 
     def close(self) -> None:
         """Stop the render process (at once if it is still busy)."""
-        if self._proc.is_alive():
-            with contextlib.suppress(OSError):
-                self._conn.send(None)
-            self._proc.join(0.5)
-        if self._proc.is_alive():
+        if self._proc.poll() is None:
+            with contextlib.suppress(OSError, ValueError):
+                self._proc.stdin.close()  # type: ignore[union-attr]  # EOF: nothing to do
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self._proc.wait(0.5)
+        if self._proc.poll() is None:
             self._proc.kill()
-            self._proc.join()
-        self._conn.close()
+            self._proc.wait()
+        with contextlib.suppress(OSError, ValueError):
+            self._proc.stdout.close()  # type: ignore[union-attr]
 
     def render(self, path: str | os.PathLike, mesh, *, title: str = "") -> str:
         """Render a trimesh.Trimesh to the PNG ``path``; return the renderer used.
@@ -409,22 +412,28 @@ class MeshRenderer:
         mesh.export(tmp_mesh)
         ok = False
         try:
-            self._conn.send((str(tmp_mesh), str(path)))
-            # short polls: Ctrl-C may reach another thread of this process, and the main
+            job = json.dumps({"mesh": str(tmp_mesh), "png": str(path)})
+            self._proc.stdin.write(job + "\n")  # type: ignore[union-attr]
+            self._proc.stdin.flush()  # type: ignore[union-attr]
+            # short waits: Ctrl-C may reach another thread of this process, and the main
             # thread sees it only when it wakes
+            out = self._proc.stdout
             deadline = time.monotonic() + _RENDER_SECONDS
-            while self._proc.is_alive() and time.monotonic() < deadline:
-                if self._conn.poll(0.2):
-                    ok = bool(self._conn.recv())
+            while time.monotonic() < deadline:
+                ready, _, _ = select.select([out], [], [], 0.2)
+                if ready:
+                    ok = out.readline().strip() == "ok"  # type: ignore[union-attr]
                     break
-        except (OSError, EOFError) as err:
+                if self._proc.poll() is not None:
+                    break
+        except (OSError, ValueError) as err:
             log.info("pyvista render process failed: %s", err)
         finally:
             tmp_mesh.unlink(missing_ok=True)
         self.close()
         if ok and path.exists() and path.stat().st_size > 0:
             return "pyvista"
-        log.info("pyvista render failed (exit %s); using matplotlib", self._proc.exitcode)
+        log.info("pyvista render failed (exit %s); using matplotlib", self._proc.returncode)
         return _plot_mesh_matplotlib(path, mesh, title=title)
 
 
