@@ -607,8 +607,9 @@ def slice_(ctx, cloud, out, columns, force, **kw):
     "--fill-missing",
     is_flag=True,
     help="Insert a slice where the input's z spacing shows a gap of exactly one slice, "
-    "from its neighbours' points projected onto it. Slices that fail to reconstruct are "
-    "not filled: they are skipped and lofted across.",
+    "from its neighbours' points projected onto it. A slice that fails to reconstruct "
+    "between two that did is filled the same way (named on stderr, fill_reason in "
+    "report.json, exit 3); one that still fails is skipped and lofted across.",
 )
 @click.option(
     "--repair/--no-repair",
@@ -705,7 +706,8 @@ def run(
       0 every slice reconstructed, mesh written;
       3 OUTDIR written but incomplete: a slice file could not be read (a bad row in
         one file of a folder) or a slice not reconstructed (the mesh is lofted from
-        the others), or no mesh could be lofted; report.json says which and why
+        the others, or with --fill-missing it is filled from its neighbours), or no
+        mesh could be lofted; report.json says which and why
         (with --strict the first such failure stops the run, nothing written);
       2 bad input or usage, nothing written: an option, an existing OUTDIR, an input
         with no readable slice file (each rejected file is named with its reason);
@@ -771,6 +773,8 @@ def run(
         "mesh": rep.get("mesh"),
         "seconds": rep["seconds"]["total"],
         "failed_slices": [s["stem"] for s in rep["slices"] if s["status"] != "ok"],
+        # failed, then filled from their neighbours (--fill-missing)
+        "filled_slices": [s["stem"] for s in rep["slices"] if s.get("fill_reason")],
     }
     if as_json:
         click.echo(json.dumps(summary, sort_keys=True))
@@ -802,6 +806,11 @@ def _outcome_lines(rep: dict, out: Path) -> list[str]:
             lines.append(
                 f"ellipca: internal error in slice {where}{at}: {s['error']} (a bug; the "
                 f"traceback is in {out / 'report.json'})"
+            )
+        elif s.get("fill_reason"):
+            lines.append(
+                f"ellipca: slice failed: {where}{at}: {s['fill_reason']}; filled from its "
+                "neighbours' points (--fill-missing)"
             )
         elif s.get("unclosed"):
             lines.append(f"ellipca: slice {where}{at}: {describe_unclosed(s['unclosed'])}")

@@ -49,6 +49,9 @@ class SliceOutcome:
         repair (:func:`ellipca_cli.stack.repair_from_neighbours`).
     contours_before : int or None
         Closed contours before that repair.
+    fill_reason : str or None
+        Why the slice's own sample failed, when ``--fill-missing`` then reconstructed it
+        from its neighbours' points (its Slice is then ``filled``).
 
     Examples
     --------
@@ -67,6 +70,7 @@ class SliceOutcome:
     traceback: str | None = None
     repaired_from: int | None = None
     contours_before: int | None = None
+    fill_reason: str | None = None
 
     @property
     def ok(self) -> bool:

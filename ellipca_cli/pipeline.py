@@ -14,7 +14,8 @@ Exit status (:attr:`RunOutcome.exit_code`, the rule of the README and ``--help``
 * 0: every slice was reconstructed and the mesh written;
 * 3: OUTDIR was written, but incomplete: some slice files could not be read (a bad
   row, a bad z) or some slices could not be reconstructed (the mesh is lofted from the
-  others), or the mesh could not be lofted; report.json says which and why. With
+  others, or with ``fill`` such a slice is filled from its neighbours' points), or the
+  mesh could not be lofted; report.json says which and why. With
   ``strict`` the first such failure stops the run instead, and nothing is written;
 * 2: bad input or usage, nothing written (:class:`~ellipca_cli.errors.InputError`):
   an option, an existing OUTDIR, an input with no readable slice file at all;
@@ -57,6 +58,7 @@ from .params import RunConfig, SplitMode, is_strict, strict_scope
 from .report import build_report, file_error_entry, slice_entry, unclosed_entries
 from .stack import (
     fill_missing,
+    fill_points,
     find_gaps,
     object_ids,
     repair_from_neighbours,
@@ -308,7 +310,10 @@ def reconstruct_stack(
     crossings is integrated again with its neighbours as reference; with
     ``config.repair`` slices that do not correspond one to one with a neighbour are
     reconstructed again with that neighbour as a prior (:mod:`ellipca_cli.stack`).
-    Each reconstructed slice's contours then get their object IDs
+    With ``config.fill`` a slice that failed (not by a bug) between two reconstructed
+    neighbours is reconstructed again from their points (:func:`~ellipca_cli.stack.fill_points`):
+    it is replaced in ``slices`` by that filled slice, and its outcome keeps the first
+    failure in ``fill_reason``. Each reconstructed slice's contours then get their object IDs
     (:func:`ellipca_cli.stack.object_ids`, ``SliceOutcome.objects``): the same body
     keeps its ID from slice to slice.
 
@@ -357,6 +362,8 @@ def reconstruct_stack(
                 # a closed one is reported, not fatal); the message says where and why
                 why = describe_unclosed(unclosed_entries(o.unclosed)) if o.unclosed else ""
                 o.error = "ReconstructionError: no closed contour" + (f"; {why}" if why else "")
+        if cfg.fill:
+            _fill_failed(slices, outcomes, cfg, map_fn)
         # object IDs over the slices that are lofted (across a failed one, as the loft)
         good = [o for o in outcomes if o.ok]
         zz = np.array([s.z for s, o in zip(slices, outcomes, strict=True) if o.ok])
@@ -364,6 +371,40 @@ def reconstruct_stack(
         for o, obj in zip(good, ids, strict=True):
             o.objects = obj
     return outcomes
+
+
+def _fill_failed(
+    slices: list[Slice], outcomes: list[SliceOutcome], cfg: RunConfig, map_fn: Callable
+) -> None:
+    """Reconstruct each failed slice between two good ones from their points, in place."""
+    todo = [
+        k
+        for k in range(1, len(slices) - 1)
+        if not outcomes[k].ok
+        and not outcomes[k].internal
+        and outcomes[k - 1].ok
+        and outcomes[k + 1].ok
+        and not (slices[k - 1].filled or slices[k + 1].filled)
+    ]
+    filled = [
+        dataclasses.replace(
+            slices[k],
+            points=fill_points(slices[k - 1], slices[k + 1]),
+            filled=True,
+            n_duplicates=0,
+        )
+        for k in todo
+    ]
+    jobs = [(s.points, s.z, cfg, cfg.plots) for s in filled]
+    for k, s, o in zip(todo, filled, map_fn(_slice_job, jobs), strict=True):
+        if not o.ok or not any(c.closed for c in o.contours):
+            continue  # the neighbours' points do not make a section either: still failed
+        log.info("slice %s failed (%s); filled from its neighbours", s.stem, outcomes[k].error)
+        o.fill_reason = outcomes[k].error
+        if not cfg.plots:
+            o.trace = None
+        slices[k] = dataclasses.replace(s, n_read=len(s.points))
+        outcomes[k] = o
 
 
 # ---------------------------------------------------------------- the run
@@ -627,7 +668,12 @@ def run_stack(
         report, mesh, bug, contours, zz = _run(source, out, cfg, ex, renderer, t_start)
     if bug or any(s["status"] == "internal_error" for s in report["slices"]):
         code = 1
-    elif mesh is None or report["summary"]["failed"]:
+    elif (
+        mesh is None
+        or report["summary"]["failed"]
+        or any(s.get("fill_reason") for s in report["slices"])
+    ):
+        # a slice filled after failing: its own sample was not reconstructed
         code = 3
     else:
         code = 0

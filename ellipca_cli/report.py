@@ -121,6 +121,9 @@ def slice_entry(s: Slice, o: SliceOutcome, *, prior_stem: str | None = None) -> 
         # refinement (None when --no-refine): mean vertex displacement, input units
         refine_mean_displacement=st.get("refine_mean_displacement"),
     )
+    if o.fill_reason is not None:
+        # its own sample failed; the contours come from its neighbours' points
+        entry.update(fill_reason=o.fill_reason)
     if o.repaired_from is not None:
         # the tracer's figures above describe the first reconstruction
         entry.update(repaired_from=prior_stem, contours_before=o.contours_before)

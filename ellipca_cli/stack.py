@@ -8,7 +8,9 @@ pipeline hands in the map function (a process pool's map) and a progress wrapper
 - :func:`repair_from_neighbours`: slices whose contours do not correspond one to one
   with a neighbour's are reconstructed again with that neighbour as a prior, and keep
   the result only where it makes the stack more consistent.
-- :func:`fill_missing`: a slice inserted where the z spacing shows a gap of one slice.
+- :func:`fill_missing`: a slice inserted where the z spacing shows a gap of one slice
+  (:func:`fill_points`, also the sample of a failed slice that ``--fill-missing``
+  fills).
 - :func:`material_region`: the even-odd material of a slice's contours, the reference
   of ``split=auto``.
 - :func:`resplit_from_neighbours`: ``split=auto``'s second pass, crossings reconnected
@@ -37,6 +39,7 @@ from .trace import trace, validate_points
 
 __all__ = [
     "fill_missing",
+    "fill_points",
     "find_gaps",
     "material_region",
     "object_ids",
@@ -173,7 +176,7 @@ def fill_missing(stack: Stack) -> Stack:
     for a, b in zip(stack.slices, stack.slices[1:], strict=False):
         gap = b.z - a.z
         if abs(gap - 2 * h) <= 0.25 * h:
-            pts = np.unique(np.vstack([a.points, b.points]), axis=0)
+            pts = fill_points(a, b)
             zm = 0.5 * (a.z + b.z)
             out.append(
                 Slice(
@@ -188,6 +191,23 @@ def fill_missing(stack: Stack) -> Stack:
             )
         out.append(b)
     return Stack(out, np.array([s.z for s in out]), stack.errors)
+
+
+def fill_points(a: Slice, b: Slice) -> np.ndarray:
+    """Return the sample of a slice filled between slices a and b: their points, projected.
+
+    The points of both neighbours, each once (the paper's Hand experiment, Sect. 4.1),
+    in a fixed order: a doubly noisy sample of the section between them.
+
+    Parameters
+    ----------
+    a, b : Slice
+
+    Returns
+    -------
+    ndarray of shape (N, 2)
+    """
+    return np.unique(np.vstack([a.points, b.points]), axis=0)
 
 
 def material_region(contours: list[Contour]) -> object | None:

@@ -138,10 +138,36 @@ def test_gap_in_z_is_warned(tmp_path, monkeypatch):
     assert r.exit_code == 0 and "gap" not in r.stderr
 
 
-def test_fill_missing_help_says_failed_slices_are_not_filled():
-    r = CliRunner().invoke(main, ["run", "--help"])
-    text = " ".join(r.output.split())
-    assert "Slices that fail to reconstruct are not filled" in text
+def test_fill_missing_fills_a_failed_slice_from_its_neighbours(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write_rings(tmp_path / "in", range(5))
+    # slice s2's sample: a few scattered points, which make no section
+    (tmp_path / "in" / "s2.xyz").write_text("0 0 2\n5 1 2\n-3 4 2\n2 -6 2\n")
+    r = run(["in", "-o", "skip", "-q", "--workers", "1"])
+    assert r.exit_code == 3 and "ellipca: slice failed: " in r.stderr
+    reason = json.loads(Path("skip/report.json").read_text())["slices"][2]["error"]
+    assert not Path("skip/contours/s2.csv").exists()
+    r = run(["in", "-o", "out", "-q", "--workers", "2", "--fill-missing", "--json"])
+    assert r.exit_code == 3, r.output  # its own sample was not reconstructed
+    line = f"ellipca: slice failed: {os.path.join('in', 's2.xyz')} (z=2): {reason}; "
+    assert line + "filled from its neighbours' points (--fill-missing)" in r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["filled_slices"] == ["s2"] and summary["failed_slices"] == []
+    rep = json.loads(Path("out/report.json").read_text())
+    s2 = rep["slices"][2]
+    assert (s2["stem"], s2["status"], s2["filled"], s2["fill_reason"]) == ("s2", "ok", True, reason)
+    assert s2["points_read"] == 160  # the neighbours' points (the same ring), each once
+    # its contour: the ring of radius 20 its neighbours have, within their noise (none)
+    rows = np.genfromtxt("out/contours/s2.csv", delimiter=",", names=True)
+    assert set(rows["object"]) == {0} and np.allclose(rows["z"], 2.0)
+    assert np.allclose(np.hypot(rows["x"], rows["y"]), 20.0, atol=0.5)
+    assert rep["mesh"]["watertight"] and not rep["gaps"]
+    # a failed slice at the end of the stack has one neighbour: not filled
+    write_rings(tmp_path / "end", range(4))
+    (tmp_path / "end" / "s3.xyz").write_text("0 0 3\n5 1 3\n-3 4 3\n2 -6 3\n")
+    r = run(["end", "-o", "out2", "-q", "--workers", "1", "--fill-missing", "--json"])
+    assert r.exit_code == 3
+    assert json.loads(r.stdout.strip().splitlines()[-1])["failed_slices"] == ["s3"]
 
 
 def test_programming_error_in_a_slice_job_is_an_internal_error(tmp_path, monkeypatch):
