@@ -19,6 +19,10 @@ def main() -> None:
     import pyvista as pv
 
     pv.OFF_SCREEN = True
+    # the render window (its OpenGL context: most of a render's cost) is made while the
+    # parent still reconstructs, before the job comes
+    p = pv.Plotter(off_screen=True, window_size=(900, 750))
+    p.ren_win.Render()  # an empty first frame: the context is made now, not at the screenshot
     line = sys.stdin.readline()
     if not line.strip():
         return
@@ -32,7 +36,6 @@ def main() -> None:
         centre = m.center
         m = m.clip(normal=(0.0, 1.0, 0.0), origin=centre)  # keeps y < centre: faces the camera
         title += f"; {bodies} shells, cut away at y = {centre[1]:.4g}"
-    p = pv.Plotter(off_screen=True, window_size=(900, 750))
     p.add_mesh(m, color="#d8c3a5", smooth_shading=True, specular=0.3, show_edges=False)
     p.show_bounds(xtitle="x", ytitle="y", ztitle="z (input units)", font_size=9, location="outer")
     p.view_isometric()
