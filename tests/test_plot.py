@@ -1,0 +1,53 @@
+"""Figures (plot.py): object colours the same in every slice, legends, paletted PNGs."""
+
+import numpy as np
+from matplotlib.image import imread
+
+from ellipca_cli import plot
+from ellipca_cli.contour import Contour
+
+from .conftest import ring
+
+
+def _contour_colours(ax):
+    (lines,) = [c for c in ax.collections if type(c).__name__ == "LineCollection"]
+    return [tuple(c) for c in lines.get_colors()]
+
+
+def test_same_object_same_colour_in_every_slice_and_named_in_the_legend(tmp_path):
+    a = [Contour(ring(-30, 0, 10), closed=True), Contour(ring(30, 0, 10), closed=True)]
+    pts = np.vstack([c.points for c in a])
+    plot.plot_slice(tmp_path / "a.png", pts, a, objects=[4, 7])
+    _, ax = plot._SLICE_FIGURE
+    first = dict(zip([4, 7], _contour_colours(ax), strict=True))
+    labels_a = [t.get_text() for t in ax.get_legend().get_texts()]
+    # the next slice lists them the other way round, with a hole in object 4
+    b = [a[1], a[0], Contour(ring(-30, 0, 4, ccw=False), closed=True, depth=1, parent=1)]
+    plot.plot_slice(tmp_path / "b.png", pts, b, objects=[7, 4, 4])
+    second = _contour_colours(ax)
+    assert second == [first[7], first[4], first[4]]
+    assert first[4] != first[7]
+    assert [tuple(c) for c in (plot.object_colour(4), plot.object_colour(7))] == [
+        first[4],
+        first[7],
+    ]
+    labels_b = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "object 4: contour 0 (closed)" in labels_a and "object 7: contour 1 (closed)" in labels_a
+    # in object order, whatever the contours' order in the slice; the hole named as one
+    assert [t for t in labels_b if t.startswith("object")] == [
+        "object 4: contour 1 (closed)",
+        "object 4: contour 2 (hole)",
+        "object 7: contour 0 (closed)",
+    ]
+    for png in ("a.png", "b.png"):
+        img = imread(tmp_path / png)
+        assert img.shape[0] > 200 and img[..., :3].std() > 0.02  # drawn, not blank
+
+
+def test_stack_figure_colours_contours_by_object(tmp_path):
+    cs = [[Contour(ring(0, 0, 10), closed=True)], [Contour(ring(0, 0, 9), closed=True)]]
+    plot.plot_stack(tmp_path / "s.png", cs, np.array([0.0, 1.0]), objects=[[2], [2]])
+    img = imread(tmp_path / "s.png")[..., :3]
+    # the contours (and the legend's key) are drawn in object 2's colour
+    near = np.abs(img - np.array(plot.object_colour(2)[:3])).max(axis=-1) < 0.05
+    assert near.sum() > 200
