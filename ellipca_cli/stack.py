@@ -206,6 +206,13 @@ def fill_points(a: Slice, b: Slice) -> np.ndarray:
     Returns
     -------
     ndarray of shape (N, 2)
+
+    Examples
+    --------
+    >>> def one(p, z):
+    ...     return Slice(np.array(p, dtype=float), z, "f", "s", len(p), 0)
+    >>> fill_points(one([[1, 0], [0, 1]], 0.0), one([[0, 1], [2, 2]], 2.0)).tolist()
+    [[0.0, 1.0], [1.0, 0.0], [2.0, 2.0]]
     """
     return np.unique(np.vstack([a.points, b.points]), axis=0)
 
