@@ -83,7 +83,10 @@ def test_run_on_a_sliced_folder_puts_contours_and_mesh_on_the_cloud(runner, tmp_
     assert np.median(d) < 0.3 * 2.5
     # the contour files are in world coordinates too
     rows = np.vstack(
-        [np.loadtxt(f, delimiter=",", skiprows=1)[:, 2:] for f in (out / "contours").glob("*.csv")]
+        [
+            np.loadtxt(f, delimiter=",", skiprows=1, usecols=(-3, -2, -1))  # x, y, z
+            for f in (out / "contours").glob("*.csv")
+        ]
     )
     assert np.median(ellipsoid_distance(rows)) < 0.3 * 2.5
     rep = json.loads((out / "report.json").read_text())
