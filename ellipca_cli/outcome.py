@@ -37,9 +37,9 @@ class SliceOutcome:
         Curves that could not close.
     trace : TraceResult or None
         The tracer's fragments, kept for the plots and for ``split=auto``.
-    csv : str or None
-        Its contour CSV in slice coordinates, formatted in the worker (None: format it
-        when writing).
+    objects : list of int or None
+        The object ID of each contour (:func:`ellipca_cli.stack.object_ids`): the same
+        body keeps its ID from slice to slice; None for an open curve.
     error : str or None
         Why it failed, e.g. ``"ReconstructionError: no closed contour"``.
     traceback : str or None
@@ -49,6 +49,9 @@ class SliceOutcome:
         repair (:func:`ellipca_cli.stack.repair_from_neighbours`).
     contours_before : int or None
         Closed contours before that repair.
+    fill_reason : str or None
+        Why the slice's own sample failed, when ``--fill-missing`` then reconstructed it
+        from its neighbours' points (its Slice is then ``filled``).
 
     Examples
     --------
@@ -62,11 +65,12 @@ class SliceOutcome:
     crossings: list[Any] = field(default_factory=list)
     unclosed: list[OpenEnd] = field(default_factory=list)
     trace: Any = None
-    csv: str | None = None
+    objects: list[int | None] = field(default_factory=list)
     error: str | None = None
     traceback: str | None = None
     repaired_from: int | None = None
     contours_before: int | None = None
+    fill_reason: str | None = None
 
     @property
     def ok(self) -> bool:

@@ -14,7 +14,8 @@ Exit status (:attr:`RunOutcome.exit_code`, the rule of the README and ``--help``
 * 0: every slice was reconstructed and the mesh written;
 * 3: OUTDIR was written, but incomplete: some slice files could not be read (a bad
   row, a bad z) or some slices could not be reconstructed (the mesh is lofted from the
-  others), or the mesh could not be lofted; report.json says which and why. With
+  others, or with ``fill`` such a slice is filled from its neighbours' points), or the
+  mesh could not be lofted; report.json says which and why. With
   ``strict`` the first such failure stops the run instead, and nothing is written;
 * 2: bad input or usage, nothing written (:class:`~ellipca_cli.errors.InputError`):
   an option, an existing OUTDIR, an input with no readable slice file at all;
@@ -55,7 +56,14 @@ from .io import (
 from .outcome import SliceOutcome
 from .params import RunConfig, SplitMode, is_strict, strict_scope
 from .report import build_report, file_error_entry, slice_entry, unclosed_entries
-from .stack import fill_missing, find_gaps, repair_from_neighbours, resplit_from_neighbours
+from .stack import (
+    fill_missing,
+    fill_points,
+    find_gaps,
+    object_ids,
+    repair_from_neighbours,
+    resplit_from_neighbours,
+)
 
 __all__ = [
     "RunConfig",
@@ -257,13 +265,10 @@ def _map_dask(fn: Callable, jobs: list, cfg: RunConfig, desc: str) -> list:
 
 
 def _slice_job(args: tuple[np.ndarray, float, RunConfig, bool]) -> SliceOutcome:
-    """Reconstruct one slice in a worker: a bad slice or a bug is returned, not raised.
-
-    Also formats the slice's contour CSV, so that the parent only writes bytes.
-    """
+    """Reconstruct one slice in a worker: a bad slice or a bug is returned, not raised."""
     from .reconstruction import reconstruct_slice
 
-    points, z, cfg, keep_trace = args
+    points, _z, cfg, keep_trace = args
     t0 = time.perf_counter()
     try:
         with strict_scope(cfg.checks):
@@ -288,7 +293,6 @@ def _slice_job(args: tuple[np.ndarray, float, RunConfig, bool]) -> SliceOutcome:
         unclosed=list(res.integration.unclosed),
         # split=auto integrates a slice with crossings again, reusing its fragments
         trace=res.trace if keep_trace or res.integration.stats["crossings_split"] else None,
-        csv=format_contours_csv(res.contours, z),
     )
 
 
@@ -306,6 +310,12 @@ def reconstruct_stack(
     crossings is integrated again with its neighbours as reference; with
     ``config.repair`` slices that do not correspond one to one with a neighbour are
     reconstructed again with that neighbour as a prior (:mod:`ellipca_cli.stack`).
+    With ``config.fill`` a slice that failed (not by a bug) between two reconstructed
+    neighbours is reconstructed again from their points (:func:`~ellipca_cli.stack.fill_points`):
+    it is replaced in ``slices`` by that filled slice, and its outcome keeps the first
+    failure in ``fill_reason``. Each reconstructed slice's contours then get their object IDs
+    (:func:`ellipca_cli.stack.object_ids`, ``SliceOutcome.objects``): the same body
+    keeps its ID from slice to slice.
 
     Parameters
     ----------
@@ -344,15 +354,57 @@ def reconstruct_stack(
                 repair_from_neighbours(
                     slices, outcomes, cfg.trace, cfg.topology, map_fn=map_fn, progress=show
                 )
-    for o in outcomes:
+        for o in outcomes:
+            if not cfg.plots:
+                o.trace = None
+            if o.ok and not any(c.closed for c in o.contours):
+                # a slice fails only without any closed contour (a curve left open beside
+                # a closed one is reported, not fatal); the message says where and why
+                why = describe_unclosed(unclosed_entries(o.unclosed)) if o.unclosed else ""
+                o.error = "ReconstructionError: no closed contour" + (f"; {why}" if why else "")
+        if cfg.fill:
+            _fill_failed(slices, outcomes, cfg, map_fn)
+        # object IDs over the slices that are lofted (across a failed one, as the loft)
+        good = [o for o in outcomes if o.ok]
+        zz = np.array([s.z for s, o in zip(slices, outcomes, strict=True) if o.ok])
+        ids = object_ids([o.contours for o in good], zz, params=cfg.loft, map_fn=map_fn)
+        for o, obj in zip(good, ids, strict=True):
+            o.objects = obj
+    return outcomes
+
+
+def _fill_failed(
+    slices: list[Slice], outcomes: list[SliceOutcome], cfg: RunConfig, map_fn: Callable
+) -> None:
+    """Reconstruct each failed slice between two good ones from their points, in place."""
+    todo = [
+        k
+        for k in range(1, len(slices) - 1)
+        if not outcomes[k].ok
+        and not outcomes[k].internal
+        and outcomes[k - 1].ok
+        and outcomes[k + 1].ok
+        and not (slices[k - 1].filled or slices[k + 1].filled)
+    ]
+    filled = [
+        dataclasses.replace(
+            slices[k],
+            points=fill_points(slices[k - 1], slices[k + 1]),
+            filled=True,
+            n_duplicates=0,
+        )
+        for k in todo
+    ]
+    jobs = [(s.points, s.z, cfg, cfg.plots) for s in filled]
+    for k, s, o in zip(todo, filled, map_fn(_slice_job, jobs), strict=True):
+        if not o.ok or not any(c.closed for c in o.contours):
+            continue  # the neighbours' points do not make a section either: still failed
+        log.info("slice %s failed (%s); filled from its neighbours", s.stem, outcomes[k].error)
+        o.fill_reason = outcomes[k].error
         if not cfg.plots:
             o.trace = None
-        if o.ok and not any(c.closed for c in o.contours):
-            # a slice fails only without any closed contour (a curve left open beside
-            # a closed one is reported, not fatal); the message says where and why
-            why = describe_unclosed(unclosed_entries(o.unclosed)) if o.unclosed else ""
-            o.error = "ReconstructionError: no closed contour" + (f"; {why}" if why else "")
-    return outcomes
+        slices[k] = dataclasses.replace(s, n_read=len(s.points))
+        outcomes[k] = o
 
 
 # ---------------------------------------------------------------- the run
@@ -444,9 +496,7 @@ def _write_contours(
     for s, o in zip(slices, outcomes, strict=True):
         if not o.ok:
             continue
-        csv = o.csv
-        if frame is not None or csv is None:
-            csv = format_contours_csv(o.contours, s.z, frame=frame)
+        csv = format_contours_csv(o.contours, s.z, frame=frame, objects=o.objects)
         (tmp / "contours" / f"{s.stem}.csv").write_text(csv, encoding="utf-8")
     if frame is not None:
         # `ellipca loft OUT/contours` maps the world coordinates back into the frame
@@ -458,15 +508,23 @@ def _write_contours(
 def _plot_slice_job(args: tuple) -> None:
     from . import plot
 
-    path, points, contours, fragments, crossings, title = args
-    plot.plot_slice(path, points, contours, fragments=fragments, crossings=crossings, title=title)
+    path, points, contours, objects, fragments, crossings, title = args
+    plot.plot_slice(
+        path,
+        points,
+        contours,
+        objects=objects,
+        fragments=fragments,
+        crossings=crossings,
+        title=title,
+    )
 
 
 def _plot_stack_job(args: tuple) -> None:
     from . import plot
 
-    path, contours, z = args
-    plot.plot_stack(path, contours, z)
+    path, contours, z, objects = args
+    plot.plot_stack(path, contours, z, objects=objects)
 
 
 def _slice_title(s: Slice, o: SliceOutcome, slices: list[Slice]) -> str:
@@ -490,6 +548,7 @@ def _submit_plots(
                 folder / f"{slices[k].stem}.png",
                 slices[k].points,
                 outcomes[k].contours,
+                outcomes[k].objects,
                 outcomes[k].trace.fragments if outcomes[k].trace is not None else None,
                 outcomes[k].crossings,
                 _slice_title(slices[k], outcomes[k], slices),
@@ -500,7 +559,15 @@ def _submit_plots(
     if good:
         zz = np.array([slices[k].z for k in good])
         jobs.append(
-            (_plot_stack_job, (folder / "stack.png", [outcomes[k].contours for k in good], zz))
+            (
+                _plot_stack_job,
+                (
+                    folder / "stack.png",
+                    [outcomes[k].contours for k in good],
+                    zz,
+                    [outcomes[k].objects for k in good],
+                ),
+            )
         )
     if ex is None:
         return [lambda fn=fn, a=a: fn(a) for fn, a in jobs]
@@ -601,7 +668,12 @@ def run_stack(
         report, mesh, bug, contours, zz = _run(source, out, cfg, ex, renderer, t_start)
     if bug or any(s["status"] == "internal_error" for s in report["slices"]):
         code = 1
-    elif mesh is None or report["summary"]["failed"]:
+    elif (
+        mesh is None
+        or report["summary"]["failed"]
+        or any(s.get("fill_reason") for s in report["slices"])
+    ):
+        # a slice filled after failing: its own sample was not reconstructed
         code = 3
     else:
         code = 0

@@ -138,10 +138,36 @@ def test_gap_in_z_is_warned(tmp_path, monkeypatch):
     assert r.exit_code == 0 and "gap" not in r.stderr
 
 
-def test_fill_missing_help_says_failed_slices_are_not_filled():
-    r = CliRunner().invoke(main, ["run", "--help"])
-    text = " ".join(r.output.split())
-    assert "Slices that fail to reconstruct are not filled" in text
+def test_fill_missing_fills_a_failed_slice_from_its_neighbours(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write_rings(tmp_path / "in", range(5))
+    # slice s2's sample: a few scattered points, which make no section
+    (tmp_path / "in" / "s2.xyz").write_text("0 0 2\n5 1 2\n-3 4 2\n2 -6 2\n")
+    r = run(["in", "-o", "skip", "-q", "--workers", "1"])
+    assert r.exit_code == 3 and "ellipca: slice failed: " in r.stderr
+    reason = json.loads(Path("skip/report.json").read_text())["slices"][2]["error"]
+    assert not Path("skip/contours/s2.csv").exists()
+    r = run(["in", "-o", "out", "-q", "--workers", "2", "--fill-missing", "--json"])
+    assert r.exit_code == 3, r.output  # its own sample was not reconstructed
+    line = f"ellipca: slice failed: {os.path.join('in', 's2.xyz')} (z=2): {reason}; "
+    assert line + "filled from its neighbours' points (--fill-missing)" in r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["filled_slices"] == ["s2"] and summary["failed_slices"] == []
+    rep = json.loads(Path("out/report.json").read_text())
+    s2 = rep["slices"][2]
+    assert (s2["stem"], s2["status"], s2["filled"], s2["fill_reason"]) == ("s2", "ok", True, reason)
+    assert s2["points_read"] == 160  # the neighbours' points (the same ring), each once
+    # its contour: the ring of radius 20 its neighbours have, within their noise (none)
+    rows = np.genfromtxt("out/contours/s2.csv", delimiter=",", names=True)
+    assert set(rows["object"]) == {0} and np.allclose(rows["z"], 2.0)
+    assert np.allclose(np.hypot(rows["x"], rows["y"]), 20.0, atol=0.5)
+    assert rep["mesh"]["watertight"] and not rep["gaps"]
+    # a failed slice at the end of the stack has one neighbour: not filled
+    write_rings(tmp_path / "end", range(4))
+    (tmp_path / "end" / "s3.xyz").write_text("0 0 3\n5 1 3\n-3 4 3\n2 -6 3\n")
+    r = run(["end", "-o", "out2", "-q", "--workers", "1", "--fill-missing", "--json"])
+    assert r.exit_code == 3
+    assert json.loads(r.stdout.strip().splitlines()[-1])["failed_slices"] == ["s3"]
 
 
 def test_programming_error_in_a_slice_job_is_an_internal_error(tmp_path, monkeypatch):
@@ -297,3 +323,52 @@ def test_tilted_slices_get_the_slicing_json_hint(tmp_path, monkeypatch):
         "hint: slices tilted against z, in world coordinates, are read with a slicing.json"
         in r.stderr
     )
+
+
+def read_objects(csv_path):
+    """Per contour of a run's contour CSV: (object ID, centroid x)."""
+    rows = np.genfromtxt(csv_path, delimiter=",", names=True)
+    return {
+        int(k): (
+            int(rows["object"][rows["contour"] == k][0]),
+            rows["x"][rows["contour"] == k].mean(),
+        )
+        for k in np.unique(rows["contour"])
+    }
+
+
+def test_object_ids_are_stable_across_slices_and_workers(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    hand = Path(__file__).parents[1] / "sample_data" / "hand"
+    expected = json.loads((hand / "manifest.json").read_text())["expected_contours"]
+    ids = {}
+    for w in (1, 2):
+        r = run([str(hand), "-o", f"w{w}", "--workers", str(w), "-q"])
+        assert r.exit_code == 0, r.output
+        files = sorted(Path(f"w{w}/contours").glob("hand_*.csv"))
+        assert all(f.read_text().startswith("contour,object,closed,x,y,z\n") for f in files)
+        ids[w] = [read_objects(f) for f in files]
+    assert ids[1] == ids[2]  # identical with 1 and 2 workers
+    per_slice = ids[1]
+    assert [len(s) for s in per_slice] == expected
+    # the palm and wrist (one contour per slice, slices 0-10) are one object throughout
+    palm = {
+        obj for s, n in zip(per_slice, expected, strict=True) if n == 1 for obj, _ in s.values()
+    }
+    assert {s[0][0] for s in per_slice[:11]} == {0}
+    # each finger (told apart by its x) keeps one ID of its own through its slices
+    fingers: dict[int, set[int]] = {}
+    for s in per_slice[11:]:
+        for obj, x in s.values():
+            fingers.setdefault(round(x / 32.0), set()).add(obj)
+    assert sorted(fingers) == [-2, -1, 0, 1, 2]
+    assert all(len(v) == 1 for v in fingers.values()), fingers
+    finger_ids = [next(iter(v)) for _, v in sorted(fingers.items())]
+    assert finger_ids == [1, 2, 3, 4, 5]  # numbered from 0 in z, then position, order
+    assert palm - {0} == {finger_ids[2]}  # the last slice is the middle finger's tip
+    rep = json.loads(Path("w1/report.json").read_text())
+    assert rep["slices"][0]["objects"] == [0]
+    assert [(o["object"], o["first"], o["last"]) for o in rep["objects"]][:2] == [
+        (0, "hand_000", "hand_010"),
+        (1, "hand_011", "hand_020"),
+    ]
