@@ -8,6 +8,7 @@ faces overlapping (caps and corridors lie in the slice planes), and a vertex tou
 face it does not share an edge with.
 """
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -164,6 +165,10 @@ def test_blobs_seed_4_regression():
         18,
         # a band against a branching's thin corridor folded close to its level (12 faces)
         24,
+        # a contour whose lobe vanishes, joined to the rest by two thin necks, tiled to a
+        # composite bridged at its closest vertices, away from the necks: folded whatever
+        # the tiling (14 faces); the composite is now bridged inside the contour's region
+        69,
     ],
 )
 def test_blobs_regressions(seed):
@@ -186,13 +191,54 @@ def test_a_dome_never_meets_a_neighbouring_tube(seed):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="blobs seed 28: 26 self-intersecting faces (both cap styles) in one band from a "
-    "contour to a branching composite whose every tiling tried folds (its section is "
-    "not simple at any height); issue 13",
+    reason="blobs seeds 28 and 70: 5 and 4 self-intersecting faces (both cap styles), where "
+    "a band from a contour to a branching composite fans the tip of a cusp of the contour "
+    "(its two edges turning back by almost 180 degrees) to one composite vertex; seed 28 "
+    "had 26 before the guided bridges; issue 13",
 )
-def test_a_branching_band_that_folds_whatever_the_start():
-    cs, z = blobs_stack(seed=28)
+@pytest.mark.parametrize("seed", [28, 70])
+def test_a_branching_band_that_folds_at_a_cusp(seed):
+    cs, z = blobs_stack(seed=seed)
     assert_valid(loft(cs, z, caps="flat").mesh)
+
+
+def as_written(mesh):
+    """The mesh as ``ellipca`` writes it and reads it back: STL, float32 vertices."""
+    return trimesh.load(io.BytesIO(mesh.export(file_type="stl")), file_type="stl")
+
+
+def _box(cx, cy, w, h, angle, step=2.5):
+    import shapely
+    from shapely import affinity
+
+    g = affinity.rotate(shapely.box(cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2), angle)
+    return Contour(
+        np.ascontiguousarray(np.asarray(g.exterior.segmentize(step).coords)[:-1]), closed=True
+    )
+
+
+@pytest.mark.parametrize("caps", ["dome", "flat"])
+@pytest.mark.parametrize("angle", [17.0, 30.0, 45.0, 61.0])
+def test_caps_over_straight_runs_stay_valid_as_written(caps, angle):
+    # regression (issue 13, pelvis reconstruction: 14 self-intersecting faces in its STL):
+    # ring vertices resampled along a straight edge (a dome level's offset, a box) lie on
+    # it to 1e-16; earcut clipped ears of no height through them, wound by the sign of
+    # rounding noise (these boxes: winding inconsistent in 4 of 8 meshes) and, once
+    # rounded to float32 in the STL, lying on their long edge (5 faces in 2 more); the
+    # slivers' long edges are now flipped
+    z = np.arange(6, dtype=float) * 1.2
+    cs = [
+        [
+            _box(0.3 * k, 0.0, 30 - abs(k - 2.5), 12, angle),
+            _box(40.0, 0.2 * k, 16, 30, angle + 10),
+        ]
+        for k in range(6)
+    ]
+    mesh = loft(cs, z, caps=caps).mesh
+    assert_valid(mesh)
+    assert_valid(as_written(mesh))
+    ious = reslice_ious(mesh, cs, z)
+    assert (ious if caps == "dome" else ious[1:-1]).min() >= 0.999
 
 
 @pytest.mark.parametrize("caps", ["dome", "flat"])

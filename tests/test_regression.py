@@ -141,22 +141,7 @@ def test_hand_repairs_are_worker_invariant_and_optional(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "name",
-    [
-        "hand",
-        pytest.param(
-            "pelvis",
-            marks=pytest.mark.xfail(
-                strict=True,
-                raises=AssertionError,
-                reason="9 self-intersecting faces in the loft of the refined reconstruction "
-                "(5 without the vertex thinning); issue 13",
-            ),
-        ),
-        "skull",
-    ],
-)
+@pytest.mark.parametrize("name", NAMES)
 def test_mesh_of_the_reconstruction_is_valid(name, stack_run):
     # issue 13: no self-intersections by the independent checker, and the mesh's
     # sections at the slices give back the slices' regions

@@ -25,8 +25,71 @@ def _seg_cross(p1, p2, q1, q2) -> bool:
     return (d1 * d2 < 0) and (d3 * d4 < 0)
 
 
+#: at most this many vertices of each loop are tried as a guided bridge's ends (every
+#: k-th vertex): the pairs are tested in one vectorised shapely call
+_GUIDE_VERTICES = 200
+
+
+def _guided_bridge(
+    comp: list[int], rest: list[np.ndarray], xy: np.ndarray, guide: object
+) -> tuple[float, int, int, int, int] | None:
+    """Find the shortest bridge pair from ``comp`` to a loop of ``rest`` inside ``guide``.
+
+    ``guide`` is the region of the slab's other side: a corridor inside it is where that
+    side's contour joins the two loops (its neck), and the band tiles the neck to the
+    corridor. Both bridges of the corridor, a_k → b_l and its neighbour pair, must lie
+    inside and cross no loop. Returns (length, loop, vertex in the loop, position in
+    ``comp``, direction of the second bridge), or None when no tried pair lies inside.
+    """
+    import shapely
+
+    walls = shapely.multilinestrings(
+        [shapely.linearrings(xy[comp])] + [shapely.linearrings(xy[lp]) for lp in rest]
+    )
+    shapely.prepare(walls)
+    shapely.prepare(guide)
+    comp_a = np.asarray(comp)
+    n = len(comp_a)
+    ci = np.arange(0, n, max(n // _GUIDE_VERTICES, 1))
+
+    def inside(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        # the open segments p-q (their ends lie on the loops) in the guide, off the walls
+        pa, pb = p + 1e-6 * (q - p), q - 1e-6 * (q - p)
+        segs = shapely.linestrings(np.stack([pa, pb], axis=1))
+        return shapely.covered_by(segs, guide) & ~shapely.intersects(segs, walls)
+
+    best = None
+    for r_i, lp in enumerate(rest):
+        m = len(lp)
+        li = np.arange(0, m, max(m // _GUIDE_VERTICES, 1))
+        pos = np.repeat(ci, len(li))
+        lk = np.tile(li, len(ci))
+        d = np.hypot(*(xy[lp[lk]] - xy[comp_a[pos]]).T)
+        order = np.argsort(d, kind="stable")
+        # the shortest first, in chunks: most necks are found among the first few
+        for lo in range(0, len(order), 4096):
+            idx = order[lo : lo + 4096]
+            if best is not None and d[idx[0]] >= best[0]:
+                break
+            p, k = pos[idx], lk[idx]
+            ok = inside(xy[comp_a[p]], xy[lp[k]])
+            both = {}
+            for da in (1, -1):
+                a1, b1 = comp_a[(p + da) % n], lp[(k - da) % m]
+                both[da] = ok & inside(xy[a1], xy[b1])
+            hit = np.flatnonzero(both[1] | both[-1])
+            if len(hit):
+                t = int(hit[0])
+                da = 1 if both[1][t] else -1
+                cand = (float(d[idx[t]]), r_i, int(k[t]), int(p[t]), da)
+                if best is None or cand[0] < best[0]:
+                    best = cand
+                break
+    return best
+
+
 def _composite(
-    loops: list[np.ndarray], V: np.ndarray, *, top: bool
+    loops: list[np.ndarray], V: np.ndarray, *, top: bool, guide: object = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """Merge vertex-index loops of one slice into one simple composite loop.
 
@@ -34,6 +97,8 @@ def _composite(
     and b_l−1 → a_k+1: the composite is A ∪ B ∪ a thin corridor, with no vertex
     repeated. The corridor (two triangles in the loops' plane) closes the crotch of the
     branching; it faces up for the upper side of a slab (``top``) and down for the lower.
+    With a ``guide`` (a shapely region: the other side of the slab), the bridges are the
+    shortest that lie inside it, where it has one (see :func:`_guided_bridge`).
 
     Returns the composite loop and the corridor faces.
     """
@@ -44,14 +109,15 @@ def _composite(
     faces = []
     sign = 1.0 if signed_area(xy[comp]) > 0 else -1.0
     while rest:
-        ctree = cKDTree(xy[comp])
-        best = None
-        for r_i, lp in enumerate(rest):
-            d, j = ctree.query(xy[lp])
-            k = int(np.argmin(d))
-            if best is None or d[k] < best[0]:
-                best = (float(d[k]), r_i, k, int(j[k]))
-        _, r_i, lk, pos = best
+        best = _guided_bridge(comp, rest, xy, guide) if guide is not None else None
+        if best is None:
+            ctree = cKDTree(xy[comp])
+            for r_i, lp in enumerate(rest):
+                d, j = ctree.query(xy[lp])
+                k = int(np.argmin(d))
+                if best is None or d[k] < best[0]:
+                    best = (float(d[k]), r_i, k, int(j[k]), 0)
+        _, r_i, lk, pos, guided_da = best
         lp = list(rest.pop(r_i))
         n, m = len(comp), len(lp)
         a0, b0 = comp[pos], lp[lk]
@@ -63,6 +129,8 @@ def _composite(
             ok = not _seg_cross(xy[a0], xy[b0], xy[b1], xy[a1])
             cands.append((not ok, np.hypot(*(xy[a1] - xy[b1])), da))
         _, _, da = min(cands)
+        if guided_da:
+            da = guided_da  # the side whose second bridge lies in the guide too
         if da == 1:
             rot = [lp[(lk + t) % m] for t in range(m)]  # b0 ... b_{l-1}
             new = comp[: pos + 1] + rot + comp[pos + 1 :]

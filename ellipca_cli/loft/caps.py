@@ -31,6 +31,7 @@ def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool) -> np.ndarray:
     if len(tri) == 0:
         raise InvariantError("earcut could not triangulate a cap")
     tri = _restore_collinear(tri.astype(np.int64), ends.astype(np.int64))
+    tri = _flip_slivers(tri, P)
     # wind like the outer ring for a top cap (facing +z around material), else reversed
     a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
     ccw = ((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]) > 0
@@ -38,6 +39,93 @@ def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool) -> np.ndarray:
     want = outer_ccw if top else not outer_ccw
     tri = np.where((ccw == want)[:, None], tri, tri[:, ::-1])
     return loop[tri]
+
+
+#: a cap triangle whose height is below this fraction of its longest edge is a sliver
+#: (earcut clips ears through nearly straight ring vertices), and its longest edge is
+#: flipped (:func:`_flip_slivers`). Dome levels resampled along an offset's straight edge
+#: put vertices on it to 10⁻¹⁶ of its length, and once the mesh is written in float32
+#: (STL) such an ear lies on its long edge or folds over it (pelvis reconstruction, dome
+#: caps: 14 self-intersecting faces). 10⁻⁴ (a turn of 0.006°) is far above rounding and
+#: far below any triangle a cap needs
+SLIVER = 1e-4
+
+#: ... and so is one lower than this many float32 units (2⁻²⁴) of the cap's largest
+#: coordinate, whatever its size: float32 rounding alone moves a vertex that far
+SLIVER_ULPS = 64.0
+
+#: at most this many rounds of flips (a flip can leave a sliver beside it)
+_FLIP_ROUNDS = 8
+
+
+def _flip_slivers(tri: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Flip the long edge of every sliver of a planar triangulation.
+
+    A sliver (a, v, b), with v within ``SLIVER`` of its longest edge (a, b) (and not less
+    than ``SLIVER_ULPS`` float32 units of the coordinates), shares that edge with a
+    triangle (b, a, c) on the other side; the two become (v, a, c) and (v, c, b), which
+    cover the same quadrilateral, when both keep the winding. A sliver on the region's
+    boundary (no triangle across) stays.
+
+    Parameters
+    ----------
+    tri : ndarray of shape (T, 3)
+        Triangles (indices into ``P``), consistently wound.
+    P : ndarray of shape (N, 2)
+
+    Returns
+    -------
+    ndarray of shape (T, 3)
+    """
+    tri = tri.copy()
+    n = len(P)
+    floor = SLIVER_ULPS * 2.0**-24 * float(np.abs(P).max(initial=0.0))
+
+    def area2(t: np.ndarray) -> np.ndarray:
+        a, b, c = P[t[..., 0]], P[t[..., 1]], P[t[..., 2]]
+        return (b - a)[..., 0] * (c - a)[..., 1] - (b - a)[..., 1] * (c - a)[..., 0]
+
+    for _ in range(_FLIP_ROUNDS):
+        Q = P[tri]
+        edge = np.hypot(*(np.roll(Q, -1, axis=1) - np.roll(Q, 1, axis=1)).transpose(2, 0, 1))
+        k = np.argmax(edge, axis=1)  # the vertex opposite the longest edge
+        L = edge[np.arange(len(tri)), k]
+        bad = np.abs(area2(tri)) <= np.maximum(SLIVER * L, floor) * L
+        if not bad.any():
+            break
+        # directed edges (u, v) of every triangle, for the one across each sliver's
+        # long edge
+        u = tri.ravel()
+        w = np.roll(tri, -1, axis=1).ravel()
+        key = u * n + w
+        order = np.argsort(key)
+        skey = key[order]
+        sign = np.sign(area2(tri))
+        busy = np.zeros(len(tri), dtype=bool)
+        flipped = False
+        for t in np.flatnonzero(bad).tolist():
+            if busy[t]:
+                continue
+            kk = int(k[t])
+            v, a, b = int(tri[t, kk]), int(tri[t, (kk + 1) % 3]), int(tri[t, (kk + 2) % 3])
+            j = int(np.searchsorted(skey, b * n + a))
+            if j == len(skey) or skey[j] != b * n + a:
+                continue  # the long edge is on the boundary
+            s = int(order[j]) // 3
+            if busy[s]:
+                continue
+            c = int(next(x for x in tri[s].tolist() if x not in (a, b)))
+            new = np.array([[v, a, c], [v, c, b]])
+            ar = area2(new)
+            ref = sign[s]
+            if ref == 0 or not (np.sign(ar) == ref).all():
+                continue
+            tri[t], tri[s] = new
+            busy[t] = busy[s] = True
+            flipped = True
+        if not flipped:
+            break
+    return tri
 
 
 def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
@@ -54,8 +142,16 @@ def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
     if used.all():
         return tri
     starts = np.concatenate([[0], ends[:-1]])
+    # only the triangles on a used vertex next to a skipped one can span a run
+    gap = ~used
+    near = np.zeros(n, dtype=bool)
+    rid = np.repeat(np.arange(len(ends)), ends - starts)
+    pos = np.arange(n) - starts[rid]
+    m_r = (ends - starts)[rid]
+    near |= gap[starts[rid] + (pos + 1) % m_r] | gap[starts[rid] + (pos - 1) % m_r]
     edge_tri: dict[tuple[int, int], int] = {}
-    for t, (i, j, k) in enumerate(tri.tolist()):
+    for t in np.flatnonzero(near[tri].any(axis=1)).tolist():
+        i, j, k = tri[t].tolist()
         for a, b in ((i, j), (j, k), (k, i)):
             edge_tri[(a, b)] = t
     keep = np.ones(len(tri), dtype=bool)

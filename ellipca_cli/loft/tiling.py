@@ -157,13 +157,25 @@ def _tile(
     the tiling with the shortest spans, if that one does not fold, or folds less.
     ``check=False`` for loops known to be alike (a ring and its own copy).
     """
+    return _tile_folds(la, lb, V, check=check, heights=heights)[0]
+
+
+def _tile_folds(
+    la: np.ndarray,
+    lb: np.ndarray,
+    V: np.ndarray,
+    *,
+    check: bool = True,
+    heights: tuple[float, ...] = _CHECK_HEIGHTS,
+) -> tuple[np.ndarray, int]:
+    """:func:`_tile`, and at how many of the dense heights its result still folds."""
     la, lb = _start_pair(la, lb, V)
     steps = _arc_length_steps(la, lb, V)
     if not check or len(la) * len(lb) > _MAX_DP_CELLS:
-        return _triangles(la, lb, steps)
+        return _triangles(la, lb, steps), 0
     bad = _folds(la, lb, steps, V, heights)
     if not bad:
-        return _triangles(la, lb, steps)
+        return _triangles(la, lb, steps), 0
     best = (_folds(la, lb, steps, V, _DENSE_HEIGHTS), la, lb, steps)
     # the shortest-span tiling from the same start, then from other starts spread along
     # la (each with its nearest vertex on lb): the start pair is fixed in the tiling, and
@@ -178,8 +190,8 @@ def _tile(
             best = (f, a, b, alt)
         if f == 0:
             break
-    _, la, lb, steps = best
-    return _triangles(la, lb, steps)
+    f, la, lb, steps = best
+    return _triangles(la, lb, steps), f
 
 
 def _band(
@@ -243,21 +255,18 @@ def _band(
         branching = len(ga) > 1 or len(gb) > 1
         if branching:
             info["branchings"] += 1
-        if len(ga) == 1:
-            la = lo_loops[ga[0]]
-        else:
-            copies = lifted([lo_loops[i] for i in ga], step)
-            la, corridor = _composite(copies, Vx, top=False)
-            faces.append(corridor)
-        if len(gb) == 1:
-            lb = hi_loops[gb[0]]
-        else:
-            copies = lifted([hi_loops[j] for j in gb], -step)
-            lb, corridor = _composite(copies, Vx, top=True)
-            faces.append(corridor)
-        # a plain 1:1 band between two sections of one tube is checked at a few heights;
-        # a band with a branching's composite, where every fold seen so far was, at all
-        tri = _tile(la, lb, Vx, heights=_CHECK_HEIGHTS if branching else _QUICK_HEIGHTS)
+        lo_copies = lifted([lo_loops[i] for i in ga], step) if len(ga) > 1 else None
+        hi_copies = lifted([hi_loops[j] for j in gb], -step) if len(gb) > 1 else None
+        sides = (lo, hi, ga, gb, lo_loops, hi_loops, lo_copies, hi_copies)
+        tri, corr, f = _merged_band(sides, Vx, branching=branching, guided=False)
+        if branching and f:
+            # a band that folds whatever its tiling, against a contour whose lobes are
+            # joined by a thin neck where the composite has none: the neck's side of the
+            # slab says where the bridge goes (blobs seed 69: 14 faces; seed 28: 26 -> 5)
+            alt = _merged_band(sides, Vx, branching=True, guided=True)
+            if alt[2] < f:
+                tri, corr, f = alt
+        faces += corr
         faces.append(tri)
         if prm.caps is CapMode.DOME:
             bands.append(tri)
@@ -270,6 +279,46 @@ def _band(
         info["swept"] = [p for tri in bands for p in _swept(tri, Vx)]
     new_v = np.vstack(extra) if extra else np.zeros((0, 3))
     return faces, ma, mb, info, new_v
+
+
+def _merged_band(
+    sides: tuple, V: np.ndarray, *, branching: bool, guided: bool
+) -> tuple[np.ndarray, list[np.ndarray], int]:
+    """Tile one component of a slab: its composites (if any), then the band between.
+
+    ``sides`` holds the slab's contours and loops below and above, the component's
+    members on each side and, for a side with several, the loops carried into the slab
+    (else None). The composites are bridged at their closest vertices, or (``guided``)
+    inside the other side's region. Returns the band, the composites' corridors and at
+    how many heights the band still folds.
+    """
+    lo, hi, ga, gb, lo_loops, hi_loops, lo_copies, hi_copies = sides
+    corr = []
+    if lo_copies is None:
+        la = lo_loops[ga[0]]
+    else:
+        g = _region([hi[j] for j in gb]) if guided else None
+        la, c = _composite(lo_copies, V, top=False, guide=g)
+        corr.append(c)
+    if hi_copies is None:
+        lb = hi_loops[gb[0]]
+    else:
+        g = _region([lo[i] for i in ga]) if guided else None
+        lb, c = _composite(hi_copies, V, top=True, guide=g)
+        corr.append(c)
+    # a plain 1:1 band between two sections of one tube is checked at a few heights; a
+    # band with a branching's composite, where every fold seen so far was, at all
+    h = _CHECK_HEIGHTS if branching else _QUICK_HEIGHTS
+    tri, f = _tile_folds(la, lb, V, heights=h)
+    return tri, corr, f
+
+
+def _region(cs: list[Contour]) -> object:
+    """Return the union of the contours' filled regions (shapely): a composite's guide."""
+    import shapely
+
+    polys = [shapely.Polygon(c.points) for c in cs]
+    return shapely.union_all([p if p.is_valid else shapely.make_valid(p) for p in polys])
 
 
 #: heights (fractions of a band) at which its section is kept for the domes beside it,
