@@ -275,10 +275,12 @@ def loft(
         f, new_v, why = _domes(domes, V, base=n_verts, prm=prm)
         # a dome that could not rise closes flat in its slice plane: those faces (on
         # contour vertices only) may cancel like flat caps
-        Fd = np.vstack(f)
-        in_plane = (Fd < len(V)).all(axis=1)
-        faces.append(Fd[~in_plane])
-        flat_caps.append(Fd[in_plane])
+        for Fd in f:
+            in_plane = (Fd < len(V)).all(axis=1)
+            if in_plane.any():
+                flat_caps.append(Fd[in_plane])
+                Fd = Fd[~in_plane]
+            faces.append(Fd)
         extra_v.append(new_v)
         for (k, top, *_), reason in zip(domes, why, strict=True):
             if reason is not None:

@@ -51,11 +51,92 @@ def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool) -> np.ndarray:
 SLIVER = 1e-4
 
 #: ... and so is one lower than this many float32 units (2⁻²⁴) of the cap's largest
-#: coordinate, whatever its size: float32 rounding alone moves a vertex that far
-SLIVER_ULPS = 64.0
+#: coordinate, whatever its edges: rounding to float32 moves each vertex by up to 0.7 of
+#: one, so a height changes by up to about 1.4; 4 keeps every other triangle's winding
+#: (64 flagged the ears of a 400-vertex ring of radius 10 at coordinates near 600)
+SLIVER_ULPS = 4.0
 
 #: at most this many rounds of flips (a flip can leave a sliver beside it)
 _FLIP_ROUNDS = 8
+
+
+def _slivers(tri: np.ndarray, P: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
+    """Find the slivers (see ``SLIVER``) and each triangle's vertex opposite its longest edge.
+
+    ``floor`` is the least height that is not a sliver, whatever the edge.
+    """
+    a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
+    edge = np.column_stack([np.hypot(*(c - b).T), np.hypot(*(a - c).T), np.hypot(*(b - a).T)])
+    k = np.argmax(edge, axis=1)
+    L = edge[np.arange(len(tri)), k]
+    ar = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+    return ar <= np.maximum(SLIVER * L, floor) * L, k
+
+
+def _caps_many(loops: list[np.ndarray], V: np.ndarray, tops: np.ndarray) -> np.ndarray:
+    """Flat faces closing many single-ring regions (:func:`_cap` for each, batched).
+
+    Earcut runs ring by ring; the orientation, the check for skipped vertices and for
+    slivers run once over all rings, and only the rare ring that needs it goes through
+    :func:`_restore_collinear` or :func:`_flip_slivers`.
+
+    Parameters
+    ----------
+    loops : list of ndarray of int
+        Each region's ring (indices into ``V``), at least three vertices.
+    V : ndarray of shape (N, 3)
+    tops : ndarray of shape (R,) of bool
+        Whether each cap faces +z.
+
+    Returns
+    -------
+    ndarray of shape (K, 3)
+        Faces, in indices into ``V``.
+    """
+    import mapbox_earcut as earcut
+
+    if not loops:
+        return np.zeros((0, 3), dtype=np.int64)
+    lens = np.array([len(lp) for lp in loops])
+    loop = np.concatenate(loops)
+    P = np.ascontiguousarray(V[loop, :2])
+    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    tris = []
+    for s, m in zip(starts.tolist(), lens.tolist(), strict=True):
+        t = earcut.triangulate_float64(P[s : s + m], np.array([m], dtype=np.uint32))
+        if len(t) == 0:
+            raise InvariantError("earcut could not triangulate a cap")
+        tris.append(t.reshape(-1, 3).astype(np.int64) + s)
+    cnt = np.array([len(t) for t in tris])
+    tri = np.vstack(tris)
+    rid = np.repeat(np.arange(len(loops)), cnt)
+    used = np.zeros(len(P), dtype=bool)
+    used[tri.ravel()] = True
+    all_used = np.logical_and.reduceat(used, starts)
+    floor = SLIVER_ULPS * 2.0**-24 * float(np.abs(P).max(initial=0.0))
+    thin = np.zeros(len(loops), dtype=bool)
+    thin[rid[_slivers(tri, P, floor)[0]]] = True
+    fix = np.flatnonzero(~all_used | thin)
+    if len(fix):
+        parts = np.split(tri, np.cumsum(cnt)[:-1])
+        for r in fix.tolist():
+            s, m = int(starts[r]), int(lens[r])
+            t = _restore_collinear(parts[r] - s, np.array([m]))
+            parts[r] = _flip_slivers(t, P[s : s + m]) + s
+        cnt = np.array([len(t) for t in parts])
+        tri = np.vstack(parts)
+        rid = np.repeat(np.arange(len(loops)), cnt)
+    # wind like the ring for a top cap (facing +z around material), else reversed: the
+    # ring's orientation by the shoelace formula about its first vertex
+    q = P - P[np.repeat(starts, lens)]
+    nxt = np.roll(np.arange(len(P)), -1)
+    nxt[starts + lens - 1] = starts
+    area = np.add.reduceat(q[:, 0] * q[nxt, 1] - q[nxt, 0] * q[:, 1], starts)
+    a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
+    ccw = ((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]) > 0
+    want = (area > 0) == np.asarray(tops, dtype=bool)
+    tri = np.where((ccw == want[rid])[:, None], tri, tri[:, ::-1])
+    return loop[tri]
 
 
 def _flip_slivers(tri: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -85,14 +166,12 @@ def _flip_slivers(tri: np.ndarray, P: np.ndarray) -> np.ndarray:
         a, b, c = P[t[..., 0]], P[t[..., 1]], P[t[..., 2]]
         return (b - a)[..., 0] * (c - a)[..., 1] - (b - a)[..., 1] * (c - a)[..., 0]
 
+    n_bad = len(tri) + 1
     for _ in range(_FLIP_ROUNDS):
-        Q = P[tri]
-        edge = np.hypot(*(np.roll(Q, -1, axis=1) - np.roll(Q, 1, axis=1)).transpose(2, 0, 1))
-        k = np.argmax(edge, axis=1)  # the vertex opposite the longest edge
-        L = edge[np.arange(len(tri)), k]
-        bad = np.abs(area2(tri)) <= np.maximum(SLIVER * L, floor) * L
-        if not bad.any():
-            break
+        bad, k = _slivers(tri, P, floor)
+        if not bad.any() or np.count_nonzero(bad) >= n_bad:
+            break  # none left, or the flips only moved them
+        n_bad = np.count_nonzero(bad)
         # directed edges (u, v) of every triangle, for the one across each sliver's
         # long edge
         u = tri.ravel()
@@ -201,6 +280,13 @@ def _inradius(geom) -> float:
         return 0.0
 
 
+#: a dome's levels are resampled at this many times the capped ring's median edge. The
+#: dome is an extrapolation past the last slice, its profile a guess; its levels' chord
+#: error at twice the edge, s²/8ρ, is 10⁻³ of a spacing on the torus of BENCHMARKS §5
+#: against the profile's own 10⁻¹. Half as many vertices as at the edge itself: the
+#: dome's cost (tiling, offsets, resampling) is in proportion to them
+DOME_LEVEL_SPACING = 2.0
+
 #: a dome whose first offset changes the region's topology retries with the step halved
 #: up to this many times (1/16 of the usual step) before closing flat
 _FIRST_STEP_HALVINGS = 4
@@ -271,6 +357,7 @@ def _dome(
     except shapely.errors.GEOSException as err:
         return flat(f"GEOSException in the inradius: {err}")
     seg = float(np.median(np.hypot(*np.diff(np.vstack([outer, outer[:1]]), axis=0).T)))
+    seg *= DOME_LEVEL_SPACING
     if rmax <= 0 or not np.isfinite(rmax):
         return flat(f"the region has no interior (inradius {rmax:g})")
     reach = 0.5 * dz

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..params import LoftParams
-from .caps import _FIRST_STEP_HALVINGS, _cap, _dome, _inradius
+from .caps import _FIRST_STEP_HALVINGS, DOME_LEVEL_SPACING, _caps_many, _dome, _inradius
 from .tiling import _tile
 
 #: heights at which the domes' upper bands, tiled in one batch, are checked for folds
@@ -53,7 +53,35 @@ def _ragged(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return gid, starts, pos
 
 
+#: the domes' bands are tiled in chunks of about this many loop vertices: numpy's passes
+#: over a chunk stay in the processor's cache, so the time stays linear to 10⁶ vertices
+#: and beyond (in one piece, 10⁶ contour vertices took three times as long per vertex)
+_TILE_CHUNK = 1 << 16
+
+
 def _tile_many(
+    ia: np.ndarray,
+    na: np.ndarray,
+    ib: np.ndarray,
+    nb: np.ndarray,
+    P: np.ndarray,
+    heights: tuple[float, ...] = (0.5,),
+) -> np.ndarray:
+    """Arc-length tiling of many loop pairs at once: :func:`_tile_chunk` by chunks."""
+    size = np.cumsum(na + nb)
+    cuts = np.searchsorted(size, np.arange(_TILE_CHUNK, int(size[-1]), _TILE_CHUNK))
+    bounds = np.unique(np.concatenate([[0], cuts + 1, [len(na)]]).clip(0, len(na)))
+    ea = np.concatenate([[0], np.cumsum(na)])
+    eb = np.concatenate([[0], np.cumsum(nb)])
+    out = []
+    for p0, p1 in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+        out.append(
+            _tile_chunk(ia[ea[p0] : ea[p1]], na[p0:p1], ib[eb[p0] : eb[p1]], nb[p0:p1], P, heights)
+        )
+    return np.vstack(out)
+
+
+def _tile_chunk(
     ia: np.ndarray,
     na: np.ndarray,
     ib: np.ndarray,
@@ -69,52 +97,66 @@ def _tile_many(
     region (a dome level), the extreme point of the offset is the offset of the extreme
     point, so the two starts face each other.
     """
-    rolled = []
-    for idx, n in ((ia, na), (ib, nb)):
-        gid, starts, pos = _ragged(n)
-        x = P[idx, 0]
-        top_x = np.maximum.reduceat(x, starts)
-        at = np.where(x == top_x[gid], np.arange(len(x)), len(x))
-        first = np.minimum.reduceat(at, starts) - starts  # first argmax per group
-        new_pos = (pos + first[gid]) % n[gid]
-        r = idx[starts[gid] + new_pos]
-        q = P[r, :2]
-        nxt = P[r[starts[gid] + (pos + 1) % n[gid]], :2]
-        seg = np.hypot(*(nxt - q).T)
-        total = np.add.reduceat(seg, starts)
-        csum = np.cumsum(seg)
-        s = (csum - (csum[starts] - seg[starts])[gid]) / np.where(total > 0, total, 1.0)[gid]
-        rolled.append((r, gid, starts, pos, n, s))
-    (ra, ga, sa0, _, na, sa), (rb, gb, sb0, _, nb, sb) = rolled
-    # merge per pair: sort the vertices' end parameters; on a tie the lower loop first
-    grp = np.concatenate([ga, gb])
-    src = np.concatenate([np.zeros(len(sa), np.int8), np.ones(len(sb), np.int8)])
-    # one stable sort on pair + parameter (in [0, 1]): the lower loop's vertices come
-    # first in the concatenation, so they go first on a tie
-    order = np.argsort(2.0 * grp + np.concatenate([sa, sb]), kind="stable")
-    adv_a = src[order] == 0
-    g = grp[order]
+    import shapely
+
+    G, NA = len(na), len(ia)
+    # both sides' loops as one list of 2G rings: the lower loops, then the upper ones
+    idx = np.concatenate([ia, ib])
+    n = np.concatenate([na, nb])
+    gid, st, pos = _ragged(n)
+    x, y = P[idx, 0], P[idx, 1]
+    # each ring rolled to start at its first vertex of greatest x
+    cand = np.flatnonzero(x == np.maximum.reduceat(x, st)[gid])
+    first = np.full(len(n), len(idx))
+    np.minimum.at(first, gid[cand], cand)
+    rp = pos + (first - st)[gid]
+    rp -= n[gid] * (rp >= n[gid])
+    r = st[gid] + rp
+    R, xr, yr = idx[r], x[r], y[r]
+    nxt = np.arange(1, len(idx) + 1)
+    nxt[st + n - 1] = st
+    seg = np.hypot(xr[nxt] - xr, yr[nxt] - yr)
+    csum = np.cumsum(seg)
+    before = csum[st] - seg[st]
+    total = csum[st + n - 1] - before
+    # each step's end parameter: the normalised arc length at the vertex it advances to
+    s = (csum - before[gid]) / np.where(total > 0, total, 1.0)[gid]
+    # merge per pair: one stable sort on pair + parameter (in [0, 1]); the lower loop's
+    # vertices come first in the concatenation, so they go first on a tie
+    pair = np.where(gid < G, gid, gid - G)
+    order = np.argsort(2.0 * pair + s, kind="stable")
+    adv_a = order < NA
+    g = np.repeat(np.arange(G), na + nb)  # the pair of each step, in merged order
     step_starts = np.concatenate([[0], np.cumsum(na + nb)[:-1]])
     ca_all = np.cumsum(adv_a) - adv_a  # a-advances before each step, global
     cb_all = np.cumsum(~adv_a) - ~adv_a
     ca = ca_all - ca_all[step_starts][g]
     cb = cb_all - cb_all[step_starts][g]
-    ai = ra[sa0[g] + ca % na[g]]
-    ai1 = ra[sa0[g] + (ca + 1) % na[g]]
-    bj = rb[sb0[g] + cb % nb[g]]
-    bj1 = rb[sb0[g] + (cb + 1) % nb[g]]
-    tri = np.where(adv_a[:, None], np.column_stack([ai, ai1, bj]), np.column_stack([ai, bj1, bj]))
+    sa0, sb0 = st[:G], st[G:]
+    na_g, nb_g = na[g], nb[g]
+
+    def at(c: np.ndarray, n_: np.ndarray, s0: np.ndarray) -> np.ndarray:
+        # the rolled ring's vertex c (c = n_ is vertex 0 again)
+        return s0 + np.where(c >= n_, c - n_, c)
+
+    a0, b0 = at(ca, na_g, sa0[g]), at(cb, nb_g, sb0[g])
+    nxt_v = np.where(adv_a, at(ca + 1, na_g, sa0[g]), at(cb + 1, nb_g, sb0[g]))
+    tri = np.empty((len(g), 3), dtype=np.int64)
+    tri[:, 0] = R[a0]
+    tri[:, 1] = R[nxt_v]
+    tri[:, 2] = R[b0]
     # a band whose section folds at some height (the last levels of an odd shape, near its
     # medial axis) is retiled on its own, with the checks of _tile
-    import shapely
-
-    A, B = P[ai, :2], P[bj, :2]
-    folded = np.zeros(len(na), dtype=bool)
+    A = np.column_stack([xr[a0], yr[a0]])
+    B = np.column_stack([xr[b0], yr[b0]])
+    folded = np.zeros(G, dtype=bool)
     for t in heights:
         rings = shapely.linearrings((1 - t) * A + t * B, indices=g)
         folded |= ~shapely.is_simple(rings)
     if not folded.any():
         return tri
+    ra, rb = R[:NA], R[NA:]
+    sb0 = sb0 - NA
     out = [tri[~folded[g]]]
     for i in np.flatnonzero(folded).tolist():
         out.append(_tile(ra[sa0[i] : sa0[i] + na[i]], rb[sb0[i] : sb0[i] + nb[i]], P))
@@ -146,14 +188,16 @@ def _resample_rings(
     return out, n
 
 
-def _coords(V: np.ndarray, base: int, blocks: list[np.ndarray]) -> np.ndarray:
-    """Coordinates by global index: ``V``, then (from ``base``) the domes' new blocks.
+def _cross_next(P: np.ndarray, lens: np.ndarray) -> np.ndarray:
+    """Per vertex of rings concatenated in ``P``: x_i·y_i+1 − x_i+1·y_i (shoelace terms).
 
-    Indices between ``len(V)`` and ``base`` (the branchings' vertices) are never read
-    by a dome; they are filled with zeros. One copy per dome level, not per dome.
+    About each ring's first vertex, so the sum over a ring is twice its signed area
+    without losing digits far from the origin.
     """
-    gap = np.zeros((base - len(V), 3))
-    return np.vstack([V, gap, *blocks])
+    gid, st, pos = _ragged(lens)
+    nxt = st[gid] + (pos + 1) % lens[gid]
+    q = P - P[st[gid]]
+    return q[:, 0] * q[nxt, 1] - q[nxt, 0] * q[:, 1]
 
 
 def _simple_domes(
@@ -205,26 +249,44 @@ def _simple_domes(
     starts0 = np.concatenate([[0], np.cumsum(lens)[:-1]])
     last = starts0 + lens - 1
     e[last] = np.hypot(*(P0[starts0] - P0[last]).T)  # each ring's closing edge
-    seg = np.array([np.median(x) for x in np.split(e, starts0[1:])])
+    seg = DOME_LEVEL_SPACING * np.array([np.median(x) for x in np.split(e, starts0[1:])])
     sgn = np.where(tops, 1.0, -1.0)
-    level_polys = polys.copy()
+    # each dome's current level, counter-clockwise (the offsets' inward side is left)
+    lvl = np.split(P0, starts0[1:])
+    area = np.add.reduceat(_cross_next(P0, lens), starts0)
+    lvl = [p if a > 0 else p[::-1] for p, a in zip(lvl, area.tolist(), strict=True)]
     z0 = V[[r[0] for r in rings], 2]
-    # the current top level of each dome: its vertex indices (global)
+    # the current top level of each dome: its vertex indices (global) and coordinates
     cur = list(rings)
+    cur_xyz = [V[r] for r in rings]
     new_blocks: list[np.ndarray] = []
     n_new = 0
     faces: list[np.ndarray] = []
     step = rmax / (levels + 0.5)
     off = np.zeros(R)
 
-    def erode(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        lv = shapely.buffer(level_polys[ids], -step[ids], quad_segs=8)
+    def erode(ids: np.ndarray) -> list[np.ndarray | None]:
+        # each level's inward offset by its step (its exterior ring, counter-clockwise),
+        # or None where it splits, loses its interior or gains a hole
+        cnt = np.array([len(lvl[i]) for i in ids])
+        rings_l = shapely.linearrings(
+            np.concatenate([lvl[i] for i in ids]), indices=np.repeat(np.arange(len(ids)), cnt)
+        )
+        lv = shapely.buffer(shapely.polygons(rings_l), -step[ids], quad_segs=8)
         ok = (
             (shapely.get_type_id(lv) == 3)
             & (shapely.get_num_interior_rings(lv) == 0)
             & (shapely.area(lv) > 0)
         )
-        return lv, ok
+        out: list[np.ndarray | None] = [None] * len(ids)
+        good = np.flatnonzero(ok)
+        if len(good):
+            ext = shapely.get_exterior_ring(shapely.orient_polygons(lv[good]))
+            xy, which = shapely.get_coordinates(ext, return_index=True)
+            n_w = np.bincount(which, minlength=len(good))
+            for t, x in zip(good.tolist(), np.split(xy, np.cumsum(n_w)[:-1]), strict=True):
+                out[t] = x[:-1]  # without the closing point
+        return out
 
     for k in range(1, levels + 1):
         if not alive.any():
@@ -233,27 +295,32 @@ def _simple_domes(
         try:
             # erosions add up: each level is the previous (resampled, so smaller) level
             # eroded by one more step
-            lv, ok = erode(ids)
+            lv = erode(ids)
             # a region whose first offset splits (cusps between touching disks) would
             # not rise at all, and capped on both sides it would vanish: smaller steps
             for _ in range(_FIRST_STEP_HALVINGS if k == 1 else 0):
-                if ok.all():
+                miss = [t for t, x in enumerate(lv) if x is None]
+                if not miss:
                     break
-                bad = ids[~ok]
-                step[bad] /= 2
-                lv_b, ok_b = erode(bad)
-                lv[~ok], ok[~ok] = lv_b, ok_b
+                step[ids[miss]] /= 2
+                for t, x in zip(miss, erode(ids[miss]), strict=True):
+                    lv[t] = x
         except shapely.errors.GEOSException:
             break
+        ok = np.array([x is not None for x in lv], dtype=bool)
         alive[ids[~ok]] = False
-        ids, lv = ids[ok], lv[ok]
+        ids = ids[ok]
+        lv = [x for x in lv if x is not None]
         if not len(ids):
             break
-        lv = shapely.orient_polygons(lv)  # exteriors counter-clockwise
-        xy, which = shapely.get_coordinates(shapely.get_exterior_ring(lv), return_index=True)
-        xy, cnt = _resample_rings(xy, which, seg[ids])
-        gid_r = np.repeat(np.arange(len(ids)), cnt)
-        level_polys[ids] = shapely.polygons(shapely.linearrings(xy, indices=gid_r))
+        # closed rings (first point repeated) for the resampling
+        n_lv = np.array([len(x) for x in lv])
+        which, _, pos = _ragged(n_lv + 1)
+        st_lv = np.concatenate([[0], np.cumsum(n_lv)[:-1]])
+        src = st_lv[which] + np.where(pos < n_lv[which], pos, 0)
+        xy, cnt = _resample_rings(np.concatenate(lv)[src], which, seg[ids])
+        for i, x in zip(ids.tolist(), np.split(xy, np.cumsum(cnt)[:-1]), strict=True):
+            lvl[i] = x
         # holes (odd parity) run clockwise: reverse those rings
         gid_l, st_l, pos_l = _ragged(cnt)
         rev = parity[ids][gid_l] == 1
@@ -263,34 +330,39 @@ def _simple_domes(
         h = reach[ids] * np.sqrt(np.maximum(1.0 - (1.0 - off[ids] / rmax[ids]) ** 2, 0.0))
         zz = (z0[ids] + sgn[ids] * h)[gid_l]
         new_idx = base + n_new + np.arange(len(xy))
-        new_blocks.append(np.column_stack([xy, zz]))
+        block = np.column_stack([xy, zz])
+        new_blocks.append(block)
         n_new += len(xy)
-        lo_idx, lo_n, hi_idx, hi_n = [], [], [], []
+        # the bands between each dome's current level and its new one, tiled on their
+        # own coordinates (no copy of V or of the levels so far)
         new_loops = np.split(new_idx, np.cumsum(cnt)[:-1])
+        new_xyz = np.split(block, np.cumsum(cnt)[:-1])
+        lo_idx, lo_xyz, hi_idx, hi_xyz = [], [], [], []
         for t, i in enumerate(ids.tolist()):
             a, b = (cur[i], new_loops[t]) if tops[i] else (new_loops[t], cur[i])
+            pa, pb = (cur_xyz[i], new_xyz[t]) if tops[i] else (new_xyz[t], cur_xyz[i])
             lo_idx.append(a)
             hi_idx.append(b)
-            lo_n.append(len(a))
-            hi_n.append(len(b))
-            cur[i] = new_loops[t]
-        coords = _coords(V, base, new_blocks)
-        faces.append(
-            _tile_many(
-                np.concatenate(lo_idx),
-                np.array(lo_n),
-                np.concatenate(hi_idx),
-                np.array(hi_n),
-                coords,
-                _DOME_CHECK_HEIGHTS if k > levels // 2 else (0.5,),
-            )
+            lo_xyz.append(pa)
+            hi_xyz.append(pb)
+            cur[i], cur_xyz[i] = new_loops[t], new_xyz[t]
+        lo_n = np.array([len(a) for a in lo_idx])
+        hi_n = np.array([len(b) for b in hi_idx])
+        to_global = np.concatenate(lo_idx + hi_idx)
+        local = np.arange(len(to_global))
+        tri = _tile_many(
+            local[: lo_n.sum()],
+            lo_n,
+            local[lo_n.sum() :],
+            hi_n,
+            np.vstack(lo_xyz + hi_xyz),
+            _DOME_CHECK_HEIGHTS if k > levels // 2 else (0.5,),
         )
-    coords = _coords(V, base, new_blocks)
-    for i in range(R):
-        loop = cur[i]
-        P = coords[loop]
-        f = _cap([np.arange(len(loop))], P, top=bool(tops[i]))
-        faces.append(loop[f])
+        faces.append(to_global[tri])
+    # every dome's last level closed flat, in one batch
+    lens_c = np.array([len(c) for c in cur])
+    loops_c = np.split(np.arange(lens_c.sum()), np.cumsum(lens_c)[:-1])
+    faces.append(np.concatenate(cur)[_caps_many(loops_c, np.vstack(cur_xyz), tops)])
     new_v = np.vstack(new_blocks) if new_blocks else np.zeros((0, 3))
     return faces, new_v, why
 
