@@ -241,3 +241,23 @@ def test_a_dome_that_fails_in_geos_is_recorded_not_silent(monkeypatch):
     assert sorted(f.side for f in res.cap_fallbacks) == ["bottom", "top"]
     monkeypatch.undo()
     assert loft([[c]] * 3, z, caps="dome").cap_fallbacks == []
+
+
+@pytest.mark.parametrize("method", ["tile", "sdf"])
+def test_a_slice_without_a_closed_contour_is_reported_not_silent(method, caplog):
+    # issue 14: a slice holding only an open contour was left out without a word, and the
+    # tube came out as two bodies
+    c = Contour(ring(r=10.0, n=80), closed=True)
+    arc = Contour(ring(r=10.0, n=80)[:30], closed=False)
+    stack = [[c], [c], [arc], [c], [c], []]
+    z = np.arange(6.0)
+    with caplog.at_level("WARNING", logger="ellipca_cli.loft"):
+        res = loft(stack, z, method=method, sdf_resolution=32)
+    assert [(d.slice, d.z) for d in res.dropped] == [(2, 2.0), (5, 5.0)]
+    assert res.dropped[0].reason == "1 open contour, no closed one"
+    assert res.dropped[1].reason == "no contour"
+    warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert "slice 2 (z = 2) is not lofted: 1 open contour, no closed one" in warned
+    assert "slice 5 (z = 5) is not lofted: no contour" in warned
+    # a stack where every slice has its contours drops nothing
+    assert loft([[c]] * 3, np.arange(3.0), method=method, sdf_resolution=32).dropped == ()

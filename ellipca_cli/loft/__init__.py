@@ -46,10 +46,10 @@ from ..params import CapMode, LoftMethod, LoftParams, is_strict
 from .caps import _cap, _cap_regions
 from .correspondence import _closed_nested, _faces, one_to_one
 from .domes import _domes
-from .result import CapFallback, LoftResult, mesh_summary
+from .result import CapFallback, DroppedSlice, LoftResult, mesh_summary
 from .tiling import _band_job, _drop_cancelling, _to_global
 
-__all__ = ["CapFallback", "LoftResult", "loft", "mesh_summary", "one_to_one"]
+__all__ = ["CapFallback", "DroppedSlice", "LoftResult", "loft", "mesh_summary", "one_to_one"]
 
 log = logging.getLogger(__name__)
 
@@ -125,6 +125,27 @@ def _split_long_edges(slices: list[list[Contour]]) -> list[list[Contour]]:
     return out
 
 
+def _dropped(contours: list[list[Contour]], z: np.ndarray) -> tuple[DroppedSlice, ...]:
+    """List the slices without a closed contour of three vertices or more, and why."""
+    out = []
+    for k, cs in enumerate(contours):
+        if any(c.closed and len(c.points) >= 3 for c in cs):
+            continue
+        n_open = sum(1 for c in cs if not c.closed)
+        n_short = len(cs) - n_open
+        if not cs:
+            why = "no contour"
+        elif n_open and not n_short:
+            why = f"{n_open} open contour{'s' if n_open > 1 else ''}, no closed one"
+        else:
+            why = (
+                f"{n_open} open contour{'s' if n_open != 1 else ''} and {n_short} closed "
+                f"one{'s' if n_short > 1 else ''} of fewer than 3 vertices"
+            )
+        out.append(DroppedSlice(k, float(z[k]), why))
+    return tuple(out)
+
+
 def loft(
     contours: list[list[Contour]],
     z: np.ndarray,
@@ -152,6 +173,8 @@ def loft(
     Returns
     -------
     LoftResult
+        A slice without any closed contour is left out (the slices beside it are lofted
+        to each other across it) and listed in ``dropped``, with a logged warning.
 
     Raises
     ------
@@ -175,10 +198,14 @@ def loft(
         raise InputError(f"z must have shape ({len(contours)},), got {z.shape}")
     if len(z) > 1 and not np.all(np.diff(z) > 0):
         raise InputError("z must be strictly increasing")
+    dropped = _dropped(contours, z)
+    if dropped and len(dropped) < len(contours):
+        for d in dropped:
+            log.warning("slice %d (z = %g) is not lofted: %s", d.slice, d.z, d.reason)
     if prm.method is LoftMethod.SDF:
         from .sdf import loft_sdf
 
-        return loft_sdf(contours, z, params=prm)
+        return dataclasses.replace(loft_sdf(contours, z, params=prm), dropped=dropped)
     slices = _split_long_edges([_closed_nested(cs) for cs in contours])
     if not any(slices):
         raise InputError("no closed contour in any slice: nothing to loft")
@@ -299,4 +326,4 @@ def loft(
         s = mesh_summary(mesh)
         if not s["watertight"] or s["volume"] <= 0:
             raise InvariantError(f"lofted mesh is not watertight with positive volume: {s}")
-    return LoftResult(mesh, slabs, fallbacks)
+    return LoftResult(mesh, slabs, fallbacks, dropped)

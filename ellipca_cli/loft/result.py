@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["CapFallback", "LoftResult", "mesh_summary"]
+__all__ = ["CapFallback", "DroppedSlice", "LoftResult", "mesh_summary"]
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,28 @@ class CapFallback:
     reason: str
 
 
+@dataclass(frozen=True)
+class DroppedSlice:
+    """A slice that was left out of the loft: it has no closed contour (issue 14).
+
+    The stack is lofted across it as if it were not there, so the mesh may come out in
+    several bodies; this says where and why.
+
+    Attributes
+    ----------
+    slice : int
+        Index of the slice in the input.
+    z : float
+        Its level.
+    reason : str
+        What it holds instead: no contour, or how many open ones.
+    """
+
+    slice: int
+    z: float
+    reason: str
+
+
 @dataclass(frozen=True, eq=False)
 class LoftResult:
     """A lofted mesh with per-slab information.
@@ -47,11 +69,15 @@ class LoftResult:
     cap_fallbacks : list of CapFallback
         Dome caps closed flat because their offsets could not be computed; empty when
         every cap is what was asked for.
+    dropped : tuple of DroppedSlice
+        Slices without any closed contour, left out (each also logged as a warning);
+        empty when every slice was lofted.
     """
 
     mesh: object
     slabs: list[dict] = field(default_factory=list)
     cap_fallbacks: list[CapFallback] = field(default_factory=list)
+    dropped: tuple[DroppedSlice, ...] = ()
 
 
 def mesh_summary(mesh: object) -> dict:
