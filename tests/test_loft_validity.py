@@ -23,10 +23,13 @@ from ellipca_cli.synth import spheres_stack, torus_stack
 from .conftest import (
     blobs_stack,
     branching_stack,
+    even_odd,
     hollow_sphere_stack,
+    iou,
     nested_stack,
     reslice_ious,
     ring,
+    section_region,
     self_intersecting_faces,
 )
 
@@ -135,6 +138,49 @@ def test_sections_at_the_input_planes_give_back_their_regions(stacks, name):
     assert ious.min() >= 0.999, f"plane {int(np.argmin(ious))}: IoU {ious.min():.4f}"
 
 
+def flat_reslice_ious(mesh, contours, z):
+    """Per input plane, the IoU of its even-odd region with a flat-capped mesh's section.
+
+    At a capped plane the flat caps lie in the plane itself, where the section is
+    degenerate; the section there is taken a hair (1e-4 of the spacing) inside the stack,
+    on the side where the plane's contours go on: above the first plane, below the last,
+    and at an inner plane the better of the two sides (a plane whose contours all go on
+    both ways gives its region on both, see reslice_ious; one where some contours end,
+    on the side where they come from).
+    """
+    dz = float(np.min(np.diff(z)))
+    out = []
+    for k, (cs, zk) in enumerate(zip(contours, z, strict=True)):
+        want = even_odd([c.points for c in cs if c.closed])
+        sides = (1,) if k == 0 else (-1,) if k == len(z) - 1 else (-1, 1)
+        out.append(max(iou(want, section_region(mesh, zk + s * 1e-4 * dz)) for s in sides))
+    return np.array(out)
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(
+            n,
+            marks=pytest.mark.xfail(
+                strict=True,
+                raises=AssertionError,
+                reason="planes 0 and 15: IoU 0 (a ring with no partner on either side gets "
+                "a top and a bottom flat cap that cancel: zero thickness, absent from the "
+                "mesh); issue 13",
+            ),
+        )
+        if n == "nested 4 deep"
+        else n
+        for n in sorted(STACKS)
+    ],
+)
+def test_flat_caps_give_back_every_plane_capped_ends_included(stacks, name):
+    cs, z = stacks(name)
+    ious = flat_reslice_ious(loft(cs, z, caps="flat").mesh, cs, z)
+    assert ious.min() >= 0.999, f"plane {int(np.argmin(ious))}: IoU {ious.min():.4f}"
+
+
 def test_flat_caps_give_back_the_regions_where_the_stack_goes_on():
     # with flat caps a plane's region is the section on the side where its contours go
     # on; every plane of a torus but the two ends has contours going on on both sides
@@ -237,8 +283,8 @@ def test_caps_over_straight_runs_stay_valid_as_written(caps, angle):
     mesh = loft(cs, z, caps=caps).mesh
     assert_valid(mesh)
     assert_valid(as_written(mesh))
-    ious = reslice_ious(mesh, cs, z)
-    assert (ious if caps == "dome" else ious[1:-1]).min() >= 0.999
+    ious = (reslice_ious if caps == "dome" else flat_reslice_ious)(mesh, cs, z)
+    assert ious.min() >= 0.999
 
 
 @pytest.mark.parametrize("caps", ["dome", "flat"])
