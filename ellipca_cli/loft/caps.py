@@ -32,6 +32,7 @@ def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool) -> np.ndarray:
     if len(tri) == 0:
         raise InvariantError("earcut could not triangulate a cap")
     tri = _restore_collinear(tri.astype(np.int64), ends.astype(np.int64))
+    tri = _flip_slivers(tri, P)
     # wind like the outer ring for a top cap (facing +z around material), else reversed
     a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
     ccw = ((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]) > 0
@@ -39,6 +40,172 @@ def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool) -> np.ndarray:
     want = outer_ccw if top else not outer_ccw
     tri = np.where((ccw == want)[:, None], tri, tri[:, ::-1])
     return loop[tri]
+
+
+#: a cap triangle whose height is below this fraction of its longest edge is a sliver
+#: (earcut clips ears through nearly straight ring vertices), and its longest edge is
+#: flipped (:func:`_flip_slivers`). Dome levels resampled along an offset's straight edge
+#: put vertices on it to 10⁻¹⁶ of its length, and once the mesh is written in float32
+#: (STL) such an ear lies on its long edge or folds over it (pelvis reconstruction, dome
+#: caps: 14 self-intersecting faces). 10⁻⁴ (a turn of 0.006°) is far above rounding and
+#: far below any triangle a cap needs
+SLIVER = 1e-4
+
+#: ... and so is one lower than this many float32 units (2⁻²⁴) of the cap's largest
+#: coordinate, whatever its edges: rounding to float32 moves each vertex by up to 0.7 of
+#: one, so a height changes by up to about 1.4; 4 keeps every other triangle's winding
+#: (64 flagged the ears of a 400-vertex ring of radius 10 at coordinates near 600)
+SLIVER_ULPS = 4.0
+
+#: at most this many rounds of flips (a flip can leave a sliver beside it)
+_FLIP_ROUNDS = 8
+
+
+def _slivers(tri: np.ndarray, P: np.ndarray, floor: float) -> tuple[np.ndarray, np.ndarray]:
+    """Find the slivers (see ``SLIVER``) and each triangle's vertex opposite its longest edge.
+
+    ``floor`` is the least height that is not a sliver, whatever the edge.
+    """
+    a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
+    edge = np.column_stack([np.hypot(*(c - b).T), np.hypot(*(a - c).T), np.hypot(*(b - a).T)])
+    k = np.argmax(edge, axis=1)
+    L = edge[np.arange(len(tri)), k]
+    ar = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+    return ar <= np.maximum(SLIVER * L, floor) * L, k
+
+
+def _caps_many(loops: list[np.ndarray], V: np.ndarray, tops: np.ndarray) -> np.ndarray:
+    """Flat faces closing many single-ring regions (:func:`_cap` for each, batched).
+
+    Earcut runs ring by ring; the orientation, the check for skipped vertices and for
+    slivers run once over all rings, and only the rare ring that needs it goes through
+    :func:`_restore_collinear` or :func:`_flip_slivers`.
+
+    Parameters
+    ----------
+    loops : list of ndarray of int
+        Each region's ring (indices into ``V``), at least three vertices.
+    V : ndarray of shape (N, 3)
+    tops : ndarray of shape (R,) of bool
+        Whether each cap faces +z.
+
+    Returns
+    -------
+    ndarray of shape (K, 3)
+        Faces, in indices into ``V``.
+    """
+    import mapbox_earcut as earcut
+
+    if not loops:
+        return np.zeros((0, 3), dtype=np.int64)
+    lens = np.array([len(lp) for lp in loops])
+    loop = np.concatenate(loops)
+    P = np.ascontiguousarray(V[loop, :2])
+    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    tris = []
+    for s, m in zip(starts.tolist(), lens.tolist(), strict=True):
+        t = earcut.triangulate_float64(P[s : s + m], np.array([m], dtype=np.uint32))
+        if len(t) == 0:
+            raise InvariantError("earcut could not triangulate a cap")
+        tris.append(t.reshape(-1, 3).astype(np.int64) + s)
+    cnt = np.array([len(t) for t in tris])
+    tri = np.vstack(tris)
+    rid = np.repeat(np.arange(len(loops)), cnt)
+    used = np.zeros(len(P), dtype=bool)
+    used[tri.ravel()] = True
+    all_used = np.logical_and.reduceat(used, starts)
+    floor = SLIVER_ULPS * 2.0**-24 * float(np.abs(P).max(initial=0.0))
+    thin = np.zeros(len(loops), dtype=bool)
+    thin[rid[_slivers(tri, P, floor)[0]]] = True
+    fix = np.flatnonzero(~all_used | thin)
+    if len(fix):
+        parts = np.split(tri, np.cumsum(cnt)[:-1])
+        for r in fix.tolist():
+            s, m = int(starts[r]), int(lens[r])
+            t = _restore_collinear(parts[r] - s, np.array([m]))
+            parts[r] = _flip_slivers(t, P[s : s + m]) + s
+        cnt = np.array([len(t) for t in parts])
+        tri = np.vstack(parts)
+        rid = np.repeat(np.arange(len(loops)), cnt)
+    # wind like the ring for a top cap (facing +z around material), else reversed: the
+    # ring's orientation by the shoelace formula about its first vertex
+    q = P - P[np.repeat(starts, lens)]
+    nxt = np.roll(np.arange(len(P)), -1)
+    nxt[starts + lens - 1] = starts
+    area = np.add.reduceat(q[:, 0] * q[nxt, 1] - q[nxt, 0] * q[:, 1], starts)
+    a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
+    ccw = ((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]) > 0
+    want = (area > 0) == np.asarray(tops, dtype=bool)
+    tri = np.where((ccw == want[rid])[:, None], tri, tri[:, ::-1])
+    return loop[tri]
+
+
+def _flip_slivers(tri: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Flip the long edge of every sliver of a planar triangulation.
+
+    A sliver (a, v, b), with v within ``SLIVER`` of its longest edge (a, b) (and not less
+    than ``SLIVER_ULPS`` float32 units of the coordinates), shares that edge with a
+    triangle (b, a, c) on the other side; the two become (v, a, c) and (v, c, b), which
+    cover the same quadrilateral, when both keep the winding. A sliver on the region's
+    boundary (no triangle across) stays.
+
+    Parameters
+    ----------
+    tri : ndarray of shape (T, 3)
+        Triangles (indices into ``P``), consistently wound.
+    P : ndarray of shape (N, 2)
+
+    Returns
+    -------
+    ndarray of shape (T, 3)
+    """
+    tri = tri.copy()
+    n = len(P)
+    floor = SLIVER_ULPS * 2.0**-24 * float(np.abs(P).max(initial=0.0))
+
+    def area2(t: np.ndarray) -> np.ndarray:
+        a, b, c = P[t[..., 0]], P[t[..., 1]], P[t[..., 2]]
+        return (b - a)[..., 0] * (c - a)[..., 1] - (b - a)[..., 1] * (c - a)[..., 0]
+
+    n_bad = len(tri) + 1
+    for _ in range(_FLIP_ROUNDS):
+        bad, k = _slivers(tri, P, floor)
+        if not bad.any() or np.count_nonzero(bad) >= n_bad:
+            break  # none left, or the flips only moved them
+        n_bad = np.count_nonzero(bad)
+        # directed edges (u, v) of every triangle, for the one across each sliver's
+        # long edge
+        u = tri.ravel()
+        w = np.roll(tri, -1, axis=1).ravel()
+        key = u * n + w
+        order = np.argsort(key)
+        skey = key[order]
+        sign = np.sign(area2(tri))
+        busy = np.zeros(len(tri), dtype=bool)
+        flipped = False
+        for t in np.flatnonzero(bad).tolist():
+            if busy[t]:
+                continue
+            kk = int(k[t])
+            v, a, b = int(tri[t, kk]), int(tri[t, (kk + 1) % 3]), int(tri[t, (kk + 2) % 3])
+            j = int(np.searchsorted(skey, b * n + a))
+            if j == len(skey) or skey[j] != b * n + a:
+                continue  # the long edge is on the boundary
+            s = int(order[j]) // 3
+            if busy[s]:
+                continue
+            c = int(next(x for x in tri[s].tolist() if x not in (a, b)))
+            new = np.array([[v, a, c], [v, c, b]])
+            ar = area2(new)
+            ref = sign[s]
+            if ref == 0 or not (np.sign(ar) == ref).all():
+                continue
+            tri[t], tri[s] = new
+            busy[t] = busy[s] = True
+            flipped = True
+        if not flipped:
+            break
+    return tri
 
 
 def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
@@ -55,8 +222,16 @@ def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
     if used.all():
         return tri
     starts = np.concatenate([[0], ends[:-1]])
+    # only the triangles on a used vertex next to a skipped one can span a run
+    gap = ~used
+    near = np.zeros(n, dtype=bool)
+    rid = np.repeat(np.arange(len(ends)), ends - starts)
+    pos = np.arange(n) - starts[rid]
+    m_r = (ends - starts)[rid]
+    near |= gap[starts[rid] + (pos + 1) % m_r] | gap[starts[rid] + (pos - 1) % m_r]
     edge_tri: dict[tuple[int, int], int] = {}
-    for t, (i, j, k) in enumerate(tri.tolist()):
+    for t in np.flatnonzero(near[tri].any(axis=1)).tolist():
+        i, j, k = tri[t].tolist()
         for a, b in ((i, j), (j, k), (k, i)):
             edge_tri[(a, b)] = t
     keep = np.ones(len(tri), dtype=bool)
@@ -93,6 +268,13 @@ def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
         return tri
     return np.vstack([tri[keep], np.asarray(extra, dtype=np.int64)])
 
+
+#: a dome's levels are resampled at this many times the capped ring's median edge. The
+#: dome is an extrapolation past the last slice, its profile a guess; its levels' chord
+#: error at twice the edge, s²/8ρ, is 10⁻³ of a spacing on the torus of BENCHMARKS §5
+#: against the profile's own 10⁻¹. Half as many vertices as at the edge itself: the
+#: dome's cost (tiling, offsets, resampling) is in proportion to them
+DOME_LEVEL_SPACING = 2.0
 
 #: a dome whose first offset changes the region's topology retries with the step halved
 #: up to this many times (1/16 of the usual step) before closing flat
@@ -164,6 +346,7 @@ def _dome(
     except shapely.errors.GEOSException as err:
         return flat(f"GEOSException in the inradius: {err}")
     seg = float(np.median(np.hypot(*np.diff(np.vstack([outer, outer[:1]]), axis=0).T)))
+    seg *= DOME_LEVEL_SPACING
     if rmax <= 0 or not np.isfinite(rmax):
         return flat(f"the region has no interior (inradius {rmax:g})")
     reach = 0.5 * dz
