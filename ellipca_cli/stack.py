@@ -34,6 +34,7 @@ from .outcome import SliceOutcome
 from .params import OBJECT_CONTINUATION, LoftParams, TopologyParams, TraceParams
 from .pca import Scale
 from .reconstruction import reconstruct_slice
+from .refine import refine_contours
 from .topology import check_manifold, integrate
 from .trace import trace, validate_points
 
@@ -254,19 +255,33 @@ def _pair_job(args: tuple) -> bool:
     return one_to_one(a, b, dz=dz)
 
 
-def _prior_job(args: tuple) -> tuple[list[Contour] | None, list[bool], float]:
+def _prior_job(args: tuple) -> tuple[list[Contour] | None, list[bool], float, dict]:
     """One repair attempt (runs in a worker): slice k again with neighbour j as prior.
 
-    Returns the contours (None when the prior does not fit), their consistency with each
-    of the slice's neighbours, and the fraction of the slice's points they explain.
+    Returns the contours (None when the prior does not fit; refined when the topology
+    parameters ask for it), their consistency with each of the slice's neighbours, the
+    fraction of the slice's points they explain and the refinement's statistics.
     """
     from .loft import one_to_one
 
     points, prior, scale, tp, gp, neighbours, band = args
     cs = reconstruct_with_prior(points, prior, scale, trace_params=tp, topology_params=gp)
     if cs is None:
-        return None, [], 0.0
-    return cs, [one_to_one(cs, nb, dz=dz) for nb, dz in neighbours], _explained(points, cs, band)
+        return None, [], 0.0, {}
+    refined: dict = {}
+    if gp.refine:
+        # the repaired contours are placed on their points as a first pass's are
+        rf = refine_contours(cs, points, radius=scale.radius, band=band, tuning=gp.tuning)
+        cs = rf.contours
+        refined = {
+            "refine_mean_displacement": rf.mean_displacement,
+            "refine_moved": rf.moved,
+            "refine_kept": rf.kept,
+            "refine_vertices_in": rf.vertices_in,
+            "refine_vertices_out": rf.vertices_out,
+        }
+    cons = [one_to_one(cs, nb, dz=dz) for nb, dz in neighbours]
+    return cs, cons, _explained(points, cs, band), refined
 
 
 def repair_from_neighbours(
@@ -355,7 +370,7 @@ def repair_from_neighbours(
                     )
         outcomes = list(show(run(_prior_job, jobs), total=len(jobs), desc="repair"))
         best: dict[int, tuple] = {}
-        for (k, j), (cs, cons, expl) in zip(attempts, outcomes, strict=True):
+        for (k, j), (cs, cons, expl, refined) in zip(attempts, outcomes, strict=True):
             if cs is None:
                 continue
             r = results[k]
@@ -373,9 +388,9 @@ def repair_from_neighbours(
             if expl < _explained(slices[k].points, r.contours, band) - 0.02:
                 continue
             if k not in best or (score, n_new) > best[k][0]:
-                best[k] = ((score, n_new), j, cs)
+                best[k] = ((score, n_new), j, cs, refined)
         for k in sorted(best):
-            _, j, cs = best[k]
+            _, j, cs, refined = best[k]
             r = results[k]
             log.info("slice %s reconstructed again with slice %s as prior", k, j)
             times[k] = times.get(k, 0) + 1
@@ -387,7 +402,8 @@ def repair_from_neighbours(
             r.unclosed = []  # every contour of an accepted repair is closed
             r.trace = None  # the first trace's fragments no longer describe the contours
             r.stats = {
-                **r.stats,
+                **{key: v for key, v in r.stats.items() if not key.startswith("refine_")},
+                **refined,  # the first pass's refinement no longer describes the contours
                 "contours_closed": sum(1 for c in cs if c.closed),
                 "contours_open": sum(1 for c in cs if not c.closed),
             }

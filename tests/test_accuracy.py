@@ -213,9 +213,9 @@ def test_hand_mesh_volume_between_the_end_slices_within_one_percent(hand_mesh):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="hand_012 0.402, hand_018 0.323, hand_020 0.333 (area -2.6, -4.4, -2.6 %): the "
-    "slices the neighbour repair reconstructs (stack.reconstruct_with_prior) are not refined; "
-    "every other slice 0.452-0.549; issue 12",
+    reason="hand_018 0.435, hand_020 0.449: slices the neighbour repair reconstructs, now "
+    "refined as the others are (they were 0.323 and 0.333 unrefined; hand_012 0.402 now "
+    "passes); issue 12",
 )
 def test_every_hand_slice_holds_half_its_points(hand_run):
     # the issue's finger measure, per slice: of each true contour's own points (those

@@ -16,6 +16,7 @@ import pytest
 import trimesh
 
 from ellipca_cli.contour import Contour
+from ellipca_cli.geometry import even_odd_region
 from ellipca_cli.io import read_contours_dir
 from ellipca_cli.loft import loft, mesh_summary
 from ellipca_cli.synth import spheres_stack, torus_stack
@@ -23,7 +24,6 @@ from ellipca_cli.synth import spheres_stack, torus_stack
 from .conftest import (
     blobs_stack,
     branching_stack,
-    even_odd,
     hollow_sphere_stack,
     iou,
     nested_stack,
@@ -151,7 +151,7 @@ def flat_reslice_ious(mesh, contours, z):
     dz = float(np.min(np.diff(z)))
     out = []
     for k, (cs, zk) in enumerate(zip(contours, z, strict=True)):
-        want = even_odd([c.points for c in cs if c.closed])
+        want = even_odd_region([c.points for c in cs if c.closed])
         sides = (1,) if k == 0 else (-1,) if k == len(z) - 1 else (-1, 1)
         out.append(max(iou(want, section_region(mesh, zk + s * 1e-4 * dz)) for s in sides))
     return np.array(out)
