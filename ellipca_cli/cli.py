@@ -516,6 +516,11 @@ def loft(source, out, roi, list_rois, method, caps, proximity, force):
     res = do_loft(cs, z, params=LoftParams(method=method, caps=caps, proximity=proximity))
     write_mesh(out, res.mesh)
     s = mesh_summary(res.mesh)
+    for d in res.dropped:
+        click.echo(
+            f"ellipca: warning: slice {d.slice} (z={d.z:g}) left out of the mesh: {d.reason}",
+            err=True,
+        )
     for f in res.cap_fallbacks:
         click.echo(
             f"ellipca: warning: dome cap at slice {f.slice} (z={f.z:g}, {f.side}) closed "

@@ -485,6 +485,8 @@ def _loft(
         "branching_slabs": [s["slab"] for s in res.slabs if s.get("branchings")],
         # dome caps that had to close flat, and why (issue 16)
         "cap_fallbacks": [{**asdict(f), "stem": stems[f.slice]} for f in res.cap_fallbacks],
+        # slices the loft left out (no closed contour), and why
+        "dropped_slices": [{**asdict(d), "stem": stems[d.slice]} for d in res.dropped],
     }
     return mesh, info, False
 

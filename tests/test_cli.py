@@ -211,3 +211,21 @@ def test_no_refine_leaves_the_traced_contour_and_run_reports_the_displacement(ru
         rep = json.loads((out / "report.json").read_text())
         d = [s["refine_mean_displacement"] for s in rep["slices"] if s["status"] == "ok"]
         assert d and all((x is not None and x > 0) if want else x is None for x in d)
+
+
+def test_loft_names_a_slice_it_leaves_out(runner, tmp_path):
+    # the middle slice holds only an open curve: the mesh is lofted without it, and
+    # stderr says which slice and why
+    from ellipca_cli import Contour, write_contours_csv
+
+    t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    ring = np.column_stack([np.cos(t), np.sin(t)]) * 10
+    src = tmp_path / "cs"
+    src.mkdir()
+    for k in range(5):
+        c = Contour(ring[:25], closed=False) if k == 2 else Contour(ring, closed=True)
+        write_contours_csv(src / f"s{k}.csv", [c], float(k))
+    r = runner.invoke(main, ["loft", str(src), "-o", str(tmp_path / "m.ply")])
+    assert r.exit_code == 0, r.output
+    assert "slice 2 (z=2) left out of the mesh: 1 open contour, no closed one" in r.output
+    assert (tmp_path / "m.ply").exists()

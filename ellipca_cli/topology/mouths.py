@@ -16,7 +16,9 @@ A thin-walled part whose wall is cut through by a gap of the sample and by a cro
 wall at the same place would look the same: gaps of several spacings on both sides
 of the wall within one support, with sampled walls at both ends (BENCHMARKS §8
 measures the net effect).
-O(M log M) in the contours' vertices (a k-d tree of the points, shapely's overlay).
+O(M log M) in the contours' vertices to find the unsupported stretches (a k-d tree of
+the points); each candidate strip then tests the points near it, and the overlay is
+shapely's.
 """
 
 from __future__ import annotations

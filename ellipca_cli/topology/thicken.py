@@ -21,7 +21,9 @@ of a thin region, and the region is what the sample shows:
   (one side of a notch traced there and back), and stays open.
 
 The contours the region changes are replaced by the region's rings; the others stay as
-they were. O(M log M) in the curves' vertices (shapely's overlay).
+they were. Runs only when a sliver is left open; then O(N K) distances for N points
+and K curves (each point's distance to every curve, in shapely's vectorised calls),
+plus shapely's overlay of the M vertices.
 """
 
 from __future__ import annotations
