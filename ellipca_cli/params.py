@@ -250,6 +250,12 @@ class Tuning:
     end_support_ratio : float
         ... where that support is at least this many times the slice's R: the jitter
         of ordinary steps (λ R, give or take) never reaches it (2.0).
+    overlap_reach : float
+        In closed mode, a curve whose closing chord would cross itself may have its
+        ends cut back by up to this many of its end supports (each cut vertex within
+        one support of the rest): the ends of a loop traced past its start through a
+        sparse stretch run along each other for a step or two of the support there,
+        which is wider than the slice's R (4.0).
     mouth_reach : float
         In closed mode, two stretches of different contours that no sample point
         supports (bridges) and face each other within this many R, with no point
@@ -379,6 +385,7 @@ class Tuning:
     end_radius: float = 5.0
     end_step: float = 0.5
     end_support_ratio: float = 2.0
+    overlap_reach: float = 4.0
     mouth_reach: float = 1.5
     mouth_min_run: float = 2.0
     thin_reach: float = 2.0

@@ -462,3 +462,20 @@ def test_a_short_stroke_of_points_gets_no_ellipse(seed):
     pts = _sample([(stroke, False)], rng, hw=0.2, spacing=1 / 3)
     out, added = fit_small_sections([], pts, radius=R, noise=0.2)
     assert added == 0 and out == []
+
+
+def test_a_loop_traced_past_its_start_through_a_sparse_stretch_closes():
+    # a circle of radius 20 traced once round and on for 0.5 rad more through a sparse
+    # stretch (steps of ~4, the support there), the overshoot 1 outside the start's
+    # trace: the closing chord crosses the curve, and the cut needed is beyond one R
+    a = np.concatenate([np.linspace(0.0, 2 * np.pi, 80, endpoint=False), [2 * np.pi + 0.2]])
+    a = np.concatenate([a, 2 * np.pi + np.array([0.35, 0.5])])
+    r = np.where(a > 2 * np.pi, 21.0, 20.0)
+    p = np.column_stack([r * np.cos(a), r * np.sin(a)])
+    p[:3] = np.column_stack([20.6 * np.cos(a[:3] - 0.05), 20.6 * np.sin(a[:3] - 0.05)])
+    t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    pts = np.column_stack([20 * np.cos(t), 20 * np.sin(t)])
+    res = close_curves([(p, False)], pts, radius=1.0, band=0.3, delta=0.3, closed=True)
+    assert [c for _, c in res.curves] == [True], res.unclosed
+    ring = shapely.LinearRing(res.curves[0][0])
+    assert ring.is_simple and abs(shapely.Polygon(ring).area / (np.pi * 400) - 1) < 0.03

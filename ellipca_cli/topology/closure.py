@@ -244,6 +244,13 @@ def close_curves(
             if reason == "not_simple":
                 # the ends may hook past each other: cut up to one support of each
                 q = _trim_hooks(p, R)
+                if q is None:
+                    # the ends may run along each other for more than one support (a
+                    # sparse stretch traced past where the loop began, with steps of
+                    # the support there): cut a doubled stretch of up to the overlap
+                    # reach, each cut vertex within the end's own support of the rest
+                    Rloc = max(R, *(_end_step(p, s) / tn.end_step for s in (True, False)))
+                    q = _trim_hooks(p, tn.overlap_reach * Rloc, near=Rloc)
                 if q is not None:
                     p, reason = q, _self_close_reason(q, n0 + k, geoms, R, band, tn)
             if reason is None:
@@ -364,12 +371,14 @@ def _assemble(
     return out
 
 
-def _trim_hooks(p: np.ndarray, R: float) -> np.ndarray | None:
+def _trim_hooks(p: np.ndarray, R: float, *, near: float | None = None) -> np.ndarray | None:
     """Cut the fewest end vertices (within R of arc each) that let the curve close simply.
 
     A trace's last steps can curl past the other end (a dead end's vertex placed at the
     support's far point, a tangent turned by the last support), so the chord between
-    the ends crosses the curve near them; cutting the curl makes the ring simple.
+    the ends crosses the curve near them; cutting the curl makes the ring simple. With
+    ``near``, every vertex cut must lie within ``near`` of the rest of the curve: the
+    cut is a stretch traced twice, not a part of the loop.
     """
     import shapely
 
@@ -380,8 +389,13 @@ def _trim_hooks(p: np.ndarray, R: float) -> np.ndarray | None:
         for a in range(max(0, total - tail), min(head, total) + 1):
             b = total - a
             q = p[a : len(p) - b]
-            if len(q) >= 4 and shapely.LinearRing(q).is_simple:
-                return q
+            if len(q) < 4 or not shapely.LinearRing(q).is_simple:
+                continue
+            if near is not None:
+                cut = np.vstack([p[:a], p[len(p) - b :]])
+                if np.any(shapely.distance(shapely.points(cut), shapely.LineString(q)) > near):
+                    continue
+            return q
     return None
 
 
