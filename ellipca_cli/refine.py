@@ -222,8 +222,18 @@ class _Others:
         return bool(len(near)) and bool(shapely.intersects(g, self.geoms[near]).any())
 
 
+# least clearance of a refined contour, in units of the touching margin (twice the band)
+_CLEARANCE = 1e-6
+
+
 def _valid(q: np.ndarray, closed: bool, sign: float, others: _Others, k: int) -> bool:
-    """Check that q is simple, keeps its orientation and touches no contour but k."""
+    """Check that q is simple, keeps its orientation and touches no contour but k.
+
+    Simple with room to spare: a contour whose vertices could be moved by less than
+    10⁻⁶ of the margin to make it cross itself (the two sides of a thin loop fitted
+    onto the same points, a spike out and back) is as good as touching itself, and the
+    loft and a float32 mesh file would make it so.
+    """
     import shapely
 
     if closed:
@@ -232,7 +242,9 @@ def _valid(q: np.ndarray, closed: bool, sign: float, others: _Others, k: int) ->
         g = shapely.LinearRing(q)
     else:
         g = shapely.LineString(q)
-    return bool(g.is_simple) and not others.touch(g, k)
+    if not g.is_simple or others.touch(g, k):
+        return False
+    return bool(shapely.minimum_clearance(g) > _CLEARANCE * others.margin)
 
 
 def refine_contours(

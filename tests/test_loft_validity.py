@@ -15,10 +15,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from ellipca_cli.contour import Contour
+from ellipca_cli.contour import Contour, nest
+from ellipca_cli.errors import InvariantError
 from ellipca_cli.geometry import even_odd_region
 from ellipca_cli.io import read_contours_dir
 from ellipca_cli.loft import loft, mesh_summary
+from ellipca_cli.params import strict_scope
 from ellipca_cli.synth import spheres_stack, torus_stack
 
 from .conftest import (
@@ -300,3 +302,46 @@ def test_sdf_mesh_is_free_of_self_intersections(stacks, name, caps):
 def test_sdf_mesh_of_the_truths_is_free_of_self_intersections(stacks, name):
     cs, z = stacks(name)
     assert_valid(loft(cs, z, method="sdf", sdf_resolution=96).mesh)
+
+
+def _ant_slices():
+    # the closed contours of a reconstruction of pyvista's ant, 16 slices along z
+    # (surface samples; bench/cloud_roundtrip.py), as the run lofted them
+    data = np.load(Path(__file__).parent / "data" / "ant_dome_slices.npz")
+    z = data["z"]
+    cs = [
+        nest([data[k] for k in sorted(data.files) if k.startswith(f"s{i:02d}_")])
+        for i in range(len(z))
+    ]
+    return cs, z
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=InvariantError,
+    reason="6 boundary edges in a dome over slice 6 (z = -5.86) of this stack, since dome "
+    "levels are resampled at twice the ring's edge (loft.caps.DOME_LEVEL_SPACING = 2; at 1 "
+    "it closes, but rotated boxes written as float32 STL then self-intersect: "
+    "test_caps_over_straight_runs_stay_valid_as_written); issue 13",
+)
+def test_domes_over_reconstructed_ant_slices_close():
+    # the run's mesh of this reconstruction was not watertight (BENCHMARKS §9, ant
+    # surface z)
+    cs, z = _ant_slices()
+    for caps in ("dome", "flat"):
+        mesh = loft(cs, z, caps=caps).mesh
+        assert mesh.is_watertight, caps
+        assert len(self_intersecting_faces(mesh)) == 0, caps
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=InvariantError,
+    reason="slices 4-6 of the ant stack alone (1, 3 and 2 contours): the domes leave the "
+    "mesh open, 4 bodies; the same at ca52cc2, before this session's loft changes (issue 13)",
+)
+def test_domes_over_three_reconstructed_ant_slices_close():
+    cs, z = _ant_slices()
+    with strict_scope(True):
+        mesh = loft(cs[4:7], z[4:7], caps="dome").mesh
+    assert mesh.is_watertight

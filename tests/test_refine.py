@@ -1,10 +1,13 @@
 """Refinement (ellipca_cli.refine): contours sit on the curve, corners stay, topology holds."""
 
+from pathlib import Path
+
 import numpy as np
 import shapely
 import shapely.affinity
 
 from ellipca_cli.contour import Contour
+from ellipca_cli.io import read_slice
 from ellipca_cli.params import TopologyParams
 from ellipca_cli.reconstruction import reconstruct_slice
 from ellipca_cli.refine import refine_contours
@@ -132,3 +135,16 @@ def test_refinement_is_on_by_default_and_can_be_turned_off():
     assert len(on.contours) == len(off.contours) == 1
     assert on.refinement.vertices_in == off.contours[0].n_vertices
     assert on.refinement.vertices_out == on.contours[0].n_vertices <= off.contours[0].n_vertices
+
+
+def test_a_thin_section_is_never_refined_into_a_spike():
+    # a slab of pyvista's airplane (surface samples, bench/cloud_roundtrip.py, x slice
+    # 12): a thin section thickened around its traced middle line. Refined, its two
+    # sides met within 1e-13 (a spike out and back: simple by the exact predicate, but
+    # the loft's mesh stopped being watertight once written as float32 STL)
+    s = read_slice(Path(__file__).parent / "data" / "airplane_thin_slice.xyz")
+    res = reconstruct_slice(s.points, topology_params=TopologyParams(closed=True))
+    assert res.contours and all(c.closed for c in res.contours)
+    for c in res.contours:
+        ring = shapely.LinearRing(c.points)
+        assert ring.is_simple and shapely.minimum_clearance(ring) > 1e-6 * res.trace.scale.delta
