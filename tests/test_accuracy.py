@@ -257,7 +257,8 @@ def test_slab_volume_is_the_volume_between_the_planes():
         0.25,
         _miss(
             0.5,
-            "mean radial error 0.070 (even), 0.075 (random), the same without refinement: "
+            "mean radial error 0.072 (even), 0.077 (random) (0.070, 0.075 before the fitted "
+            "24-gon was grown to the ellipse's area), the same without refinement: "
             "a section within small_extent R is fitted whole (a 24-gon) and left unrefined",
         ),
     ],
