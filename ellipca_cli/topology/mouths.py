@@ -129,14 +129,14 @@ def open_mouths(
                 np.asarray(strip.centroid.coords[0]),
                 float(np.hypot(*np.subtract(*np.reshape(strip.bounds, (2, 2))))),
             )
-            inside = [
-                i
-                for i in near
-                if strip.contains(shapely.Point(pts[i]))
-                and ga.distance(shapely.Point(pts[i])) > band
-                and gb.distance(shapely.Point(pts[i])) > band
-            ]
-            if inside:
+            q = pts[np.asarray(near, dtype=np.int64)]
+            g = shapely.points(q)
+            inside = (
+                shapely.contains_xy(strip, q[:, 0], q[:, 1])
+                & (shapely.distance(ga, g) > band)
+                & (shapely.distance(gb, g) > band)
+            )
+            if inside.any():
                 continue
             # the walls run through the mouth: the strip's two short sides (each end of
             # one stretch to the near end of the other) are sampled; across the
