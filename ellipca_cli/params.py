@@ -277,6 +277,13 @@ class Tuning:
     thin_min_half : float
         Least half-width of such a thin region, in noise bands: sides closer than that
         are one band, and the region must still hold its points' noise (0.5).
+    enclose_reach : float
+        A curve left open in closed mode because its chord crosses a curve (or itself)
+        is merged into the material with the region it bounds
+        (:mod:`~ellipca_cli.topology.enclose`), but only where every part of the
+        material that region overlaps lies within this many noise bands of the curve:
+        a stretch of a section's boundary runs within its noise of that section, so
+        two bands; never a chord across another body (2.0).
     smooth_min_radius : float
         Least mean radius of curvature (length over total turning) of a smooth
         (Hermite) bridge (R): the tracer follows bends as tight as its support, so a
@@ -391,6 +398,7 @@ class Tuning:
     thin_reach: float = 2.0
     thin_max_gap: float = 4.0
     thin_min_half: float = 0.5
+    enclose_reach: float = 2.0
     free_gap: float = 2.0
     support_spacings: float = 1.0
     corner_reach: float = 3.0

@@ -343,7 +343,6 @@ MESH_STACKS = [
     ("cad", "slotted_plate", "vertices"),
 ]
 MESH_XFAIL = {
-    ("nut", "nut", "surface", 1): _miss("1 of 10 slabs wrong (an open curve)"),
     ("ant", "ant", "vertices", 0): _miss("5 of 10 slabs wrong (best IoU 0.00–0.87, open curves)"),
     ("ant", "ant", "vertices", 1): _miss("5 of 10 slabs wrong (best IoU 0.10–0.89, open curves)"),
     ("cad", "slotted_plate", "surface", 0): _miss("7 of 10 slabs wrong (extra contours, open)"),

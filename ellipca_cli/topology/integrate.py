@@ -18,7 +18,11 @@
    With ``closed=True``, a curve left open as a sliver is the middle of a section or
    slot thinner than the band; it becomes that thin region
    (:func:`~ellipca_cli.topology.thicken.thicken_slivers`: added as material outside
-   the contours, cut out as a slot inside them), and a strip of material between two
+   the contours, cut out as a slot inside them); a curve whose chord would cross a
+   curve or itself is merged, with the region it bounds with its chord, into the
+   material of the contours it runs beside
+   (:func:`~ellipca_cli.topology.enclose.enclose_leftovers`); and a strip of material
+   between two
    bridges of different contours that no point shows is cut out
    (:func:`~ellipca_cli.topology.mouths.open_mouths`: a slot's mouth).
 7. **Clean-up**: open curves shorter than ``min_open_length`` R and closed curves with a
@@ -49,6 +53,7 @@ from .closure import OpenEnd, close_curves
 from .corners import sharpen_corners
 from .crossings import Crossing, resolve_crossings
 from .curves import Curve, _drop_close_duplicates
+from .enclose import enclose_leftovers
 from .join import join_fragments
 from .mouths import open_mouths
 from .sections import fit_small_sections
@@ -179,6 +184,16 @@ def integrate(
             delta=delta if delta is not None else 0.2 * R,
             tuning=prm.tuning,
         )
+    n_enclosed = 0
+    if prm.closed and closure.unclosed:
+        # a curve whose chord crosses a curve or itself bounds a region with it
+        curves, n_enclosed = enclose_leftovers(
+            curves,
+            closure.unclosed,
+            band=band,
+            delta=delta if delta is not None else 0.2 * R,
+            tuning=prm.tuning,
+        )
     n_mouth = 0
     if prm.closed and len(pts):
         # a slot traced across its mouth and closed off as a hole opens again
@@ -244,6 +259,7 @@ def integrate(
         "bridges": {k: closure.kinds[k] + early.kinds[k] for k in closure.kinds},
         "spurs_dropped": n_spur,
         "thin_thickened": n_thin,
+        "curves_enclosed": n_enclosed,
         "mouths_opened": n_mouth,
         "small_sections": n_small,
         "corners_sharpened": n_corner,
