@@ -272,8 +272,10 @@ class Tuning:
         sides and their noise lie within two (2.0).
     thin_max_gap : float
         ... and is explained along its whole length: no stretch longer than this many
-        sampling intervals without a point (its two sides sample it twice as densely
-        as one curve; random gaps of 4 δ are rare there) (4.0).
+        of its own spacings without a point, the spacing being the 95th percentile of
+        the steps between its points along it (at least δ; clusters of a mesh's
+        vertices do not shrink it): under uniform sampling that is 12 mean steps, which
+        random gaps reach with odds n e^-12 (4.0).
     thin_min_half : float
         Least half-width of such a thin region, in noise bands: sides closer than that
         are one band, and the region must still hold its points' noise (0.5).

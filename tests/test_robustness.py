@@ -116,10 +116,7 @@ def _params(cases, xfail):
 GAP_SHAPES = {"ellipse": (_ellipse(30, 18), 0.5), "blob": (_blob(25), 0.5)}
 GAP_SHAPES["circle"] = (_ellipse(15, 15), 0.4)
 GAP_SPACINGS = 6.0  # each occlusion: 6 mean spacings without a point
-GAP_XFAIL = {
-    ("circle", 0): _miss("1 open curve"),
-    ("circle", 4): _miss("best IoU 0.90 and 1 open curve"),
-}
+GAP_XFAIL: dict = {}
 
 
 @pytest.mark.parametrize(

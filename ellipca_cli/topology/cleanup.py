@@ -124,8 +124,9 @@ def _drop_spurs(
     within ``band`` of it are also within ``band`` of another curve that stays. Only
     open pieces shorter than ``spur_max_length`` (6 R) are considered (any open piece
     with ``any_length``: once a stack's slice is closed, an open curve whose points the
-    closed ones explain is a second trace of them); closed contours are never dropped
-    here.
+    closed ones explain is a second trace of them, and each curve then explains the
+    points within the larger of ``band`` and its own median step); closed contours are
+    never dropped here.
     """
     tn = tuning or Tuning()
     if len(curves) < 2:
@@ -133,8 +134,16 @@ def _drop_spurs(
     tree = cKDTree(points)
     covers = []
     for p, c in curves:
-        d = densify(p, closed=c, step=0.5 * band)
-        idx = tree.query_ball_point(d, band)
+        # once the slice is closed, each curve explains the points within its own
+        # step too: where a dense cluster set the slice's band far below the spacing
+        # of the rest (a mesh's exact vertices), two traces of one stretch run a step
+        # apart, not a band
+        r = band
+        if any_length and len(p) >= 2:
+            q = np.vstack([p, p[:1]]) if c else p
+            r = max(band, float(np.median(np.hypot(*np.diff(q, axis=0).T))))
+        d = densify(p, closed=c, step=0.5 * r)
+        idx = tree.query_ball_point(d, r)
         covers.append(np.unique(np.concatenate([np.asarray(i, dtype=np.int64) for i in idx])))
     count = np.zeros(len(points), dtype=np.int64)
     for cov in covers:

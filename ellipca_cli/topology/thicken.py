@@ -9,8 +9,9 @@ ring would be a sliver (:func:`~ellipca_cli.topology.closure.close_curves` repor
 so). When every curve must close (a stack of closed sections), it is the medial curve
 of a thin region, and the region is what the sample shows:
 
-- it is sampled along its whole length (no stretch of it without points: a curve
-  that jumped a gap is not the middle of anything);
+- it is sampled along its whole length (no stretch of it without points longer than
+  ``thin_max_gap`` of its own spacings: a curve that jumped a gap is not the middle of
+  anything);
 - its half-width is measured from the points the curve explains (their mean squared
   distance to it, less the noise's share), at least half the noise band;
 - it is the curve's buffer by that half-width (round ends);
@@ -129,9 +130,15 @@ def thicken_slivers(
             continue
         # the middle of a thin feature is sampled along its whole length (by both
         # sides); a curve with a stretch no point explains jumped a gap: not thin
+        # in units of its own spacing: the slice's δ is set by its densest part, and
+        # a mesh's vertices come in clusters; the 95th percentile of the steps
+        # between its points is a spacing the clusters do not shrink (under uniform
+        # sampling it is 3 mean steps, and random gaps beyond 4 of it, 12 mean
+        # steps, come with odds n e^-12, under 0.5 % for n < 800)
         along = np.sort(shapely.line_locate_point(line, where[own]))
         holes = np.diff(np.concatenate([[0.0], along, [line.length]]))
-        if float(holes.max()) > tn.thin_max_gap * delta:
+        spacing = max(delta, float(np.percentile(holes, 95)))
+        if float(holes.max()) > tn.thin_max_gap * spacing:
             continue
         # two sides at ±w under noise of variance σ² (a uniform band of half-width a:
         # σ² = a²/3): the mean squared distance to the middle is w² + σ²
