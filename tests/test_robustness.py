@@ -371,6 +371,18 @@ def test_every_slab_of_a_real_mesh_is_right(family, source, sampling, seed):
     assert not wrong, f"{len(wrong)} of {len(cases)} slabs wrong: " + "; ".join(wrong)
 
 
+def test_a_loop_opened_by_a_second_trace_across_it_closes():
+    # a slab of pyvista's frog heart label surface (random surface samples, cut along
+    # x): the tracer closes the heart's loop, and a second trace down a wide fold of
+    # its band crosses it; split with the loop at the crossings, it left one open
+    # curve and no closed contour (the slice was lost)
+    data = np.load(Path(__file__).parent / "data" / "frog_heart_x_slab.npz")
+    truth = data["truth"]
+    s = float(data["spacing"])
+    case = C.Case(data["points"], [truth], s, 0.2, "frog", 0, 0, min_area=(C.BIG_LOOP * s) ** 2)
+    _assert_right(_reconstruct(data["points"]), case, "frog heart slab")
+
+
 # ---------------------------------------------------------------- no slice lost
 
 LOST_XFAIL: dict = {}

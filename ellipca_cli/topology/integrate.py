@@ -33,6 +33,12 @@
    (:func:`~ellipca_cli.topology.sections.fit_small_sections`); then the final guard.
 8. **Orientation and nesting** by even-odd depth (:func:`ellipca_cli.contour.nest`).
 
+With ``closed=True``, when curves stay open and some open joined curve crosses a closed
+one, stages 3–8 run again without the open curves that cross closed ones (a second
+trace down a wide stretch of a loop's band, split with the loop into one open curve,
+can otherwise lose the loop); the second result is kept when it leaves fewer curves
+open and no fewer closed (``crossers_dropped`` in the stats).
+
 Every stage but the corners is O(M log M) (the crossing flips re-walk the arc graph
 once per flip). The per-slice entry points (trace, integrate, refine) are in
 :mod:`ellipca_cli.reconstruction`.
@@ -51,7 +57,7 @@ from ..params import TopologyParams, is_strict
 from .cleanup import _drop_spurs, _guard, check_manifold, drop_redundant
 from .closure import OpenEnd, close_curves
 from .corners import sharpen_corners
-from .crossings import Crossing, resolve_crossings
+from .crossings import Crossing, find_crossings, resolve_crossings
 from .curves import Curve, _drop_close_duplicates
 from .enclose import enclose_leftovers
 from .join import join_fragments
@@ -139,6 +145,58 @@ def integrate(
         closed_first = [p for p, c in curves if c]
         rejoined = join_fragments([p for p, c in curves if not c], R, prm)
         curves = [(p, True) for p in closed_first] + rejoined
+    counts = {
+        "fragments": len(fragments),
+        "joined_curves": n_joined,
+        "redundant_dropped": n_redundant,
+        "crossers_dropped": 0,
+    }
+    kw = dict(points=points, R=R, band=band, prm=prm, reference=reference, delta=delta, noise=noise)
+    res = _finish(curves, counts=counts, **kw)
+    if prm.closed and any(not c.closed for c in res.contours):
+        # a closed loop the tracer found whole can be opened by an open piece that
+        # crosses it (a second trace down a wide stretch of its band), split with it at
+        # the crossings into one open curve: without the pieces that cross closed
+        # loops, the slice may close; that is kept when it leaves fewer curves open
+        # and no fewer closed
+        crossers = _open_crossing_closed(curves)
+        if crossers:
+            alt = _finish(
+                [cv for k, cv in enumerate(curves) if k not in crossers],
+                counts={**counts, "crossers_dropped": len(crossers)},
+                **kw,
+            )
+            n_open = [sum(not c.closed for c in r.contours) for r in (res, alt)]
+            n_closed = [sum(c.closed for c in r.contours) for r in (res, alt)]
+            if n_open[1] < n_open[0] and n_closed[1] >= n_closed[0]:
+                res = alt
+    return res
+
+
+def _open_crossing_closed(curves: list[Curve]) -> set[int]:
+    """Return the indices of the open curves that cross a closed one."""
+    hits = find_crossings(curves)
+    out: set[int] = set()
+    for a, _, _, b, _, _ in hits.tolist():
+        a, b = int(a), int(b)
+        if a != b and curves[a][1] != curves[b][1]:
+            out.add(b if curves[a][1] else a)
+    return out
+
+
+def _finish(
+    curves: list[Curve],
+    *,
+    counts: dict,
+    points: np.ndarray | None,
+    R: float,
+    band: float,
+    prm: TopologyParams,
+    reference: object | None,
+    delta: float | None,
+    noise: float | None,
+) -> IntegrationResult:
+    """Integrate the joined curves from the early closure on (stages 3 to 8)."""
     pts = (
         np.zeros((0, 2)) if points is None else np.asarray(points, dtype=np.float64).reshape(-1, 2)
     )
@@ -251,9 +309,7 @@ def integrate(
             ).sum()
         )
     stats = {
-        "fragments": len(fragments),
-        "joined_curves": n_joined,
-        "redundant_dropped": n_redundant,
+        **counts,
         "crossings_split": len(crossings),
         "gaps_closed": sum(closure.kinds.values()) + sum(early.kinds.values()),
         "bridges": {k: closure.kinds[k] + early.kinds[k] for k in closure.kinds},
