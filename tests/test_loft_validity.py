@@ -16,7 +16,6 @@ import pytest
 import trimesh
 
 from ellipca_cli.contour import Contour, nest
-from ellipca_cli.errors import InvariantError
 from ellipca_cli.geometry import even_odd_region
 from ellipca_cli.io import read_contours_dir
 from ellipca_cli.loft import loft, mesh_summary
@@ -316,17 +315,11 @@ def _ant_slices():
     return cs, z
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=InvariantError,
-    reason="6 boundary edges in a dome over slice 6 (z = -5.86) of this stack, since dome "
-    "levels are resampled at twice the ring's edge (loft.caps.DOME_LEVEL_SPACING = 2; at 1 "
-    "it closes, but rotated boxes written as float32 STL then self-intersect: "
-    "test_caps_over_straight_runs_stay_valid_as_written); issue 13",
-)
 def test_domes_over_reconstructed_ant_slices_close():
-    # the run's mesh of this reconstruction was not watertight (BENCHMARKS §9, ant
-    # surface z)
+    # regression (issue 13): the run's mesh of this reconstruction was not watertight
+    # (BENCHMARKS §9, ant surface z): 6 boundary edges in the domes over slice 6, whose
+    # last level, a crescent thinner than the levels' spacing, crossed itself once
+    # resampled, and earcut left a triangle out of its cap
     cs, z = _ant_slices()
     for caps in ("dome", "flat"):
         mesh = loft(cs, z, caps=caps).mesh
@@ -334,13 +327,9 @@ def test_domes_over_reconstructed_ant_slices_close():
         assert len(self_intersecting_faces(mesh)) == 0, caps
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=InvariantError,
-    reason="slices 4-6 of the ant stack alone (1, 3 and 2 contours): the domes leave the "
-    "mesh open, 4 bodies; the same at ca52cc2, before this session's loft changes (issue 13)",
-)
 def test_domes_over_three_reconstructed_ant_slices_close():
+    # regression (issue 13): slices 4-6 alone (1, 3 and 2 contours) left the mesh open,
+    # by the same crossing level
     cs, z = _ant_slices()
     with strict_scope(True):
         mesh = loft(cs[4:7], z[4:7], caps="dome").mesh

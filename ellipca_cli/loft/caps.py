@@ -276,6 +276,12 @@ def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
 #: dome's cost (tiling, offsets, resampling) is in proportion to them
 DOME_LEVEL_SPACING = 2.0
 
+#: a dome level whose resampled ring is not simple (or, with holes, not a valid polygon)
+#: is resampled at half the spacing up to this many times (a quarter of the median edge)
+#: before it keeps its offset's own vertices: a level thinner than the spacing gets
+#: crossing chords, whatever the spacing, near the tips of a crescent
+LEVEL_RESAMPLE_HALVINGS = 3
+
 #: a dome whose first offset changes the region's topology retries with the step halved
 #: up to this many times (1/16 of the usual step) before closing flat
 _FIRST_STEP_HALVINGS = 4
@@ -395,11 +401,7 @@ def _dome(
         new_cs, new_loops, new_v = [], [], []
         nxt = n_local
         for g in polys:
-            g = shapely.orient_polygons(g)
-            for ring, is_hole in [(g.exterior, False)] + [(r, True) for r in g.interiors]:
-                p = resample(np.asarray(ring.coords)[:-1], max(seg, 1e-12), closed=True)
-                if len(p) < 3:
-                    continue
+            for p, is_hole in _level_rings(shapely.orient_polygons(g), seg):
                 ccw_wanted = (parity == 0) != is_hole
                 if (signed_area(p) > 0) != ccw_wanted:
                     p = p[::-1].copy()
@@ -443,6 +445,27 @@ def _dome(
     # local indices to global: the region's rings first, then the new levels
     to_global = np.concatenate([ring_idx, base + np.arange(n_local - n0)])
     return [to_global[f] for f in faces], Vl[n0:], None
+
+
+def _level_rings(g: object, seg: float) -> list[tuple[np.ndarray, bool]]:
+    """Resample a dome level's rings (exterior, then holes) at ``seg``, as a valid polygon.
+
+    The rings resampled at the spacing, or at half of it, up to
+    ``LEVEL_RESAMPLE_HALVINGS`` times, where they cross themselves or each other (a
+    level thinner than the spacing, see :func:`~ellipca_cli.loft.domes._simple_levels`);
+    else the offset's own vertices. Each ring without its closing point, with whether it
+    is a hole.
+    """
+    import shapely
+
+    raw = [(np.asarray(g.exterior.coords)[:-1], False)]
+    raw += [(np.asarray(r.coords)[:-1], True) for r in g.interiors]
+    for h in range(LEVEL_RESAMPLE_HALVINGS + 1):
+        step = max(seg / 2**h, 1e-12)
+        out = [(resample(p, step, closed=True), hole) for p, hole in raw]
+        if shapely.is_valid(shapely.Polygon(out[0][0], [p for p, _ in out[1:]])):
+            return out
+    return raw
 
 
 def _cap_regions(cs: list[Contour], capped: set[int]) -> list[list[int]]:

@@ -13,7 +13,13 @@ import numpy as np
 
 from ..geometry import inradius
 from ..params import LoftParams
-from .caps import _FIRST_STEP_HALVINGS, DOME_LEVEL_SPACING, _caps_many, _dome
+from .caps import (
+    _FIRST_STEP_HALVINGS,
+    DOME_LEVEL_SPACING,
+    LEVEL_RESAMPLE_HALVINGS,
+    _caps_many,
+    _dome,
+)
 from .tiling import _tile
 
 #: heights at which the domes' upper bands, tiled in one batch, are checked for folds
@@ -189,6 +195,39 @@ def _resample_rings(
     return out, n
 
 
+def _simple_levels(
+    xy: np.ndarray, which: np.ndarray, step: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_resample_rings`, with every resampled ring simple.
+
+    A thin level (a crescent whose width is below the step) resampled at the step gets
+    chords that cross (ant reconstruction, slice 6: the ring crossed itself and earcut
+    left a triangle out of its cap, 6 boundary edges). Each ring that is not simple is
+    resampled again at half the step, up to ``LEVEL_RESAMPLE_HALVINGS`` times, and then
+    keeps the offset's own vertices (the exterior of a valid polygon, so simple).
+    """
+    import shapely
+
+    out, cnt = _resample_rings(xy, which, step)
+    bad = ~shapely.is_simple(shapely.linearrings(out, indices=_ragged(cnt)[0]))
+    if not bad.any():
+        return out, cnt
+    parts = np.split(out, np.cumsum(cnt)[:-1])
+    ends = np.concatenate([[0], np.cumsum(np.bincount(which, minlength=len(cnt)))])
+    for r in np.flatnonzero(bad).tolist():
+        ring = xy[ends[r] : ends[r + 1]]  # closed: its first point repeated
+        best = ring[:-1]
+        for h in range(1, LEVEL_RESAMPLE_HALVINGS + 1):
+            p, _ = _resample_rings(
+                ring, np.zeros(len(ring), dtype=np.int64), step[r : r + 1] / 2**h
+            )
+            if shapely.is_simple(shapely.linearrings(p)):
+                best = p
+                break
+        parts[r] = best
+    return np.concatenate(parts), np.array([len(p) for p in parts])
+
+
 def _cross_next(P: np.ndarray, lens: np.ndarray) -> np.ndarray:
     """Per vertex of rings concatenated in ``P``: x_i·y_i+1 − x_i+1·y_i (shoelace terms).
 
@@ -319,7 +358,7 @@ def _simple_domes(
         which, _, pos = _ragged(n_lv + 1)
         st_lv = np.concatenate([[0], np.cumsum(n_lv)[:-1]])
         src = st_lv[which] + np.where(pos < n_lv[which], pos, 0)
-        xy, cnt = _resample_rings(np.concatenate(lv)[src], which, seg[ids])
+        xy, cnt = _simple_levels(np.concatenate(lv)[src], which, seg[ids])
         for i, x in zip(ids.tolist(), np.split(xy, np.cumsum(cnt)[:-1]), strict=True):
             lvl[i] = x
         # holes (odd parity) run clockwise: reverse those rings
