@@ -22,12 +22,6 @@ from .caps import (
 )
 from .tiling import _tile
 
-#: heights at which the domes' upper bands, tiled in one batch, are checked for folds
-#: (fewer than _tile's: the levels are offsets of one region, alike but near its medial
-#: axis, where the last levels of an odd shape can fold; the lower bands are checked
-#: halfway only)
-_DOME_CHECK_HEIGHTS = (0.05, 0.25, 0.5, 0.75, 0.95)
-
 
 def _reach(rmax: np.ndarray, trends: list, dz: np.ndarray) -> np.ndarray:
     """Compute the domes' reach H (see :func:`_dome`) for many regions at once."""
@@ -72,7 +66,6 @@ def _tile_many(
     ib: np.ndarray,
     nb: np.ndarray,
     P: np.ndarray,
-    heights: tuple[float, ...] = (0.5,),
 ) -> np.ndarray:
     """Arc-length tiling of many loop pairs at once: :func:`_tile_chunk` by chunks."""
     size = np.cumsum(na + nb)
@@ -82,9 +75,7 @@ def _tile_many(
     eb = np.concatenate([[0], np.cumsum(nb)])
     out = []
     for p0, p1 in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
-        out.append(
-            _tile_chunk(ia[ea[p0] : ea[p1]], na[p0:p1], ib[eb[p0] : eb[p1]], nb[p0:p1], P, heights)
-        )
+        out.append(_tile_chunk(ia[ea[p0] : ea[p1]], na[p0:p1], ib[eb[p0] : eb[p1]], nb[p0:p1], P))
     return np.vstack(out)
 
 
@@ -94,7 +85,6 @@ def _tile_chunk(
     ib: np.ndarray,
     nb: np.ndarray,
     P: np.ndarray,
-    heights: tuple[float, ...] = (0.5,),
 ) -> np.ndarray:
     """Arc-length tiling of many loop pairs at once (lower loops a, upper loops b).
 
@@ -104,8 +94,6 @@ def _tile_chunk(
     region (a dome level), the extreme point of the offset is the offset of the extreme
     point, so the two starts face each other.
     """
-    import shapely
-
     G, NA = len(na), len(ia)
     # both sides' loops as one list of 2G rings: the lower loops, then the upper ones
     idx = np.concatenate([ia, ib])
@@ -152,14 +140,20 @@ def _tile_chunk(
     tri[:, 0] = R[a0]
     tri[:, 1] = R[nxt_v]
     tri[:, 2] = R[b0]
-    # a band whose section folds at some height (the last levels of an odd shape, near its
-    # medial axis) is retiled on its own, with the checks of _tile
-    A = np.column_stack([xr[a0], yr[a0]])
-    B = np.column_stack([xr[b0], yr[b0]])
-    folded = np.zeros(G, dtype=bool)
-    for t in heights:
-        rings = shapely.linearrings((1 - t) * A + t * B, indices=g)
-        folded |= ~shapely.is_simple(rings)
+    # a band folds nowhere when every triangle of it, seen from above, turns the way the
+    # pair's rings nest (the lower ring outside the upper one for a top dome, inside it
+    # for a bottom one): both rings are simple, so the triangles then cover the annulus
+    # between them exactly once and the band is a graph over it, every section simple.
+    # The others (the last levels of an odd shape, near its medial axis) are retiled on
+    # their own, with the checks of _tile
+    qx, qy = xr - xr[st][gid], yr - yr[st][gid]
+    ring2 = np.add.reduceat(qx * qy[nxt] - qx[nxt] * qy, st)  # twice the signed areas
+    want = np.sign(ring2[:G] - ring2[G:])
+    ax, ay = xr[a0], yr[a0]
+    ux, uy = xr[nxt_v] - ax, yr[nxt_v] - ay
+    vx, vy = xr[b0] - ax, yr[b0] - ay
+    turn = (ux * vy - uy * vx) * want[g]
+    folded = (want == 0) | (np.bincount(g, weights=turn <= 0, minlength=G) > 0)
     if not folded.any():
         return tri
     ra, rb = R[:NA], R[NA:]
@@ -396,7 +390,6 @@ def _simple_domes(
             local[lo_n.sum() :],
             hi_n,
             np.vstack(lo_xyz + hi_xyz),
-            _DOME_CHECK_HEIGHTS if k > levels // 2 else (0.5,),
         )
         faces.append(to_global[tri])
     # every dome's last level closed flat, in one batch
