@@ -234,6 +234,47 @@ def _cross_next(P: np.ndarray, lens: np.ndarray) -> np.ndarray:
     return q[:, 0] * q[nxt, 1] - q[nxt, 0] * q[:, 1]
 
 
+def _gather(starts: np.ndarray, counts: np.ndarray, rev: np.ndarray | None = None) -> np.ndarray:
+    """Index the runs ``starts[i] .. starts[i] + counts[i]``, one after the other.
+
+    Each run backwards where ``rev`` is set.
+    """
+    gid, _, pos = _ragged(counts)
+    if rev is not None:
+        pos = np.where(rev[gid], counts[gid] - 1 - pos, pos)
+    return starts[gid] + pos
+
+
+def _ring_medians(values: np.ndarray, lens: np.ndarray) -> np.ndarray:
+    """Median of each run of ``values`` (runs of ``lens``, one after the other)."""
+    gid, st, _ = _ragged(lens)
+    s = values[np.lexsort((values, gid))]
+    return 0.5 * (s[st + (lens - 1) // 2] + s[st + lens // 2])
+
+
+def _offsets(
+    lvl: np.ndarray, cnt: np.ndarray, step: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inward offsets of many counter-clockwise rings, each by its step: one buffer call.
+
+    Returns whether each ring's offset keeps its topology (one polygon, no hole, some
+    area), and the exterior rings of those that do, counter-clockwise with their closing
+    points, one after the other (coordinates, and the ring each belongs to among them).
+    """
+    import shapely
+
+    polys = shapely.polygons(shapely.linearrings(lvl, indices=_ragged(cnt)[0]))
+    lv = shapely.buffer(polys, -step, quad_segs=8)
+    ok = (
+        (shapely.get_type_id(lv) == 3)
+        & (shapely.get_num_interior_rings(lv) == 0)
+        & (shapely.area(lv) > 0)
+    )
+    ext = shapely.get_exterior_ring(shapely.orient_polygons(lv[ok]))
+    xy, which = shapely.get_coordinates(ext, return_index=True)
+    return ok, xy, which
+
+
 def _simple_domes(
     rings: list[np.ndarray],
     V: np.ndarray,
@@ -252,17 +293,22 @@ def _simple_domes(
     flat), with every shapely step (inradius, offsets, orientation, coordinates) one
     call over all regions and the level-to-level tiling one batch (:func:`_tile_many`),
     so a stack's domes cost about as much as its flat caps. A ring whose offset splits
-    stops rising there, as in :func:`_dome`.
+    stops rising there, as in :func:`_dome`. A ring capped on both sides (no partner
+    above or below) gets two domes on the same levels, which are offset once.
     """
     import shapely
 
-    R = len(rings)
-    lens = np.array([len(r) for r in rings])
-    ring_idx = np.concatenate(rings)
-    gid, _, _ = _ragged(lens)
-    polys = shapely.polygons(shapely.linearrings(V[ring_idx, :2], indices=gid))
-    why: list[str | None] = [None] * R
-    rmax = np.zeros(R)
+    # the distinct rings (a ring's vertices are one block of V: its first index names it)
+    first = np.array([r[0] for r in rings], dtype=np.int64)
+    _, uniq, u_of = np.unique(first, return_index=True, return_inverse=True)
+    U = len(uniq)
+    lens = np.array([len(rings[i]) for i in uniq.tolist()], dtype=np.int64)
+    ring_idx = np.concatenate([rings[i] for i in uniq.tolist()])
+    P0 = V[ring_idx, :2]
+    gid0, starts0, pos0 = _ragged(lens)
+    polys = shapely.polygons(shapely.linearrings(P0, indices=gid0))
+    why_u: list[str | None] = [None] * U
+    rmax = np.zeros(U)
     try:
         rmax = shapely.length(shapely.maximum_inscribed_circle(polys))
     except shapely.errors.GEOSException:
@@ -270,132 +316,121 @@ def _simple_domes(
             try:
                 rmax[i] = shapely.length(shapely.maximum_inscribed_circle(p))
             except shapely.errors.GEOSException as err:
-                why[i] = f"GEOSException in the inradius: {err}"
+                why_u[i] = f"GEOSException in the inradius: {err}"
     rmax = np.nan_to_num(np.asarray(rmax, dtype=np.float64))
-    alive = rmax > 0
-    for i in np.flatnonzero(~alive):
-        if why[i] is None:
-            why[i] = f"the region has no interior (inradius {rmax[i]:g})"
-    reach = np.minimum(_reach(rmax, trends, dz), ceiling)
+    alive = rmax > 0  # per distinct ring
+    for i in np.flatnonzero(~alive).tolist():
+        if why_u[i] is None:
+            why_u[i] = f"the region has no interior (inradius {rmax[i]:g})"
+    why = [why_u[u] for u in u_of.tolist()]
+    reach = np.minimum(_reach(rmax[u_of], trends, dz), ceiling)
     # the levels are resampled at the ring's median edge, as in _dome
-    P0 = V[ring_idx, :2]
-    e = np.hypot(*(V[ring_idx[(np.arange(len(ring_idx)) + 1) % len(ring_idx)], :2] - P0).T)
-    starts0 = np.concatenate([[0], np.cumsum(lens)[:-1]])
-    last = starts0 + lens - 1
-    e[last] = np.hypot(*(P0[starts0] - P0[last]).T)  # each ring's closing edge
-    seg = DOME_LEVEL_SPACING * np.array([np.median(x) for x in np.split(e, starts0[1:])])
-    sgn = np.where(tops, 1.0, -1.0)
-    # each dome's current level, counter-clockwise (the offsets' inward side is left)
-    lvl = np.split(P0, starts0[1:])
+    nxt0 = starts0[gid0] + (pos0 + 1) % lens[gid0]
+    e = np.hypot(*(P0[nxt0] - P0).T)
+    seg = DOME_LEVEL_SPACING * _ring_medians(e, lens)
+    # each distinct ring's current level, counter-clockwise (the offsets' inward side is
+    # left), one after the other: lvl, lvl_n (the rings alive, in order)
     area = np.add.reduceat(_cross_next(P0, lens), starts0)
-    lvl = [p if a > 0 else p[::-1] for p, a in zip(lvl, area.tolist(), strict=True)]
-    z0 = V[[r[0] for r in rings], 2]
-    # the current top level of each dome: its vertex indices (global) and coordinates
-    cur = list(rings)
-    cur_xyz = [V[r] for r in rings]
+    lvl = P0[_gather(starts0, lens, area < 0)]
+    lvl_n = lens.copy()
+    step = rmax / (levels + 0.5)
+    off = np.zeros(U)
+    # per dome: its ring, side, base level and the parity (holes run clockwise)
+    sgn = np.where(tops, 1.0, -1.0)
+    z0 = V[first, 2]
+    rev = parity == 1
+    # the current top level of each dome alive, in dome order: its vertices' global
+    # indices and coordinates, and their count
+    live = np.flatnonzero(alive[u_of])
+    cur_n = np.array([len(rings[i]) for i in live.tolist()], dtype=np.int64)
+    cur_idx = np.concatenate([rings[i] for i in live.tolist()]) if len(live) else first[:0]
+    cur_xyz = V[cur_idx]
+    # the last level of each dome that stops rising, to be closed flat
+    done_i: list[np.ndarray] = [np.flatnonzero(~alive[u_of])]
+    done_idx = [np.concatenate([rings[i] for i in done_i[0].tolist()] or [first[:0]])]
+    done_xyz = [V[done_idx[0]]]
+    done_n = [np.array([len(rings[i]) for i in done_i[0].tolist()], dtype=np.int64)]
     new_blocks: list[np.ndarray] = []
     n_new = 0
     faces: list[np.ndarray] = []
-    step = rmax / (levels + 0.5)
-    off = np.zeros(R)
-
-    def erode(ids: np.ndarray) -> list[np.ndarray | None]:
-        # each level's inward offset by its step (its exterior ring, counter-clockwise),
-        # or None where it splits, loses its interior or gains a hole
-        cnt = np.array([len(lvl[i]) for i in ids])
-        rings_l = shapely.linearrings(
-            np.concatenate([lvl[i] for i in ids]), indices=np.repeat(np.arange(len(ids)), cnt)
-        )
-        lv = shapely.buffer(shapely.polygons(rings_l), -step[ids], quad_segs=8)
-        ok = (
-            (shapely.get_type_id(lv) == 3)
-            & (shapely.get_num_interior_rings(lv) == 0)
-            & (shapely.area(lv) > 0)
-        )
-        out: list[np.ndarray | None] = [None] * len(ids)
-        good = np.flatnonzero(ok)
-        if len(good):
-            ext = shapely.get_exterior_ring(shapely.orient_polygons(lv[good]))
-            xy, which = shapely.get_coordinates(ext, return_index=True)
-            n_w = np.bincount(which, minlength=len(good))
-            for t, x in zip(good.tolist(), np.split(xy, np.cumsum(n_w)[:-1]), strict=True):
-                out[t] = x[:-1]  # without the closing point
-        return out
-
     for k in range(1, levels + 1):
-        if not alive.any():
+        ids = np.flatnonzero(alive)  # the distinct rings alive, in lvl's order
+        if not len(ids):
             break
-        ids = np.flatnonzero(alive)
         try:
             # erosions add up: each level is the previous (resampled, so smaller) level
             # eroded by one more step
-            lv = erode(ids)
+            ok, xy, which = _offsets(lvl, lvl_n, step[ids])
+            at = np.flatnonzero(ok)[which]  # each coordinate's ring, among ids
             # a region whose first offset splits (cusps between touching disks) would
             # not rise at all, and capped on both sides it would vanish: smaller steps
             for _ in range(_FIRST_STEP_HALVINGS if k == 1 else 0):
-                miss = [t for t, x in enumerate(lv) if x is None]
-                if not miss:
+                miss = np.flatnonzero(~ok)
+                if not len(miss):
                     break
                 step[ids[miss]] /= 2
-                for t, x in zip(miss, erode(ids[miss]), strict=True):
-                    lv[t] = x
+                ok2, xy2, which2 = _offsets(
+                    lvl[np.repeat(~ok, lvl_n)], lvl_n[miss], step[ids[miss]]
+                )
+                ok[miss[ok2]] = True
+                xy = np.concatenate([xy, xy2])
+                at = np.concatenate([at, miss[ok2][which2]])
+            if not ok.all() or k == 1:
+                order = np.argsort(at, kind="stable")
+                xy, at = xy[order], at[order]
+            which = (np.cumsum(ok) - 1)[at]
         except shapely.errors.GEOSException:
             break
-        ok = np.array([x is not None for x in lv], dtype=bool)
         alive[ids[~ok]] = False
         ids = ids[ok]
-        lv = [x for x in lv if x is not None]
+        # the domes still rising; those whose ring stopped keep their current level
+        d_alive = alive[u_of[live]]
+        if not d_alive.all():
+            m = np.repeat(~d_alive, cur_n)
+            done_i.append(live[~d_alive])
+            done_idx.append(cur_idx[m])
+            done_xyz.append(cur_xyz[m])
+            done_n.append(cur_n[~d_alive])
+            cur_idx, cur_xyz, cur_n = cur_idx[~m], cur_xyz[~m], cur_n[d_alive]
+            live = live[d_alive]
         if not len(ids):
             break
-        # closed rings (first point repeated) for the resampling
-        n_lv = np.array([len(x) for x in lv])
-        which, _, pos = _ragged(n_lv + 1)
-        st_lv = np.concatenate([[0], np.cumsum(n_lv)[:-1]])
-        src = st_lv[which] + np.where(pos < n_lv[which], pos, 0)
-        xy, cnt = _simple_levels(np.concatenate(lv)[src], which, seg[ids])
-        for i, x in zip(ids.tolist(), np.split(xy, np.cumsum(cnt)[:-1]), strict=True):
-            lvl[i] = x
-        # holes (odd parity) run clockwise: reverse those rings
-        gid_l, st_l, pos_l = _ragged(cnt)
-        rev = parity[ids][gid_l] == 1
-        src = np.where(rev, st_l[gid_l] + cnt[gid_l] - 1 - pos_l, st_l[gid_l] + pos_l)
-        xy = xy[src]
+        lvl, lvl_n = _simple_levels(xy, which, seg[ids])
         off[ids] += step[ids]
-        h = reach[ids] * np.sqrt(np.maximum(1.0 - (1.0 - off[ids] / rmax[ids]) ** 2, 0.0))
-        zz = (z0[ids] + sgn[ids] * h)[gid_l]
-        new_idx = base + n_new + np.arange(len(xy))
-        block = np.column_stack([xy, zz])
+        # each live dome's new level: its ring's level (reversed for a hole), at its height
+        pos_u = np.full(U, -1)
+        pos_u[ids] = np.arange(len(ids))
+        st_l = np.concatenate([[0], np.cumsum(lvl_n)[:-1]])
+        u = u_of[live]
+        new_n = lvl_n[pos_u[u]]
+        src = _gather(st_l[pos_u[u]], new_n, rev[live])
+        h = reach[live] * np.sqrt(np.maximum(1.0 - (1.0 - off[u] / rmax[u]) ** 2, 0.0))
+        block = np.column_stack([lvl[src], np.repeat(z0[live] + sgn[live] * h, new_n)])
+        new_idx = base + n_new + np.arange(len(block))
         new_blocks.append(block)
-        n_new += len(xy)
+        n_new += len(block)
         # the bands between each dome's current level and its new one, tiled on their
-        # own coordinates (no copy of V or of the levels so far)
-        new_loops = np.split(new_idx, np.cumsum(cnt)[:-1])
-        new_xyz = np.split(block, np.cumsum(cnt)[:-1])
-        lo_idx, lo_xyz, hi_idx, hi_xyz = [], [], [], []
-        for t, i in enumerate(ids.tolist()):
-            a, b = (cur[i], new_loops[t]) if tops[i] else (new_loops[t], cur[i])
-            pa, pb = (cur_xyz[i], new_xyz[t]) if tops[i] else (new_xyz[t], cur_xyz[i])
-            lo_idx.append(a)
-            hi_idx.append(b)
-            lo_xyz.append(pa)
-            hi_xyz.append(pb)
-            cur[i], cur_xyz[i] = new_loops[t], new_xyz[t]
-        lo_n = np.array([len(a) for a in lo_idx])
-        hi_n = np.array([len(b) for b in hi_idx])
-        to_global = np.concatenate(lo_idx + hi_idx)
-        local = np.arange(len(to_global))
-        tri = _tile_many(
-            local[: lo_n.sum()],
-            lo_n,
-            local[lo_n.sum() :],
-            hi_n,
-            np.vstack(lo_xyz + hi_xyz),
-        )
-        faces.append(to_global[tri])
+        # own coordinates (no copy of V or of the levels so far): the lower loop is the
+        # current level for a top dome, the new one for a bottom dome
+        nc = len(cur_idx)
+        st_c = np.concatenate([[0], np.cumsum(cur_n)[:-1]])
+        st_n = nc + np.concatenate([[0], np.cumsum(new_n)[:-1]])
+        top = tops[live]
+        lo_n, hi_n = np.where(top, cur_n, new_n), np.where(top, new_n, cur_n)
+        ia = _gather(np.where(top, st_c, st_n), lo_n)
+        ib = _gather(np.where(top, st_n, st_c), hi_n)
+        tri = _tile_many(ia, lo_n, ib, hi_n, np.vstack([cur_xyz, block]))
+        faces.append(np.concatenate([cur_idx, new_idx])[tri])
+        cur_idx, cur_xyz, cur_n = new_idx, block, new_n
     # every dome's last level closed flat, in one batch
-    lens_c = np.array([len(c) for c in cur])
+    done_i.append(live)
+    done_idx.append(cur_idx)
+    done_xyz.append(cur_xyz)
+    done_n.append(cur_n)
+    d_i, lens_c = np.concatenate(done_i), np.concatenate(done_n)
     loops_c = np.split(np.arange(lens_c.sum()), np.cumsum(lens_c)[:-1])
-    faces.append(np.concatenate(cur)[_caps_many(loops_c, np.vstack(cur_xyz), tops)])
+    f_c = _caps_many(loops_c, np.vstack(done_xyz), tops[d_i])
+    faces.append(np.concatenate(done_idx)[f_c])
     new_v = np.vstack(new_blocks) if new_blocks else np.zeros((0, 3))
     return faces, new_v, why
 
