@@ -334,3 +334,39 @@ def test_domes_over_three_reconstructed_ant_slices_close():
     with strict_scope(True):
         mesh = loft(cs[4:7], z[4:7], caps="dome").mesh
     assert mesh.is_watertight
+
+
+def _islands(seed):
+    # contours that overlap nothing in the planes beside them, each capped on both sides
+    # (the worst case of bench/loft_caps.py): unions of a few disks, every other plane
+    # half a pitch over
+    import shapely
+
+    rng = np.random.default_rng(seed)
+    cs = []
+    for k in range(4):
+        row = []
+        for i in range(3):
+            c = np.array([60.0 * i + 30.0 * (k % 2), 30.0 * (k % 2)])
+            disks = [
+                shapely.Point(c + rng.uniform(-6, 6, 2)).buffer(rng.uniform(3, 8)) for _ in range(3)
+            ]
+            g = shapely.union_all(disks)
+            if g.geom_type != "Polygon" or len(g.interiors):
+                g = shapely.Point(c).buffer(8.0)
+            p = np.asarray(g.exterior.segmentize(0.8).coords)[:-1]
+            row.append(Contour(np.ascontiguousarray(p), closed=True))
+        cs.append(row)
+    return cs, np.arange(4, dtype=float) * 2.0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_domes_over_islands_capped_on_both_sides(seed):
+    # a ring without partners gets a dome up and a dome down on the same levels (offset
+    # once, each band tiled once and mirrored)
+    cs, z = _islands(seed)
+    mesh = loft(cs, z).mesh
+    assert_valid(mesh)
+    assert mesh_summary(mesh)["bodies"] == sum(len(row) for row in cs)
+    ious = reslice_ious(mesh, cs, z)
+    assert ious.min() >= 0.999, f"plane {int(np.argmin(ious))}: IoU {ious.min():.4f}"

@@ -411,16 +411,31 @@ def _simple_domes(
         n_new += len(block)
         # the bands between each dome's current level and its new one, tiled on their
         # own coordinates (no copy of V or of the levels so far): the lower loop is the
-        # current level for a top dome, the new one for a bottom dome
+        # current level for a top dome, the new one for a bottom dome. The two domes of
+        # a ring capped on both sides have the same loops seen from above, so the same
+        # band mirrored: the first is tiled, the second takes its faces wound backwards
+        # (the folds and _tile's checks do not depend on the heights)
         nc = len(cur_idx)
         st_c = np.concatenate([[0], np.cumsum(cur_n)[:-1]])
         st_n = nc + np.concatenate([[0], np.cumsum(new_n)[:-1]])
-        top = tops[live]
-        lo_n, hi_n = np.where(top, cur_n, new_n), np.where(top, new_n, cur_n)
-        ia = _gather(np.where(top, st_c, st_n), lo_n)
-        ib = _gather(np.where(top, st_n, st_c), hi_n)
+        _, rep, inv = np.unique(u, return_index=True, return_inverse=True)
+        top = tops[live[rep]]
+        c_n, n_n = cur_n[rep], new_n[rep]
+        lo_n, hi_n = np.where(top, c_n, n_n), np.where(top, n_n, c_n)
+        ia = _gather(np.where(top, st_c[rep], st_n[rep]), lo_n)
+        ib = _gather(np.where(top, st_n[rep], st_c[rep]), hi_n)
         tri = _tile_many(ia, lo_n, ib, hi_n, np.vstack([cur_xyz, block]))
-        faces.append(np.concatenate([cur_idx, new_idx])[tri])
+        to_global = np.concatenate([cur_idx, new_idx])
+        faces.append(to_global[tri])
+        twin = np.flatnonzero(rep[inv] != np.arange(len(live)))  # the second domes
+        if len(twin):
+            lead = rep[inv[twin]]
+            mirror = np.full(len(to_global), -1)
+            for st_, n_ in ((st_c, cur_n), (st_n, new_n)):
+                mirror[_gather(st_[lead], n_[lead])] = _gather(st_[twin], n_[twin])
+            m = mirror[tri]
+            m = m[m[:, 0] >= 0]
+            faces.append(to_global[m[:, ::-1]])
         cur_idx, cur_xyz, cur_n = new_idx, block, new_n
     # every dome's last level closed flat, in one batch
     done_i.append(live)
