@@ -2,19 +2,16 @@
 
 20 slices of rings that move between slices (no ring overlaps its neighbour slice's
 rings, so every ring gets two caps): the worst case for caps. Run as
-``python bench/loft_caps.py [--max-vertices N]``; prints a markdown table.
+``python bench/loft_caps.py [--max-vertices N] [--repeat K] [--cpu]``; prints a markdown table.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
+import statistics
+import time
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).parent))
-from common import timed
 
 from ellipca_cli.contour import Contour
 from ellipca_cli.loft import loft
@@ -41,7 +38,23 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--max-vertices", type=int, default=160_000)
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument(
+        "--cpu",
+        action="store_true",
+        help="time in process CPU seconds instead of wall seconds (steadier on a shared machine)",
+    )
     a = ap.parse_args(argv)
+    clock = time.process_time if a.cpu else time.perf_counter
+
+    def timed(fn, *, repeat):
+        # the median of ``repeat`` calls, on the chosen clock
+        ts = []
+        for _ in range(repeat):
+            t0 = clock()
+            fn()
+            ts.append(clock() - t0)
+        return statistics.median(ts), None
+
     sizes = [n for n in (20_000, 40_000, 80_000, 160_000, 320_000, 640_000, 1_000_000)]
     sizes = [n for n in sizes if n <= a.max_vertices]
     cs, z = moving_rings(16_000)
