@@ -362,6 +362,7 @@ def _simple_domes(
             # eroded by one more step
             ok, xy, which = _offsets(lvl, lvl_n, step[ids])
             at = np.flatnonzero(ok)[which]  # each coordinate's ring, among ids
+            n_found = len(at)
             # a region whose first offset splits (cusps between touching disks) would
             # not rise at all, and capped on both sides it would vanish: smaller steps
             for _ in range(_FIRST_STEP_HALVINGS if k == 1 else 0):
@@ -375,7 +376,7 @@ def _simple_domes(
                 ok[miss[ok2]] = True
                 xy = np.concatenate([xy, xy2])
                 at = np.concatenate([at, miss[ok2][which2]])
-            if not ok.all() or k == 1:
+            if len(at) > n_found:  # rings found on a retry: back in ring order
                 order = np.argsort(at, kind="stable")
                 xy, at = xy[order], at[order]
             which = (np.cumsum(ok) - 1)[at]
