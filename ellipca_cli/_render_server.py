@@ -1,9 +1,14 @@
 """The mesh render process of :class:`ellipca_cli.plot.MeshRenderer` (pyvista, off screen).
 
-Run as a script (``python _render_server.py``), not imported: the child then imports
-pyvista alone, not this package (whose import costs as much again as pyvista's). It reads
-one job from stdin, a JSON line ``{"mesh": PATH, "png": PATH}`` (an empty line: nothing
-to do), renders it, and answers ``ok`` on stdout.
+On Linux the parent forks it (:func:`serve_fds`) after it has imported matplotlib: the
+child then imports only pyvista and VTK (pyvista imports matplotlib.pyplot, which the
+fork already holds). Elsewhere it runs as a script (``python _render_server.py``,
+:func:`main`): the child then imports pyvista alone, not this package (whose import
+costs as much again as pyvista's). Either way it reads one job, a JSON line
+``{"mesh": PATH, "png": PATH}`` (an empty line: nothing to do), renders it, answers
+``ok`` and exits at once (no interpreter teardown: the parent does not wait for VTK's).
+
+Nothing here imports this package: the script form runs outside it.
 """
 
 import json
@@ -11,8 +16,12 @@ import os
 import sys
 
 
-def main() -> None:
-    """Import pyvista, then render the one job the parent sends, if any."""
+def serve(jobs, answers) -> None:
+    """Import pyvista, make the render window, then render the one job read from ``jobs``.
+
+    ``jobs`` and ``answers`` are text streams (the parent's pipe ends); ``ok`` is
+    written to ``answers`` when the PNG is written.
+    """
     # VTK reports its off-screen fallback on stderr; this child's stderr is not the user's
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, 2)
@@ -23,7 +32,7 @@ def main() -> None:
     # parent still reconstructs, before the job comes
     p = pv.Plotter(off_screen=True, window_size=(900, 750))
     p.ren_win.Render()  # an empty first frame: the context is made now, not at the screenshot
-    line = sys.stdin.readline()
+    line = jobs.readline()
     if not line.strip():
         return
     job = json.loads(line)
@@ -41,9 +50,33 @@ def main() -> None:
     p.view_isometric()
     p.add_text(title, position="upper_edge", font_size=10)
     p.screenshot(job["png"])
-    p.close()
-    sys.stdout.write("ok\n")
+    answers.write("ok\n")
+    answers.flush()
+
+
+def serve_fds(jobs_fd: int, answers_fd: int, parent_fds: tuple[int, ...] = ()) -> None:
+    """Serve on pipe file descriptors, in a child forked from the parent, then exit.
+
+    ``parent_fds`` are the parent's ends of the pipes, which the fork also holds:
+    closed here. The child exits with ``os._exit`` (no teardown of VTK or of the
+    parent's modules, which the fork inherited).
+    """
+    for fd in parent_fds:
+        os.close(fd)
+    code = 1
+    try:
+        with os.fdopen(jobs_fd, "r") as jobs, os.fdopen(answers_fd, "w") as answers:
+            serve(jobs, answers)
+        code = 0
+    finally:
+        os._exit(code)
+
+
+def main() -> None:
+    """Serve on stdin and stdout (the script form), then exit at once."""
+    serve(sys.stdin, sys.stdout)
     sys.stdout.flush()
+    os._exit(0)
 
 
 if __name__ == "__main__":

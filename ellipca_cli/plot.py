@@ -8,6 +8,7 @@ screen in a child process (VTK can abort a process when no off-screen context ex
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import logging
 import os
@@ -17,6 +18,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -28,6 +30,9 @@ log = logging.getLogger(__name__)
 
 # the longest a mesh render may take before the matplotlib fallback
 _RENDER_SECONDS = 120.0
+# how long a render process that has answered (or is idle) gets to exit before it is
+# killed: it exits at once after its answer or an empty job
+_CLOSE_SECONDS = 0.1
 
 
 def _plt():
@@ -54,9 +59,19 @@ _LEGEND_CONTOURS = 12
 # the objects' colours (tab10 less its orange and grey, which the ellipse supports and
 # the points use), cycled by object ID
 _OBJECT_COLOURS = (0, 3, 2, 4, 5, 6, 8, 9)
-# colours of a slice figure's paletted PNG (:func:`_save_png`): the figure's dozen
-# colours and enough of their blends that antialiased edges stay smooth
+# colours of a slice figure's paletted PNG when its palette is not built from its inks
+# (:func:`_save_png`): the figure's dozen colours and enough of their blends that
+# antialiased edges stay smooth
 _PNG_COLOURS = 128
+# the points' grey (drawn over everything else, so most blends are with it)
+_POINT_GREY = 0.25
+# a palette of a figure's inks (:func:`_ink_palette`): each ink over white in this many
+# steps (the antialiased edges of a line), greys (text, axes) in finer ones, and the
+# blends of each ink with the points' grey and black in eighths; a PNG palette holds
+# at most 256 colours
+_INK_STEPS = 12
+_GREY_STEPS = 32
+_PALETTE_MAX = 256
 # one reusable slice figure per process (the pool's workers draw many slices each)
 _SLICE_FIGURE: list = []
 
@@ -151,10 +166,12 @@ def plot_slice(
     fig.set_size_inches(_SLICE_WIDTH, max(3.2, _SLICE_WIDTH * w * aspect / h))
     handles: list = []
     # the points on top, in a dark grey; supports a thin, faint overlay beneath them
-    ax.scatter(points[:, 0], points[:, 1], s=3, c="0.25", lw=0, zorder=3)
+    grey = str(_POINT_GREY)
+    ax.scatter(points[:, 0], points[:, 1], s=3, c=grey, lw=0, zorder=3)
     handles.append(
-        Line2D([], [], ls="", marker="o", ms=2, c="0.25", label=_n(len(points), "point"))
+        Line2D([], [], ls="", marker="o", ms=2, c=grey, label=_n(len(points), "point"))
     )
+    inks = ["tab:blue", "tab:orange"]
     if fragments:
         centers = np.vstack([f.center for f in fragments])
         axes = np.vstack([f.axis for f in fragments])
@@ -194,6 +211,7 @@ def plot_slice(
         kind = "hole" if c.closed and c.depth % 2 else ("closed" if c.closed else "open")
         obj = objects[k] if objects is not None else k
         colour = object_colour(obj)
+        inks.append(colour)
         style = "--" if kind == "hole" else (":" if kind == "open" else "-")
         segs.append(p)
         colours.append(colour)
@@ -240,15 +258,19 @@ def plot_slice(
     ax.legend(
         handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, framealpha=0.8
     )
-    _save_png(fig, path)
+    _save_png(fig, path, inks=inks)
 
 
-def _save_png(fig, path: str | os.PathLike) -> None:
+def _save_png(fig, path: str | os.PathLike, *, inks: list | None = None) -> None:
     """Write the figure as a paletted PNG: a third of the size, three times as fast.
 
     A figure per slice is written in the workers: its few colours (and their
-    antialiased blends) fit a palette of ``_PNG_COLOURS``, which PNG encodes without
-    the per-row filters an RGBA image needs; zlib level 1 (light compression).
+    antialiased blends) fit a palette, which PNG encodes without the per-row filters an
+    RGBA image needs; zlib level 1 (light compression). With ``inks`` (the figure's
+    colours besides black, white and greys) the palette is built from them
+    (:func:`_ink_palette`: each pixel then takes its nearest colour, ten times faster
+    than choosing a palette, and closer); else, or when they are too many, a palette of
+    ``_PNG_COLOURS`` is chosen from the image.
     """
     import matplotlib
     from PIL import Image
@@ -259,10 +281,59 @@ def _save_png(fig, path: str | os.PathLike) -> None:
         canvas.draw()
     size = canvas.get_width_height(physical=True)
     img = Image.frombuffer("RGBA", size, canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
-    pal = img.convert("RGB").quantize(
-        _PNG_COLOURS, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE
-    )
+    rgb = img.convert("RGB")
+    palette = _ink_palette(_rgb_key(inks)) if inks is not None else None
+    if palette is not None:
+        pal = rgb.quantize(palette=palette, dither=Image.Dither.NONE)
+    else:
+        pal = rgb.quantize(_PNG_COLOURS, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE)
     pal.save(path, format="png", compress_level=1)
+
+
+def _rgb_key(colours: list) -> tuple[tuple[float, float, float], ...]:
+    """Return the distinct colours as RGB tuples, in their first order (a cache key)."""
+    from matplotlib.colors import to_rgb
+
+    return tuple(dict.fromkeys(tuple(float(v) for v in to_rgb(c)) for c in colours))
+
+
+@functools.lru_cache(maxsize=64)
+def _ink_palette(inks: tuple[tuple[float, float, float], ...]):
+    """Return a PIL palette image of the colours a figure of these inks draws, or None.
+
+    White, greys (text, axes, the points), each ink over white (an antialiased edge),
+    the blends of two inks, and of an ink with the points' grey or black, also over
+    white (a point over a line's edge). None when that is more than a PNG palette holds.
+
+    Examples
+    --------
+    >>> p = _ink_palette(((0.12, 0.47, 0.71),))
+    >>> p.mode, 100 < len(p.getpalette()) // 3 <= _PALETTE_MAX
+    ('P', True)
+    """
+    from PIL import Image
+
+    ink = [np.array(c) for c in inks]
+    white = np.ones(3)
+    cols = [white]
+    cols += [white * (1 - t) for t in np.arange(1, _GREY_STEPS + 1) / _GREY_STEPS]
+    steps = np.arange(1, _INK_STEPS + 1) / _INK_STEPS
+    quarters = (0.25, 0.5, 0.75)
+    for a in ink:
+        cols += [white + t * (a - white) for t in steps]
+    for i, a in enumerate(ink):
+        for b in ink[i + 1 :]:
+            cols += [t * a + (1 - t) * b for t in quarters]
+    for a in ink:
+        for b in (np.zeros(3), np.full(3, _POINT_GREY)):
+            cols += [t * a + (1 - t) * b for t in np.arange(1, 8) / 8]
+            cols += [white + s * (t * a + (1 - t) * b - white) for t in quarters for s in quarters]
+    table = np.unique(np.round(np.array(cols) * 255).astype(np.uint8), axis=0)
+    if len(table) > _PALETTE_MAX:
+        return None
+    img = Image.new("P", (1, 1))
+    img.putpalette(table.ravel().tolist())
+    return img
 
 
 def _n(n: int, noun: str) -> str:
@@ -372,16 +443,21 @@ class MeshRenderer:
     """
 
     def __init__(self) -> None:
-        server = Path(__file__).with_name("_render_server.py")
-        old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # kept across exec
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # kept across fork and exec
         try:
-            self._proc = subprocess.Popen(
-                [sys.executable, str(server)],
-                stdin=subprocess.PIPE,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.DEVNULL,
-                text=True,
-            )
+            if sys.platform.startswith("linux"):
+                # forked: this process's matplotlib and numpy come with it, so the child
+                # imports only pyvista and VTK (about half the CPU of a fresh Python)
+                self._proc: Any = _ForkedServer()
+            else:
+                server = Path(__file__).with_name("_render_server.py")
+                self._proc = subprocess.Popen(
+                    [sys.executable, str(server)],
+                    stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.DEVNULL,
+                    text=True,
+                )
         finally:
             signal.signal(signal.SIGINT, old)
 
@@ -392,17 +468,22 @@ class MeshRenderer:
         self.close()
 
     def close(self) -> None:
-        """Stop the render process (at once if it is still busy)."""
+        """Stop the render process (at once if it is still busy: it holds nothing to save)."""
         if self._proc.poll() is None:
             with contextlib.suppress(OSError, ValueError):
-                self._proc.stdin.close()  # type: ignore[union-attr]  # EOF: nothing to do
+                # an empty line: nothing to do (an EOF would not come while a pool
+                # worker forked after the server still holds this end of the pipe)
+                self._proc.stdin.write("\n")
+                self._proc.stdin.flush()
+            with contextlib.suppress(OSError, ValueError):
+                self._proc.stdin.close()
             with contextlib.suppress(subprocess.TimeoutExpired):
-                self._proc.wait(0.5)
+                self._proc.wait(_CLOSE_SECONDS)
         if self._proc.poll() is None:
             self._proc.kill()
             self._proc.wait()
         with contextlib.suppress(OSError, ValueError):
-            self._proc.stdout.close()  # type: ignore[union-attr]
+            self._proc.stdout.close()
 
     def render(self, path: str | os.PathLike, mesh, *, title: str = "") -> str:
         """Render a trimesh.Trimesh to the PNG ``path``; return the renderer used.
@@ -416,8 +497,8 @@ class MeshRenderer:
         ok = False
         try:
             job = json.dumps({"mesh": str(tmp_mesh), "png": str(path)})
-            self._proc.stdin.write(job + "\n")  # type: ignore[union-attr]
-            self._proc.stdin.flush()  # type: ignore[union-attr]
+            self._proc.stdin.write(job + "\n")
+            self._proc.stdin.flush()
             # short waits: Ctrl-C may reach another thread of this process, and the main
             # thread sees it only when it wakes
             out = self._proc.stdout
@@ -425,7 +506,7 @@ class MeshRenderer:
             while time.monotonic() < deadline:
                 ready, _, _ = select.select([out], [], [], 0.2)
                 if ready:
-                    ok = out.readline().strip() == "ok"  # type: ignore[union-attr]
+                    ok = out.readline().strip() == "ok"
                     break
                 if self._proc.poll() is not None:
                     break
@@ -438,6 +519,50 @@ class MeshRenderer:
             return "pyvista"
         log.info("pyvista render failed (exit %s); using matplotlib", self._proc.returncode)
         return _plot_mesh_matplotlib(path, mesh, title=title)
+
+
+class _ForkedServer:
+    """The render server in a forked child, with the interface of the ``Popen`` it replaces.
+
+    Its ``stdin`` and ``stdout`` are the parent's ends of two pipes; the child runs
+    :func:`ellipca_cli._render_server.serve_fds` on the others.
+    """
+
+    def __init__(self) -> None:
+        import multiprocessing as mp
+
+        from . import _render_server
+
+        jobs_r, jobs_w = os.pipe()
+        answers_r, answers_w = os.pipe()
+        self._p = mp.get_context("fork").Process(
+            target=_render_server.serve_fds,
+            args=(jobs_r, answers_w, (jobs_w, answers_r)),
+            daemon=True,
+        )
+        try:
+            self._p.start()
+        finally:
+            os.close(jobs_r)
+            os.close(answers_w)
+        self.stdin = os.fdopen(jobs_w, "w")
+        self.stdout = os.fdopen(answers_r, "r")
+
+    @property
+    def returncode(self) -> int | None:
+        return self._p.exitcode
+
+    def poll(self) -> int | None:
+        return None if self._p.is_alive() else self._p.exitcode
+
+    def wait(self, timeout: float | None = None) -> int | None:
+        self._p.join(timeout)
+        if self._p.is_alive():
+            raise subprocess.TimeoutExpired("render server", timeout or 0.0)
+        return self._p.exitcode
+
+    def kill(self) -> None:
+        self._p.kill()
 
 
 def plot_mesh(
