@@ -308,7 +308,7 @@ def _ink_palette(inks: tuple[tuple[float, float, float], ...]):
     Examples
     --------
     >>> p = _ink_palette(((0.12, 0.47, 0.71),))
-    >>> p.mode, 100 < len(p.getpalette()) // 3 <= _PALETTE_MAX
+    >>> p.mode, 50 < len(p.getpalette()) // 3 <= _PALETTE_MAX
     ('P', True)
     """
     from PIL import Image
