@@ -560,7 +560,10 @@ def _submit_plots(
     ]
     if good:
         zz = np.array([slices[k].z for k in good])
-        jobs.append(
+        # first: the longest job (it also imports mplot3d); queued last, it would end
+        # the run on one worker while the other idles
+        jobs.insert(
+            0,
             (
                 _plot_stack_job,
                 (
