@@ -572,7 +572,7 @@ def _submit_plots(
                     zz,
                     [outcomes[k].objects for k in good],
                 ),
-            )
+            ),
         )
     if ex is None:
         return [lambda fn=fn, a=a: fn(a) for fn, a in jobs]

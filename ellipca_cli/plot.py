@@ -2,7 +2,7 @@
 
 matplotlib is imported lazily with the Agg backend; the mesh render uses pyvista off
 screen in a child process (VTK can abort a process when no off-screen context exists;
-``_render_server.py``) and falls back to matplotlib.
+:class:`MeshRenderer`, ``_render_server.py``) and falls back to matplotlib.
 """
 
 from __future__ import annotations
@@ -168,9 +168,7 @@ def plot_slice(
     # the points on top, in a dark grey; supports a thin, faint overlay beneath them
     grey = str(_POINT_GREY)
     ax.scatter(points[:, 0], points[:, 1], s=3, c=grey, lw=0, zorder=3)
-    handles.append(
-        Line2D([], [], ls="", marker="o", ms=2, c=grey, label=_n(len(points), "point"))
-    )
+    handles.append(Line2D([], [], ls="", marker="o", ms=2, c=grey, label=_n(len(points), "point")))
     inks = ["tab:blue", "tab:orange"]
     if fragments:
         centers = np.vstack([f.center for f in fragments])
@@ -429,9 +427,11 @@ class MeshRenderer:
     """A pyvista render process, started ahead so that VTK imports while other work runs.
 
     Off screen in a child process of its own (VTK can abort a process when no off-screen
-    context exists): a Python running ``_render_server.py``, which imports pyvista but
-    not this package. Started with SIGINT ignored: Ctrl-C is the parent's, which kills
-    it. Use as a context manager; :meth:`render` once.
+    context exists): on Linux a fork of this process (start it after :func:`preload`:
+    the child then has matplotlib, which pyvista imports, for free), elsewhere a Python
+    running ``_render_server.py``, which imports pyvista but not this package. Started
+    with SIGINT ignored: Ctrl-C is the parent's, which kills it. Use as a context
+    manager; :meth:`render` once.
 
     Examples
     --------

@@ -5,8 +5,9 @@ from matplotlib.image import imread
 
 from ellipca_cli import plot
 from ellipca_cli.contour import Contour
+from ellipca_cli.reconstruction import reconstruct_slice
 
-from .conftest import ring
+from .conftest import noisy_ring, ring
 
 
 def _contour_colours(ax):
@@ -51,3 +52,29 @@ def test_stack_figure_colours_contours_by_object(tmp_path):
     # the contours (and the legend's key) are drawn in object 2's colour
     near = np.abs(img - np.array(plot.object_colour(2)[:3])).max(axis=-1) < 0.05
     assert near.sum() > 200
+
+
+def test_slice_png_keeps_the_figure_s_colours(tmp_path):
+    # a reconstructed slice with its supports: points over lines over the faint disks
+    rng = np.random.default_rng(7)
+    pts = np.vstack([noisy_ring(rng, r=60.0), noisy_ring(rng, r=30.0, cx=5.0)])
+    res = reconstruct_slice(pts)
+    objects = [3, 5][: len(res.contours)]
+    plot.plot_slice(
+        tmp_path / "a.png", pts, res.contours, objects=objects, fragments=res.trace.fragments
+    )
+    fig, _ = plot._SLICE_FIGURE
+    drawn = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(float)
+    png = np.round(imread(tmp_path / "a.png")[..., :3] * 255)
+    assert png.shape == drawn.shape
+    err = np.abs(png - drawn).max(axis=-1)
+    # the palette's colours may shift an antialiased blend, never visibly: under two
+    # levels (of 255) on average, and hardly a pixel by more than an eighth of the range
+    assert err.mean() < 2.0
+    assert np.mean(err > 32) < 1e-3
+    # each object's own colour is kept exactly wherever the figure drew it
+    for obj in objects:
+        ink = np.round(np.array(plot.object_colour(obj)[:3]) * 255)
+        where = np.all(drawn == ink, axis=-1)
+        assert where.sum() > 20
+        assert np.all(png[where] == ink)
