@@ -148,6 +148,29 @@ def test_dome_caps_keep_collinear_ring_vertices():
         assert len(self_intersecting_faces(res.mesh)) == 0
 
 
+@pytest.mark.parametrize("runs", [2, 3])
+def test_restore_collinear_cuts_a_triangle_spanning_several_runs_once(runs):
+    # regression (issue 13): earcut skips a ring vertex on each of two (or three) edges of
+    # one ear; the ear was fanned once per run from the original triangle, the fans
+    # overlapped and its other ring edges stayed open (pelvis reconstruction, flat caps)
+    from ellipca_cli.loft.caps import _restore_collinear
+
+    # the ring a, v, b, w, c(, u) with v, w (and u) the midpoints of the triangle's edges
+    P = np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0], [2.0, 2.0], [0.0, 4.0], [0.0, 2.0]])
+    P = P[: 5 if runs == 2 else 6]
+    n = len(P)
+    tri = _restore_collinear(np.array([[0, 2, 4]]), np.array([n]))
+    a, b, c = P[tri[:, 0]], P[tri[:, 1]], P[tri[:, 2]]
+    area2 = (b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0]
+    assert (area2 > 0).all(), "every triangle keeps the winding and is not degenerate"
+    assert area2.sum() == pytest.approx(16.0), "the triangle is covered once"
+    edges = {(int(x), int(y)) for t in tri for x, y in zip(t, np.roll(t, -1), strict=True)}
+    assert len(edges) == 3 * len(tri), "no directed edge twice"
+    ring = {(i, (i + 1) % n) for i in range(n)}
+    inner = edges - ring
+    assert ring <= edges and all((y, x) in inner for x, y in inner)
+
+
 def test_one_slice_with_flat_caps_is_refused():
     c = Contour(ring(r=5.0, n=40), closed=True)
     with pytest.raises(InputError, match="flat caps encloses no volume"):

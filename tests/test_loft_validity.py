@@ -370,3 +370,42 @@ def test_domes_over_islands_capped_on_both_sides(seed):
     assert mesh_summary(mesh)["bodies"] == sum(len(row) for row in cs)
     ious = reslice_ious(mesh, cs, z)
     assert ious.min() >= 0.999, f"plane {int(np.argmin(ious))}: IoU {ious.min():.4f}"
+
+
+def _pelvis_split_edge_slices():
+    # the contours of a 6-slice reconstructed pelvis stack (z = -9 ... 9), as the run
+    # lofted them: slice 0 has an outer ring of 78 vertices and two holes of 42 and 46
+    data = np.load(Path(__file__).parent / "data" / "pelvis_split_edge_caps.npz")
+    z = data["z"]
+    cs = [
+        nest([data[k] for k in sorted(data.files) if k.startswith(f"s{i:02d}_")])
+        for i in range(len(z))
+    ]
+    return cs, z
+
+
+@pytest.mark.parametrize("caps", ["flat", "dome", "dome fallen back to flat"])
+def test_caps_over_two_split_edges_in_a_row_close(monkeypatch, caps):
+    # regression (issue 13): the flat cap over slice 0 left 2 boundary edges on the outer
+    # ring. Two long edges in a row there are split at their midpoints (the loft's
+    # _split_long_edges), earcut skips both midpoints and clips one ear over the three
+    # ends, and _restore_collinear fanned that one triangle twice, once per skipped run,
+    # from the far end of each: the fans overlapped and the triangle's other ring edge
+    # was left open. The dome that falls back to flat caps the same way.
+    import shapely
+
+    cs, z = _pelvis_split_edge_slices()
+    if caps == "dome fallen back to flat":
+
+        def no_inradius(*args, **kwargs):
+            raise shapely.errors.GEOSException("inradius disabled by the test")
+
+        monkeypatch.setattr(shapely, "maximum_inscribed_circle", no_inradius)
+        caps = "dome"
+    with strict_scope(True):
+        res = loft(cs, z, caps=caps)
+    assert_valid(res.mesh)
+    ious = (flat_reslice_ious if caps == "flat" or res.cap_fallbacks else reslice_ious)(
+        res.mesh, cs, z
+    )
+    assert ious.min() >= 0.999, f"plane {int(np.argmin(ious))}: IoU {ious.min():.4f}"

@@ -215,6 +215,14 @@ def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
     (a, b) past a skipped run v1..vk while the band beside it uses (a, v1) ... (vk, b),
     and the mesh is not watertight. The triangle on (a, b) is fanned from its third
     vertex into (a, v1, c), (v1, v2, c), ..., (vk, b, c): same area, no T-junction.
+
+    One triangle can span runs on two or three of its edges (two long ring edges in a row
+    split at their midpoints, both skipped, and one ear clipped over the three ends:
+    pelvis reconstruction, slice 0). Each run then fans the fan triangle that now holds
+    its edge, from that triangle's own third vertex (the previous run's vertex next to
+    it, which lies off this edge's line), so the triangle is cut once into a fan of fans;
+    fanning the original triangle once per run laid the fans over each other and left
+    its other ring edges open.
     """
     n = int(ends[-1])
     used = np.zeros(n, dtype=bool)
@@ -229,13 +237,21 @@ def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
     pos = np.arange(n) - starts[rid]
     m_r = (ends - starts)[rid]
     near |= gap[starts[rid] + (pos + 1) % m_r] | gap[starts[rid] + (pos - 1) % m_r]
+    # the live triangles near a gap, by id (the originals' rows, then the fans' from
+    # len(tri) on), and which one holds each directed edge now
+    live: dict[int, tuple[int, int, int]] = {}
     edge_tri: dict[tuple[int, int], int] = {}
-    for t in np.flatnonzero(near[tri].any(axis=1)).tolist():
-        i, j, k = tri[t].tolist()
+
+    def add(t: int, f: tuple[int, int, int]) -> None:
+        live[t] = f
+        i, j, k = f
         for a, b in ((i, j), (j, k), (k, i)):
             edge_tri[(a, b)] = t
+
+    for t in np.flatnonzero(near[tri].any(axis=1)).tolist():
+        add(t, tuple(tri[t].tolist()))
+    n_new = len(tri)
     keep = np.ones(len(tri), dtype=bool)
-    extra = []
     for s, e in zip(starts.tolist(), ends.tolist(), strict=True):
         m = e - s
         if used[s:e].all() or not used[s:e].any():
@@ -254,16 +270,21 @@ def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
                 continue
             for key, chain in (((a, b), [a, *run, b]), ((b, a), [b, *run[::-1], a])):
                 t = edge_tri.get(key)
-                if t is None:
+                if t is None or t not in live:
                     continue
-                i, j, k = tri[t].tolist()
-                c = {i, j, k} - {key[0], key[1]}
+                c = set(live[t]) - {key[0], key[1]}
                 if len(c) != 1:
                     continue
                 c = c.pop()
-                keep[t] = False
-                extra += [(p, q, c) for p, q in itertools.pairwise(chain)]
+                del live[t]
+                if t < len(tri):
+                    keep[t] = False
+                # (a, b, c) keeps the triangle's winding, and so does each (p, q, c)
+                for p, q in itertools.pairwise(chain):
+                    add(n_new, (p, q, c))
+                    n_new += 1
                 break
+    extra = [f for t, f in live.items() if t >= len(tri)]
     if not extra:
         return tri
     return np.vstack([tri[keep], np.asarray(extra, dtype=np.int64)])
