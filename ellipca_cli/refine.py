@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .contour import Contour, signed_area
-from .geometry import DenseCurves
+from .geometry import DenseCurves, densify
 from .params import Tuning
 
 __all__ = ["RefineResult", "refine_contours"]
@@ -117,77 +117,222 @@ def _arcs(p: np.ndarray, closed: bool) -> tuple[np.ndarray, float]:
     return arc[: len(p)], float(arc[-1])
 
 
-def _offsets(
-    p: np.ndarray,
+def _subdivide(p: np.ndarray, closed: bool, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return p with its edges split to at most ``step``, and where p's own vertices went.
+
+    The input's vertices are kept (a corner stays a vertex) and the new ones lie on its
+    edges: the same polyline, sampled densely enough for the fit to follow a bend
+    between two traced vertices (a 24-gon fitted to a small section, too).
+    """
+    q = np.vstack([p, p[:1]]) if closed else p
+    seg = np.hypot(*np.diff(q, axis=0).T)
+    n = np.maximum(np.ceil(seg / step).astype(np.int64), 1)
+    t = np.concatenate([np.arange(k) / k for k in n])
+    i = np.repeat(np.arange(len(seg)), n)
+    out = q[i] + (q[i + 1] - q[i]) * t[:, None]
+    if not closed:
+        out = np.vstack([out, q[-1:]])
+    orig = np.concatenate([[0], np.cumsum(n)])[: len(p)]
+    return out, orig
+
+
+def _own_arcs(q: np.ndarray, closed: bool, own: np.ndarray, step: float) -> np.ndarray:
+    """Arc position on q of the place nearest to each owned point (q densified every step)."""
+    from scipy.spatial import cKDTree
+
+    d = densify(q, closed=closed, step=step)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(d, axis=0).T))])
+    _, j = cKDTree(d).query(own)
+    a = arc[j]
+    if closed:
+        a = np.where(a >= arc[-1], a - arc[-1], a)
+    return a
+
+
+def _circle_fits(
+    q: np.ndarray,
     closed: bool,
     own: np.ndarray,
     own_arc: np.ndarray,
     R: float,
-    band: float,
+    active: np.ndarray,
     tn: Tuning,
-) -> np.ndarray:
-    """Return the normal displacement of every vertex from the parabola fits (0: stays).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return each vertex's normal offset onto its local circle fit, its curvature, and a mask.
 
-    ``own`` are the points this contour owns and ``own_arc`` the arc position of the
-    nearest place on it: a vertex fits the points owned within R of arc of it (its own
-    stretch of the band, whatever the contour does elsewhere).
+    For each window h of the ladder R, R√2, 2R, ... up to ``refine_window_max`` R (and
+    half a loop), the owned points within h of arc of a vertex, in its tangent frame
+    (u, w) and Gaussian-weighted by arc distance (width h/2), are fitted in least
+    squares by the circle w = D + B u + A (u² + w²): linear in (D, B, A), exact on
+    circles and on lines (A = 0), and its algebraic residual is the distance to the
+    circle near the vertex (Pratt's normalisation holds there). The noise adds its
+    variance σ² to u² + w² on average, which would put the circle σ² A outside; it is
+    taken off. The circle crosses the normal at w = 2 D / (1 + √(1 − 4 A D)).
+
+    Of the windows, a vertex takes the widest whose offset agrees with that of every
+    narrower one within ``refine_lepski`` of the narrower one's standard error (Lepski's
+    rule): the window grows while the curve is a circle to within the noise, so on gentle
+    bends it averages many points, and where the curvature changes it stays narrow.
     """
-    t, n, turn = _frames(p, closed)
-    off = np.zeros(len(p))
-    if len(own) < tn.refine_min_points or len(p) < 4:
-        return off
-    frozen = _frozen(p, closed, turn, R, np.radians(tn.refine_corner_deg))
-    s, total = _arcs(p, closed)
-    if closed and total < tn.refine_min_loop * R:
-        return off  # tighter than a support: not traced but fitted to its points whole
+    m = len(q)
+    off, kappa, moved = np.zeros(m), np.zeros(m), np.zeros(m, dtype=bool)
+    t, n, _ = _frames(q, closed)
+    s, total = _arcs(q, closed)
+    hmax = min(tn.refine_window_max * R, 0.5 * total if closed else total)
+    levels = [float(h) for h in R * np.sqrt(2.0) ** np.arange(64) if h <= hmax] or [hmax]
     order = np.argsort(own_arc, kind="stable")
     arc, pts = own_arc[order], own[order]
     if closed:  # one more lap either side, so a window may wrap
         arc = np.concatenate([arc - total, arc, arc + total])
         pts = np.vstack([pts, pts, pts])
-    h = tn.refine_window * R
-    lo = np.searchsorted(arc, s - h, side="left")
-    hi = np.searchsorted(arc, s + h, side="right")
-    cnt = hi - lo
-    ok = ~frozen & (cnt >= tn.refine_min_points)
-    if not ok.any():
-        return off
-    # every (vertex, owned point in its window) pair at once; the weighted least-squares
-    # parabola of each window from its normal equations (u scaled by h)
-    v = np.flatnonzero(ok)
+    lo = np.searchsorted(arc, s - levels[-1], side="left")
+    hi = np.searchsorted(arc, s + levels[-1], side="right")
+    cnt = np.where(active, hi - lo, 0)
+    v = np.flatnonzero(cnt >= tn.refine_min_points)
+    if not len(v):
+        return off, kappa, moved
+    # every (vertex, owned point in its widest window) pair at once
     c = cnt[v]
-    vi = np.repeat(v, c)
+    loc = np.repeat(np.arange(len(v)), c)
     first = np.repeat(np.cumsum(c) - c, c)
     j = np.repeat(lo[v], c) + (np.arange(int(c.sum())) - first)
-    d = pts[j] - p[vi]
-    u = np.einsum("ij,ij->i", d, t[vi]) / h
-    w = np.einsum("ij,ij->i", d, n[vi])
-    wt = np.exp(-2.0 * u * u)  # Gaussian of width h/2: exp(-(u h)² / (2 (h/2)²))
-    m = len(p)
+    ds = arc[j] - s[v][loc]
+    d = pts[j] - q[v][loc]
+    u = np.einsum("ij,ij->i", d, t[v][loc])
+    w = np.einsum("ij,ij->i", d, n[v][loc])
+    X = u * u + w * w
+    nv = len(v)
 
-    def total_of(x):
-        return np.bincount(vi, weights=x, minlength=m)[v]
+    def tot(x):
+        return np.bincount(loc, weights=x, minlength=nv)
 
-    S = [total_of(wt * u**k) for k in range(5)]
-    B = [total_of(wt * w * u**k) for k in range(3)]
-    sides = np.minimum(
-        np.bincount(vi, weights=(u > 0), minlength=m)[v],
-        np.bincount(vi, weights=(u < 0), minlength=m)[v],
-    )
-    M = np.stack(
-        [
-            np.stack([S[0], S[1], S[2]], -1),
-            np.stack([S[1], S[2], S[3]], -1),
-            np.stack([S[2], S[3], S[4]], -1),
-        ],
-        1,
-    )
-    det = np.linalg.det(M)
-    good = (sides >= 2) & (np.abs(det) > 1e-12 * np.maximum(S[0], 1e-300) ** 3)
-    if good.any():
-        coef = np.linalg.solve(M[good], np.stack(B, -1)[good][:, :, None])[:, 0, 0]
-        off[v[good]] = np.clip(coef, -band, band)
-    return off
+    fits = []
+    sigma2 = None
+    for hk in levels:
+        a = ds / hk
+        wt = np.where(np.abs(a) <= 1.0, np.exp(-2.0 * a * a), 0.0)
+        cols = (np.ones_like(u), u / hk, X / (hk * hk))  # scaled: the normal equations are
+        wh = w / hk  # well conditioned at any window
+        M = np.empty((nv, 3, 3))
+        M2 = np.empty((nv, 3, 3))
+        for r_ in range(3):
+            for c_ in range(r_, 3):
+                prod = cols[r_] * cols[c_]
+                M[:, r_, c_] = M[:, c_, r_] = tot(wt * prod)
+                M2[:, r_, c_] = M2[:, c_, r_] = tot(wt * wt * prod)
+        rhs = np.stack([tot(wt * wh * x) for x in cols], -1)
+        sides = np.minimum(tot((wt > 0) & (u > 0)), tot((wt > 0) & (u < 0)))
+        S0 = M[:, 0, 0]
+        det = np.linalg.det(M)
+        good = (sides >= 2) & (S0 > 0) & (np.abs(det) > 1e-9 * np.maximum(S0, 1e-300) ** 3)
+        coef = np.zeros((nv, 3))
+        cov = np.full(nv, np.inf)
+        if good.any():
+            inv = np.linalg.inv(M[good])
+            coef[good] = np.einsum("kij,kj->ki", inv, rhs[good])
+            cov[good] = np.einsum("ki,kij,kj->k", inv[:, 0], M2[good], inv[:, 0])
+        res = wh - (coef[loc, 0] + coef[loc, 1] * cols[1] + coef[loc, 2] * cols[2])
+        if sigma2 is None:  # the noise, from the narrowest windows' residuals (the contour's)
+            S1, S2 = S0, tot(wt * wt)
+            neff = S1 * S1 / np.maximum(S2, 1e-300)
+            var = tot(wt * res * res) * hk * hk / np.maximum(S1, 1e-300)
+            ok = good & (neff > 4)
+            var = var[ok] * neff[ok] / (neff[ok] - 3.0)
+            sigma2 = float(np.median(var)) if len(var) else 0.0
+        D = coef[:, 0] * hk - coef[:, 2] / hk * sigma2
+        A, B = coef[:, 2] / hk, coef[:, 1]
+        disc = 1.0 - 4.0 * A * D
+        good &= disc >= 0
+        root = np.sqrt(np.where(good, disc, 1.0))
+        w0 = np.where(good, 2.0 * D / (1.0 + root), 0.0)
+        kap = 2.0 * A / np.sqrt(B * B + root * root)
+        se = np.sqrt(np.maximum(cov * sigma2, 0.0))  # sigma2 unscaled: D = h coef
+        fits.append((w0, se, kap, good))
+    # Lepski: the widest window agreeing with every narrower one
+    import os
+    w_pick, k_pick, g_pick = fits[0][0].copy(), fits[0][2].copy(), fits[0][3].copy()
+    alive = g_pick.copy()
+    lev = np.zeros(len(g_pick), dtype=int)
+    for k in range(1, len(fits)):
+        wk, _, kk, gk = fits[k]
+        agree = alive & gk
+        for jj in range(k):
+            wj, sj, _, gj = fits[jj]
+            sk = fits[k][1]
+            if os.environ.get("RFMODE") == "diff":
+                agree &= ~gj | (np.abs(wk - wj) <= tn.refine_lepski * np.sqrt(np.maximum(sj * sj - sk * sk, 0.0)))
+            else:
+                agree &= ~gj | (np.abs(wk - wj) <= tn.refine_lepski * sj)
+        w_pick[agree], k_pick[agree] = wk[agree], kk[agree]
+        lev[agree] = k
+        alive = agree
+    import os
+    if os.environ.get("RFDBG"):
+        print("sigma", np.sqrt(sigma2), "levels", np.round(levels, 1), "picked", np.bincount(lev, minlength=len(levels)),
+              "se0 %.3f se-last %.3f" % (np.median(fits[0][1][fits[0][3]]), np.median(fits[-1][1][fits[-1][3]])))
+    off[v], kappa[v], moved[v] = np.where(g_pick, w_pick, 0.0), k_pick, g_pick
+    return off, kappa, moved
+
+
+def _refine_one(
+    p: np.ndarray, closed: bool, own: np.ndarray, R: float, band: float, tn: Tuning
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Return (dense input, refined, curvature, moved) of one contour's vertices.
+
+    The contour is subdivided every ``refine_step`` R first (its vertices kept), then
+    ``refine_passes`` times every vertex moves along its normal onto its local circle
+    fit (:func:`_circle_fits`), with the frames and the points' arc positions taken
+    afresh from the moved contour each time; no vertex ends farther than the band from
+    where it started. Vertices within R of arc of a corner stay.
+    """
+    q0, orig = _subdivide(p, closed, tn.refine_step * R)
+    m = len(q0)
+    kappa = np.zeros(m)
+    moved = np.zeros(m, dtype=bool)
+    if len(own) < tn.refine_min_points or len(p) < (3 if closed else 2):
+        return q0, q0, kappa, moved
+    _, _, turn = _frames(p, closed)
+    corner = np.zeros(m)
+    corner[orig] = turn
+    active = ~_frozen(q0, closed, corner, R, np.radians(tn.refine_corner_deg))
+    if not active.any():
+        return q0, q0, kappa, moved
+    q = q0.copy()
+    step = 0.25 * band
+    for _ in range(tn.refine_passes):
+        arc = _own_arcs(q, closed, own, step)
+        off, kappa, moved = _circle_fits(q, closed, own, arc, R, active, tn)
+        _, n, _ = _frames(q, closed)
+        q = q + off[:, None] * n
+        # no farther than the band from the input (the touching check's margin needs it)
+        dq = q - q0
+        dist = np.hypot(*dq.T)
+        far = dist > band
+        if far.any():
+            q[far] = q0[far] + dq[far] * (band / dist[far])[:, None]
+    return q0, q, kappa, moved
+
+
+def _compensate(q: np.ndarray, closed: bool, kappa: np.ndarray) -> np.ndarray:
+    """Move each vertex off its bend by 2/3 of its chords' mean sagitta.
+
+    A chord of length ℓ across a bend of curvature κ lies κ ℓ² / 8 inside it at its
+    middle and 2/3 of that on average: vertices on the curve make a polygon short of the
+    curve's area by that much along its length. Moved out by κ (ℓ₋² + ℓ₊²) / 24, the
+    chords cross the curve and sit on it on average.
+    """
+    if closed:
+        a = np.hypot(*(q - np.roll(q, 1, axis=0)).T)
+        b = np.roll(a, -1)
+    else:
+        seg = np.hypot(*np.diff(q, axis=0).T)
+        a = np.concatenate([[0.0], seg])
+        b = np.concatenate([seg, [0.0]])
+    _, n, _ = _frames(q, closed)
+    shift = -kappa * (a * a + b * b) / 24.0
+    if not closed:
+        shift[[0, -1]] = 0.0
+    return q + shift[:, None] * n
 
 
 class _Others:
@@ -322,53 +467,62 @@ def refine_contours(
     out: list[Contour] = []
     moved = kept = 0
     total = 0.0
-    nvert = nout = 0
+    nvert = nout = ndense = 0
+    tol = tn.refine_chord * band
     for k, c in enumerate(contours):
         p = c.points
         nvert += len(p)
-        if k in fixed:
+        if k in fixed and not tn.refine_fitted:
             out.append(c)
             nout += len(p)
             continue
         mine = by_owner[first[k] : first[k + 1]]
-        off = _offsets(p, c.closed, pts[mine], own_arc[mine], R, band, tn)
+        q0, q1, kappa, mv = _refine_one(p, c.closed, pts[mine], R, band, tn)
+        ndense += len(q0)
         sign = float(np.sign(signed_area(p))) if c.closed else 0.0
-        q = p
-        if off.any():
-            _, n, _ = _frames(p, c.closed)
-            for scale in (1.0, 0.5, 0.0):
-                q = p + (scale * off)[:, None] * n
-                if scale == 0.0 or _valid(q, c.closed, sign, others, k):
+        # the refined contour, thinned and its chords put on the curve; else unthinned;
+        # else half the displacement; else the input as it was
+        keep = _thin(q1, c.closed, tol)
+        cands = [
+            (_compensate(q1[keep], c.closed, kappa[keep]), 1.0),
+            (q1[keep], 1.0),
+            (q1, 1.0),
+            (0.5 * (q0 + q1), 0.5),
+        ]
+        q, scale = p, 0.0
+        if mv.any():
+            for cand, sc in cands:
+                if _valid(cand, c.closed, sign, others, k):
+                    q, scale = cand, sc
                     break
-            if scale:
-                moved += int(np.count_nonzero(off))
-                total += float(np.abs(scale * off).sum())
-            else:
-                kept += 1
-        q = _thin(q, c.closed, sign, others, k, tn.refine_chord * band)
+        if scale:
+            moved += int(np.count_nonzero(mv))
+            total += scale * float(np.hypot(*(q1 - q0).T).sum())
+        elif mv.any():
+            kept += 1
         out.append(c if q is p else Contour(q, c.closed, c.depth, c.parent))
         others.geoms[k] = shapely.LinearRing(q) if c.closed else shapely.LineString(q)
         nout += len(q)
-    return RefineResult(out, total / max(nvert, 1), moved, kept, nvert, nout)
+    return RefineResult(out, total / max(ndense, 1), moved, kept, nvert, nout)
 
 
-def _thin(
-    q: np.ndarray, closed: bool, sign: float, others: _Others, k: int, tol: float
-) -> np.ndarray:
-    """Drop the vertices a chord replaces within ``tol`` (Douglas-Peucker; checked).
+def _thin(q: np.ndarray, closed: bool, tol: float) -> np.ndarray:
+    """Indices of the vertices a chord cannot replace within ``tol`` (Douglas-Peucker).
 
     Spacing then follows curvature: straight stretches keep few vertices, bends and
-    corners all they need. The thinned contour must stay valid (simple, same
-    orientation, clear of the others), else q is kept.
+    corners all they need.
     """
     import shapely
 
+    idx = np.arange(len(q))
     if tol <= 0 or len(q) < (5 if closed else 3):
-        return q
+        return idx
     g = shapely.LinearRing(q) if closed else shapely.LineString(q)
-    t = np.asarray(shapely.simplify(g, tol, preserve_topology=True).coords)
+    t = np.asarray(shapely.simplify(g, tol, preserve_topology=False).coords)
     if closed:
         t = t[:-1]
-    if len(t) >= len(q) or len(t) < (4 if closed else 2) or not _valid(t, closed, sign, others, k):
-        return q
-    return t
+    if len(t) < (4 if closed else 2):
+        return idx
+    where = {tuple(x): i for i, x in enumerate(q.tolist())}
+    keep = np.array(sorted({where[tuple(x)] for x in t.tolist() if tuple(x) in where}))
+    return keep if len(keep) >= (4 if closed else 2) else idx
