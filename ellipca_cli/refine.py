@@ -156,6 +156,7 @@ def _circle_fits(
     own_arc: np.ndarray,
     R: float,
     active: np.ndarray,
+    corners: np.ndarray,
     tn: Tuning,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return each vertex's normal offset onto its local circle fit, its curvature, and a mask.
@@ -202,6 +203,20 @@ def _circle_fits(
     w = np.einsum("ij,ij->i", d, n[v][loc])
     X = u * u + w * w
     nv = len(v)
+    if len(corners):  # a window stops at the corners either side of its vertex
+        cs = np.sort(s[corners])
+        if closed:
+            cs = np.concatenate([cs - total, cs, cs + total])
+        sv = s[v]
+        i = np.searchsorted(cs, sv, side="left")
+        back = sv - cs[np.maximum(i - 1, 0)]
+        fwd = cs[np.minimum(i, len(cs) - 1)] - sv
+        if not closed:
+            back = np.where(i > 0, back, np.inf)
+            fwd = np.where(i < len(cs), fwd, np.inf)
+        inside = (ds >= -back[loc]) & (ds <= fwd[loc])
+    else:
+        inside = np.ones(len(ds), dtype=bool)
 
     def tot(x):
         return np.bincount(loc, weights=x, minlength=nv)
@@ -210,7 +225,7 @@ def _circle_fits(
     sigma2 = None
     for hk in levels:
         a = ds / hk
-        wt = np.where(np.abs(a) <= 1.0, np.exp(-2.0 * a * a), 0.0)
+        wt = np.where((np.abs(a) <= 1.0) & inside, np.exp(-2.0 * a * a), 0.0)
         cols = (np.ones_like(u), u / hk, X / (hk * hk))  # scaled: the normal equations are
         wh = w / hk  # well conditioned at any window
         M = np.empty((nv, 3, 3))
@@ -224,7 +239,9 @@ def _circle_fits(
         sides = np.minimum(tot((wt > 0) & (u > 0)), tot((wt > 0) & (u < 0)))
         S0 = M[:, 0, 0]
         det = np.linalg.det(M)
-        good = (sides >= 2) & (S0 > 0) & (np.abs(det) > 1e-9 * np.maximum(S0, 1e-300) ** 3)
+        neff = S0 * S0 / np.maximum(M2[:, 0, 0], 1e-300)  # the points the fit averages
+        good = (sides >= 2) & (neff >= tn.refine_min_points)
+        good &= np.abs(det) > 1e-9 * np.maximum(S0, 1e-300) ** 3
         coef = np.zeros((nv, 3))
         cov = np.full(nv, np.inf)
         if good.any():
@@ -233,9 +250,7 @@ def _circle_fits(
             cov[good] = np.einsum("ki,kij,kj->k", inv[:, 0], M2[good], inv[:, 0])
         res = wh - (coef[loc, 0] + coef[loc, 1] * cols[1] + coef[loc, 2] * cols[2])
         if sigma2 is None:  # the noise, from the narrowest windows' residuals (the contour's)
-            S1, S2 = S0, tot(wt * wt)
-            neff = S1 * S1 / np.maximum(S2, 1e-300)
-            var = tot(wt * res * res) * hk * hk / np.maximum(S1, 1e-300)
+            var = tot(wt * res * res) * hk * hk / np.maximum(S0, 1e-300)
             ok = good & (neff > 4)
             var = var[ok] * neff[ok] / (neff[ok] - 3.0)
             sigma2 = float(np.median(var)) if len(var) else 0.0
@@ -246,36 +261,31 @@ def _circle_fits(
         root = np.sqrt(np.where(good, disc, 1.0))
         w0 = np.where(good, 2.0 * D / (1.0 + root), 0.0)
         kap = 2.0 * A / np.sqrt(B * B + root * root)
-        se = np.sqrt(np.maximum(cov * sigma2, 0.0))  # sigma2 unscaled: D = h coef
+        se = np.full(nv, np.inf)  # sigma2 is unscaled: D = h coef
+        se[good] = np.sqrt(np.maximum(cov[good] * sigma2, 0.0))
         fits.append((w0, se, kap, good))
     # Lepski: the widest window agreeing with every narrower one
-    import os
     w_pick, k_pick, g_pick = fits[0][0].copy(), fits[0][2].copy(), fits[0][3].copy()
     alive = g_pick.copy()
-    lev = np.zeros(len(g_pick), dtype=int)
     for k in range(1, len(fits)):
         wk, _, kk, gk = fits[k]
         agree = alive & gk
         for jj in range(k):
             wj, sj, _, gj = fits[jj]
-            sk = fits[k][1]
-            if os.environ.get("RFMODE") == "diff":
-                agree &= ~gj | (np.abs(wk - wj) <= tn.refine_lepski * np.sqrt(np.maximum(sj * sj - sk * sk, 0.0)))
-            else:
-                agree &= ~gj | (np.abs(wk - wj) <= tn.refine_lepski * sj)
+            agree &= ~gj | (np.abs(wk - wj) <= tn.refine_lepski * sj)
         w_pick[agree], k_pick[agree] = wk[agree], kk[agree]
-        lev[agree] = k
         alive = agree
-    import os
-    if os.environ.get("RFDBG"):
-        print("sigma", np.sqrt(sigma2), "levels", np.round(levels, 1), "picked", np.bincount(lev, minlength=len(levels)),
-              "se0 %.3f se-last %.3f" % (np.median(fits[0][1][fits[0][3]]), np.median(fits[-1][1][fits[-1][3]])))
     off[v], kappa[v], moved[v] = np.where(g_pick, w_pick, 0.0), k_pick, g_pick
     return off, kappa, moved
 
 
 def _refine_one(
-    p: np.ndarray, closed: bool, own: np.ndarray, R: float, band: float, tn: Tuning
+    p: np.ndarray,
+    closed: bool,
+    own: np.ndarray,
+    R: float,
+    band: float,
+    tn: Tuning,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Return (dense input, refined, curvature, moved) of one contour's vertices.
 
@@ -283,7 +293,8 @@ def _refine_one(
     ``refine_passes`` times every vertex moves along its normal onto its local circle
     fit (:func:`_circle_fits`), with the frames and the points' arc positions taken
     afresh from the moved contour each time; no vertex ends farther than the band from
-    where it started. Vertices within R of arc of a corner stay.
+    where it started. Vertices within R of arc of a corner stay, and no window reaches
+    past a corner (the sides are fitted each on its own points).
     """
     q0, orig = _subdivide(p, closed, tn.refine_step * R)
     m = len(q0)
@@ -291,9 +302,12 @@ def _refine_one(
     moved = np.zeros(m, dtype=bool)
     if len(own) < tn.refine_min_points or len(p) < (3 if closed else 2):
         return q0, q0, kappa, moved
+    if closed and _arcs(p, closed)[1] < tn.refine_min_loop * R:
+        return q0, q0, kappa, moved  # tighter than a support: fitted whole, not traced
     _, _, turn = _frames(p, closed)
     corner = np.zeros(m)
     corner[orig] = turn
+    at = np.flatnonzero(corner > np.radians(tn.refine_corner_deg))
     active = ~_frozen(q0, closed, corner, R, np.radians(tn.refine_corner_deg))
     if not active.any():
         return q0, q0, kappa, moved
@@ -301,7 +315,7 @@ def _refine_one(
     step = 0.25 * band
     for _ in range(tn.refine_passes):
         arc = _own_arcs(q, closed, own, step)
-        off, kappa, moved = _circle_fits(q, closed, own, arc, R, active, tn)
+        off, kappa, moved = _circle_fits(q, closed, own, arc, R, active, at, tn)
         _, n, _ = _frames(q, closed)
         q = q + off[:, None] * n
         # no farther than the band from the input (the touching check's margin needs it)
@@ -472,7 +486,7 @@ def refine_contours(
     for k, c in enumerate(contours):
         p = c.points
         nvert += len(p)
-        if k in fixed and not tn.refine_fitted:
+        if k in fixed:
             out.append(c)
             nout += len(p)
             continue
@@ -491,8 +505,11 @@ def refine_contours(
         ]
         q, scale = p, 0.0
         if mv.any():
+            # a refined contour must fit its own points at least as well as the input did
+            mp = shapely.points(pts[mine])
+            worst = _rms(mp, p, c.closed)
             for cand, sc in cands:
-                if _valid(cand, c.closed, sign, others, k):
+                if _rms(mp, cand, c.closed) <= worst and _valid(cand, c.closed, sign, others, k):
                     q, scale = cand, sc
                     break
         if scale:
@@ -506,8 +523,16 @@ def refine_contours(
     return RefineResult(out, total / max(ndense, 1), moved, kept, nvert, nout)
 
 
+def _rms(pts, q: np.ndarray, closed: bool) -> float:
+    """Root mean square distance of shapely points to the polyline q."""
+    import shapely
+
+    g = shapely.LinearRing(q) if closed else shapely.LineString(q)
+    return float(np.sqrt(np.mean(shapely.distance(pts, g) ** 2))) if len(pts) else 0.0
+
+
 def _thin(q: np.ndarray, closed: bool, tol: float) -> np.ndarray:
-    """Indices of the vertices a chord cannot replace within ``tol`` (Douglas-Peucker).
+    """Return the indices of the vertices a chord cannot replace within ``tol`` (Douglas-Peucker).
 
     Spacing then follows curvature: straight stretches keep few vertices, bends and
     corners all they need.
