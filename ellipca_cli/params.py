@@ -404,10 +404,7 @@ class Tuning:
     refine_window: float = 2.0
     refine_chord: float = 0.0625
     refine_min_loop: float = 6.28
-    refine_window_max: float = 4.0
-    refine_lepski: float = 1.5
-    refine_step: float = 0.25
-    refine_passes: int = 3
+    refine_loop_order: int = 4
     turn_cost: float = 4.0
     gap_cost: float = 2.0
     loop_length_ratio: float = 3.0

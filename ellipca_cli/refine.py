@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .contour import Contour, signed_area
-from .geometry import DenseCurves, densify
+from .geometry import DenseCurves
 from .params import Tuning
 
 __all__ = ["RefineResult", "refine_contours"]
@@ -117,236 +117,164 @@ def _arcs(p: np.ndarray, closed: bool) -> tuple[np.ndarray, float]:
     return arc[: len(p)], float(arc[-1])
 
 
-def _subdivide(p: np.ndarray, closed: bool, step: float) -> tuple[np.ndarray, np.ndarray]:
-    """Return p with its edges split to at most ``step``, and where p's own vertices went.
-
-    The input's vertices are kept (a corner stays a vertex) and the new ones lie on its
-    edges: the same polyline, sampled densely enough for the fit to follow a bend
-    between two traced vertices (a 24-gon fitted to a small section, too).
-    """
-    q = np.vstack([p, p[:1]]) if closed else p
-    seg = np.hypot(*np.diff(q, axis=0).T)
-    n = np.maximum(np.ceil(seg / step).astype(np.int64), 1)
-    t = np.concatenate([np.arange(k) / k for k in n])
-    i = np.repeat(np.arange(len(seg)), n)
-    out = q[i] + (q[i + 1] - q[i]) * t[:, None]
-    if not closed:
-        out = np.vstack([out, q[-1:]])
-    orig = np.concatenate([[0], np.cumsum(n)])[: len(p)]
-    return out, orig
-
-
-def _own_arcs(q: np.ndarray, closed: bool, own: np.ndarray, step: float) -> np.ndarray:
-    """Arc position on q of the place nearest to each owned point (q densified every step)."""
-    from scipy.spatial import cKDTree
-
-    d = densify(q, closed=closed, step=step)
-    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(d, axis=0).T))])
-    _, j = cKDTree(d).query(own)
-    a = arc[j]
-    if closed:
-        a = np.where(a >= arc[-1], a - arc[-1], a)
-    return a
-
-
-def _circle_fits(
-    q: np.ndarray,
+def _offsets(
+    p: np.ndarray,
     closed: bool,
     own: np.ndarray,
     own_arc: np.ndarray,
     R: float,
-    active: np.ndarray,
-    corners: np.ndarray,
+    band: float,
     tn: Tuning,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return each vertex's normal offset onto its local circle fit, its curvature, and a mask.
+) -> np.ndarray:
+    """Return the normal displacement of every vertex from the parabola fits (0: stays).
 
-    For each window h of the ladder R, R√2, 2R, ... up to ``refine_window_max`` R (and
-    half a loop), the owned points within h of arc of a vertex, in its tangent frame
-    (u, w) and Gaussian-weighted by arc distance (width h/2), are fitted in least
-    squares by the circle w = D + B u + A (u² + w²): linear in (D, B, A), exact on
-    circles and on lines (A = 0), and its algebraic residual is the distance to the
-    circle near the vertex (Pratt's normalisation holds there). The noise adds its
-    variance σ² to u² + w² on average, which would put the circle σ² A outside; it is
-    taken off. The circle crosses the normal at w = 2 D / (1 + √(1 − 4 A D)).
-
-    Of the windows, a vertex takes the widest whose offset agrees with that of every
-    narrower one within ``refine_lepski`` of the narrower one's standard error (Lepski's
-    rule): the window grows while the curve is a circle to within the noise, so on gentle
-    bends it averages many points, and where the curvature changes it stays narrow.
+    ``own`` are the points this contour owns and ``own_arc`` the arc position of the
+    nearest place on it: a vertex fits the points owned within R of arc of it (its own
+    stretch of the band, whatever the contour does elsewhere).
     """
-    m = len(q)
-    off, kappa, moved = np.zeros(m), np.zeros(m), np.zeros(m, dtype=bool)
-    t, n, _ = _frames(q, closed)
-    s, total = _arcs(q, closed)
-    hmax = min(tn.refine_window_max * R, 0.5 * total if closed else total)
-    levels = [float(h) for h in R * np.sqrt(2.0) ** np.arange(64) if h <= hmax] or [hmax]
+    t, n, turn = _frames(p, closed)
+    off = np.zeros(len(p))
+    if len(own) < tn.refine_min_points or len(p) < 4:
+        return off
+    frozen = _frozen(p, closed, turn, R, np.radians(tn.refine_corner_deg))
+    s, total = _arcs(p, closed)
+    if closed and total < tn.refine_min_loop * R:
+        return off  # tighter than a support: not traced but fitted to its points whole
     order = np.argsort(own_arc, kind="stable")
     arc, pts = own_arc[order], own[order]
     if closed:  # one more lap either side, so a window may wrap
         arc = np.concatenate([arc - total, arc, arc + total])
         pts = np.vstack([pts, pts, pts])
-    lo = np.searchsorted(arc, s - levels[-1], side="left")
-    hi = np.searchsorted(arc, s + levels[-1], side="right")
-    cnt = np.where(active, hi - lo, 0)
-    v = np.flatnonzero(cnt >= tn.refine_min_points)
-    if not len(v):
-        return off, kappa, moved
-    # every (vertex, owned point in its widest window) pair at once
+    h = tn.refine_window * R
+    lo = np.searchsorted(arc, s - h, side="left")
+    hi = np.searchsorted(arc, s + h, side="right")
+    cnt = hi - lo
+    ok = ~frozen & (cnt >= tn.refine_min_points)
+    if not ok.any():
+        return off
+    # every (vertex, owned point in its window) pair at once; the weighted least-squares
+    # parabola of each window from its normal equations (u scaled by h)
+    v = np.flatnonzero(ok)
     c = cnt[v]
-    loc = np.repeat(np.arange(len(v)), c)
+    vi = np.repeat(v, c)
     first = np.repeat(np.cumsum(c) - c, c)
     j = np.repeat(lo[v], c) + (np.arange(int(c.sum())) - first)
-    ds = arc[j] - s[v][loc]
-    d = pts[j] - q[v][loc]
-    u = np.einsum("ij,ij->i", d, t[v][loc])
-    w = np.einsum("ij,ij->i", d, n[v][loc])
-    X = u * u + w * w
-    nv = len(v)
-    if len(corners):  # a window stops at the corners either side of its vertex
-        cs = np.sort(s[corners])
-        if closed:
-            cs = np.concatenate([cs - total, cs, cs + total])
-        sv = s[v]
-        i = np.searchsorted(cs, sv, side="left")
-        back = sv - cs[np.maximum(i - 1, 0)]
-        fwd = cs[np.minimum(i, len(cs) - 1)] - sv
-        if not closed:
-            back = np.where(i > 0, back, np.inf)
-            fwd = np.where(i < len(cs), fwd, np.inf)
-        inside = (ds >= -back[loc]) & (ds <= fwd[loc])
-    else:
-        inside = np.ones(len(ds), dtype=bool)
+    d = pts[j] - p[vi]
+    u = np.einsum("ij,ij->i", d, t[vi]) / h
+    w = np.einsum("ij,ij->i", d, n[vi])
+    wt = np.exp(-2.0 * u * u)  # Gaussian of width h/2: exp(-(u h)² / (2 (h/2)²))
+    m = len(p)
 
-    def tot(x):
-        return np.bincount(loc, weights=x, minlength=nv)
+    def total_of(x):
+        return np.bincount(vi, weights=x, minlength=m)[v]
 
-    fits = []
-    sigma2 = None
-    for hk in levels:
-        a = ds / hk
-        wt = np.where((np.abs(a) <= 1.0) & inside, np.exp(-2.0 * a * a), 0.0)
-        cols = (np.ones_like(u), u / hk, X / (hk * hk))  # scaled: the normal equations are
-        wh = w / hk  # well conditioned at any window
-        M = np.empty((nv, 3, 3))
-        M2 = np.empty((nv, 3, 3))
-        for r_ in range(3):
-            for c_ in range(r_, 3):
-                prod = cols[r_] * cols[c_]
-                M[:, r_, c_] = M[:, c_, r_] = tot(wt * prod)
-                M2[:, r_, c_] = M2[:, c_, r_] = tot(wt * wt * prod)
-        rhs = np.stack([tot(wt * wh * x) for x in cols], -1)
-        sides = np.minimum(tot((wt > 0) & (u > 0)), tot((wt > 0) & (u < 0)))
-        S0 = M[:, 0, 0]
-        det = np.linalg.det(M)
-        neff = S0 * S0 / np.maximum(M2[:, 0, 0], 1e-300)  # the points the fit averages
-        good = (sides >= 2) & (neff >= tn.refine_min_points)
-        good &= np.abs(det) > 1e-9 * np.maximum(S0, 1e-300) ** 3
-        coef = np.zeros((nv, 3))
-        cov = np.full(nv, np.inf)
-        if good.any():
-            inv = np.linalg.inv(M[good])
-            coef[good] = np.einsum("kij,kj->ki", inv, rhs[good])
-            cov[good] = np.einsum("ki,kij,kj->k", inv[:, 0], M2[good], inv[:, 0])
-        res = wh - (coef[loc, 0] + coef[loc, 1] * cols[1] + coef[loc, 2] * cols[2])
-        if sigma2 is None:  # the noise, from the narrowest windows' residuals (the contour's)
-            var = tot(wt * res * res) * hk * hk / np.maximum(S0, 1e-300)
-            ok = good & (neff > 4)
-            var = var[ok] * neff[ok] / (neff[ok] - 3.0)
-            sigma2 = float(np.median(var)) if len(var) else 0.0
-        D = coef[:, 0] * hk - coef[:, 2] / hk * sigma2
-        A, B = coef[:, 2] / hk, coef[:, 1]
-        disc = 1.0 - 4.0 * A * D
-        good &= disc >= 0
-        root = np.sqrt(np.where(good, disc, 1.0))
-        w0 = np.where(good, 2.0 * D / (1.0 + root), 0.0)
-        kap = 2.0 * A / np.sqrt(B * B + root * root)
-        se = np.full(nv, np.inf)  # sigma2 is unscaled: D = h coef
-        se[good] = np.sqrt(np.maximum(cov[good] * sigma2, 0.0))
-        fits.append((w0, se, kap, good))
-    # Lepski: the widest window agreeing with every narrower one
-    w_pick, k_pick, g_pick = fits[0][0].copy(), fits[0][2].copy(), fits[0][3].copy()
-    alive = g_pick.copy()
-    for k in range(1, len(fits)):
-        wk, _, kk, gk = fits[k]
-        agree = alive & gk
-        for jj in range(k):
-            wj, sj, _, gj = fits[jj]
-            agree &= ~gj | (np.abs(wk - wj) <= tn.refine_lepski * sj)
-        w_pick[agree], k_pick[agree] = wk[agree], kk[agree]
-        alive = agree
-    off[v], kappa[v], moved[v] = np.where(g_pick, w_pick, 0.0), k_pick, g_pick
-    return off, kappa, moved
+    S = [total_of(wt * u**k) for k in range(5)]
+    B = [total_of(wt * w * u**k) for k in range(3)]
+    sides = np.minimum(
+        np.bincount(vi, weights=(u > 0), minlength=m)[v],
+        np.bincount(vi, weights=(u < 0), minlength=m)[v],
+    )
+    M = np.stack(
+        [
+            np.stack([S[0], S[1], S[2]], -1),
+            np.stack([S[1], S[2], S[3]], -1),
+            np.stack([S[2], S[3], S[4]], -1),
+        ],
+        1,
+    )
+    det = np.linalg.det(M)
+    good = (sides >= 2) & (np.abs(det) > 1e-12 * np.maximum(S[0], 1e-300) ** 3)
+    if good.any():
+        coef = np.linalg.solve(M[good], np.stack(B, -1)[good][:, :, None])[:, 0, 0]
+        off[v[good]] = np.clip(coef, -band, band)
+    return off
 
 
-def _refine_one(
-    p: np.ndarray,
-    closed: bool,
-    own: np.ndarray,
-    R: float,
-    band: float,
-    tn: Tuning,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Return (dense input, refined, curvature, moved) of one contour's vertices.
+def _polar(p: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Angles (increasing, unwrapped) and radii of a loop's vertices about c (None: not star-shaped)."""
+    d = p - c
+    th = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    if th[-1] < th[0]:
+        th = -th
+    step = np.diff(np.concatenate([th, th[:1] + 2.0 * np.pi]))
+    if not (np.all(step > 0) and abs(float(step.sum()) - 2.0 * np.pi) < 1e-9):
+        return None
+    return th - th[0], np.hypot(*d.T)
 
-    The contour is subdivided every ``refine_step`` R first (its vertices kept), then
-    ``refine_passes`` times every vertex moves along its normal onto its local circle
-    fit (:func:`_circle_fits`), with the frames and the points' arc positions taken
-    afresh from the moved contour each time; no vertex ends farther than the band from
-    where it started. Vertices within R of arc of a corner stay, and no window reaches
-    past a corner (the sides are fitted each on its own points).
+
+def _fourier(th: np.ndarray, m: int) -> np.ndarray:
+    """Design matrix (1, cos θ, sin θ, ..., cos mθ, sin mθ) of shape (len(th), 2m + 1)."""
+    k = np.arange(1, m + 1)
+    a = th[:, None] * k
+    return np.hstack([np.ones((len(th), 1)), np.cos(a), np.sin(a)])
+
+
+def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray | None:
+    """Refit a small section fitted whole: ρ(θ) as a Fourier series of its points (None: stays).
+
+    The section's loop (an ellipse, :mod:`~ellipca_cli.topology.sections`) is too short
+    for windows along it, but its points all round it fix a low-order radial Fourier
+    series ρ(θ) about its centre in least squares; the order (up to
+    ``refine_loop_order``, and at least ``refine_min_points`` points per coefficient) is
+    the one whose leave-one-out residual (PRESS) is least, so a round section gets a
+    circle's three coefficients and a lobed one the harmonics its points carry. Twice,
+    the second time about the first fit's centroid. The loop is sampled where the chord
+    stays within ``refine_chord`` bands (at least as many vertices as it had), its
+    radii grown as the small-section fit grows its polygon (its area is the curve's),
+    and no vertex moves farther than the band from the input loop's radius.
     """
-    q0, orig = _subdivide(p, closed, tn.refine_step * R)
-    m = len(q0)
-    kappa = np.zeros(m)
-    moved = np.zeros(m, dtype=bool)
-    if len(own) < tn.refine_min_points or len(p) < (3 if closed else 2):
-        return q0, q0, kappa, moved
-    if closed and _arcs(p, closed)[1] < tn.refine_min_loop * R:
-        return q0, q0, kappa, moved  # tighter than a support: fitted whole, not traced
-    _, _, turn = _frames(p, closed)
-    corner = np.zeros(m)
-    corner[orig] = turn
-    at = np.flatnonzero(corner > np.radians(tn.refine_corner_deg))
-    active = ~_frozen(q0, closed, corner, R, np.radians(tn.refine_corner_deg))
-    if not active.any():
-        return q0, q0, kappa, moved
-    q = q0.copy()
-    step = 0.25 * band
-    for _ in range(tn.refine_passes):
-        arc = _own_arcs(q, closed, own, step)
-        off, kappa, moved = _circle_fits(q, closed, own, arc, R, active, at, tn)
-        _, n, _ = _frames(q, closed)
-        q = q + off[:, None] * n
-        # no farther than the band from the input (the touching check's margin needs it)
-        dq = q - q0
-        dist = np.hypot(*dq.T)
-        far = dist > band
-        if far.any():
-            q[far] = q0[far] + dq[far] * (band / dist[far])[:, None]
-    return q0, q, kappa, moved
-
-
-def _compensate(q: np.ndarray, closed: bool, kappa: np.ndarray) -> np.ndarray:
-    """Move each vertex off its bend by 2/3 of its chords' mean sagitta.
-
-    A chord of length ℓ across a bend of curvature κ lies κ ℓ² / 8 inside it at its
-    middle and 2/3 of that on average: vertices on the curve make a polygon short of the
-    curve's area by that much along its length. Moved out by κ (ℓ₋² + ℓ₊²) / 24, the
-    chords cross the curve and sit on it on average.
-    """
-    if closed:
-        a = np.hypot(*(q - np.roll(q, 1, axis=0)).T)
-        b = np.roll(a, -1)
-    else:
-        seg = np.hypot(*np.diff(q, axis=0).T)
-        a = np.concatenate([[0.0], seg])
-        b = np.concatenate([seg, [0.0]])
-    _, n, _ = _frames(q, closed)
-    shift = -kappa * (a * a + b * b) / 24.0
-    if not closed:
-        shift[[0, -1]] = 0.0
-    return q + shift[:, None] * n
+    if len(own) < 3 * tn.refine_min_points:
+        return None
+    q = np.vstack([p, p[:1]])
+    cross = q[:-1, 0] * q[1:, 1] - q[1:, 0] * q[:-1, 1]
+    area = 0.5 * float(cross.sum())
+    if area == 0.0:
+        return None
+    c = np.array([((q[:-1, 0] + q[1:, 0]) * cross).sum(), ((q[:-1, 1] + q[1:, 1]) * cross).sum()])
+    c /= 6.0 * area
+    top = min(tn.refine_loop_order, (len(own) // tn.refine_min_points - 1) // 2)
+    beta = None
+    for it in range(2):
+        d = own - c
+        th, rho = np.arctan2(d[:, 1], d[:, 0]), np.hypot(*d.T)
+        best = np.inf
+        for m in range(1, top + 1):
+            X = _fourier(th, m)
+            G = X.T @ X
+            if np.linalg.cond(G) > 1e8:
+                break
+            Gi = np.linalg.inv(G)
+            b = Gi @ (X.T @ rho)
+            rss = float(np.sum((rho - X @ b) ** 2))
+            # Schwarz's criterion: a coefficient must pay ln N of log-likelihood
+            crit = len(rho) * np.log(max(rss, 1e-300) / len(rho)) + (2 * m + 1) * np.log(len(rho))
+            if crit < best:
+                best, beta, order = crit, b, m
+        if beta is None:
+            return None
+        t = np.linspace(0.0, 2.0 * np.pi, 256, endpoint=False)
+        ring = c + (_fourier(t, order) @ beta)[:, None] * np.column_stack([np.cos(t), np.sin(t)])
+        if it == 0:
+            c = ring.mean(axis=0)
+    pol = _polar(p, c)
+    if pol is None:
+        return None
+    th0, r0 = pol
+    a0 = float(np.arctan2(*(p[0] - c)[::-1]))
+    ccw = area > 0
+    rmax = float(np.max(np.abs(_fourier(t, order) @ beta)))
+    tol = max(tn.refine_chord * band, 1e-12)
+    n = max(len(p), int(np.ceil(np.pi * np.sqrt(rmax / (2.0 * tol)))))
+    s = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    ang = a0 + (s if ccw else -s)
+    r = _fourier(ang, order) @ beta
+    grow = float(np.sqrt(2.0 * np.pi / (n * np.sin(2.0 * np.pi / n))))
+    r = r * grow
+    old = np.interp(s, np.concatenate([th0, [2.0 * np.pi]]), np.concatenate([r0, r0[:1]]))
+    r = np.clip(r, old - band, old + band)
+    if np.any(r <= 0):
+        return None
+    return c + r[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
 
 
 class _Others:
@@ -481,73 +409,63 @@ def refine_contours(
     out: list[Contour] = []
     moved = kept = 0
     total = 0.0
-    nvert = nout = ndense = 0
-    tol = tn.refine_chord * band
+    nvert = nout = 0
     for k, c in enumerate(contours):
         p = c.points
         nvert += len(p)
-        if k in fixed:
-            out.append(c)
-            nout += len(p)
-            continue
         mine = by_owner[first[k] : first[k + 1]]
-        q0, q1, kappa, mv = _refine_one(p, c.closed, pts[mine], R, band, tn)
-        ndense += len(q0)
+        if k in fixed:
+            q = _loop(p, pts[mine], band, tn) if tn.refine_loop_order else None
+            sign = float(np.sign(signed_area(p)))
+            if q is not None and _valid(q, True, sign, others, k):
+                moved += len(p)
+                total += float(np.hypot(*(q[: len(p)] - p).T).mean()) * len(p)  # rough
+                out.append(Contour(q, c.closed, c.depth, c.parent))
+                others.geoms[k] = shapely.LinearRing(q)
+                nout += len(q)
+            else:
+                kept += q is not None
+                out.append(c)
+                nout += len(p)
+            continue
+        off = _offsets(p, c.closed, pts[mine], own_arc[mine], R, band, tn)
         sign = float(np.sign(signed_area(p))) if c.closed else 0.0
-        # the refined contour, thinned and its chords put on the curve; else unthinned;
-        # else half the displacement; else the input as it was
-        keep = _thin(q1, c.closed, tol)
-        cands = [
-            (_compensate(q1[keep], c.closed, kappa[keep]), 1.0),
-            (q1[keep], 1.0),
-            (q1, 1.0),
-            (0.5 * (q0 + q1), 0.5),
-        ]
-        q, scale = p, 0.0
-        if mv.any():
-            # a refined contour must fit its own points at least as well as the input did
-            mp = shapely.points(pts[mine])
-            worst = _rms(mp, p, c.closed)
-            for cand, sc in cands:
-                if _rms(mp, cand, c.closed) <= worst and _valid(cand, c.closed, sign, others, k):
-                    q, scale = cand, sc
+        q = p
+        if off.any():
+            _, n, _ = _frames(p, c.closed)
+            for scale in (1.0, 0.5, 0.0):
+                q = p + (scale * off)[:, None] * n
+                if scale == 0.0 or _valid(q, c.closed, sign, others, k):
                     break
-        if scale:
-            moved += int(np.count_nonzero(mv))
-            total += scale * float(np.hypot(*(q1 - q0).T).sum())
-        elif mv.any():
-            kept += 1
+            if scale:
+                moved += int(np.count_nonzero(off))
+                total += float(np.abs(scale * off).sum())
+            else:
+                kept += 1
+        q = _thin(q, c.closed, sign, others, k, tn.refine_chord * band)
         out.append(c if q is p else Contour(q, c.closed, c.depth, c.parent))
         others.geoms[k] = shapely.LinearRing(q) if c.closed else shapely.LineString(q)
         nout += len(q)
-    return RefineResult(out, total / max(ndense, 1), moved, kept, nvert, nout)
+    return RefineResult(out, total / max(nvert, 1), moved, kept, nvert, nout)
 
 
-def _rms(pts, q: np.ndarray, closed: bool) -> float:
-    """Root mean square distance of shapely points to the polyline q."""
-    import shapely
-
-    g = shapely.LinearRing(q) if closed else shapely.LineString(q)
-    return float(np.sqrt(np.mean(shapely.distance(pts, g) ** 2))) if len(pts) else 0.0
-
-
-def _thin(q: np.ndarray, closed: bool, tol: float) -> np.ndarray:
-    """Return the indices of the vertices a chord cannot replace within ``tol`` (Douglas-Peucker).
+def _thin(
+    q: np.ndarray, closed: bool, sign: float, others: _Others, k: int, tol: float
+) -> np.ndarray:
+    """Drop the vertices a chord replaces within ``tol`` (Douglas-Peucker; checked).
 
     Spacing then follows curvature: straight stretches keep few vertices, bends and
-    corners all they need.
+    corners all they need. The thinned contour must stay valid (simple, same
+    orientation, clear of the others), else q is kept.
     """
     import shapely
 
-    idx = np.arange(len(q))
     if tol <= 0 or len(q) < (5 if closed else 3):
-        return idx
+        return q
     g = shapely.LinearRing(q) if closed else shapely.LineString(q)
-    t = np.asarray(shapely.simplify(g, tol, preserve_topology=False).coords)
+    t = np.asarray(shapely.simplify(g, tol, preserve_topology=True).coords)
     if closed:
         t = t[:-1]
-    if len(t) < (4 if closed else 2):
-        return idx
-    where = {tuple(x): i for i, x in enumerate(q.tolist())}
-    keep = np.array(sorted({where[tuple(x)] for x in t.tolist() if tuple(x) in where}))
-    return keep if len(keep) >= (4 if closed else 2) else idx
+    if len(t) >= len(q) or len(t) < (4 if closed else 2) or not _valid(t, closed, sign, others, k):
+        return q
+    return t

@@ -32,8 +32,7 @@ def test_a_contour_inside_its_bend_moves_back_onto_the_curve():
     r = np.hypot(*res.contours[0].points.T)
     assert abs(r.mean() - 10.0) <= 0.05  # a tenth of the noise half-width
     assert r.std() <= 0.1
-    assert res.moved >= res.vertices_in and res.kept == 0
-    assert 0.35 <= res.mean_displacement <= 0.45
+    assert res.moved == 60 and res.kept == 0 and 0.35 <= res.mean_displacement <= 0.45
 
 
 def test_reconstruction_has_no_bias_inside_bends():
