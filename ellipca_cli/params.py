@@ -292,9 +292,24 @@ class Tuning:
         coefficients, twice over) (6).
     refine_window : float
         A vertex's parabola fits the points its contour owns within this much arc of it
-        either side (R), with Gaussian weights of half that width: the parabola models
-        the bend, so the window can be wider than the tracer's support, which averages
-        the noise of the fit down (2.0).
+        either side (R) in the narrowest of its nested windows, with Gaussian weights of
+        half that width: the parabola models the bend, so the window can be wider than
+        the tracer's support, which averages the noise of the fit down (2.0).
+    refine_levels : int
+        Number of nested windows a vertex chooses from (the narrowest
+        ``refine_window`` R, each ``refine_grow`` times the last): four reach 5.7 R; a
+        fifth (8 R) changed the accuracy grid's means by less than 0.002 δn (4).
+    refine_grow : float
+        Ratio of one window's half-width to the next narrower one's: √2, so each holds
+        about twice the points of the one before it (half its intercept's variance);
+        steps of 2 (three windows to 8 R) did worse at every noise level (1.41421356).
+    refine_lepski : float
+        A wider window is taken where its intercept agrees with every narrower one's
+        within this many standard deviations of their difference (Lepski's rule): the
+        tail of a normal difference beyond 3 is rare, so a window is rarely refused for
+        noise, while a bend the parabola cannot follow still shows (on the accuracy
+        grid's radii 10 and 30, 3 did as well as 2 or better at every noise level; 4
+        gained little more and made more cells worse than the single window) (3.0).
     refine_chord : float
         After the fit, a vertex goes where the chord that replaces it stays within this
         many noise bands (Douglas-Peucker): a sixteenth of the band, an eighth of the
@@ -303,8 +318,13 @@ class Tuning:
         the surface, over the samples' own 0.5), so vertex spacing follows curvature
         (0.0625).
     refine_min_loop : float
-        Loops shorter than this (R) stay as they are: a circle of radius R or less is
-        tighter than a support, fitted whole, not traced (2π ≈ 6.28).
+        Traced loops shorter than this (R) stay as they are: a circle of radius R or
+        less is tighter than a support, too short for windows along it (2π ≈ 6.28).
+    refine_loop_order : int
+        Highest harmonic of the radial Fourier series a small section fitted whole is
+        refitted with (Schwarz's criterion picks the order up to it): a blob with three
+        lobes needs 3, an ellipse of aspect 1.5 is within 1 % of its radius at 4
+        (4; 0 leaves those sections as the section fit made them).
     free_gap : float
         A smooth or straight bridge with an unsupported stretch longer than this (sp)
         must head where it goes: the other end within ``gap_cone_deg`` of both end
@@ -405,6 +425,9 @@ class Tuning:
     refine_chord: float = 0.0625
     refine_min_loop: float = 6.28
     refine_loop_order: int = 4
+    refine_levels: int = 4
+    refine_grow: float = 1.41421356
+    refine_lepski: float = 3.0
     turn_cost: float = 4.0
     gap_cost: float = 2.0
     loop_length_ratio: float = 3.0

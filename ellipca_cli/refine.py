@@ -8,25 +8,38 @@ with what the tracer did not have: the contour's own ordering.
 Every sample point is owned by the contour nearest to it (within twice the noise band;
 farther points are outliers and own nothing). For each vertex p with tangent t (from
 its two neighbours) and normal n, the points that its contour owns within h of arc of p
-(h = ``refine_window`` R: the contour's own ordering says which stretch of the band is
-p's, wherever else the contour passes near) are written in the frame
-(u, w) = ((x − p)·t, (x − p)·n) and fitted, in weighted least squares with Gaussian
-weights of width h/2 in u, by the parabola w = c₀ + c₁u + c₂u². The parabola models the
-curvature, so its value at u = 0 is unbiased to second order where the centroid is not,
-and the window can be wider than the tracer's support, which averages the fit's noise
-down; the vertex moves to p + c₀ n (moving-least-squares style, one pass).
+(its window, the contour's own ordering says which stretch of the band is p's, wherever
+else the contour passes near) are written in the frame (u, w) = ((x − p)·t, (x − p)·n)
+and fitted, in weighted least squares with Gaussian weights of width h/2 in u, by the
+parabola w = c₀ + c₁u + c₂u². The parabola models the curvature, so its value at u = 0
+is unbiased to second order where the centroid is not, and the window can be wider
+than the tracer's support, which averages the fit's noise down; the vertex moves to
+p + c₀ n (moving-least-squares style, one pass).
 
+* **The window follows the curve** (Lepski's rule). ``refine_levels`` nested windows,
+  from h = ``refine_window`` R growing by ``refine_grow``: each vertex takes the widest
+  whose c₀ agrees with that of every narrower one within ``refine_lepski`` standard
+  deviations of their difference (each c₀'s variance from its window's residuals).
+  Where the bend is gentle the wide windows agree and average more points; where the
+  curvature changes within a window the parabola no longer models it, the wide fit's
+  bias shows as a disagreement and a narrower window is kept.
 * **Corners stay sharp.** A vertex where the contour turns by more than
   ``refine_corner_deg`` (a corner placed by the closure or by the corner sharpening),
   and every vertex within R of arc of one, stays where it is: a parabola cannot model a
   corner, and the corner vertex is already the two sides' intersection.
 * **Where the fit is not supported, nothing moves**: fewer than ``refine_min_points``
   owned points, or none on one side of the vertex along the tangent. A loop shorter
-  than ``refine_min_loop`` R is no traced curve but a small section fitted to its
-  points as a whole (an ellipse, :mod:`~ellipca_cli.topology.sections`): it stays.
+  than ``refine_min_loop`` R is too short for windows along it.
+* **Small sections are refitted whole.** A section fitted whole by
+  :mod:`~ellipca_cli.topology.sections` (its ellipse, 24 vertices: ``fixed``) is
+  refitted as one radial Fourier series ρ(θ) of the points it owns, about its centre,
+  of the order (at most ``refine_loop_order``) Schwarz's criterion picks: a round
+  section keeps a circle's three coefficients, a lobed one gets the harmonics its
+  points carry, which no ellipse has (:func:`_loop`).
 * **Topology is checked, not assumed.** A refined contour must stay simple, keep its
   orientation, and touch no other contour (refined or not); where it would not, half
-  the displacement is tried, then none. No vertex moves farther than the noise band.
+  the displacement is tried, then none (a refitted section: none). No vertex moves
+  farther than the noise band.
 
 Pure: arrays in, arrays out. Constants in :class:`~ellipca_cli.params.Tuning`.
 """
@@ -129,8 +142,10 @@ def _offsets(
     """Return the normal displacement of every vertex from the parabola fits (0: stays).
 
     ``own`` are the points this contour owns and ``own_arc`` the arc position of the
-    nearest place on it: a vertex fits the points owned within R of arc of it (its own
-    stretch of the band, whatever the contour does elsewhere).
+    nearest place on it: a vertex fits the points owned within its window of arc (its
+    own stretch of the band, whatever the contour does elsewhere). Each vertex takes
+    the widest of the nested windows whose intercept agrees with every narrower one's
+    (Lepski's rule, module doc).
     """
     t, n, turn = _frames(p, closed)
     off = np.zeros(len(p))
@@ -145,15 +160,55 @@ def _offsets(
     if closed:  # one more lap either side, so a window may wrap
         arc = np.concatenate([arc - total, arc, arc + total])
         pts = np.vstack([pts, pts, pts])
-    h = tn.refine_window * R
+    levels = [tn.refine_window * R * tn.refine_grow**i for i in range(max(tn.refine_levels, 1))]
+    fits = [_fit(p, t, n, s, arc, pts, frozen, h, tn) for h in levels]
+    est, _, good = fits[0]
+    chosen = est.copy()
+    alive = good.copy()
+    for lev in range(1, len(fits)):
+        # the wider window is taken where its intercept agrees with every narrower
+        # one's within refine_lepski standard deviations of their difference (for
+        # nested fits var(c_narrow − c_wide) ≈ var(c_narrow) − var(c_wide)): a bias
+        # the wider one picks up from a bend it cannot follow shows as a disagreement
+        e2, v2, g2 = fits[lev]
+        alive &= g2
+        for e1, v1, _ in fits[:lev]:
+            both = np.isfinite(v1) & np.isfinite(v2)  # else not alive already
+            sd = np.sqrt(np.maximum(np.where(both, v1, 0.0) - np.where(both, v2, 0.0), 0.0))
+            alive &= np.abs(e2 - e1) <= tn.refine_lepski * sd
+        chosen[alive] = e2[alive]
+    off[good] = np.clip(chosen[good], -band, band)
+    return off
+
+
+def _fit(
+    p: np.ndarray,
+    t: np.ndarray,
+    n: np.ndarray,
+    s: np.ndarray,
+    arc: np.ndarray,
+    pts: np.ndarray,
+    frozen: np.ndarray,
+    h: float,
+    tn: Tuning,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weighted parabola fit of every vertex's window of half-width h.
+
+    Every (vertex, owned point in its window) pair at once; the weighted least-squares
+    parabola w = c₀ + c₁u + c₂u² of each window from its normal equations (u scaled
+    by h, Gaussian weights of width h/2). Returns c₀, its variance (the sandwich
+    M⁻¹ (Xᵀ W² X) M⁻¹ with the window's weighted residual variance) and whether the
+    fit is supported (at least ``refine_min_points`` points, two on either side).
+    """
+    m = len(p)
+    est, var = np.zeros(m), np.full(m, np.inf)
+    good_all = np.zeros(m, dtype=bool)
     lo = np.searchsorted(arc, s - h, side="left")
     hi = np.searchsorted(arc, s + h, side="right")
     cnt = hi - lo
     ok = ~frozen & (cnt >= tn.refine_min_points)
     if not ok.any():
-        return off
-    # every (vertex, owned point in its window) pair at once; the weighted least-squares
-    # parabola of each window from its normal equations (u scaled by h)
+        return est, var, good_all
     v = np.flatnonzero(ok)
     c = cnt[v]
     vi = np.repeat(v, c)
@@ -163,35 +218,46 @@ def _offsets(
     u = np.einsum("ij,ij->i", d, t[vi]) / h
     w = np.einsum("ij,ij->i", d, n[vi])
     wt = np.exp(-2.0 * u * u)  # Gaussian of width h/2: exp(-(u h)² / (2 (h/2)²))
-    m = len(p)
 
     def total_of(x):
         return np.bincount(vi, weights=x, minlength=m)[v]
 
     S = [total_of(wt * u**k) for k in range(5)]
+    S2 = [total_of(wt * wt * u**k) for k in range(5)]
     B = [total_of(wt * w * u**k) for k in range(3)]
     sides = np.minimum(
         np.bincount(vi, weights=(u > 0), minlength=m)[v],
         np.bincount(vi, weights=(u < 0), minlength=m)[v],
     )
-    M = np.stack(
-        [
-            np.stack([S[0], S[1], S[2]], -1),
-            np.stack([S[1], S[2], S[3]], -1),
-            np.stack([S[2], S[3], S[4]], -1),
-        ],
-        1,
-    )
+
+    def mat(S):
+        return np.stack([np.stack([S[a], S[a + 1], S[a + 2]], -1) for a in range(3)], 1)
+
+    M = mat(S)
     det = np.linalg.det(M)
     good = (sides >= 2) & (np.abs(det) > 1e-12 * np.maximum(S[0], 1e-300) ** 3)
-    if good.any():
-        coef = np.linalg.solve(M[good], np.stack(B, -1)[good][:, :, None])[:, 0, 0]
-        off[v[good]] = np.clip(coef, -band, band)
-    return off
+    if not good.any():
+        return est, var, good_all
+    g = v[good]
+    Mi = np.linalg.inv(M[good])
+    coef = Mi @ np.stack(B, -1)[good][:, :, None]
+    est[g] = coef[:, 0, 0]
+    # residual variance of the fit (weighted), and the sandwich variance of c0
+    full = np.zeros((m, 3))
+    full[g] = coef[:, :, 0]
+    fitted = full[vi, 0] + full[vi, 1] * u + full[vi, 2] * u * u
+    res = w - fitted
+    sw = total_of(wt)[good]
+    dof = np.maximum(sw * (1.0 - 3.0 / np.maximum(c[good], 4)), 1e-300)
+    s2 = total_of(wt * res * res)[good] / dof
+    V = np.einsum("kab,kbc,kcd->kad", Mi, mat(S2)[good], Mi)
+    var[g] = s2 * V[:, 0, 0]
+    good_all[g] = True
+    return est, var, good_all
 
 
 def _polar(p: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """Angles (increasing, unwrapped) and radii of a loop's vertices about c (None: not star-shaped)."""
+    """Angles from the first vertex (increasing) and radii about c (None: not star-shaped)."""
     d = p - c
     th = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
     if th[-1] < th[0]:
@@ -209,19 +275,29 @@ def _fourier(th: np.ndarray, m: int) -> np.ndarray:
     return np.hstack([np.ones((len(th), 1)), np.cos(a), np.sin(a)])
 
 
+# least radius of a refitted section, in noise bands (twice the noise half-width: 1.5
+# half-widths, off the centre by more than the noise reaches with room to spare)
+_FOLD = 0.75
+
+
 def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray | None:
     """Refit a small section fitted whole: ρ(θ) as a Fourier series of its points (None: stays).
 
     The section's loop (an ellipse, :mod:`~ellipca_cli.topology.sections`) is too short
     for windows along it, but its points all round it fix a low-order radial Fourier
-    series ρ(θ) about its centre in least squares; the order (up to
-    ``refine_loop_order``, and at least ``refine_min_points`` points per coefficient) is
-    the one whose leave-one-out residual (PRESS) is least, so a round section gets a
-    circle's three coefficients and a lobed one the harmonics its points carry. Twice,
-    the second time about the first fit's centroid. The loop is sampled where the chord
-    stays within ``refine_chord`` bands (at least as many vertices as it had), its
-    radii grown as the small-section fit grows its polygon (its area is the curve's),
-    and no vertex moves farther than the band from the input loop's radius.
+    series ρ(θ) = a₀ + Σ (aₖ cos kθ + bₖ sin kθ) about its centre in least squares. The
+    order m (1 to ``refine_loop_order``, with at least ``refine_min_points`` points per
+    coefficient) is the one Schwarz's criterion N ln(RSS/N) + (2m + 1) ln N picks: a
+    coefficient must pay for itself, so a round section keeps a circle's three (a
+    leave-one-out choice took a fourth and fifth too often on 60 points) and a lobed one
+    gets the harmonics its points carry. Fitted twice, the second time about the first
+    fit's centroid. The loop is sampled where the chord stays within ``refine_chord``
+    bands (at least as many vertices as it had), its radii grown as the small-section
+    fit grows its polygon (its area is the curve's), and no vertex moves farther than
+    the band from the input loop's radius (which keeps the touching margin of
+    :class:`_Others` true). A section whose fitted radius falls below 1.5 noise
+    half-widths stays as it is: the noise reaches past its centre, and radii folded
+    there bias the fit outwards (circles of radius 3 δn at noise 3–6 δn).
     """
     if len(own) < 3 * tn.refine_min_points:
         return None
@@ -256,6 +332,10 @@ def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray
         ring = c + (_fourier(t, order) @ beta)[:, None] * np.column_stack([np.cos(t), np.sin(t)])
         if it == 0:
             c = ring.mean(axis=0)
+    # where the band reaches the centre the sample folds over it (ρ = |ρ₀ + w| > 0),
+    # and the radial fit is biased outwards: such a section stays as it was fitted
+    if float((_fourier(t, order) @ beta).min()) < _FOLD * band:
+        return None
     pol = _polar(p, c)
     if pol is None:
         return None
@@ -357,8 +437,8 @@ def refine_contours(
         Half-width of the noise band (input units): ownership reaches twice this, and
         no vertex moves farther.
     fixed : tuple of int
-        Contours that stay as they are (small sections fitted whole); they still own
-        their points.
+        Small sections fitted whole: refitted whole (a radial Fourier series of the
+        points they own) rather than vertex by vertex.
     tuning : Tuning, optional
 
     Returns
@@ -415,11 +495,13 @@ def refine_contours(
         nvert += len(p)
         mine = by_owner[first[k] : first[k + 1]]
         if k in fixed:
-            q = _loop(p, pts[mine], band, tn) if tn.refine_loop_order else None
+            # a small section fitted whole: refitted whole (its loop is too short for
+            # windows along it), or left as it is
+            q = _loop(p, pts[mine], band, tn) if tn.refine_loop_order > 0 else None
             sign = float(np.sign(signed_area(p)))
             if q is not None and _valid(q, True, sign, others, k):
                 moved += len(p)
-                total += float(np.hypot(*(q[: len(p)] - p).T).mean()) * len(p)  # rough
+                total += float(shapely.distance(shapely.points(p), shapely.LinearRing(q)).sum())
                 out.append(Contour(q, c.closed, c.depth, c.parent))
                 others.geoms[k] = shapely.LinearRing(q)
                 nout += len(q)

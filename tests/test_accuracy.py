@@ -87,12 +87,12 @@ def _miss(value, figure):
 @pytest.mark.parametrize(
     "noise",
     [
-        _miss(0.5, "on / off 0.5004 (0.105 / 0.210 δn)"),
-        _miss(1, "on / off 0.704"),
-        _miss(2, "on / off 0.797"),
-        _miss(3, "on / off 0.819"),
-        _miss(4, "on / off 0.779"),
-        _miss(6, "on / off 0.761"),
+        0.5,
+        _miss(1, "on / off 0.604"),
+        _miss(2, "on / off 0.680"),
+        3,
+        _miss(4, "on / off 0.531"),
+        _miss(6, "on / off 0.590"),
     ],
 )
 def test_refined_mean_distance_at_most_half_the_unrefined(noise):
@@ -105,9 +105,7 @@ def test_refined_mean_distance_at_most_half_the_unrefined(noise):
     "noise",
     [
         0.5,
-        # not the thinning: with refine_chord = 0 it is 0.157 -> 0.166 (the parabola's
-        # intercept is noisier than the tracer's centroid where the bend is gentle)
-        _miss(1, "sine r = 30: 0.156 -> 0.164 δn"),
+        1,
         2,
         3,
         4,
@@ -126,10 +124,10 @@ def test_refined_never_worse_than_unrefined(noise):
 @pytest.mark.parametrize(
     "noise",
     [
-        _miss(0.5, "circle r = 10 -1.54 %, ellipse r = 10 -1.61 %"),
-        _miss(1, "circle r = 10 -4.09 %"),
-        _miss(2, "circle r = 10 +3.16 %, ellipse r = 10 -1.21 %, blob r = 10 -2.77 %"),
-        _miss(3, "circle r = 10 -3.56 %, r = 30 -2.05 %; ellipse r = 10 -2.00 %; blob +2.90 %"),
+        _miss(0.5, "ellipse r = 10 -1.44 %"),
+        _miss(1, "circle r = 10 -3.44 %"),
+        _miss(2, "circle r = 10 +3.94 %, blob r = 10 -2.89 %"),
+        _miss(3, "circle r = 30 -1.67 %"),
     ],
 )
 def test_closed_contour_area_within_one_percent(noise):
@@ -143,11 +141,11 @@ def test_closed_contour_area_within_one_percent(noise):
 @pytest.mark.parametrize(
     "noise",
     [
-        _miss(0.5, "circle r = 10: 0.417, ellipse r = 10: 0.429"),
-        _miss(1, "circle r = 10: 0.417, r = 30: 0.447"),
-        _miss(2, "ellipse r = 10: 0.399"),
+        _miss(0.5, "ellipse r = 10: 0.437"),
+        _miss(1, "circle r = 10: 0.448"),
+        _miss(2, "ellipse r = 10: 0.412, blob r = 10: 0.446"),
         3,
-        _miss(4, "circle r = 10: 0.405"),
+        4,
         6,
     ],
 )
@@ -257,9 +255,9 @@ def test_slab_volume_is_the_volume_between_the_planes():
         0.25,
         _miss(
             0.5,
-            "mean radial error 0.072 (even), 0.077 (random) (0.070, 0.075 before the fitted "
-            "24-gon was grown to the ellipse's area), the same without refinement: "
-            "a section within small_extent R is fitted whole (a 24-gon) and left unrefined",
+            "mean radial error 0.057 (even), 0.053 (random) (0.072, 0.077 unrefined): the "
+            "section fitted whole, refitted as a circle (Fourier order 1), its centre "
+            "and radius off by what 100 points at ±0.5 leave (σ/√N ≈ 0.03 each)",
         ),
     ],
 )
