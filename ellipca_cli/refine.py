@@ -287,7 +287,9 @@ def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray
     for windows along it, but its points all round it fix a low-order radial Fourier
     series ρ(θ) = a₀ + Σ (aₖ cos kθ + bₖ sin kθ) about its centre in least squares. The
     order m (1 to ``refine_loop_order``, with at least ``refine_min_points`` points per
-    coefficient) is the one Schwarz's criterion N ln(RSS/N) + (2m + 1) ln N picks: a
+    coefficient; sections of fewer than 8 ``refine_min_points`` points stay, as the
+    tiny ellipses of tests/test_robustness.py lost IoU to it) is the one Schwarz's
+    criterion N ln(RSS/N) + (2m + 1) ln N picks: a
     coefficient must pay for itself, so a round section keeps a circle's three (a
     leave-one-out choice took a fourth and fifth too often on 60 points) and a lobed one
     gets the harmonics its points carry. Fitted twice, the second time about the first
@@ -299,7 +301,7 @@ def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray
     half-widths stays as it is: the noise reaches past its centre, and radii folded
     there bias the fit outwards (circles of radius 3 δn at noise 3–6 δn).
     """
-    if len(own) < 3 * tn.refine_min_points:
+    if len(own) < 8 * tn.refine_min_points:
         return None
     q = np.vstack([p, p[:1]])
     cross = q[:-1, 0] * q[1:, 1] - q[1:, 0] * q[:-1, 1]
