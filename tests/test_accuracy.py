@@ -92,7 +92,7 @@ def _miss(value, figure):
         _miss(2, "on / off 0.680"),
         3,
         _miss(4, "on / off 0.531"),
-        _miss(6, "on / off 0.590"),
+        _miss(6, "on / off 0.595"),
     ],
 )
 def test_refined_mean_distance_at_most_half_the_unrefined(noise):
@@ -189,8 +189,8 @@ def hand_mesh(hand_run):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="whole hand mesh -1.42 % (unrefined -2.31 %; between the end slices -0.25 %: "
-    "the deficit is in the caps beyond them); issue 12",
+    reason="whole hand mesh -1.12 % (unrefined -2.31 %; the part between the end slices "
+    "is within 1 %: the deficit is in the caps beyond them); issue 12",
 )
 def test_hand_mesh_volume_within_one_percent(hand_mesh):
     # the issue's reading: the whole mesh against the whole true mesh
@@ -211,9 +211,8 @@ def test_hand_mesh_volume_between_the_end_slices_within_one_percent(hand_mesh):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="hand_018 0.435, hand_020 0.449: slices the neighbour repair reconstructs, now "
-    "refined as the others are (they were 0.323 and 0.333 unrefined; hand_012 0.402 now "
-    "passes); issue 12",
+    reason="hand_014 0.560, hand_016 0.554 (over 0.55: the finger contours of these "
+    "slices now sit a little outside); issue 12",
 )
 def test_every_hand_slice_holds_half_its_points(hand_run):
     # the issue's finger measure, per slice: of each true contour's own points (those
