@@ -87,12 +87,12 @@ def _miss(value, figure):
 @pytest.mark.parametrize(
     "noise",
     [
-        _miss(0.5, "on / off 0.5004 (0.105 / 0.210 δn)"),
-        _miss(1, "on / off 0.704"),
-        _miss(2, "on / off 0.797"),
-        _miss(3, "on / off 0.819"),
-        _miss(4, "on / off 0.779"),
-        _miss(6, "on / off 0.761"),
+        0.5,
+        _miss(1, "on / off 0.604"),
+        _miss(2, "on / off 0.680"),
+        3,
+        _miss(4, "on / off 0.531"),
+        _miss(6, "on / off 0.595"),
     ],
 )
 def test_refined_mean_distance_at_most_half_the_unrefined(noise):
@@ -105,9 +105,7 @@ def test_refined_mean_distance_at_most_half_the_unrefined(noise):
     "noise",
     [
         0.5,
-        # not the thinning: with refine_chord = 0 it is 0.157 -> 0.166 (the parabola's
-        # intercept is noisier than the tracer's centroid where the bend is gentle)
-        _miss(1, "sine r = 30: 0.156 -> 0.164 δn"),
+        1,
         2,
         3,
         4,
@@ -126,10 +124,10 @@ def test_refined_never_worse_than_unrefined(noise):
 @pytest.mark.parametrize(
     "noise",
     [
-        _miss(0.5, "circle r = 10 -1.54 %, ellipse r = 10 -1.61 %"),
-        _miss(1, "circle r = 10 -4.09 %"),
-        _miss(2, "circle r = 10 +3.16 %, ellipse r = 10 -1.21 %, blob r = 10 -2.77 %"),
-        _miss(3, "circle r = 10 -3.56 %, r = 30 -2.05 %; ellipse r = 10 -2.00 %; blob +2.90 %"),
+        _miss(0.5, "ellipse r = 10 -1.44 %"),
+        _miss(1, "circle r = 10 -3.44 %"),
+        _miss(2, "circle r = 10 +3.94 %, blob r = 10 -2.89 %"),
+        _miss(3, "circle r = 30 -1.67 %"),
     ],
 )
 def test_closed_contour_area_within_one_percent(noise):
@@ -143,15 +141,12 @@ def test_closed_contour_area_within_one_percent(noise):
 @pytest.mark.parametrize(
     "noise",
     [
-        _miss(0.5, "circle r = 10: 0.417, ellipse r = 10: 0.429"),
-        _miss(1, "circle r = 10: 0.417, r = 30: 0.447"),
-        _miss(2, "ellipse r = 10: 0.399"),
+        _miss(0.5, "ellipse r = 10: 0.437"),
+        _miss(1, "circle r = 10: 0.448"),
+        _miss(2, "ellipse r = 10: 0.412, blob r = 10: 0.446"),
         3,
-        _miss(4, "circle r = 10: 0.405"),
-        # one of the cell's four runs (random positions, seed 0) now comes back with a
-        # second contour (a sliver thickened beside the loop), and the other three
-        # average 0.4497
-        _miss(6, "circle r = 10: 0.450 (under 0.45)"),
+        4,
+        6,
     ],
 )
 def test_half_the_sample_inside_each_closed_contour(noise):
@@ -194,8 +189,8 @@ def hand_mesh(hand_run):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="whole hand mesh -1.42 % (unrefined -2.31 %; between the end slices -0.25 %: "
-    "the deficit is in the caps beyond them); issue 12",
+    reason="whole hand mesh -1.12 % (unrefined -2.31 %; the part between the end slices "
+    "is within 1 %: the deficit is in the caps beyond them); issue 12",
 )
 def test_hand_mesh_volume_within_one_percent(hand_mesh):
     # the issue's reading: the whole mesh against the whole true mesh
@@ -216,9 +211,8 @@ def test_hand_mesh_volume_between_the_end_slices_within_one_percent(hand_mesh):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="hand_018 0.435, hand_020 0.449: slices the neighbour repair reconstructs, now "
-    "refined as the others are (they were 0.323 and 0.333 unrefined; hand_012 0.402 now "
-    "passes); issue 12",
+    reason="hand_014 0.560, hand_016 0.554 (over 0.55: the finger contours of these "
+    "slices now sit a little outside); issue 12",
 )
 def test_every_hand_slice_holds_half_its_points(hand_run):
     # the issue's finger measure, per slice: of each true contour's own points (those
@@ -260,9 +254,9 @@ def test_slab_volume_is_the_volume_between_the_planes():
         0.25,
         _miss(
             0.5,
-            "mean radial error 0.072 (even), 0.077 (random) (0.070, 0.075 before the fitted "
-            "24-gon was grown to the ellipse's area), the same without refinement: "
-            "a section within small_extent R is fitted whole (a 24-gon) and left unrefined",
+            "mean radial error 0.057 (even), 0.053 (random) (0.072, 0.077 unrefined): the "
+            "section fitted whole, refitted as a circle (Fourier order 1), its centre "
+            "and radius off by what 100 points at ±0.5 leave (σ/√N ≈ 0.03 each)",
         ),
     ],
 )
