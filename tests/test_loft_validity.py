@@ -158,24 +158,7 @@ def flat_reslice_ious(mesh, contours, z):
     return np.array(out)
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(
-            n,
-            marks=pytest.mark.xfail(
-                strict=True,
-                raises=AssertionError,
-                reason="planes 0 and 15: IoU 0 (a ring with no partner on either side gets "
-                "a top and a bottom flat cap that cancel: zero thickness, absent from the "
-                "mesh); issue 13",
-            ),
-        )
-        if n == "nested 4 deep"
-        else n
-        for n in sorted(STACKS)
-    ],
-)
+@pytest.mark.parametrize("name", sorted(STACKS))
 def test_flat_caps_give_back_every_plane_capped_ends_included(stacks, name):
     cs, z = stacks(name)
     ious = flat_reslice_ious(loft(cs, z, caps="flat").mesh, cs, z)
@@ -188,6 +171,21 @@ def test_flat_caps_give_back_the_regions_where_the_stack_goes_on():
     cs, z = torus_stack(20, n=120)
     ious = reslice_ious(loft(cs, z, caps="flat").mesh, cs, z)
     assert ious[1:-1].min() >= 0.999
+
+
+def test_a_ring_on_one_slice_only_is_a_flat_slab():
+    # regression (issue 13): with flat caps, a ring with no partner on either side got a
+    # top and a bottom cap that cancelled (no thickness: absent from the mesh, its
+    # plane's section empty). It is now a slab a quarter spacing each way
+    cs, z = nested_stack()
+    mesh = loft(cs, z, caps="flat").mesh
+    assert_valid(mesh)
+    p = cs[0][0].points
+    lo, hi = mesh.vertices[:, 2].min(), mesh.vertices[:, 2].max()
+    assert np.isclose(lo, z[0] - 0.25 * (z[1] - z[0]))
+    assert np.isclose(hi, z[-1] + 0.25 * (z[-1] - z[-2]))
+    for zz in (z[0] - 0.2, z[0] + 0.2):
+        assert iou(even_odd_region([p]), section_region(mesh, zz)) >= 0.999
 
 
 def test_blobs_seed_4_regression():

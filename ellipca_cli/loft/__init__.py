@@ -43,7 +43,7 @@ from ..contour import Contour
 from ..errors import InputError, InvariantError
 from ..geometry import densify
 from ..params import CapMode, LoftMethod, LoftParams, is_strict
-from .caps import _cap, _cap_regions
+from .caps import _cap, _cap_regions, _slab
 from .correspondence import _closed_nested, _faces, one_to_one
 from .domes import _domes
 from .result import CapFallback, DroppedSlice, LoftResult, mesh_summary
@@ -87,6 +87,19 @@ def _ceiling(
         return np.inf
     z0 = float(V[rings[0][0], 2])
     return 0.5 * float(np.min(np.abs(zs[hit] - z0)))
+
+
+#: with flat caps, a region capped on both sides (rings with no partner on either side:
+#: a structure seen on one slice only) is a slab reaching this fraction of the spacing
+#: below and above its slice. Its two flat caps would coincide and cancel (no thickness,
+#: no section); a quarter spacing is half of what a dome cap rises, so the slab of a ring
+#: never meets that of a ring on the next slice (which stops a quarter spacing short of
+#: it from the other side), and the mesh's section anywhere within it is the region
+FLAT_SLAB = 0.25
+
+#: ... and one side of such a slab is closed flat in the slice plane when another tube
+#: leans over the region closer than this fraction of the spacing (see :func:`_ceiling`)
+_MIN_SLAB = 1e-3
 
 
 #: contour edges longer than this many times the stack's median edge are split (see
@@ -280,9 +293,31 @@ def loft(
     for k, cs in enumerate(slices):
         dz_up = float(dz_all[k]) if k < len(dz_all) else dz_typ
         dz_dn = float(dz_all[k - 1]) if k > 0 else dz_typ
+        both: list[list[int]] = []
+        if prm.caps is CapMode.FLAT:
+            # a region capped alike on both sides (rings with no partner either way) is
+            # a slab through its plane, not two flat caps that cancel
+            tops = _cap_regions(cs, {i for i in range(len(cs)) if i not in matched_lo[k]})
+            dns = _cap_regions(cs, {i for i in range(len(cs)) if i not in matched_hi[k]})
+            both = [r for r in tops if r in dns]
+            for region in list(both):
+                rings = [loops[k][i] for i in region]
+                reach = []
+                for top, dz in ((True, dz_up), (False, dz_dn)):
+                    h = min(FLAT_SLAB * dz, _ceiling(swept, trees, k, top, rings, V))
+                    reach.append(h if h >= _MIN_SLAB * dz else 0.0)
+                if not any(reach):
+                    both.remove(region)  # nowhere to rise: two cancelling caps, as before
+                    continue
+                f, new_v = _slab(rings, V, up=reach[0], down=reach[1], base=n_verts)
+                faces += f
+                extra_v.append(new_v)
+                n_verts += len(new_v)
         for top, matched, dz in ((True, matched_lo[k], dz_up), (False, matched_hi[k], dz_dn)):
             capped = {i for i in range(len(cs)) if i not in matched}
             for region in _cap_regions(cs, capped):
+                if region in both:
+                    continue
                 rings = [loops[k][i] for i in region]
                 if prm.caps is CapMode.DOME:
                     # the neighbour on the other side says how fast the section shrinks

@@ -18,7 +18,7 @@ from ..errors import InvariantError
 from ..geometry import inradius
 from ..params import LoftParams
 from .correspondence import _with_parents
-from .tiling import _band
+from .tiling import _band, _tile
 
 
 def _cap(rings: list[np.ndarray], V: np.ndarray, *, top: bool) -> np.ndarray:
@@ -487,6 +487,64 @@ def _level_rings(g: object, seg: float) -> list[tuple[np.ndarray, bool]]:
         if shapely.is_valid(shapely.Polygon(out[0][0], [p for p, _ in out[1:]])):
             return out
     return raw
+
+
+def _slab(
+    rings: list[np.ndarray], V: np.ndarray, *, down: float, up: float, base: int
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Close a region capped on both sides by flat caps as a slab through its plane.
+
+    The region's rings (outer ring, then holes) are carried ``down`` below and ``up``
+    above their plane by vertical walls through the rings' own vertices, and the two
+    carried copies are closed flat. A side given 0 is closed flat in the plane itself.
+    The walls pass through the rings, so the section of the mesh anywhere inside the slab
+    is the region, exactly.
+
+    Parameters
+    ----------
+    rings : list of ndarray of int
+        The region's rings, indices into ``V``: outer ring first.
+    V : ndarray of shape (N, 3)
+    down, up : float
+        How far the slab reaches below and above the plane (≥ 0, not both 0).
+    base : int
+        The index the first new vertex will have.
+
+    Returns
+    -------
+    faces : list of ndarray of shape (K, 3)
+    new_v : ndarray of shape (P, 3)
+        The carried copies' vertices (faces index them from ``base`` on).
+    """
+    # tiled and capped on local indices: the rings' vertices, then the copies
+    own = np.concatenate(rings)
+    pts = [V[own]]
+    gidx = [own]
+    cuts = np.cumsum([0] + [len(r) for r in rings])
+    local = [np.arange(cuts[i], cuts[i + 1]) for i in range(len(rings))]
+    ends: dict[bool, list[np.ndarray]] = {}
+    n = len(own)
+    for top, h in ((True, up), (False, down)):
+        if h <= 0:
+            ends[top] = local
+            continue
+        p = V[own].copy()
+        p[:, 2] += h if top else -h
+        pts.append(p)
+        gidx.append(base + (n - len(own)) + np.arange(len(own)))
+        ends[top] = [lp + n for lp in local]
+        n += len(own)
+    W = np.vstack(pts)
+    faces = []
+    for top in (True, False):
+        if ends[top] is local:
+            continue
+        for lp, cp in zip(local, ends[top], strict=True):
+            faces.append(_tile(lp, cp, W, check=False) if top else _tile(cp, lp, W, check=False))
+    for top in (True, False):
+        faces.append(_cap(ends[top], W, top=top))
+    to_global = np.concatenate(gidx)
+    return [to_global[f] for f in faces], W[len(own) :]
 
 
 def _cap_regions(cs: list[Contour], capped: set[int]) -> list[list[int]]:

@@ -268,13 +268,12 @@ def _band(
                 tri, corr, f = alt
         faces += corr
         faces.append(tri)
-        if prm.caps is CapMode.DOME:
-            bands.append(tri)
+        bands.append(tri)
         ma.update(ga)
         mb.update(gb)
         info.setdefault("tiled", []).append((ga, gb))
-    # the bands' sections bound the domes that rise into this slab: only kept when some
-    # contour of the slab has no partner across it (a dome will rise here)
+    # the bands' sections bound the domes (and the flat caps' slabs) that rise into this
+    # slab: only kept when some contour of the slab has no partner across it
     if bands and (len(ma) < len(lo) or len(mb) < len(hi)):
         info["swept"] = [p for tri in bands for p in _swept(tri, Vx)]
     new_v = np.vstack(extra) if extra else np.zeros((0, 3))
