@@ -233,14 +233,11 @@ def test_a_dome_never_meets_a_neighbouring_tube(seed):
     assert ious.min() >= 0.999
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="blobs seeds 28 and 70: 5 and 4 self-intersecting faces (both cap styles), where "
-    "a band from a contour to a branching composite fans the tip of a cusp of the contour "
-    "(its two edges turning back by almost 180 degrees) to one composite vertex; seed 28 "
-    "had 26 before the guided bridges; issue 13",
-)
+# regression (issue 13): a band from a contour to a branching composite fanned a thin
+# spike of the contour (its two edges turning back by almost 180 degrees) to edges of the
+# composite turning back: folded at every height whatever the start (5 and 4 faces; seed
+# 28 had 26 before the guided bridges). Fans that fold next to a loop are now avoided by
+# the shortest tiling, and a fold left is retiled in a window of steps around it
 @pytest.mark.parametrize("seed", [28, 70])
 def test_a_branching_band_that_folds_at_a_cusp(seed):
     cs, z = blobs_stack(seed=seed)

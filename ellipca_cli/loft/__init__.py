@@ -17,7 +17,9 @@
   with the same parent) are merged; other members of a component are capped.
 * **Tiling** of two loops: vertices are matched by normalised arc length from a common
   start (the closest vertex pair), advancing on whichever loop is behind; O(m + n). A
-  band whose section would fold at some height is retiled with the shortest total span.
+  band whose section would fold at some height is retiled with the shortest total span
+  (avoiding fans that fold next to a loop: a cusp's tip fanned to an edge turning back),
+  and a fold left is retiled by trying every order of the steps in a short window.
   Every triangle uses contour vertices only, so cutting the mesh at a slice returns the
   slice's contours exactly.
 * **Caps** close every contour that has no partner on one side (appearing/vanishing
@@ -25,6 +27,12 @@
   ``flat`` triangulates them (earcut, with the collinear ring vertices earcut skips put
   back) in their plane; ``dome`` lofts inward offsets of the region up to half a slice
   spacing beyond the slice with a circular profile, and closes the last level flat.
+  A region with no partner on either side (a structure seen on one slice only) would get
+  two flat caps in one plane, of no thickness: with ``flat`` it is a slab instead, its
+  rings carried a quarter of the spacing below and above the slice by vertical walls
+  and closed flat there (less where another tube leans over the region), so the mesh's
+  section on both sides of the slice is the slice's region, as with domes, which rise
+  up to half a spacing each way.
 
 Triangles are wound counter-clockwise seen from outside: outer contours run
 counter-clockwise and holes clockwise (the integration's convention), and each band

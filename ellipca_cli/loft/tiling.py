@@ -11,7 +11,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..contour import Contour
-from ..params import CapMode, LoftParams
+from ..params import LoftParams
 from .branching import _composite, _siblings
 from .correspondence import _components, _match
 
@@ -80,33 +80,172 @@ def _arc_length_steps(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarr
     return order < m
 
 
-def _shortest_span_steps(la: np.ndarray, lb: np.ndarray, V: np.ndarray) -> np.ndarray:
+def _wrap(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped into [−π, π)."""
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _limit_folds(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Which edges of loop Q fold the band when fanned to a vertex of loop P: (len P, len Q).
+
+    Close to P the band's section is P with the spans' ends moved a little toward Q: an
+    edge q_j → q_j+1 of Q fanned to p_i (the triangle (p_i, q_j, q_j+1)) puts a tiny copy
+    of that edge into the section at p_i, between P's edges in and out of p_i. The section
+    stays simple there exactly when the turns in → edge → out add up to P's own turn at
+    p_i; they add up to it ± 2π when the edge points back across the corner (a cusp's
+    tip fanned to an edge pointing the other way, or a straight stretch to an edge
+    pointing back), and the section crosses itself at every height near P.
+    """
+    dp = np.roll(P, -1, axis=0) - P
+    a_out = np.arctan2(dp[:, 1], dp[:, 0])
+    a_in = np.roll(a_out, 1)
+    dq = np.roll(Q, -1, axis=0) - Q
+    a_e = np.arctan2(dq[:, 1], dq[:, 0])
+    theta = _wrap(a_out - a_in)[:, None]
+    total = _wrap(a_e[None] - a_in[:, None]) + _wrap(a_out[:, None] - a_e[None])
+    return np.abs(total - theta) > np.pi
+
+
+def _shortest_span_steps(
+    la: np.ndarray, lb: np.ndarray, V: np.ndarray, *, unfold: bool = False
+) -> np.ndarray:
     """Tile with the least total span length (Fuchs–Kedem–Uselton style): the steps.
 
     A shortest path through the (m + 1) × (n + 1) grid of spans (a_i, b_j), each row
-    relaxed at once: D[i, j] = S[j] + min_{k ≤ j}(D[i−1, k] + s[i, k] − S[k]) with S the
-    running sum of the row's span lengths s[i, ·].
+    relaxed at once: D[i, j] = C[j] + min_{k ≤ j}(D[i−1, k] + s[i, k] + p[i−1, k] − C[k])
+    with C the running sum of the row's step costs s[i, ·] + q[i, ·]. The penalties p (an
+    edge of la fanned to a vertex of lb) and q (an edge of lb fanned to a vertex of la)
+    are 0, or with ``unfold`` more than any whole tiling's spans for a fan that folds
+    the band next to its loops (:func:`_limit_folds`): the shortest tiling with the
+    fewest such fans.
     """
     m, n = len(la), len(lb)
     A = V[np.append(la, la[0])]
     B = V[np.append(lb, lb[0])]
+    pa = np.zeros((m + 1, n + 1))
+    pb = np.zeros((m + 1, n + 1))
+    if unfold:
+        big = float((m + n) * np.linalg.norm(np.ptp(np.vstack([A, B]), axis=0)) + 1.0)
+        # pa[i, j]: edge a_i → a_i+1 at b_j; pb[i, j]: edge b_j−1 → b_j at a_i
+        fa = _limit_folds(B[:-1, :2], A[:-1, :2]).T  # (m, n): a-edge i at b_j
+        fb = _limit_folds(A[:-1, :2], B[:-1, :2])  # (m, n): b-edge j at a_i
+        pa[:m, :n] = big * fa
+        pa[:m, n] = pa[:m, 0]
+        pb[:m, 1:] = big * fb
+        pb[m] = pb[0]
     D = np.empty((m + 1, n + 1))
     s0 = np.linalg.norm(B - A[0], axis=1)
-    D[0] = np.concatenate([[0.0], np.cumsum(s0[1:])])
+    D[0] = np.concatenate([[0.0], np.cumsum(s0[1:] + pb[0, 1:])])
     for i in range(1, m + 1):
         si = np.linalg.norm(B - A[i], axis=1)
-        S = np.cumsum(si)
-        D[i] = S + np.minimum.accumulate(D[i - 1] + si - S)
+        c = si + pb[i]
+        c[0] = 0.0
+        C = np.cumsum(c)
+        D[i] = C + np.minimum.accumulate(D[i - 1] + si + pa[i - 1] - C)
     steps = np.empty(m + n, dtype=bool)
     i, j = m, n
     for t in range(m + n - 1, -1, -1):
-        up = i > 0 and (j == 0 or D[i - 1, j] <= D[i, j - 1])
+        up = i > 0 and (j == 0 or D[i - 1, j] + pa[i - 1, j] <= D[i, j - 1] + pb[i, j])
         steps[t] = up
         if up:
             i -= 1
         else:
             j -= 1
     return steps
+
+
+#: a fold left after the retilings is retiled by trying every order of the steps in a
+#: window around it, of at most this many steps (C(12, 6) = 924 orders) ...
+_WINDOW = 12
+
+#: ... widened by this many steps on each side of the crossing triangles, and checked on
+#: this many steps of fixed tiling around it
+_WINDOW_PAD = 3
+_WINDOW_CONTEXT = 40
+
+
+def _spans(la: np.ndarray, lb: np.ndarray, steps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each step's starting span: indices into la and lb (mod their lengths)."""
+    ca = np.concatenate([[0], np.cumsum(steps)])[:-1] % len(la)
+    cb = np.concatenate([[0], np.cumsum(~steps)])[:-1] % len(lb)
+    return ca, cb
+
+
+def _crossings(
+    la: np.ndarray, lb: np.ndarray, steps: np.ndarray, V: np.ndarray, heights: tuple[float, ...]
+) -> list[tuple[int, int]]:
+    """Pairs of steps whose triangles' sections cross at one of the heights."""
+    import shapely
+
+    ca, cb = _spans(la, lb, steps)
+    A, B = V[la[ca], :2], V[lb[cb], :2]
+    N = len(A)
+    out: set[tuple[int, int]] = set()
+    for t in heights:
+        P = (1 - t) * A + t * B
+        segs = shapely.linestrings(np.stack([P, np.roll(P, -1, axis=0)], axis=1))
+        i, j = shapely.STRtree(segs).query(segs, predicate="intersects")
+        k = (i < j) & ((j - i) % N > 1) & ((i - j) % N > 1)
+        out |= set(zip(i[k].tolist(), j[k].tolist(), strict=True))
+    return sorted(out)
+
+
+def _roll_steps(
+    la: np.ndarray, lb: np.ndarray, steps: np.ndarray, p: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Start the same tiling at step p: both loops rolled to that step's span."""
+    ca, cb = _spans(la, lb, steps)
+    return np.roll(la, -int(ca[p])), np.roll(lb, -int(cb[p])), np.roll(steps, -p)
+
+
+def _unfold_windows(
+    la: np.ndarray, lb: np.ndarray, steps: np.ndarray, V: np.ndarray, heights: tuple[float, ...]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Retile each short run of steps where the band still folds, by trying every order.
+
+    A fold the shortest tilings cannot avoid is local (a cusp of one loop, its two sides
+    closer than the band's spans move them apart, fanned to an edge of the other loop
+    that turns back): in a window around the crossing triangles every order of the
+    window's steps (the same vertices of each loop, so the tiling outside is unchanged)
+    is tried, and the first whose sections at all heights are simple near the window
+    is kept.
+    """
+    import itertools
+
+    import shapely
+
+    N = len(steps)
+    for i, j in _crossings(la, lb, steps, V, heights):
+        if (j - i) % N > _WINDOW:
+            i, j = j, i  # the pair wraps around the start
+        if (j - i) % N + 1 + 2 * _WINDOW_PAD > _WINDOW or N < _WINDOW + 2 * _WINDOW_CONTEXT:
+            continue
+        lo = (i - _WINDOW_PAD) % N
+        w = (j - i) % N + 1 + 2 * _WINDOW_PAD
+        a, b, st = _roll_steps(la, lb, steps, (lo - _WINDOW_CONTEXT) % N)
+        win = st[_WINDOW_CONTEXT : _WINDOW_CONTEXT + w]
+        k = int(win.sum())
+        orders = []
+        for pos in itertools.combinations(range(w), k):
+            o = np.zeros(w, dtype=bool)
+            o[list(pos)] = True
+            orders.append(o)
+        cand = np.repeat(st[None], len(orders), axis=0)
+        cand[:, _WINDOW_CONTEXT : _WINDOW_CONTEXT + w] = orders
+        # the open chain of the section through the window and its context, per order
+        # and height
+        L = 2 * _WINDOW_CONTEXT + w
+        ca = np.concatenate([np.zeros((len(orders), 1), int), np.cumsum(cand, 1)], 1)[:, :L]
+        cb = np.arange(L)[None] - ca
+        A, B = V[a[ca % len(a)], :2], V[b[cb % len(b)], :2]
+        t = np.asarray(heights)[:, None, None, None]
+        P = ((1 - t) * A[None] + t * B[None]).reshape(-1, L, 2)
+        simple = shapely.is_simple(shapely.linestrings(P)).reshape(len(heights), -1).all(0)
+        if simple.any():
+            st = cand[int(np.argmax(simple))]
+            # back to the original start, so the other crossings' step indices hold
+            steps = np.roll(st, (lo - _WINDOW_CONTEXT) % N)
+    return la, lb, steps
 
 
 def _triangles(la: np.ndarray, lb: np.ndarray, adv_a: np.ndarray) -> np.ndarray:
@@ -184,13 +323,24 @@ def _tile_folds(
     for shift in range(0, len(la), max(len(la) // _RESTARTS, 1)):
         a = np.roll(la, -shift)
         b = lb if shift == 0 else np.roll(lb, -int(tree.query(V[a[0], :2])[1]))
-        alt = _shortest_span_steps(a, b, V)
-        f = _folds(a, b, alt, V, _DENSE_HEIGHTS)
-        if f < best[0]:
-            best = (f, a, b, alt)
-        if f == 0:
+        for unfold in (False, True):
+            # the shortest tiling, else the shortest without a fan that folds the band
+            # next to a loop (a cusp's tip fanned to an edge turning back: blobs seeds
+            # 28 and 70, folded at every height whatever the start)
+            alt = _shortest_span_steps(a, b, V, unfold=unfold)
+            f = _folds(a, b, alt, V, _DENSE_HEIGHTS)
+            if f < best[0]:
+                best = (f, a, b, alt)
+            if f == 0:
+                break
+        if best[0] == 0:
             break
     f, la, lb, steps = best
+    if f:
+        la2, lb2, st2 = _unfold_windows(la, lb, steps, V, _DENSE_HEIGHTS)
+        f2 = _folds(la2, lb2, st2, V, _DENSE_HEIGHTS)
+        if f2 < f:
+            f, la, lb, steps = f2, la2, lb2, st2
     return _triangles(la, lb, steps), f
 
 
