@@ -284,3 +284,20 @@ def test_a_slice_without_a_closed_contour_is_reported_not_silent(method, caplog)
     assert "slice 5 (z = 5) is not lofted: no contour" in warned
     # a stack where every slice has its contours drops nothing
     assert loft([[c]] * 3, np.arange(3.0), method=method, sdf_resolution=32).dropped == ()
+
+
+def test_limit_folds_flags_an_edge_turning_back_across_a_corner():
+    from ellipca_cli.loft.tiling import _limit_folds
+
+    # P: a square (counter-clockwise) with a thin spike whose tip, vertex 2, turns left
+    # by 177 degrees
+    P = np.array([[0, 0], [1, 0], [3, 0.05], [1, 0.1], [1, 1], [0, 1.0]])
+    # Q's edges: back and up, back and down, then along +x
+    Q = np.array([[0, 0], [-1, 0.2], [-2, 0.0]])
+    bad = _limit_folds(P, Q)
+    assert bad.shape == (6, 3)
+    # fanned to the tip, an edge pointing back folds nothing when it turns the way the
+    # tip does (left) and folds the band when it turns the other way
+    assert not bad[2, 0] and bad[2, 1]
+    # an edge along the way P goes folds nothing at a corner
+    assert not bad[0, 2] and not bad[1, 2]

@@ -119,33 +119,41 @@ def _shortest_span_steps(
     the band next to its loops (:func:`_limit_folds`): the shortest tiling with the
     fewest such fans.
     """
+    from scipy.spatial.distance import cdist
+
     m, n = len(la), len(lb)
     A = V[np.append(la, la[0])]
     B = V[np.append(lb, lb[0])]
-    pa = np.zeros((m + 1, n + 1))
-    pb = np.zeros((m + 1, n + 1))
+    S = cdist(A, B)  # S[i, j]: the span (a_i, b_j)
+    # pa[i, j]: the penalty of edge a_i → a_i+1 at b_j; pb[i, j]: of edge b_j−1 → b_j at a_i
+    pa = pb = np.zeros((1, 1))
     if unfold:
         big = float((m + n) * np.linalg.norm(np.ptp(np.vstack([A, B]), axis=0)) + 1.0)
-        # pa[i, j]: edge a_i → a_i+1 at b_j; pb[i, j]: edge b_j−1 → b_j at a_i
-        fa = _limit_folds(B[:-1, :2], A[:-1, :2]).T  # (m, n): a-edge i at b_j
-        fb = _limit_folds(A[:-1, :2], B[:-1, :2])  # (m, n): b-edge j at a_i
-        pa[:m, :n] = big * fa
+        pa = np.zeros((m + 1, n + 1))
+        pb = np.zeros((m + 1, n + 1))
+        pa[:m, :n] = big * _limit_folds(B[:-1, :2], A[:-1, :2]).T
         pa[:m, n] = pa[:m, 0]
-        pb[:m, 1:] = big * fb
+        pb[:m, 1:] = big * _limit_folds(A[:-1, :2], B[:-1, :2])
         pb[m] = pb[0]
+    # C: the running sums of each row's step costs; S becomes the cost of arriving from
+    # the row below, less C (in place: the grid is up to _MAX_DP_CELLS)
+    C = S + pb
+    C[:, 0] = 0.0
+    np.cumsum(C, axis=1, out=C)
+    if unfold:
+        S[1:] += pa[:-1]
+    S -= C
     D = np.empty((m + 1, n + 1))
-    s0 = np.linalg.norm(B - A[0], axis=1)
-    D[0] = np.concatenate([[0.0], np.cumsum(s0[1:] + pb[0, 1:])])
+    D[0] = C[0]
     for i in range(1, m + 1):
-        si = np.linalg.norm(B - A[i], axis=1)
-        c = si + pb[i]
-        c[0] = 0.0
-        C = np.cumsum(c)
-        D[i] = C + np.minimum.accumulate(D[i - 1] + si + pa[i - 1] - C)
+        D[i] = C[i] + np.minimum.accumulate(D[i - 1] + S[i])
     steps = np.empty(m + n, dtype=bool)
     i, j = m, n
     for t in range(m + n - 1, -1, -1):
-        up = i > 0 and (j == 0 or D[i - 1, j] + pa[i - 1, j] <= D[i, j - 1] + pb[i, j])
+        if unfold:
+            up = i > 0 and (j == 0 or D[i - 1, j] + pa[i - 1, j] <= D[i, j - 1] + pb[i, j])
+        else:
+            up = i > 0 and (j == 0 or D[i - 1, j] <= D[i, j - 1])
         steps[t] = up
         if up:
             i -= 1
@@ -198,6 +206,16 @@ def _roll_steps(
     return np.roll(la, -int(ca[p])), np.roll(lb, -int(cb[p])), np.roll(steps, -p)
 
 
+def _chains_simple(A: np.ndarray, B: np.ndarray, heights: tuple[float, ...]) -> np.ndarray:
+    """Whether the open chains between A and B (K, L, 2) are simple at all the heights."""
+    import shapely
+
+    t = np.asarray(heights)[:, None, None, None]
+    P = ((1 - t) * A[None] + t * B[None]).reshape(-1, A.shape[1], 2)
+    ok = shapely.is_simple(shapely.linestrings(P)).reshape(len(heights), -1)
+    return ok.all(axis=0)
+
+
 def _unfold_windows(
     la: np.ndarray, lb: np.ndarray, steps: np.ndarray, V: np.ndarray, heights: tuple[float, ...]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -212,39 +230,54 @@ def _unfold_windows(
     """
     import itertools
 
-    import shapely
-
     N = len(steps)
+    if N < _WINDOW + 2 * _WINDOW_CONTEXT:
+        return la, lb, steps
+    # the crossing pairs as runs of steps (i to j going forward), near runs merged
+    runs: list[list[int]] = []
     for i, j in _crossings(la, lb, steps, V, heights):
         if (j - i) % N > _WINDOW:
             i, j = j, i  # the pair wraps around the start
-        if (j - i) % N + 1 + 2 * _WINDOW_PAD > _WINDOW or N < _WINDOW + 2 * _WINDOW_CONTEXT:
+        if (j - i) % N + 1 > _WINDOW:
             continue
-        lo = (i - _WINDOW_PAD) % N
-        w = (j - i) % N + 1 + 2 * _WINDOW_PAD
-        a, b, st = _roll_steps(la, lb, steps, (lo - _WINDOW_CONTEXT) % N)
-        win = st[_WINDOW_CONTEXT : _WINDOW_CONTEXT + w]
-        k = int(win.sum())
-        orders = []
-        for pos in itertools.combinations(range(w), k):
-            o = np.zeros(w, dtype=bool)
-            o[list(pos)] = True
-            orders.append(o)
-        cand = np.repeat(st[None], len(orders), axis=0)
-        cand[:, _WINDOW_CONTEXT : _WINDOW_CONTEXT + w] = orders
-        # the open chain of the section through the window and its context, per order
-        # and height
-        L = 2 * _WINDOW_CONTEXT + w
-        ca = np.concatenate([np.zeros((len(orders), 1), int), np.cumsum(cand, 1)], 1)[:, :L]
-        cb = np.arange(L)[None] - ca
-        A, B = V[a[ca % len(a)], :2], V[b[cb % len(b)], :2]
-        t = np.asarray(heights)[:, None, None, None]
-        P = ((1 - t) * A[None] + t * B[None]).reshape(-1, L, 2)
-        simple = shapely.is_simple(shapely.linestrings(P)).reshape(len(heights), -1).all(0)
-        if simple.any():
-            st = cand[int(np.argmax(simple))]
-            # back to the original start, so the other crossings' step indices hold
-            steps = np.roll(st, (lo - _WINDOW_CONTEXT) % N)
+        for r in runs:
+            if (i - r[0]) % N <= _WINDOW and (j - r[0]) % N <= _WINDOW:
+                if (j - r[0]) % N > (r[1] - r[0]) % N:
+                    r[1] = j
+                break
+            if (r[0] - i) % N <= _WINDOW and (r[1] - i) % N <= _WINDOW:
+                r[0] = i
+                break
+        else:
+            runs.append([i, j])
+    coarse = heights[:: max(len(heights) // 8, 1)]
+    for i, j in runs:
+        for pad in (1, _WINDOW_PAD):
+            w = (j - i) % N + 1 + 2 * pad
+            if w > _WINDOW:
+                break
+            p0 = (i - pad - _WINDOW_CONTEXT) % N
+            a, b, st = _roll_steps(la, lb, steps, p0)
+            k = int(st[_WINDOW_CONTEXT : _WINDOW_CONTEXT + w].sum())
+            pos = np.array(list(itertools.combinations(range(w), k)), dtype=np.int64)
+            cand = np.repeat(st[None, : 2 * _WINDOW_CONTEXT + w], len(pos), axis=0)
+            order = np.zeros((len(pos), w), dtype=bool)
+            order[np.arange(len(pos))[:, None], pos] = True
+            cand[:, _WINDOW_CONTEXT : _WINDOW_CONTEXT + w] = order
+            # the open chain of the section through the window and its context, per
+            # order: simple at a few heights first, then at all
+            L = cand.shape[1]
+            ca = np.concatenate([np.zeros((len(pos), 1), np.int64), np.cumsum(cand, 1)], 1)
+            ca = ca[:, :L]
+            A, B = V[a[ca % len(a)], :2], V[b[(np.arange(L)[None] - ca) % len(b)], :2]
+            idx = np.arange(len(pos))
+            idx = idx[_chains_simple(A[idx], B[idx], coarse)]
+            idx = idx[_chains_simple(A[idx], B[idx], heights)] if len(idx) else idx
+            if len(idx):
+                st[_WINDOW_CONTEXT : _WINDOW_CONTEXT + w] = order[idx[0]]
+                # back to the original start, so the other runs' step indices hold
+                steps = np.roll(st, p0)
+                break
     return la, lb, steps
 
 
@@ -320,13 +353,13 @@ def _tile_folds(
     # la (each with its nearest vertex on lb): the start pair is fixed in the tiling, and
     # a start inside a fold forces one
     tree = cKDTree(V[lb, :2])
-    for shift in range(0, len(la), max(len(la) // _RESTARTS, 1)):
-        a = np.roll(la, -shift)
-        b = lb if shift == 0 else np.roll(lb, -int(tree.query(V[a[0], :2])[1]))
-        for unfold in (False, True):
-            # the shortest tiling, else the shortest without a fan that folds the band
-            # next to a loop (a cusp's tip fanned to an edge turning back: blobs seeds
-            # 28 and 70, folded at every height whatever the start)
+    # the shortest tilings, else the shortest without a fan that folds the band next to
+    # a loop (a cusp's tip fanned to an edge turning back: blobs seeds 28 and 70, folded
+    # at every height whatever the start)
+    for unfold in (False, True):
+        for shift in range(0, len(la), max(len(la) // _RESTARTS, 1)):
+            a = np.roll(la, -shift)
+            b = lb if shift == 0 else np.roll(lb, -int(tree.query(V[a[0], :2])[1]))
             alt = _shortest_span_steps(a, b, V, unfold=unfold)
             f = _folds(a, b, alt, V, _DENSE_HEIGHTS)
             if f < best[0]:
