@@ -72,6 +72,9 @@ _POINT_GREY = 0.25
 _INK_STEPS = 12
 _GREY_STEPS = 32
 _PALETTE_MAX = 256
+# strings whose glyph layout a process keeps (:func:`_canvas_class`): a run's slice
+# figures draw a few hundred distinct ones
+_TEXT_CACHE = 4096
 # one reusable slice figure per process (the pool's workers draw many slices each)
 _SLICE_FIGURE: list = []
 
@@ -93,6 +96,117 @@ def object_colour(obj: int | None) -> tuple[float, float, float, float]:
     return tuple(colormaps["tab10"](k))  # type: ignore[return-value]
 
 
+@functools.cache
+def _canvas_class():
+    """Return an Agg canvas for the slice figures: the same pixels, drawn faster.
+
+    A slice figure is mostly text (tick labels, axis labels, title, legend): the same
+    strings figure after figure, which matplotlib (3.11) measures and shapes anew each
+    time. This canvas
+
+    - keeps one renderer, resized in place: matplotlib caches text metrics per
+      renderer object, and the figure's height (which follows each sample's aspect)
+      would otherwise make a new one at every size;
+    - gives the renderer a cached ``_get_font_height_metrics`` (the hook matplotlib's
+      text layout asks a renderer for the font's ascent, descent and line gap; it
+      reads them from the font's tables otherwise, for every text at every draw);
+    - caches the glyph layout (shaping) of each string in ``draw_text``.
+
+    Where matplotlib's private drawing API differs from the one this was written for,
+    the renderer is matplotlib's own (a test checks that the pixels are the same).
+    """
+    _plt()
+    import matplotlib.backends.backend_agg as agg
+    from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
+
+    fast = all(
+        hasattr(obj, name)
+        for obj, name in (
+            (agg, "get_font"),
+            (agg, "_fontManager"),
+            (agg, "get_hinting_flag"),
+            (RendererAgg, "_draw_text_glyphs_and_boxes"),
+            (RendererAgg, "_prepare_font"),
+        )
+    )
+
+    def prop_key(prop) -> tuple:
+        return (
+            tuple(prop.get_family()),
+            prop.get_style(),
+            prop.get_variant(),
+            prop.get_weight(),
+            prop.get_stretch(),
+            prop.get_size_in_points(),
+            prop.get_file(),
+        )
+
+    class _Renderer(RendererAgg):
+        _heights: dict = {}  # noqa: RUF012 (per process, shared by the renderers)
+        _layouts: dict = {}  # noqa: RUF012
+
+        def _get_font_height_metrics(self, prop):
+            # as matplotlib's Text._get_layout computes them from the font's tables
+            key = (prop_key(prop), self.dpi)
+            hit = self._heights.get(key)
+            if hit is None:
+                font = agg.get_font(agg._fontManager._find_fonts_by_props(prop))
+                hit = (None, None, None)
+                for table_name, gap, asc, desc in (
+                    ("OS/2", "sTypoLineGap", "sTypoAscender", "sTypoDescender"),
+                    ("hhea", "lineGap", "ascent", "descent"),
+                ):
+                    table = font.get_sfnt_table(table_name)
+                    if table is None:
+                        continue
+                    units_per_em = font.get_sfnt_table("head")["unitsPerEm"]
+                    scale = 1 / units_per_em * prop.get_size_in_points() * self.dpi / 72
+                    hit = (table[asc] * scale, -table[desc] * scale, table[gap] * scale)
+                    break
+                self._heights[key] = hit
+            return hit
+
+        def draw_text(self, gc, x, y, s, prop, angle, ismath=False, mtext=None):
+            if ismath or mtext is None:
+                return super().draw_text(gc, x, y, s, prop, angle, ismath, mtext)
+            features = mtext.get_fontfeatures()
+            language = mtext.get_language()
+            flags = agg.get_hinting_flag()
+            key = (s, prop_key(prop), self.dpi, flags, features, language)
+            try:
+                glyphs = self._layouts.get(key)
+            except TypeError:  # features or language given as a list: not cached
+                return super().draw_text(gc, x, y, s, prop, angle, ismath, mtext)
+            if glyphs is None:
+                if len(self._layouts) >= _TEXT_CACHE:
+                    self._layouts.clear()
+                font = self._prepare_font(prop)
+                size = prop.get_size_in_points()
+                items = font._layout(s, flags=flags, features=features, language=language)
+                glyphs = tuple(
+                    (it.ft_object, size, it.glyph_index, 0, 1, it.x, it.y) for it in items
+                )
+                self._layouts[key] = glyphs
+            self._draw_text_glyphs_and_boxes(gc, x, y, angle, glyphs, [])
+            return None
+
+    renderer_class = _Renderer if fast else RendererAgg
+
+    class _Canvas(FigureCanvasAgg):
+        def get_renderer(self):
+            w, h = self.get_width_height(physical=True)
+            key = w, h, self.figure.dpi
+            if self._lastKey != key:
+                if isinstance(getattr(self, "renderer", None), renderer_class):
+                    self.renderer.__init__(w, h, self.figure.dpi)  # the same object
+                else:
+                    self.renderer = renderer_class(w, h, self.figure.dpi)
+                self._lastKey = key
+            return self.renderer
+
+    return _Canvas
+
+
 def _slice_figure():
     """Return this process's slice figure and axes, emptied (made once, then reused).
 
@@ -101,11 +215,10 @@ def _slice_figure():
     """
     if not _SLICE_FIGURE:
         _plt()
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
         fig = Figure(figsize=(_SLICE_WIDTH, _SLICE_WIDTH * 0.66), dpi=_SLICE_DPI)
-        FigureCanvasAgg(fig)
+        _canvas_class()(fig)
         ax = fig.add_axes(_SLICE_AXES)
         ax.set_aspect("equal")
         from matplotlib.ticker import MaxNLocator
