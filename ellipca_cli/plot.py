@@ -77,6 +77,8 @@ _TEXT_RC = {"text.hinting": "none"}
 # strings whose glyph layout a process keeps (:func:`_canvas_class`): a run's slice
 # figures draw a few hundred distinct ones
 _TEXT_CACHE = 4096
+# glyph bitmaps a process keeps: a glyph at each of the sub-pixel phases it is drawn at
+_GLYPH_CACHE = 20000
 # one reusable slice figure per process (the pool's workers draw many slices each)
 _SLICE_FIGURE: list = []
 
@@ -112,14 +114,18 @@ def _canvas_class():
     - gives the renderer a cached ``_get_font_height_metrics`` (the hook matplotlib's
       text layout asks a renderer for the font's ascent, descent and line gap; it
       reads them from the font's tables otherwise, for every text at every draw);
-    - caches the glyph layout (shaping) of each string in ``draw_text``.
+    - caches the glyph layout (shaping) of each string in ``draw_text``, and the
+      bitmap of each glyph at each sub-pixel phase it is drawn at.
 
     Where matplotlib's private drawing API differs from the one this was written for,
     the renderer is matplotlib's own (a test checks that the pixels are the same).
     """
     _plt()
+    import math
+
     import matplotlib.backends.backend_agg as agg
     from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
+    from matplotlib.ft2font import FT2Font
 
     fast = all(
         hasattr(obj, name)
@@ -129,6 +135,9 @@ def _canvas_class():
             (agg, "get_hinting_flag"),
             (RendererAgg, "_draw_text_glyphs_and_boxes"),
             (RendererAgg, "_prepare_font"),
+            (agg, "RenderMode"),
+            (FT2Font, "_set_transform"),
+            (FT2Font, "_render_glyph"),
         )
     )
 
@@ -146,6 +155,38 @@ def _canvas_class():
     class _Renderer(RendererAgg):
         _heights: dict = {}  # noqa: RUF012 (per process, shared by the renderers)
         _layouts: dict = {}  # noqa: RUF012
+        _glyphs: dict = {}  # noqa: RUF012
+
+        def _draw_text_glyphs_and_boxes(self, gc, x, y, angle, glyphs, boxes):
+            # as matplotlib's, with each glyph's bitmap kept: it depends only on the
+            # glyph, its size, angle and the sub-pixel phase of its origin (26.6 units),
+            # and one drawn at that phase, shifted by whole pixels, is the same image
+            if boxes or not gc.get_antialiased():
+                return super()._draw_text_glyphs_and_boxes(gc, x, y, angle, glyphs, boxes)
+            cos, sin = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+            flags = agg.get_hinting_flag()
+            height = int(self.height)
+            cache = self._glyphs
+            for font, size, index, slant, extend, dx, dy in glyphs:
+                ox = round(0x40 * (x + dx * cos - dy * sin))
+                oy = round(0x40 * (self.height - y + dx * sin + dy * cos))
+                key = (font.fname, size, self.dpi, index, angle, slant, extend, flags)
+                key += (ox & 0x3F, oy & 0x3F)
+                hit = cache.get(key)
+                if hit is None:
+                    if len(cache) >= _GLYPH_CACHE:
+                        cache.clear()
+                    font.set_size(size, self.dpi)
+                    rot = np.array([[cos, -sin], [sin, cos]]) @ [[extend, extend * slant], [0, 1]]
+                    font._set_transform((0x10000 * rot).round().astype(int), [ox & 0x3F, oy & 0x3F])
+                    bitmap = font._render_glyph(index, flags, agg.RenderMode.NORMAL)
+                    hit = (np.array(bitmap.buffer), bitmap.left, bitmap.top)
+                    cache[key] = hit
+                buf, left, top = hit
+                left += ox >> 6
+                top += oy >> 6
+                self._renderer.draw_text_image(buf, left, height - top + buf.shape[0], 0, gc)
+            return None
 
         def _get_font_height_metrics(self, prop):
             # as matplotlib's Text._get_layout computes them from the font's tables
