@@ -219,16 +219,32 @@ def _fit(
     w = np.einsum("ij,ij->i", d, n[vi])
     wt = np.exp(-2.0 * u * u)  # Gaussian of width h/2: exp(-(u h)² / (2 (h/2)²))
 
-    def total_of(x):
-        return np.bincount(vi, weights=x, minlength=m)[v]
+    # the pairs come window by window (vi ascending, every window non-empty): each
+    # window's sums are one reduceat over the stacked terms
+    first_of = np.cumsum(c) - c
 
-    S = [total_of(wt * u**k) for k in range(5)]
-    S2 = [total_of(wt * wt * u**k) for k in range(5)]
-    B = [total_of(wt * w * u**k) for k in range(3)]
-    sides = np.minimum(
-        np.bincount(vi, weights=(u > 0), minlength=m)[v],
-        np.bincount(vi, weights=(u < 0), minlength=m)[v],
+    def total_of(x):
+        return np.add.reduceat(x, first_of, axis=0)
+
+    # the weighted moments of u (powers built once, by products)
+    up = np.empty((len(u), 5))
+    up[:, 0] = 1.0
+    for k in range(1, 5):
+        up[:, k] = up[:, k - 1] * u
+    terms = np.hstack(
+        [
+            wt[:, None] * up,
+            (wt * wt)[:, None] * up,
+            (wt * w)[:, None] * up[:, :3],
+            (u > 0)[:, None],
+            (u < 0)[:, None],
+        ]
     )
+    tot = total_of(terms)
+    S = list(tot[:, 0:5].T)
+    S2 = list(tot[:, 5:10].T)
+    B = list(tot[:, 10:13].T)
+    sides = np.minimum(tot[:, 13], tot[:, 14])
 
     def mat(S):
         return np.stack([np.stack([S[a], S[a + 1], S[a + 2]], -1) for a in range(3)], 1)
