@@ -161,7 +161,8 @@ def _offsets(
         arc = np.concatenate([arc - total, arc, arc + total])
         pts = np.vstack([pts, pts, pts])
     levels = [tn.refine_window * R * tn.refine_grow**i for i in range(max(tn.refine_levels, 1))]
-    fits = [_fit(p, t, n, s, arc, pts, frozen, h, tn) for h in levels]
+    pairs = _pairs(p, t, n, s, arc, pts, frozen, max(levels), tn)
+    fits = [_fit(len(p), pairs, s, h, tn) for h in levels]
     est, _, good = fits[0]
     chosen = est.copy()
     alive = good.copy()
@@ -181,7 +182,7 @@ def _offsets(
     return off
 
 
-def _fit(
+def _pairs(
     p: np.ndarray,
     t: np.ndarray,
     n: np.ndarray,
@@ -191,32 +192,59 @@ def _fit(
     frozen: np.ndarray,
     h: float,
     tn: Tuning,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Weighted parabola fit of every vertex's window of half-width h.
+) -> tuple[np.ndarray, ...] | None:
+    """Every (vertex, owned point within h of arc) pair, vertex by vertex (None: none).
 
-    Every (vertex, owned point in its window) pair at once; the weighted least-squares
-    parabola w = c₀ + c₁u + c₂u² of each window from its normal equations (u scaled
-    by h, Gaussian weights of width h/2). Returns c₀, its variance (the sandwich
-    M⁻¹ (Xᵀ W² X) M⁻¹ with the window's weighted residual variance) and whether the
-    fit is supported (at least ``refine_min_points`` points, two on either side).
+    Returns the pairs' vertex, the points' arc positions, and their tangential and
+    normal offsets in the vertex's frame; the narrower windows of the same vertices are
+    sub-blocks of these.
     """
-    m = len(p)
-    est, var = np.zeros(m), np.full(m, np.inf)
-    good_all = np.zeros(m, dtype=bool)
     lo = np.searchsorted(arc, s - h, side="left")
     hi = np.searchsorted(arc, s + h, side="right")
     cnt = hi - lo
     ok = ~frozen & (cnt >= tn.refine_min_points)
     if not ok.any():
-        return est, var, good_all
+        return None
     v = np.flatnonzero(ok)
     c = cnt[v]
     vi = np.repeat(v, c)
     first = np.repeat(np.cumsum(c) - c, c)
     j = np.repeat(lo[v], c) + (np.arange(int(c.sum())) - first)
     d = pts[j] - p[vi]
-    u = np.einsum("ij,ij->i", d, t[vi]) / h
-    w = np.einsum("ij,ij->i", d, n[vi])
+    return vi, arc[j], np.einsum("ij,ij->i", d, t[vi]), np.einsum("ij,ij->i", d, n[vi])
+
+
+def _fit(
+    m: int,
+    pairs: tuple[np.ndarray, ...] | None,
+    s: np.ndarray,
+    h: float,
+    tn: Tuning,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Weighted parabola fit of every vertex's window of half-width h.
+
+    Every (vertex, owned point in its window) pair at once (the window's pairs taken
+    from ``pairs``, those of a window at least as wide, :func:`_pairs`); the weighted
+    least-squares parabola w = c₀ + c₁u + c₂u² of each window from its normal
+    equations (u scaled by h, Gaussian weights of width h/2). Returns c₀, its variance
+    (the sandwich M⁻¹ (Xᵀ W² X) M⁻¹ with the window's weighted residual variance) and
+    whether the fit is supported (at least ``refine_min_points`` points, two on either
+    side).
+    """
+    est, var = np.zeros(m), np.full(m, np.inf)
+    good_all = np.zeros(m, dtype=bool)
+    if pairs is None:
+        return est, var, good_all
+    vi, a, du, dw = pairs
+    inside = (a >= s[vi] - h) & (a <= s[vi] + h)
+    cnt = np.bincount(vi, weights=inside, minlength=m).astype(np.int64)
+    keep = inside & (cnt[vi] >= tn.refine_min_points)
+    if not keep.any():
+        return est, var, good_all
+    vi = vi[keep]
+    v, c = np.unique(vi, return_counts=True)
+    u = du[keep] / h
+    w = dw[keep]
     wt = np.exp(-2.0 * u * u)  # Gaussian of width h/2: exp(-(u h)² / (2 (h/2)²))
 
     # the pairs come window by window (vi ascending, every window non-empty): each
