@@ -1,15 +1,13 @@
 """Cost of ``ellipca run --plots`` (issue 14; BENCHMARKS §6): a 60-slice skull, 2 workers.
 
 Writes a synthetic Skull-like stack of 60 slices (``ellipca synth skull --slices 60``),
-then times ``ellipca run`` on it with 2 workers, without plots and with ``--plots`` (the
-basic level; ``--levels basic,full`` adds ``--plots=full``, the supports drawn too),
-each in its own process (as a user runs it), alternating, ``--repeat`` times; reports
-the medians, their ratio (goal ≤ 1.5× for ``--plots``) and report.json's time per
-stage, and the CPU seconds each run used (with its workers and render process): on a
-machine shared with other work the wall-clock ratio drifts with the load, the CPU
-seconds much less.
+then times ``ellipca run`` on it with 2 workers, without and with ``--plots``, each in
+its own process (as a user runs it), alternating, ``--repeat`` times; reports the
+medians, their ratio (goal ≤ 1.5×) and report.json's time per stage, and the CPU
+seconds each run used (with its workers and render process): on a machine shared with
+other work the wall-clock ratio drifts with the load, the CPU seconds much less.
 
-    python bench/plots_cost.py [--repeat 1] [--levels basic[,full]] [--keep DIR]
+    python bench/plots_cost.py [--repeat 1] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -31,7 +29,6 @@ def main() -> None:
     ap.add_argument("--slices", type=int, default=60)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--keep", type=Path, default=None, help="keep the outputs here")
-    ap.add_argument("--levels", default="basic", help="plot levels to time: basic[,full]")
     a = ap.parse_args()
     exe = str(Path(sys.executable).with_name("ellipca"))
     with tempfile.TemporaryDirectory() as t:
@@ -51,14 +48,12 @@ def main() -> None:
             ],
             check=True,
         )
-        runs = [("no plots", [])]
-        runs += [(f"--plots={lv}", [f"--plots={lv}"]) for lv in a.levels.split(",")]
-        times: dict[str, list[float]] = {label: [] for label, _ in runs}
-        cpu: dict[str, list[float]] = {label: [] for label, _ in runs}
+        times: dict[str, list[float]] = {"no plots": [], "plots": []}
+        cpu: dict[str, list[float]] = {"no plots": [], "plots": []}
         stages: dict[str, dict] = {}
         for _ in range(a.repeat):
-            for label, extra in runs:
-                out = root / ("out_" + label.strip("-").replace("=", "_") if extra else "out")
+            for label, extra in (("no plots", []), ("plots", ["--plots"])):
+                out = root / ("out_plots" if extra else "out")
                 t0 = time.perf_counter()
                 r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
                 subprocess.run(
@@ -84,14 +79,9 @@ def main() -> None:
     med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
     print(f"{a.slices}-slice skull, {a.workers} workers, median of {a.repeat}:")
     for k in times:
-        print(f"  {k:14s} {med[k]:6.2f} s wall, {med_cpu[k]:6.2f} CPU s; stages {stages[k]}")
-    base, base_cpu = med["no plots"], med_cpu["no plots"]
-    for k in list(times)[1:]:
-        goal = " (goal <= 1.5x)" if k == "--plots=basic" else ""
-        print(
-            f"  {k} costs {med[k] / base:.2f}x a run without{goal}, "
-            f"{med_cpu[k] / base_cpu:.2f}x its CPU ({med_cpu[k] - base_cpu:.2f} CPU s more)"
-        )
+        print(f"  {k:9s} {med[k]:6.2f} s wall, {med_cpu[k]:6.2f} CPU s; stages {stages[k]}")
+    print(f"  --plots uses {med_cpu['plots'] - med_cpu['no plots']:.2f} CPU s more")
+    print(f"  --plots costs {med['plots'] / med['no plots']:.2f}x a run without (goal <= 1.5x)")
 
 
 if __name__ == "__main__":

@@ -72,13 +72,6 @@ _POINT_GREY = 0.25
 _INK_STEPS = 12
 _GREY_STEPS = 32
 _PALETTE_MAX = 256
-# unhinted glyphs: a sixth less drawing time for text barely softer at 100 dpi
-_TEXT_RC = {"text.hinting": "none"}
-# strings whose glyph layout a process keeps (:func:`_canvas_class`): a run's slice
-# figures draw a few hundred distinct ones
-_TEXT_CACHE = 4096
-# glyph bitmaps a process keeps: a glyph at each of the sub-pixel phases it is drawn at
-_GLYPH_CACHE = 20000
 # one reusable slice figure per process (the pool's workers draw many slices each)
 _SLICE_FIGURE: list = []
 
@@ -100,156 +93,6 @@ def object_colour(obj: int | None) -> tuple[float, float, float, float]:
     return tuple(colormaps["tab10"](k))  # type: ignore[return-value]
 
 
-@functools.cache
-def _canvas_class():
-    """Return an Agg canvas for the slice figures: the same pixels, drawn faster.
-
-    A slice figure is mostly text (tick labels, axis labels, title, legend): the same
-    strings figure after figure, which matplotlib (3.11) measures and shapes anew each
-    time. This canvas
-
-    - keeps one renderer, resized in place: matplotlib caches text metrics per
-      renderer object, and the figure's height (which follows each sample's aspect)
-      would otherwise make a new one at every size;
-    - gives the renderer a cached ``_get_font_height_metrics`` (the hook matplotlib's
-      text layout asks a renderer for the font's ascent, descent and line gap; it
-      reads them from the font's tables otherwise, for every text at every draw);
-    - caches the glyph layout (shaping) of each string in ``draw_text``, and the
-      bitmap of each glyph at each sub-pixel phase it is drawn at.
-
-    Where matplotlib's private drawing API differs from the one this was written for,
-    the renderer is matplotlib's own (a test checks that the pixels are the same).
-    """
-    _plt()
-    import math
-
-    import matplotlib.backends.backend_agg as agg
-    from matplotlib.backends.backend_agg import FigureCanvasAgg, RendererAgg
-    from matplotlib.ft2font import FT2Font
-
-    fast = all(
-        hasattr(obj, name)
-        for obj, name in (
-            (agg, "get_font"),
-            (agg, "_fontManager"),
-            (agg, "get_hinting_flag"),
-            (RendererAgg, "_draw_text_glyphs_and_boxes"),
-            (RendererAgg, "_prepare_font"),
-            (agg, "RenderMode"),
-            (FT2Font, "_set_transform"),
-            (FT2Font, "_render_glyph"),
-        )
-    )
-
-    def prop_key(prop) -> tuple:
-        return (
-            tuple(prop.get_family()),
-            prop.get_style(),
-            prop.get_variant(),
-            prop.get_weight(),
-            prop.get_stretch(),
-            prop.get_size_in_points(),
-            prop.get_file(),
-        )
-
-    class _Renderer(RendererAgg):
-        _heights: dict = {}  # noqa: RUF012 (per process, shared by the renderers)
-        _layouts: dict = {}  # noqa: RUF012
-        _glyphs: dict = {}  # noqa: RUF012
-
-        def _draw_text_glyphs_and_boxes(self, gc, x, y, angle, glyphs, boxes):
-            # as matplotlib's, with each glyph's bitmap kept: it depends only on the
-            # glyph, its size, angle and the sub-pixel phase of its origin (26.6 units),
-            # and one drawn at that phase, shifted by whole pixels, is the same image
-            if boxes or not gc.get_antialiased():
-                return super()._draw_text_glyphs_and_boxes(gc, x, y, angle, glyphs, boxes)
-            cos, sin = math.cos(math.radians(angle)), math.sin(math.radians(angle))
-            flags = agg.get_hinting_flag()
-            height = int(self.height)
-            cache = self._glyphs
-            for font, size, index, slant, extend, dx, dy in glyphs:
-                ox = round(0x40 * (x + dx * cos - dy * sin))
-                oy = round(0x40 * (self.height - y + dx * sin + dy * cos))
-                key = (font.fname, size, self.dpi, index, angle, slant, extend, flags)
-                key += (ox & 0x3F, oy & 0x3F)
-                hit = cache.get(key)
-                if hit is None:
-                    if len(cache) >= _GLYPH_CACHE:
-                        cache.clear()
-                    font.set_size(size, self.dpi)
-                    rot = np.array([[cos, -sin], [sin, cos]]) @ [[extend, extend * slant], [0, 1]]
-                    font._set_transform((0x10000 * rot).round().astype(int), [ox & 0x3F, oy & 0x3F])
-                    bitmap = font._render_glyph(index, flags, agg.RenderMode.NORMAL)
-                    hit = (np.array(bitmap.buffer), bitmap.left, bitmap.top)
-                    cache[key] = hit
-                buf, left, top = hit
-                left += ox >> 6
-                top += oy >> 6
-                self._renderer.draw_text_image(buf, left, height - top + buf.shape[0], 0, gc)
-            return None
-
-        def _get_font_height_metrics(self, prop):
-            # as matplotlib's Text._get_layout computes them from the font's tables
-            key = (prop_key(prop), self.dpi)
-            hit = self._heights.get(key)
-            if hit is None:
-                font = agg.get_font(agg._fontManager._find_fonts_by_props(prop))
-                hit = (None, None, None)
-                for table_name, gap, asc, desc in (
-                    ("OS/2", "sTypoLineGap", "sTypoAscender", "sTypoDescender"),
-                    ("hhea", "lineGap", "ascent", "descent"),
-                ):
-                    table = font.get_sfnt_table(table_name)
-                    if table is None:
-                        continue
-                    units_per_em = font.get_sfnt_table("head")["unitsPerEm"]
-                    scale = 1 / units_per_em * prop.get_size_in_points() * self.dpi / 72
-                    hit = (table[asc] * scale, -table[desc] * scale, table[gap] * scale)
-                    break
-                self._heights[key] = hit
-            return hit
-
-        def draw_text(self, gc, x, y, s, prop, angle, ismath=False, mtext=None):
-            if ismath or mtext is None:
-                return super().draw_text(gc, x, y, s, prop, angle, ismath, mtext)
-            features = mtext.get_fontfeatures()
-            language = mtext.get_language()
-            flags = agg.get_hinting_flag()
-            key = (s, prop_key(prop), self.dpi, flags, features, language)
-            try:
-                glyphs = self._layouts.get(key)
-            except TypeError:  # features or language given as a list: not cached
-                return super().draw_text(gc, x, y, s, prop, angle, ismath, mtext)
-            if glyphs is None:
-                if len(self._layouts) >= _TEXT_CACHE:
-                    self._layouts.clear()
-                font = self._prepare_font(prop)
-                size = prop.get_size_in_points()
-                items = font._layout(s, flags=flags, features=features, language=language)
-                glyphs = tuple(
-                    (it.ft_object, size, it.glyph_index, 0, 1, it.x, it.y) for it in items
-                )
-                self._layouts[key] = glyphs
-            self._draw_text_glyphs_and_boxes(gc, x, y, angle, glyphs, [])
-            return None
-
-    renderer_class = _Renderer if fast else RendererAgg
-
-    class _Canvas(FigureCanvasAgg):
-        def get_renderer(self):
-            w, h = self.get_width_height(physical=True)
-            key = w, h, self.figure.dpi
-            if self._lastKey != key:
-                if isinstance(getattr(self, "renderer", None), renderer_class):
-                    self.renderer.__init__(w, h, self.figure.dpi)  # the same object
-                else:
-                    self.renderer = renderer_class(w, h, self.figure.dpi)
-                self._lastKey = key
-            return self.renderer
-
-    return _Canvas
-
-
 def _slice_figure():
     """Return this process's slice figure and axes, emptied (made once, then reused).
 
@@ -258,10 +101,11 @@ def _slice_figure():
     """
     if not _SLICE_FIGURE:
         _plt()
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
         fig = Figure(figsize=(_SLICE_WIDTH, _SLICE_WIDTH * 0.66), dpi=_SLICE_DPI)
-        _canvas_class()(fig)
+        FigureCanvasAgg(fig)
         ax = fig.add_axes(_SLICE_AXES)
         ax.set_aspect("equal")
         from matplotlib.ticker import MaxNLocator
@@ -271,83 +115,11 @@ def _slice_figure():
             axis.set_major_locator(MaxNLocator(6))
         _SLICE_FIGURE.extend([fig, ax])
     fig, ax = _SLICE_FIGURE
-    # (the legend is texts, lines and a frame of the axes: see _slice_legend)
-    for artist in [*ax.lines, *ax.collections, *ax.texts, *ax.patches]:
+    for artist in [*ax.lines, *ax.collections]:
         artist.remove()
+    if ax.legend_ is not None:
+        ax.legend_.remove()
     return fig, ax
-
-
-# the slice legend's layout, in points (as matplotlib's legend at font size 7): the
-# font size, the row pitch, the handle's length, the gap to the label, the padding
-_LEGEND_FONT = 7.0
-_LEGEND_PITCH = 11.9
-_LEGEND_HANDLE = 14.0
-_LEGEND_GAP = 5.6
-_LEGEND_PAD = 4.0
-
-
-def _slice_legend(fig, ax, handles: list) -> None:
-    """Draw a legend of ``handles`` (labelled Line2D) beside the axes, as plain artists.
-
-    It looks as matplotlib's (``loc="upper left"`` at ``bbox_to_anchor=(1.02, 1)``,
-    font size 7, a faint frame), at a third of the cost: a Legend lays out its rows as
-    nested boxes, measured anew at every draw, a third of a slice figure's time. Rows
-    here are a fixed pitch apart: a handle (a line, or a marker at its middle) and a
-    text, in points from the anchor.
-    """
-    from matplotlib.patches import Rectangle
-    from matplotlib.transforms import Affine2D, ScaledTranslation
-
-    # points from the anchor (1.02, 1) of the axes
-    pts = (
-        Affine2D().scale(1 / 72) + fig.dpi_scale_trans + ScaledTranslation(1.02, 1.0, ax.transAxes)
-    )
-    x0, x1 = _LEGEND_PAD, _LEGEND_PAD + _LEGEND_HANDLE
-    texts = []
-    for i, h in enumerate(handles):
-        y = -_LEGEND_PAD - (i + 0.5) * _LEGEND_PITCH
-        if h.get_linestyle() in ("None", "", " "):
-            h.set_data([(x0 + x1) / 2], [y])  # a marker, or nothing ("and 3 more")
-        else:
-            h.set_data([x0, x1], [y, y])
-        h.set_transform(pts)
-        h.set_clip_on(False)
-        h.set_zorder(6)
-        ax.add_line(h)
-        t = ax.text(
-            x1 + _LEGEND_GAP,
-            y,
-            h.get_label(),
-            transform=pts,
-            fontsize=_LEGEND_FONT,
-            va="center_baseline",
-            clip_on=False,
-            zorder=6,
-        )
-        texts.append(t)
-    # the frame: as wide as the longest label (measured with the settings the figure
-    # is drawn with: matplotlib caches the metrics, whatever the hinting)
-    import matplotlib
-
-    r = fig.canvas.get_renderer()
-    with matplotlib.rc_context(_TEXT_RC):
-        width = max((t.get_window_extent(r).width for t in texts), default=0.0)
-    width *= 72 / fig.dpi
-    height = 2 * _LEGEND_PAD + len(handles) * _LEGEND_PITCH
-    ax.add_patch(
-        Rectangle(
-            (0.0, -height),
-            x1 + _LEGEND_GAP + width + _LEGEND_PAD,
-            height,
-            transform=pts,
-            facecolor="white",
-            edgecolor="0.8",
-            linewidth=0.8,
-            alpha=0.8,
-            clip_on=False,
-            zorder=5,
-        )
-    )
 
 
 def plot_slice(
@@ -481,7 +253,9 @@ def plot_slice(
     # a fixed title position: the automatic one measures every tick label first
     ax.set_title(title or "slice reconstruction", y=1.0, pad=6)
     # beside the axes, so that it never hides a curve
-    _slice_legend(fig, ax, handles)
+    ax.legend(
+        handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, framealpha=0.8
+    )
     _save_png(fig, path, inks=inks)
 
 
@@ -500,7 +274,8 @@ def _save_png(fig, path: str | os.PathLike, *, inks: list | None = None) -> None
     from PIL import Image
 
     canvas = fig.canvas
-    with matplotlib.rc_context(_TEXT_RC):
+    # unhinted glyphs: a sixth less drawing time for text barely softer at 100 dpi
+    with matplotlib.rc_context({"text.hinting": "none"}):
         canvas.draw()
     size = canvas.get_width_height(physical=True)
     img = Image.frombuffer("RGBA", size, canvas.buffer_rgba(), "raw", "RGBA", 0, 1)

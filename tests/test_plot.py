@@ -21,7 +21,7 @@ def test_same_object_same_colour_in_every_slice_and_named_in_the_legend(tmp_path
     plot.plot_slice(tmp_path / "a.png", pts, a, objects=[4, 7])
     _, ax = plot._SLICE_FIGURE
     first = dict(zip([4, 7], _contour_colours(ax), strict=True))
-    labels_a = [t.get_text() for t in ax.texts]
+    labels_a = [t.get_text() for t in ax.get_legend().get_texts()]
     # the next slice lists them the other way round, with a hole in object 4
     b = [a[1], a[0], Contour(ring(-30, 0, 4, ccw=False), closed=True, depth=1, parent=1)]
     plot.plot_slice(tmp_path / "b.png", pts, b, objects=[7, 4, 4])
@@ -32,7 +32,7 @@ def test_same_object_same_colour_in_every_slice_and_named_in_the_legend(tmp_path
         first[4],
         first[7],
     ]
-    labels_b = [t.get_text() for t in ax.texts]
+    labels_b = [t.get_text() for t in ax.get_legend().get_texts()]
     assert "object 4: contour 0 (closed)" in labels_a and "object 7: contour 1 (closed)" in labels_a
     # in object order, whatever the contours' order in the slice; the hole named as one
     assert [t for t in labels_b if t.startswith("object")] == [
@@ -78,48 +78,3 @@ def test_slice_png_keeps_the_figure_s_colours(tmp_path):
         where = np.all(drawn == ink, axis=-1)
         assert where.sum() > 20
         assert np.all(png[where] == ink)
-
-
-def test_supports_are_drawn_only_when_given_and_the_next_figure_drops_them(tmp_path):
-    rng = np.random.default_rng(3)
-    pts = noisy_ring(rng, r=40.0)
-    res = reconstruct_slice(pts)
-
-    def kinds():
-        _, ax = plot._SLICE_FIGURE
-        labels = [t.get_text() for t in ax.texts]
-        ellipses = [c for c in ax.collections if type(c).__name__ == "EllipseCollection"]
-        return len(ellipses), [t for t in labels if "support" in t]
-
-    plot.plot_slice(tmp_path / "full.png", pts, res.contours, fragments=res.trace.fragments)
-    n, labels = kinds()
-    assert n >= 1 and labels and labels[0].endswith(("disk support", "disk supports"))
-    # the reused figure keeps nothing of the one before
-    plot.plot_slice(tmp_path / "basic.png", pts, res.contours)
-    assert kinds() == (0, [])
-
-
-def test_slice_canvas_draws_the_same_pixels_as_matplotlib_s(tmp_path):
-    # the slice canvas caches text layout and metrics: never at the cost of a pixel
-    import matplotlib
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    rng = np.random.default_rng(5)
-    pts = np.vstack([noisy_ring(rng, r=50.0), noisy_ring(rng, r=20.0, cx=4.0)])
-    res = reconstruct_slice(pts)
-    # a taller figure first: the renderer is resized in place for the next one
-    plot.plot_slice(tmp_path / "tall.png", pts * [1, 3], res.contours, title="tall")
-    plot.plot_slice(
-        tmp_path / "a.png", pts, res.contours, fragments=res.trace.fragments, title="slice 1"
-    )
-    fig, _ = plot._SLICE_FIGURE
-    cached = np.asarray(fig.canvas.buffer_rgba()).copy()
-    try:
-        FigureCanvasAgg(fig)
-        with matplotlib.rc_context(plot._TEXT_RC):
-            fig.canvas.draw()
-        plain = np.asarray(fig.canvas.buffer_rgba())
-        assert plain.shape == cached.shape
-        assert np.array_equal(plain, cached)
-    finally:
-        plot._canvas_class()(fig)
