@@ -40,6 +40,12 @@ def contour_ring():
 # ---------------------------------------------------------------- meshes: independent checks
 
 
+def closed_region(curves):
+    """The even-odd region of (points, closed) curves, every one of them closed."""
+    assert all(c for _, c in curves), "every curve is closed"
+    return even_odd_region([p for p, _ in curves])
+
+
 def self_intersecting_faces(mesh):
     """Faces of ``mesh`` that intersect another face other than along a shared edge.
 

@@ -8,6 +8,8 @@ import shapely
 from ellipca_cli.topology.closure import OpenEnd
 from ellipca_cli.topology.enclose import enclose_leftovers
 
+from .conftest import closed_region
+
 BAND, DELTA = 0.5, 0.5
 
 # a square whose contour cut its top-right corner off
@@ -18,14 +20,6 @@ def _end(p, reason):
     return OpenEnd(tuple(p[0]), tuple(p[-1]), reason)
 
 
-def _region(curves):
-    geom = shapely.Polygon()
-    for p, c in curves:
-        assert c, "every curve is closed"
-        geom = shapely.symmetric_difference(geom, shapely.Polygon(p))
-    return geom
-
-
 def test_a_second_trace_round_a_cut_corner_gives_the_corner_back():
     # it starts inside the contour and ends on its far side: its chord crosses the cut
     corner = np.array([[19.0, 10], [20.2, 12], [20.2, 20.2], [12, 20.2], [10, 19]])
@@ -33,7 +27,7 @@ def test_a_second_trace_round_a_cut_corner_gives_the_corner_back():
         [(CUT, True), (corner, False)], [_end(corner, "crosses")], band=BAND, delta=DELTA
     )
     assert n == 1 and len(out) == 1
-    reg = _region(out)
+    reg = closed_region(out)
     assert reg.contains(shapely.Point(19.5, 19.5)), "the corner is material again"
     square = shapely.box(0, 0, 20, 20)
     assert reg.symmetric_difference(square).area < 0.05 * square.area
@@ -47,7 +41,7 @@ def test_a_loop_that_curls_past_its_start_closes_into_its_loop():
     out, n = enclose_leftovers([(p, False)], [_end(p, "not_simple")], band=BAND, delta=DELTA)
     assert n == 1 and len(out) == 1
     disk = shapely.Point(0, 0).buffer(10, quad_segs=32)
-    assert _region(out).symmetric_difference(disk).area < 0.03 * disk.area
+    assert closed_region(out).symmetric_difference(disk).area < 0.03 * disk.area
 
 
 def test_a_hole_boundary_inside_the_material_is_cut_out():
@@ -60,7 +54,7 @@ def test_a_hole_boundary_inside_the_material_is_cut_out():
         [(big, True), (hole, False)], [_end(hole, "not_simple")], band=BAND, delta=DELTA
     )
     assert n == 1 and len(out) == 2
-    reg = _region(out)
+    reg = closed_region(out)
     assert not reg.contains(shapely.Point(0, 0)) and reg.contains(shapely.Point(20, 20))
     assert abs(reg.area - (60**2 - np.pi * 64)) < 0.03 * np.pi * 64
 

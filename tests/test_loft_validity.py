@@ -298,16 +298,21 @@ def test_sdf_mesh_of_the_truths_is_free_of_self_intersections(stacks, name):
     assert_valid(loft(cs, z, method="sdf", sdf_resolution=96).mesh)
 
 
-def _ant_slices():
-    # the closed contours of a reconstruction of pyvista's ant, 16 slices along z
-    # (surface samples; bench/cloud_roundtrip.py), as the run lofted them
-    data = np.load(Path(__file__).parent / "data" / "ant_dome_slices.npz")
+def _saved_slices(name):
+    """A stack of closed contours saved as tests/data/NAME (``z``, and ``sKK_J`` rings)."""
+    data = np.load(Path(__file__).parent / "data" / name)
     z = data["z"]
     cs = [
         nest([data[k] for k in sorted(data.files) if k.startswith(f"s{i:02d}_")])
         for i in range(len(z))
     ]
     return cs, z
+
+
+def _ant_slices():
+    # the closed contours of a reconstruction of pyvista's ant, 16 slices along z
+    # (surface samples; bench/cloud_roundtrip.py), as the run lofted them
+    return _saved_slices("ant_dome_slices.npz")
 
 
 def test_domes_over_reconstructed_ant_slices_close():
@@ -370,13 +375,7 @@ def test_domes_over_islands_capped_on_both_sides(seed):
 def _pelvis_split_edge_slices():
     # the contours of a 6-slice reconstructed pelvis stack (z = -9 ... 9), as the run
     # lofted them: slice 0 has an outer ring of 78 vertices and two holes of 42 and 46
-    data = np.load(Path(__file__).parent / "data" / "pelvis_split_edge_caps.npz")
-    z = data["z"]
-    cs = [
-        nest([data[k] for k in sorted(data.files) if k.startswith(f"s{i:02d}_")])
-        for i in range(len(z))
-    ]
-    return cs, z
+    return _saved_slices("pelvis_split_edge_caps.npz")
 
 
 @pytest.mark.parametrize("caps", ["flat", "dome", "dome fallen back to flat"])

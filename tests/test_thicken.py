@@ -7,6 +7,8 @@ import shapely
 from ellipca_cli.topology.closure import OpenEnd
 from ellipca_cli.topology.thicken import thicken_slivers
 
+from .conftest import closed_region
+
 BAND, NOISE, DELTA = 0.5, 0.2, 0.5
 
 
@@ -24,14 +26,6 @@ def _sliver(p):
 SQUARE = np.array([[0.0, 0], [20, 0], [20, 20], [0, 20]])
 
 
-def _region(curves):
-    geom = shapely.Polygon()
-    for p, c in curves:
-        assert c, "every curve is closed"
-        geom = shapely.symmetric_difference(geom, shapely.Polygon(p))
-    return geom
-
-
 def test_a_thin_section_outside_the_material_becomes_a_loop_around_its_two_sides():
     mid = np.array([[25.0, 10], [35, 10]])
     pts = np.vstack([_rows(0, 20, [0, 20]), _rows(25, 35, [9.6, 10.4])])
@@ -39,7 +33,7 @@ def test_a_thin_section_outside_the_material_becomes_a_loop_around_its_two_sides
         [(SQUARE, True), (mid, False)], pts, [_sliver(mid)], band=BAND, noise=NOISE, delta=DELTA
     )
     assert n == 1 and len(out) == 2
-    leg = _region([c for c in out if not np.array_equal(c[0], SQUARE)])
+    leg = closed_region([c for c in out if not np.array_equal(c[0], SQUARE)])
     # the two sides lie 0.4 off the middle: the loop holds them, not much more
     side = _rows(25, 35, [9.6, 10.4])
     assert shapely.contains_xy(leg.buffer(NOISE), side[:, 0], side[:, 1]).mean() >= 0.95
@@ -54,7 +48,7 @@ def test_a_thin_section_touching_a_contour_is_joined_to_it():
         [(SQUARE, True), (mid, False)], pts, [_sliver(mid)], band=BAND, noise=NOISE, delta=DELTA
     )
     assert n == 1 and len(out) == 1, "one body: the square with its leg"
-    reg = _region(out)
+    reg = closed_region(out)
     assert reg.contains(shapely.Point(27, 10)) and reg.contains(shapely.Point(10, 10))
 
 
@@ -67,7 +61,7 @@ def test_a_slot_inside_the_material_is_cut_out_and_opened_through_the_boundary()
         [(SQUARE, True), (mid, False)], pts, [_sliver(mid)], band=BAND, noise=NOISE, delta=DELTA
     )
     assert n == 1 and len(out) == 1, "the slot opens the square: one U, no hole"
-    reg = _region(out)
+    reg = closed_region(out)
     assert not reg.contains(shapely.Point(10, 15)), "the slot is empty"
     assert not reg.contains(shapely.Point(10, 19.9)), "the slot is open at the top"
     assert reg.contains(shapely.Point(5, 15)) and reg.contains(shapely.Point(15, 15))
