@@ -352,8 +352,32 @@ def even_odd_region(rings: list[np.ndarray]):
         if len(r) < 3:
             continue
         p = filled(r)
-        geom = p if geom is None else shapely.symmetric_difference(geom, p)
-    return shapely.Polygon() if geom is None else geom
+        geom = p if geom is None else polygonal(shapely.symmetric_difference(geom, p))
+    return shapely.Polygon() if geom is None else polygonal(geom)
+
+
+def polygonal(geom):
+    """The polygonal part of a shapely geometry (a Polygon or MultiPolygon, maybe empty).
+
+    Overlays of regions that share an edge can come back as a GeometryCollection holding
+    that edge as a line; a collection has no boundary, so region code keeps only the
+    polygons.
+
+    Examples
+    --------
+    >>> import shapely
+    >>> g = shapely.GeometryCollection([shapely.box(0, 0, 1, 1), shapely.LineString([(2, 0), (3, 0)])])
+    >>> polygonal(g).geom_type, polygonal(g).area
+    ('Polygon', 1.0)
+    """
+    import shapely
+
+    if geom is None or geom.is_empty:
+        return shapely.Polygon()
+    if geom.geom_type in ("Polygon", "MultiPolygon"):
+        return geom
+    parts = [g for g in shapely.get_parts(geom) if g.geom_type in ("Polygon", "MultiPolygon")]
+    return shapely.union_all(parts) if parts else shapely.Polygon()
 
 
 def inradius(geom) -> float:

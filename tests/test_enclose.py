@@ -33,6 +33,18 @@ def test_a_second_trace_round_a_cut_corner_gives_the_corner_back():
     assert reg.symmetric_difference(square).area < 0.05 * square.area
 
 
+def test_a_contour_with_a_zero_width_spike_does_not_break_the_region_overlay():
+    # a spike out and back along one edge fills to a polygon plus a line (a collection,
+    # which has no boundary): the material must stay a region
+    spiked = np.array([[0.0, 0], [10, 0], [10, -5], [10, 0], [20, 0], [20, 14], [14, 20], [0, 20]])
+    corner = np.array([[19.0, 10], [20.2, 12], [20.2, 20.2], [12, 20.2], [10, 19]])
+    out, n = enclose_leftovers(
+        [(spiked, True), (corner, False)], [_end(corner, "crosses")], band=BAND, delta=DELTA
+    )
+    assert n == 1 and len(out) == 1
+    assert closed_region(out).contains(shapely.Point(19.5, 19.5))
+
+
 def test_a_loop_that_curls_past_its_start_closes_into_its_loop():
     # a circle traced a little more than once round: its chord crosses the curve
     t = np.linspace(0.0, 2 * np.pi + 0.6, 60)

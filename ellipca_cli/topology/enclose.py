@@ -43,7 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..contour import polyline_length
-from ..geometry import even_odd_region
+from ..geometry import even_odd_region, polygonal
 from ..params import Tuning
 from .closure import OpenEnd
 from .curves import Curve, replace_by_region
@@ -134,7 +134,7 @@ def enclose_leftovers(
         inside = not material.is_empty and np.count_nonzero(
             shapely.contains(material, verts)
         ) > 0.5 * len(p)
-        merged = (shapely.difference if inside else shapely.union)(material, region)
+        merged = polygonal((shapely.difference if inside else shapely.union)(material, region))
         # the new boundary beyond the band of the curve and the old contours is the
         # chord's own: it must be short
         known = shapely.union(line, material.boundary).buffer(band, quad_segs=4)
