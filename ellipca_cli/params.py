@@ -400,6 +400,25 @@ class Tuning:
     small_keep : float
         A loop kept clear of the other curves must keep this fraction of its ellipse's
         area; less means it belongs to them (0.6).
+
+    Closed mode: a coarser scale
+
+    coarse_factors : tuple of float
+        When a slice in closed mode still has a curve that cannot close, and δ was
+        estimated (not given), it is traced again with δ this many times the estimate,
+        coarsest last, and the first trace whose curves all close is kept. δ is a median
+        over the sample's points, so a dense part holds it down: a mesh's vertices
+        projected into a slab put rungs of dozens of points across each wall, 50:1
+        denser than the wall's own spacing, and the trace at δ follows each rung. A
+        coarser δ sees the wall. The factors double from 1.5, the least step that
+        changes the trace, up to the 50:1 of such rungs (1.5, 3, 6, 12, 24, 48); () turns
+        the retry off. The retry also stops at the first coarser trace that must fit a
+        section whole: its support has outgrown the curves.
+    coarse_max_radius : float
+        No coarser trace whose support radius would exceed this fraction of the sample's
+        diameter D (bounding-box diagonal): a circle of diameter D holds 2πD/R steps of
+        half a support, about 25 at R = D/4, which a closed curve needs at the least
+        (0.25).
     """
 
     max_radius_factor: float = 64.0
@@ -454,6 +473,8 @@ class Tuning:
     small_min_aspect: float = 0.2
     small_min_sectors: int = 9
     small_keep: float = 0.6
+    coarse_factors: tuple[float, ...] = (1.5, 3.0, 6.0, 12.0, 24.0, 48.0)
+    coarse_max_radius: float = 0.25
     shallow_crossing_deg: float = 30.0
     spur_explained: float = 0.9
     spur_max_length: float = 6.0

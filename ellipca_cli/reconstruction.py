@@ -12,7 +12,7 @@ would shadow.)
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -41,12 +41,16 @@ class SliceResult:
     integration : IntegrationResult
     refinement : RefineResult or None
         What the refinement did (None when it was off); ``contours`` are its output.
+    coarse : float
+        δ of this trace over the slice's estimate: 1, or the factor of
+        ``Tuning.coarse_factors`` whose trace closed every curve (closed mode).
     """
 
     contours: list[Contour]
     trace: TraceResult
     integration: IntegrationResult
     refinement: RefineResult | None = None
+    coarse: float = 1.0
 
     @property
     def stats(self) -> dict:
@@ -55,7 +59,11 @@ class SliceResult:
         s.update(self.integration.stats)
         sc = self.trace.scale
         s.update(
-            delta=sc.delta, noise=sc.noise, radius=sc.radius, lower_bound=self.trace.lower_bound
+            delta=sc.delta,
+            noise=sc.noise,
+            radius=sc.radius,
+            lower_bound=self.trace.lower_bound,
+            coarse=self.coarse,
         )
         if self.refinement is not None:
             s.update(
@@ -78,6 +86,10 @@ def reconstruct_slice(
 ) -> SliceResult:
     """Trace and integrate one slice, keeping every intermediate result.
 
+    In closed mode, when a curve is left open and δ was estimated rather than given, the
+    slice is traced again at the coarser scales of ``Tuning.coarse_factors`` and the
+    first trace whose curves all close is kept (``SliceResult.coarse`` says which).
+
     Parameters
     ----------
     points : ndarray of shape (N, 2)
@@ -91,22 +103,40 @@ def reconstruct_slice(
     -------
     SliceResult
     """
-    tr = trace_result if trace_result is not None else trace(points, params=trace_params)
-    sc = tr.scale
-    pts = validate_points(points)
-    ig = integrate(
-        [f.points for f in tr.fragments],
-        radius=sc.radius,
-        band=max(2.0 * sc.noise, sc.delta),
-        params=topology_params,
-        reference=reference,
-        points=pts,
-        delta=sc.delta,
-        noise=sc.noise,
-    )
     gp = topology_params or TopologyParams()
+    pts = validate_points(points)
+    tr = trace_result if trace_result is not None else trace(points, params=trace_params)
+    ig = _integrate(pts, tr, gp, reference)
+    tp = trace_params or TraceParams()
+    coarse = 1.0
+    if (
+        gp.closed
+        and trace_result is None
+        and tp.delta is None
+        and tp.radius is None
+        and any(not c.closed for c in ig.contours)
+    ):
+        # closed mode with a curve left open, δ estimated: try coarser scales (Tuning.
+        # coarse_factors says why), keep the first whose curves all close, and stop
+        # where the support outgrows the slice or a section must be fitted whole
+        diameter = float(np.hypot(*np.ptp(pts, axis=0)))
+        for f in gp.tuning.coarse_factors:
+            if f * tr.scale.radius > gp.tuning.coarse_max_radius * diameter:
+                break
+            tr2 = trace(points, params=replace(tp, delta=f * tr.scale.delta))
+            if tr2.scale.radius > gp.tuning.coarse_max_radius * diameter:
+                break
+            ig2 = _integrate(pts, tr2, gp, reference)
+            if ig2.fitted:
+                # a cluster too small for the coarse support: the scale has outgrown
+                # the curves, and coarser ones only see blobs
+                break
+            if ig2.contours and all(c.closed for c in ig2.contours):
+                tr, ig, coarse = tr2, ig2, f
+                break
     if not gp.refine:
-        return SliceResult(ig.contours, tr, ig)
+        return SliceResult(ig.contours, tr, ig, coarse=coarse)
+    sc = tr.scale
     rf = refine_contours(
         ig.contours,
         pts,
@@ -115,9 +145,24 @@ def reconstruct_slice(
         fixed=ig.fitted,
         tuning=gp.tuning,
     )
-    return SliceResult(rf.contours, tr, ig, rf)
+    return SliceResult(rf.contours, tr, ig, rf, coarse=coarse)
 
 
+def _integrate(
+    pts: np.ndarray, tr: TraceResult, gp: TopologyParams, reference: object | None
+) -> IntegrationResult:
+    """Integrate one trace's fragments at the trace's own scale."""
+    sc = tr.scale
+    return integrate(
+        [f.points for f in tr.fragments],
+        radius=sc.radius,
+        band=max(2.0 * sc.noise, sc.delta),
+        params=gp,
+        reference=reference,
+        points=pts,
+        delta=sc.delta,
+        noise=sc.noise,
+    )
 def reconstruct(points: np.ndarray, **params: object) -> list[Contour]:
     """Reconstruct the curves of one noisy planar slice sample as a 1-manifold.
 

@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 
 from ellipca_cli.geometry import filled
 from ellipca_cli.params import TopologyParams
-from ellipca_cli.reconstruction import reconstruct
+from ellipca_cli.reconstruction import reconstruct, reconstruct_slice
 from ellipca_cli.synth import sample_random_positions
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
@@ -416,6 +416,21 @@ def test_no_slice_lost_for_want_of_a_closure(stack):
             wrong.append(f"{name}: {s.reason}")
     assert not lost, f"{len(lost)} slices without a closed contour or with open curves: {lost}"
     assert not wrong, f"{len(wrong)} slices wrong: " + "; ".join(wrong)
+
+
+@pytest.mark.parametrize("source", ["holes_plate", "slotted_plate"])
+def test_a_cad_parts_vertices_cut_across_its_walls_still_close(source):
+    # slabs across the plates (axis x) hold the hole walls' vertex rings as short rungs,
+    # dozens of points each, 50:1 denser than the walls' own spacing: the slice's δ
+    # comes from the rungs, and a trace at that δ follows each rung. Closed mode must
+    # still close every curve (the coarser trace of Tuning.coarse_factors sees the wall)
+    lost = []
+    for c in C.mesh_stack("cad", source, "vertices", "x", 0, slabs=8):
+        r = reconstruct_slice(c.points, topology_params=TopologyParams(closed=True))
+        n_open = sum(not k.closed for k in r.contours)
+        if n_open or not r.contours:
+            lost.append(f"slab {c.meta['slab']}: {n_open} open")
+    assert not lost, f"{len(lost)} slabs with no closed contour or an open curve: {lost}"
 
 
 # ---------------------------------------------------------------- property
