@@ -357,7 +357,7 @@ def even_odd_region(rings: list[np.ndarray]):
 
 
 def polygonal(geom):
-    """The polygonal part of a shapely geometry (a Polygon or MultiPolygon, maybe empty).
+    """Return the polygonal part of a shapely geometry (a (Multi)Polygon, maybe empty).
 
     Overlays of regions that share an edge can come back as a GeometryCollection holding
     that edge as a line; a collection has no boundary, so region code keeps only the
@@ -366,7 +366,8 @@ def polygonal(geom):
     Examples
     --------
     >>> import shapely
-    >>> g = shapely.GeometryCollection([shapely.box(0, 0, 1, 1), shapely.LineString([(2, 0), (3, 0)])])
+    >>> line = shapely.LineString([(2, 0), (3, 0)])
+    >>> g = shapely.GeometryCollection([shapely.box(0, 0, 1, 1), line])
     >>> polygonal(g).geom_type, polygonal(g).area
     ('Polygon', 1.0)
     """
