@@ -163,6 +163,8 @@ def _integrate(
         delta=sc.delta,
         noise=sc.noise,
     )
+
+
 def reconstruct(points: np.ndarray, **params: object) -> list[Contour]:
     """Reconstruct the curves of one noisy planar slice sample as a 1-manifold.
 
