@@ -93,3 +93,36 @@ def test_only_curves_reported_as_slivers_are_thickened():
     other = OpenEnd(tuple(mid[0]), tuple(mid[-1]), "crosses")
     out, n = thicken_slivers(curves, pts, [other], band=BAND, noise=NOISE, delta=DELTA)
     assert n == 0 and out is curves
+
+
+def _clustered_rows(x0, x1, ys, step=1.0, per=6, spread=0.01):
+    """Rows of clusters: `per` near-duplicate points every `step` (a mesh's vertices)."""
+    rng = np.random.default_rng(3)
+    x = np.arange(x0, x1 + 1e-9, step)
+    rows = []
+    for y in ys:
+        c = np.repeat(np.column_stack([x, np.full(len(x), y)]), per, axis=0)
+        rows.append(c + rng.uniform(-spread, spread, c.shape))
+    return np.vstack(rows)
+
+
+def test_the_gap_rule_counts_in_the_curves_own_spacing_not_the_slices_delta():
+    # a thin leg sampled as clusters of near-duplicates 1 apart: the slice's δ (set by
+    # the clusters, 0.02) is 50 times below the leg's own spacing; its points run on
+    # without a gap in their own spacing, so it is thin, not a jump
+    mid = np.array([[25.0, 10], [35, 10]])
+    pts = np.vstack([_clustered_rows(0, 20, [0, 20]), _clustered_rows(25, 35, [9.6, 10.4])])
+    curves = [(SQUARE, True), (mid, False)]
+    out, n = thicken_slivers(curves, pts, [_sliver(mid)], band=BAND, noise=0.01, delta=0.02)
+    assert n == 1 and all(c for _, c in out)
+
+
+def test_a_gap_of_several_own_spacings_still_stops_a_clustered_sliver():
+    # the same leg with 6 of its clusters missing in the middle: a jump across a gap
+    mid = np.array([[25.0, 10], [35, 10]])
+    leg = _clustered_rows(25, 35, [9.6, 10.4])
+    leg = leg[(leg[:, 0] < 27.5) | (leg[:, 0] > 33.5)]
+    pts = np.vstack([_clustered_rows(0, 20, [0, 20]), leg])
+    curves = [(SQUARE, True), (mid, False)]
+    out, n = thicken_slivers(curves, pts, [_sliver(mid)], band=BAND, noise=0.01, delta=0.02)
+    assert n == 0 and out is curves

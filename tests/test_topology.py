@@ -312,6 +312,34 @@ def test_a_spur_between_two_branches_is_dropped_a_lone_arc_is_kept():
     assert not any(np.allclose(p[:, 1], 0.0) for p in kept)
 
 
+def test_a_second_trace_a_step_beside_a_closed_contour_of_clustered_vertices_is_dropped():
+    # a square sampled as clusters of near-duplicates 1 apart (a mesh's vertices): the
+    # band (0.02) is far below the spacing, and a second, open trace of one side runs
+    # half a step beside it. Once the slice is closed, each curve explains the points
+    # within its own step, so the second trace explains nothing new and goes; an open
+    # arc with points of its own stays
+    from ellipca_cli.topology.cleanup import _drop_spurs
+
+    rng = np.random.default_rng(5)
+    side = np.arange(0.0, 20.0, 1.0)
+    ring = np.vstack(
+        [
+            np.column_stack([side, np.zeros_like(side)]),
+            np.column_stack([np.full_like(side, 20.0), side]),
+            np.column_stack([20.0 - side, np.full_like(side, 20.0)]),
+            np.column_stack([np.zeros_like(side), 20.0 - side]),
+        ]
+    )
+    arc = np.column_stack([np.arange(0.0, 15.0, 1.0), np.full(15, 40.0)])
+    pts = np.vstack([np.repeat(ring, 5, axis=0), np.repeat(arc, 5, axis=0)])
+    pts = pts + rng.uniform(-0.01, 0.01, pts.shape)
+    second = np.column_stack([np.arange(2.0, 18.0, 1.0), np.full(16, 0.5)])
+    curves = [(ring, True), (second, False), (arc, False)]
+    out, dropped = _drop_spurs(curves, pts, 0.02, 0.1, any_length=True)
+    assert dropped == 1
+    assert [len(p) for p, _ in out] == [len(ring), len(arc)]
+
+
 def test_reconstruct_takes_points_of_one_plane_with_their_z():
     t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
     xy = np.column_stack([30 * np.cos(t), 30 * np.sin(t)])
