@@ -479,3 +479,29 @@ def test_a_loop_traced_past_its_start_through_a_sparse_stretch_closes():
     assert [c for _, c in res.curves] == [True], res.unclosed
     ring = shapely.LinearRing(res.curves[0][0])
     assert ring.is_simple and abs(shapely.Polygon(ring).area / (np.pi * 400) - 1) < 0.03
+
+
+# a plate's boundary traced from the top of a slot's wall, down the slot, round the
+# plate, and on across the slot's mouth: the end runs beside the stretch after the slot
+_SLOTTED = np.array(
+    [[10.0, 24], [10, 10], [13, 10], [13, 25], [40, 25], [40, 0], [0, 0], [0, 25], [10, 25]]
+    + [[15, 25.05]]
+)
+
+
+def test_an_end_run_across_a_slots_mouth_does_not_cut_the_slot_away():
+    from ellipca_cli.topology.closure import _close_overlap
+
+    # the head the overlap rule would cut is the slot's walls, 10 from the rest of the
+    # ring: not a stretch traced twice, so the curve is not closed that way
+    assert _close_overlap(_SLOTTED, 0.5, 2.0, []) is None
+
+
+def test_a_head_traced_twice_is_cut_where_another_curve_runs_beside_it():
+    from ellipca_cli.topology.closure import _close_overlap
+
+    # the same head, with another curve along the slot's walls: it was traced twice
+    twin = shapely.LineString(_SLOTTED[:4] + [0.2, 0.0])
+    ring = _close_overlap(_SLOTTED, 0.5, 2.0, [twin])
+    assert ring is not None and len(ring) == len(_SLOTTED) - 4
+    assert shapely.LinearRing(ring).is_simple

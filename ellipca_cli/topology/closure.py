@@ -282,9 +282,14 @@ def _end_step(p: np.ndarray, at_start: bool, k: int = 4) -> float:
 
 def _overlaps(opened, done, band, R, kinds) -> list[np.ndarray]:
     """Close the curves whose ends overlap (into ``done``); return the others."""
+    import shapely
+
     rest = []
-    for p in opened:
-        ring = _close_overlap(p, band, R)
+    lines = [shapely.LineString(q) if len(q) >= 2 else None for q in opened]
+    lines += [shapely.LineString(q) for q, _ in done if len(q) >= 2]
+    for i, p in enumerate(opened):
+        others = [g for j, g in enumerate(lines) if j != i and g is not None]
+        ring = _close_overlap(p, band, R, others)
         if ring is None:
             rest.append(p)
         else:
@@ -293,14 +298,19 @@ def _overlaps(opened, done, band, R, kinds) -> list[np.ndarray]:
     return rest
 
 
-def _close_overlap(p: np.ndarray, band: float, R: float) -> np.ndarray | None:
+def _close_overlap(
+    p: np.ndarray, band: float, R: float, others: list | None = None
+) -> np.ndarray | None:
     """Cut a loop whose end runs on along its own start to a simple ring (None: not so).
 
     Two directions traced from one seed on a closed curve can both run past each other
     before they stop, and a chain of joined pieces can end alongside its own start: the
     end then lies within the noise band of the curve's first stretch, heading the same
-    way. The doubled head (up to the point beside the end) goes and the rest closes.
-    Tried for both ends.
+    way. The doubled head (up to the point beside the end) goes and the rest closes,
+    provided every vertex of the head lies within R of that ring or of ``others`` (the
+    other curves, shapely geometries): it was traced twice. A head that
+    leaves them is part of the boundary, such as the walls of a slot whose mouth the
+    end ran across. Tried for both ends.
     """
     import shapely
 
@@ -326,8 +336,20 @@ def _close_overlap(p: np.ndarray, band: float, R: float) -> np.ndarray | None:
         if d[k] > band or float(_unit(dx) @ _unit(ab[k])) < 0.7:
             continue
         ring = q[k + 1 :]
-        if len(ring) >= 3 and shapely.LinearRing(ring).is_simple:
-            return ring
+        if len(ring) < 3 or not shapely.LinearRing(ring).is_simple:
+            continue
+        # the head cut is a stretch traced twice: every vertex of it lies beside the
+        # ring or another curve, within a support (not the walls of a slot the end
+        # ran across, which no other curve traces)
+        cut = shapely.points(q[: k + 1])
+        far = shapely.distance(cut, shapely.LinearRing(ring)) > R
+        if far.any():
+            if not others:
+                continue
+            d_other = np.min(np.stack([shapely.distance(cut[far], g) for g in others]), axis=0)
+            if np.any(d_other > R):
+                continue
+        return ring
     return None
 
 
