@@ -484,8 +484,18 @@ def test_a_loop_traced_past_its_start_through_a_sparse_stretch_closes():
 # a plate's boundary traced from the top of a slot's wall, down the slot, round the
 # plate, and on across the slot's mouth: the end runs beside the stretch after the slot
 _SLOTTED = np.array(
-    [[10.0, 24], [10, 10], [13, 10], [13, 25], [40, 25], [40, 0], [0, 0], [0, 25], [10, 25]]
-    + [[15, 25.05]]
+    [
+        [10.0, 24],
+        [10, 10],
+        [13, 10],
+        [13, 25],
+        [40, 25],
+        [40, 0],
+        [0, 0],
+        [0, 25],
+        [10, 25],
+        [15, 25.05],
+    ]
 )
 
 
