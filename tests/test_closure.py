@@ -511,7 +511,7 @@ def test_a_head_traced_twice_is_cut_where_another_curve_runs_beside_it():
     from ellipca_cli.topology.closure import _close_overlap
 
     # the same head, with another curve along the slot's walls: it was traced twice
-    twin = shapely.LineString(_SLOTTED[:4] + [0.2, 0.0])
+    twin = shapely.LineString(_SLOTTED[:4] + np.array([0.2, 0.0]))
     ring = _close_overlap(_SLOTTED, 0.5, 2.0, [twin])
     assert ring is not None and len(ring) == len(_SLOTTED) - 4
     assert shapely.LinearRing(ring).is_simple
