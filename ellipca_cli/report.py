@@ -105,6 +105,9 @@ def slice_entry(s: Slice, o: SliceOutcome, *, prior_stem: str | None = None) -> 
         delta=st["delta"],
         noise=st["noise"],
         radius=st["radius"],
+        # δ of the trace kept over the slice's estimate (> 1: a coarser trace closed
+        # every curve where the first left one open; Tuning.coarse_factors)
+        coarse=st.get("coarse", 1.0),
         fragments=st["fragments"],
         crossings_split=st["crossings_split"],
         contours_closed=st["contours_closed"],

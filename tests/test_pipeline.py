@@ -302,3 +302,28 @@ def test_report_says_which_dome_fell_back_to_flat_and_why(small_stack, tmp_path,
     stems = [s["stem"] for s in rep["slices"]]
     assert {f["stem"] for f in fb} <= {stems[0], stems[-1]}
     assert all("non-noded intersection" in f["reason"] for f in fb)
+
+
+def test_run_keeps_slices_only_a_coarser_trace_closes_and_says_so(tmp_path, monkeypatch):
+    # two slabs across a CAD plate's holes, as its own mesh vertices (the walls' vertex
+    # rings are rungs 50:1 denser than the walls): at the estimated δ each leaves
+    # curves open; run keeps both, each from a coarser trace, and report.json says by
+    # how much
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    import corpus as C
+
+    cases = C.mesh_stack("cad", "holes_plate", "vertices", "x", 0, slabs=12)[1:4:2]
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "in").mkdir()
+    for k, c in enumerate(cases):
+        np.savetxt(f"in/s{k}.xyz", np.column_stack([c.points, np.full(len(c.points), 6.0 * k)]))
+    r = run(["in", "-o", "out", "--workers", "1", "-q"])
+    assert r.exit_code == 0, r.output
+    rep = read_report(tmp_path / "out")
+    assert rep["summary"]["ok"] == 2
+    assert all(s["contours_open"] == 0 and s["contours_closed"] >= 1 for s in rep["slices"])
+    assert all(s["coarse"] > 1.0 for s in rep["slices"]), [s["coarse"] for s in rep["slices"]]
+    assert rep["mesh"]["watertight"]
