@@ -572,7 +572,23 @@ def slice_(ctx, cloud, out, columns, force, **kw):
     click.echo(f"{_describe_slicing(rec)}; wrote {out}", err=True)
 
 
-@main.command(short_help="Reconstruct a stack: contours, a mesh, a report, plots.")
+class _RunCommand(click.Command):
+    """``run``: its ``--plots`` takes an optional level, which must not swallow INPUT."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        # a bare `--plots` not followed by a level is `--plots=basic`: else click would
+        # take the next word (`--plots STACK -o OUT`) as the level and reject it
+        levels = ("basic", "full")
+        args = [
+            "--plots=basic"
+            if a == "--plots" and (args[i + 1 : i + 2] or [""])[0] not in levels
+            else a
+            for i, a in enumerate(args)
+        ]
+        return super().parse_args(ctx, args)
+
+
+@main.command(cls=_RunCommand, short_help="Reconstruct a stack: contours, a mesh, a report, plots.")
 @click.argument("input_", metavar="INPUT", type=str)
 @click.option(
     "-o",
@@ -604,9 +620,14 @@ def slice_(ctx, cloud, out, columns, force, **kw):
 @_loft_options
 @click.option(
     "--plots",
-    is_flag=True,
-    help="Write OUTDIR/plots: a figure per slice (points, contours, split crossings, "
-    "supports as a thin overlay), the stack and a mesh render.",
+    type=click.Choice(["basic", "full"]),
+    is_flag=False,
+    flag_value="basic",
+    default=None,
+    metavar="[=basic|full]",
+    help="Write OUTDIR/plots: a figure per slice (points, contours by object, split "
+    "crossings), the stack and a mesh render. --plots=full also draws the tracer's disk "
+    "and ellipse supports as a thin overlay (slower).",
 )
 @click.option(
     "--fill-missing",

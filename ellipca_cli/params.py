@@ -22,6 +22,7 @@ __all__ = [
     "LoftParams",
     "MeshFormat",
     "NoiseModel",
+    "PlotLevel",
     "RunConfig",
     "SplitMode",
     "TopologyParams",
@@ -157,6 +158,18 @@ class MeshFormat(_ChoiceEnum):
     OBJ = "obj"
     OFF = "off"
     GLB = "glb"
+
+
+class PlotLevel(_ChoiceEnum):
+    """What ``ellipca run --plots`` draws in a slice figure.
+
+    ``basic``: the points, the contours by object, split crossings, axes and legend.
+    ``full``: the same with the tracer's disk and ellipse supports as a thin overlay
+    (the slower figure: the supports are kept and sent back from the workers).
+    """
+
+    BASIC = "basic"
+    FULL = "full"
 
 
 class NoiseModel(_ChoiceEnum):
@@ -618,8 +631,9 @@ class RunConfig:
         Process-pool size, also the Dask LocalCluster's worker count (default: CPU count).
     scheduler : str or None
         Dask scheduler address, or ``"local"`` for a LocalCluster of ``workers``.
-    plots : bool
-        Write ``plots/`` (a figure per slice, the stack, the mesh).
+    plots : PlotLevel or None
+        Write ``plots/`` (a figure per slice, the stack, the mesh) at this level
+        (:class:`PlotLevel`; ``True`` means ``basic``); None or False: no plots.
     fill : bool
         Insert a slice where the input's z spacing shows a gap of exactly one slice
         (the neighbours' points projected). Slices that fail to reconstruct are not
@@ -651,7 +665,7 @@ class RunConfig:
     mesh_format: MeshFormat = MeshFormat.STL
     workers: int | None = None
     scheduler: str | None = None
-    plots: bool = False
+    plots: PlotLevel | None = None
     fill: bool = False
     repair: bool = True
     strict: bool = False
@@ -668,6 +682,12 @@ class RunConfig:
         object.__setattr__(self, "mesh_format", MeshFormat.parse(fmt, name="mesh format"))
         if not self.topology.closed:
             object.__setattr__(self, "topology", replace(self.topology, closed=True))
+        if self.plots is not None:
+            # (True / False: the older spelling of a bool option)
+            level = None if self.plots is False else "basic" if self.plots is True else self.plots
+            object.__setattr__(
+                self, "plots", None if level is None else PlotLevel.parse(level, name="plots")
+            )
         if self.workers is not None and not (isinstance(self.workers, int) and self.workers >= 1):
             raise InputError(f"workers must be an integer ≥ 1, got {self.workers!r}")
         if not (self.z_spacing > 0):

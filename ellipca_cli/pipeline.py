@@ -54,7 +54,7 @@ from .io import (
     write_mesh,
 )
 from .outcome import SliceOutcome
-from .params import RunConfig, SplitMode, is_strict, strict_scope
+from .params import PlotLevel, RunConfig, SplitMode, is_strict, strict_scope
 from .report import build_report, file_error_entry, slice_entry, unclosed_entries
 from .stack import (
     fill_missing,
@@ -335,7 +335,7 @@ def reconstruct_stack(
         ex = executor
         if ex is None and not cfg.scheduler:
             ex = scope.enter_context(_local_pool(cfg.n_workers))
-        jobs = [(s.points, s.z, cfg, cfg.plots) for s in slices]
+        jobs = [(s.points, s.z, cfg, _keep_supports(cfg)) for s in slices]
         if cfg.scheduler:
             outcomes = _map_dask(_slice_job, jobs, cfg, "reconstruction")
         else:
@@ -355,7 +355,7 @@ def reconstruct_stack(
                     slices, outcomes, cfg.trace, cfg.topology, map_fn=map_fn, progress=show
                 )
         for o in outcomes:
-            if not cfg.plots:
+            if not _keep_supports(cfg):
                 o.trace = None
             if o.ok and not any(c.closed for c in o.contours):
                 # a slice fails only without any closed contour (a curve left open beside
@@ -395,13 +395,13 @@ def _fill_failed(
         )
         for k in todo
     ]
-    jobs = [(s.points, s.z, cfg, cfg.plots) for s in filled]
+    jobs = [(s.points, s.z, cfg, _keep_supports(cfg)) for s in filled]
     for k, s, o in zip(todo, filled, map_fn(_slice_job, jobs), strict=True):
         if not o.ok or not any(c.closed for c in o.contours):
             continue  # the neighbours' points do not make a section either: still failed
         log.info("slice %s failed (%s); filled from its neighbours", s.stem, outcomes[k].error)
         o.fill_reason = outcomes[k].error
-        if not cfg.plots:
+        if not _keep_supports(cfg):
             o.trace = None
         slices[k] = dataclasses.replace(s, n_read=len(s.points))
         outcomes[k] = o
@@ -507,6 +507,11 @@ def _write_contours(
         )
 
 
+def _keep_supports(cfg: RunConfig) -> bool:
+    """Whether the tracer's fragments travel back from the workers: for ``--plots=full``."""
+    return cfg.plots is PlotLevel.FULL
+
+
 def _plot_slice_job(args: tuple) -> None:
     from . import plot
 
@@ -538,10 +543,15 @@ def _slice_title(s: Slice, o: SliceOutcome, slices: list[Slice]) -> str:
 
 
 def _submit_plots(
-    folder: Path, slices: list[Slice], outcomes: list[SliceOutcome], ex: Any
+    folder: Path,
+    slices: list[Slice],
+    outcomes: list[SliceOutcome],
+    ex: Any,
+    plots: PlotLevel,
 ) -> list[Future | Callable[[], None]]:
     """Start the slice and stack figures: on the pool, or as calls to make later."""
     folder.mkdir()
+    full = plots is PlotLevel.FULL
     good = [k for k, o in enumerate(outcomes) if o.ok]
     jobs: list[tuple[Callable, tuple]] = [
         (
@@ -551,7 +561,8 @@ def _submit_plots(
                 slices[k].points,
                 outcomes[k].contours,
                 outcomes[k].objects,
-                outcomes[k].trace.fragments if outcomes[k].trace is not None else None,
+                # the supports only at --plots=full (the basic figure is points and curves)
+                outcomes[k].trace.fragments if full and outcomes[k].trace is not None else None,
                 outcomes[k].crossings,
                 _slice_title(slices[k], outcomes[k], slices),
             ),
@@ -711,7 +722,7 @@ def _run(
     contours = [outcomes[k].contours for k in good]
     zz = np.array([slices[k].z for k in good])
     with atomic_dir(out, force=cfg.force) as tmp:
-        pending = _submit_plots(tmp / "plots", slices, outcomes, ex) if cfg.plots else []
+        pending = _submit_plots(tmp / "plots", slices, outcomes, ex, cfg.plots) if cfg.plots else []
         mesh, mesh_info, mesh_bug = _loft(
             contours, zz, cfg, stack.frame, [slices[k].stem for k in good]
         )
