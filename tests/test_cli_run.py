@@ -372,3 +372,86 @@ def test_object_ids_are_stable_across_slices_and_workers(tmp_path, monkeypatch):
         (0, "hand_000", "hand_010"),
         (1, "hand_011", "hand_020"),
     ]
+
+
+# ---------------------------------------------------------------- --plots levels
+
+
+@pytest.fixture(scope="module")
+def pelvis_stack(tmp_path_factory):
+    from ellipca_cli.synth import write_synthetic_stack
+
+    d = tmp_path_factory.mktemp("plots") / "pelvis"
+    write_synthetic_stack("pelvis", d, slices=5, noise=1.0, seed=3, with_mesh=False)
+    return d
+
+
+def _faint_colour_pixels(png):
+    """Pixels of a light tint of a colour: the translucent supports (lines are solid)."""
+    from matplotlib.image import imread
+
+    rgb = imread(png)[..., :3]
+    spread = rgb.max(axis=-1) - rgb.min(axis=-1)
+    return int(np.sum((rgb.min(axis=-1) > 0.55) & (spread > 0.08)))
+
+
+def _without_timings(value):
+    if isinstance(value, dict):
+        return {k: _without_timings(v) for k, v in value.items() if k != "seconds"}
+    if isinstance(value, list):
+        return [_without_timings(v) for v in value]
+    return value
+
+
+def test_plots_levels_write_the_figures_and_only_full_draws_the_supports(pelvis_stack, tmp_path):
+    faint = {}
+    # a bare --plots before INPUT does not take INPUT for its level
+    for args in (["--plots", str(pelvis_stack)], [str(pelvis_stack), "--plots=full"]):
+        level = "full" if "--plots=full" in args else "basic"
+        out = tmp_path / level
+        r = run([*args, "-o", str(out), "--workers", "2", "-q"])
+        assert r.exit_code == 0, r.output
+        names = sorted(p.name for p in (out / "plots").iterdir())
+        assert names == sorted(
+            ["mesh.png", "stack.png", *(f"pelvis_{k:03d}.png" for k in range(5))]
+        )
+        faint[level] = [
+            _faint_colour_pixels(out / "plots" / f"pelvis_{k:03d}.png") for k in range(5)
+        ]
+    # the supports cover much of a slice figure at full; the basic one has only the
+    # antialiased edges of its solid curves
+    for basic, full in zip(faint["basic"], faint["full"], strict=True):
+        assert full > 2000 and full > 5 * basic, faint
+
+
+def test_plots_level_is_checked_and_listed(pelvis_stack, tmp_path):
+    r = run([str(pelvis_stack), "-o", str(tmp_path / "o"), "--plots=some"])
+    assert r.exit_code == 2
+    assert "'some' is not one of 'basic', 'full'" in r.output
+    assert not (tmp_path / "o").exists()
+    r = CliRunner().invoke(main, ["run", "--help"])
+    text = " ".join(r.output.split())
+    assert "--plots [=basic|full]" in text and "--plots=full also draws the tracer's disk" in text
+
+
+def test_plots_do_not_change_contours_mesh_or_report(pelvis_stack, tmp_path):
+    outs = {}
+    for level, extra in (("none", []), ("basic", ["--plots"]), ("full", ["--plots=full"])):
+        out = tmp_path / level
+        r = run([str(pelvis_stack), "-o", str(out), "--workers", "2", "-q", *extra])
+        assert r.exit_code == 0, r.output
+        outs[level] = out
+    ref = outs["none"]
+    for level in ("basic", "full"):
+        out = outs[level]
+        csvs = sorted(p.name for p in (ref / "contours").iterdir())
+        assert csvs == sorted(p.name for p in (out / "contours").iterdir())
+        for name in csvs:
+            assert (ref / "contours" / name).read_bytes() == (out / "contours" / name).read_bytes()
+        assert (ref / "mesh.stl").read_bytes() == (out / "mesh.stl").read_bytes()
+        rep = json.loads((out / "report.json").read_text())
+        # the one addition: which renderer drew plots/mesh.png
+        assert rep["mesh"].pop("render") in ("pyvista", "matplotlib")
+        assert _without_timings(rep) == _without_timings(
+            json.loads((ref / "report.json").read_text())
+        )

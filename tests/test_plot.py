@@ -78,3 +78,22 @@ def test_slice_png_keeps_the_figure_s_colours(tmp_path):
         where = np.all(drawn == ink, axis=-1)
         assert where.sum() > 20
         assert np.all(png[where] == ink)
+
+
+def test_supports_are_drawn_only_when_given_and_the_next_figure_drops_them(tmp_path):
+    rng = np.random.default_rng(3)
+    pts = noisy_ring(rng, r=40.0)
+    res = reconstruct_slice(pts)
+
+    def kinds():
+        _, ax = plot._SLICE_FIGURE
+        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        ellipses = [c for c in ax.collections if type(c).__name__ == "EllipseCollection"]
+        return len(ellipses), [t for t in labels if "support" in t]
+
+    plot.plot_slice(tmp_path / "full.png", pts, res.contours, fragments=res.trace.fragments)
+    n, labels = kinds()
+    assert n >= 1 and labels and labels[0].endswith(("disk support", "disk supports"))
+    # the reused figure keeps nothing of the one before
+    plot.plot_slice(tmp_path / "basic.png", pts, res.contours)
+    assert kinds() == (0, [])
