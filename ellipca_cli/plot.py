@@ -72,6 +72,8 @@ _POINT_GREY = 0.25
 _INK_STEPS = 12
 _GREY_STEPS = 32
 _PALETTE_MAX = 256
+# unhinted glyphs: a sixth less drawing time for text barely softer at 100 dpi
+_TEXT_RC = {"text.hinting": "none"}
 # one reusable slice figure per process (the pool's workers draw many slices each)
 _SLICE_FIGURE: list = []
 
@@ -115,11 +117,83 @@ def _slice_figure():
             axis.set_major_locator(MaxNLocator(6))
         _SLICE_FIGURE.extend([fig, ax])
     fig, ax = _SLICE_FIGURE
-    for artist in [*ax.lines, *ax.collections]:
+    # (the legend is texts, lines and a frame of the axes: see _slice_legend)
+    for artist in [*ax.lines, *ax.collections, *ax.texts, *ax.patches]:
         artist.remove()
-    if ax.legend_ is not None:
-        ax.legend_.remove()
     return fig, ax
+
+
+# the slice legend's layout, in points (as matplotlib's legend at font size 7): the
+# font size, the row pitch, the handle's length, the gap to the label, the padding
+_LEGEND_FONT = 7.0
+_LEGEND_PITCH = 11.9
+_LEGEND_HANDLE = 14.0
+_LEGEND_GAP = 5.6
+_LEGEND_PAD = 4.0
+
+
+def _slice_legend(fig, ax, handles: list) -> None:
+    """Draw a legend of ``handles`` (labelled Line2D) beside the axes, as plain artists.
+
+    It looks as matplotlib's (``loc="upper left"`` at ``bbox_to_anchor=(1.02, 1)``,
+    font size 7, a faint frame), at a third of the cost: a Legend lays out its rows as
+    nested boxes, measured anew at every draw, a third of a slice figure's time. Rows
+    here are a fixed pitch apart: a handle (a line, or a marker at its middle) and a
+    text, in points from the anchor.
+    """
+    from matplotlib.patches import Rectangle
+    from matplotlib.transforms import Affine2D, ScaledTranslation
+
+    # points from the anchor (1.02, 1) of the axes
+    pts = (
+        Affine2D().scale(1 / 72) + fig.dpi_scale_trans + ScaledTranslation(1.02, 1.0, ax.transAxes)
+    )
+    x0, x1 = _LEGEND_PAD, _LEGEND_PAD + _LEGEND_HANDLE
+    texts = []
+    for i, h in enumerate(handles):
+        y = -_LEGEND_PAD - (i + 0.5) * _LEGEND_PITCH
+        if h.get_linestyle() in ("None", "", " "):
+            h.set_data([(x0 + x1) / 2], [y])  # a marker, or nothing ("and 3 more")
+        else:
+            h.set_data([x0, x1], [y, y])
+        h.set_transform(pts)
+        h.set_clip_on(False)
+        h.set_zorder(6)
+        ax.add_line(h)
+        t = ax.text(
+            x1 + _LEGEND_GAP,
+            y,
+            h.get_label(),
+            transform=pts,
+            fontsize=_LEGEND_FONT,
+            va="center_baseline",
+            clip_on=False,
+            zorder=6,
+        )
+        texts.append(t)
+    # the frame: as wide as the longest label (measured with the settings the figure
+    # is drawn with: matplotlib caches the metrics, whatever the hinting)
+    import matplotlib
+
+    r = fig.canvas.get_renderer()
+    with matplotlib.rc_context(_TEXT_RC):
+        width = max((t.get_window_extent(r).width for t in texts), default=0.0)
+    width *= 72 / fig.dpi
+    height = 2 * _LEGEND_PAD + len(handles) * _LEGEND_PITCH
+    ax.add_patch(
+        Rectangle(
+            (0.0, -height),
+            x1 + _LEGEND_GAP + width + _LEGEND_PAD,
+            height,
+            transform=pts,
+            facecolor="white",
+            edgecolor="0.8",
+            linewidth=0.8,
+            alpha=0.8,
+            clip_on=False,
+            zorder=5,
+        )
+    )
 
 
 def plot_slice(
@@ -253,9 +327,7 @@ def plot_slice(
     # a fixed title position: the automatic one measures every tick label first
     ax.set_title(title or "slice reconstruction", y=1.0, pad=6)
     # beside the axes, so that it never hides a curve
-    ax.legend(
-        handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, framealpha=0.8
-    )
+    _slice_legend(fig, ax, handles)
     _save_png(fig, path, inks=inks)
 
 
@@ -274,8 +346,7 @@ def _save_png(fig, path: str | os.PathLike, *, inks: list | None = None) -> None
     from PIL import Image
 
     canvas = fig.canvas
-    # unhinted glyphs: a sixth less drawing time for text barely softer at 100 dpi
-    with matplotlib.rc_context({"text.hinting": "none"}):
+    with matplotlib.rc_context(_TEXT_RC):
         canvas.draw()
     size = canvas.get_width_height(physical=True)
     img = Image.frombuffer("RGBA", size, canvas.buffer_rgba(), "raw", "RGBA", 0, 1)

@@ -21,7 +21,7 @@ def test_same_object_same_colour_in_every_slice_and_named_in_the_legend(tmp_path
     plot.plot_slice(tmp_path / "a.png", pts, a, objects=[4, 7])
     _, ax = plot._SLICE_FIGURE
     first = dict(zip([4, 7], _contour_colours(ax), strict=True))
-    labels_a = [t.get_text() for t in ax.get_legend().get_texts()]
+    labels_a = [t.get_text() for t in ax.texts]
     # the next slice lists them the other way round, with a hole in object 4
     b = [a[1], a[0], Contour(ring(-30, 0, 4, ccw=False), closed=True, depth=1, parent=1)]
     plot.plot_slice(tmp_path / "b.png", pts, b, objects=[7, 4, 4])
@@ -32,7 +32,7 @@ def test_same_object_same_colour_in_every_slice_and_named_in_the_legend(tmp_path
         first[4],
         first[7],
     ]
-    labels_b = [t.get_text() for t in ax.get_legend().get_texts()]
+    labels_b = [t.get_text() for t in ax.texts]
     assert "object 4: contour 0 (closed)" in labels_a and "object 7: contour 1 (closed)" in labels_a
     # in object order, whatever the contours' order in the slice; the hole named as one
     assert [t for t in labels_b if t.startswith("object")] == [
@@ -87,7 +87,7 @@ def test_supports_are_drawn_only_when_given_and_the_next_figure_drops_them(tmp_p
 
     def kinds():
         _, ax = plot._SLICE_FIGURE
-        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        labels = [t.get_text() for t in ax.texts]
         ellipses = [c for c in ax.collections if type(c).__name__ == "EllipseCollection"]
         return len(ellipses), [t for t in labels if "support" in t]
 
@@ -97,3 +97,41 @@ def test_supports_are_drawn_only_when_given_and_the_next_figure_drops_them(tmp_p
     # the reused figure keeps nothing of the one before
     plot.plot_slice(tmp_path / "basic.png", pts, res.contours)
     assert kinds() == (0, [])
+
+
+def test_a_reused_slice_figure_draws_what_a_new_one_draws(tmp_path, monkeypatch):
+    # each worker reuses one figure: a slice's pixels must not depend on the slices the
+    # worker drew before it (a taller one, one with supports)
+    from matplotlib.image import imread
+
+    rng = np.random.default_rng(5)
+    pts = np.vstack([noisy_ring(rng, r=50.0), noisy_ring(rng, r=20.0, cx=4.0)])
+    res = reconstruct_slice(pts)
+    monkeypatch.setattr(plot, "_SLICE_FIGURE", [])
+    plot.plot_slice(tmp_path / "new.png", pts, res.contours, title="slice 1")
+    plot.plot_slice(tmp_path / "tall.png", pts * [1, 3], res.contours, title="tall")
+    plot.plot_slice(tmp_path / "full.png", pts, res.contours, fragments=res.trace.fragments)
+    plot.plot_slice(tmp_path / "again.png", pts, res.contours, title="slice 1")
+    assert np.array_equal(imread(tmp_path / "new.png"), imread(tmp_path / "again.png"))
+
+
+def test_slice_legend_frame_holds_its_rows_beside_the_axes(tmp_path):
+    rng = np.random.default_rng(6)
+    pts = noisy_ring(rng, r=40.0)
+    res = reconstruct_slice(pts)
+    plot.plot_slice(
+        tmp_path / "a.png", pts, res.contours, fragments=res.trace.fragments, title="t"
+    )
+    fig, ax = plot._SLICE_FIGURE
+    r = fig.canvas.get_renderer()
+    (frame,) = ax.patches
+    box = frame.get_window_extent(r)
+    axes_box = ax.get_window_extent(r)
+    texts = [t.get_window_extent(r) for t in ax.texts]
+    assert len(texts) >= 3  # points, supports, a contour
+    assert box.x0 > axes_box.x1
+    for t in texts:
+        assert box.x0 < t.x0 and t.x1 < box.x1 and box.y0 < t.y0 and t.y1 < box.y1
+    # rows top to bottom, none overlapping the next
+    for a, b in zip(texts, texts[1:]):
+        assert b.y1 <= a.y0 + 1
