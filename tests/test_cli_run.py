@@ -447,8 +447,9 @@ def test_plots_do_not_change_contours_mesh_or_report(pelvis_stack, tmp_path):
         csvs = sorted(p.name for p in (ref / "contours").iterdir())
         assert csvs == sorted(p.name for p in (out / "contours").iterdir())
         for name in csvs:
-            assert (ref / "contours" / name).read_bytes() == (out / "contours" / name).read_bytes()
-        assert (ref / "mesh.stl").read_bytes() == (out / "mesh.stl").read_bytes()
+            same = (ref / "contours" / name).read_bytes() == (out / "contours" / name).read_bytes()
+            assert same, (level, name)
+        assert (ref / "mesh.stl").read_bytes() == (out / "mesh.stl").read_bytes(), level
         rep = json.loads((out / "report.json").read_text())
         # the one addition: which renderer drew plots/mesh.png
         assert rep["mesh"].pop("render") in ("pyvista", "matplotlib")
