@@ -456,3 +456,14 @@ def test_plots_do_not_change_contours_mesh_or_report(pelvis_stack, tmp_path):
         assert _without_timings(rep) == _without_timings(
             json.loads((ref / "report.json").read_text())
         )
+
+
+def test_run_config_plots_level_accepts_the_bool_spelling_and_names_the_choices():
+    from ellipca_cli.errors import InputError
+    from ellipca_cli.params import PlotLevel, RunConfig
+
+    assert RunConfig().plots is None and RunConfig(plots=False).plots is None
+    assert RunConfig(plots=True).plots is PlotLevel.BASIC
+    assert RunConfig(plots="FULL").plots is PlotLevel.FULL
+    with pytest.raises(InputError, match="plots must be one of 'basic', 'full', got 'all'"):
+        RunConfig(plots="all")
