@@ -1,6 +1,11 @@
 """Figures (plot.py): object colours the same in every slice, legends, paletted PNGs."""
 
+import multiprocessing as mp
+import os
+import sys
+
 import numpy as np
+import pytest
 from matplotlib.image import imread
 
 from ellipca_cli import plot
@@ -135,3 +140,66 @@ def test_slice_legend_frame_holds_its_rows_beside_the_axes(tmp_path):
     # rows top to bottom, none overlapping the next
     for a, b in zip(texts, texts[1:]):
         assert b.y1 <= a.y0 + 1
+
+
+# ---------------------------------------------------------------- fonts across fork
+
+# an offset no font file is read at (the fonts are well under 1 GB)
+_MARK = 987_654_321
+
+
+def _open_font_files() -> dict[int, str]:
+    """Return this process's file descriptors open on a font file, with the file."""
+    out = {}
+    for name in os.listdir("/proc/self/fd"):
+        try:
+            target = os.readlink(f"/proc/self/fd/{name}")
+        except OSError:
+            continue
+        if target.lower().endswith((".ttf", ".otf", ".ttc", ".afm", ".pfb")):
+            out[int(name)] = target
+    return out
+
+
+def _offset(fd: int) -> int:
+    with open(f"/proc/self/fdinfo/{fd}") as f:
+        return int(f.readline().split()[1])
+
+
+def _draw_then_mark_font_files(png: str) -> None:
+    rng = np.random.default_rng(8)
+    pts = noisy_ring(rng, r=30.0)
+    res = reconstruct_slice(pts)
+    # other strings than the parent's, and the same ones
+    plot.plot_slice(png, pts, res.contours, objects=[5], title="child: slice Ωμ 0.25")
+    plot.plot_slice(png, pts, res.contours, title="parent")
+    for fd in _open_font_files():
+        os.lseek(fd, _MARK, os.SEEK_SET)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork and /proc")
+def test_a_forked_process_draws_with_font_files_of_its_own(tmp_path):
+    # The pool's workers (and the render process) are forked from a process that may
+    # have drawn figures already. A matplotlib font object (FT2Font) kept across the
+    # fork, in any cache, has its font file open in the parent and in every worker as
+    # ONE open file (one offset): FreeType's seek-then-read of one process lands in
+    # another's, and a 2-worker run fails now and then with FT_Load_Glyph "invalid
+    # outline" (the reverted glyph caches of plots2-old, d40725f). Probe: the parent
+    # draws, a forked child draws, then moves every font file it has open to a marked
+    # offset; none of the parent's may move.
+    rng = np.random.default_rng(7)
+    pts = noisy_ring(rng, r=40.0)
+    res = reconstruct_slice(pts)
+    plot.plot_slice(tmp_path / "parent.png", pts, res.contours, title="parent")
+    plot.plot_stack(tmp_path / "stack.png", [res.contours], np.array([0.0]))
+    before = _open_font_files()
+    assert before, "the parent holds no font file open: the probe would prove nothing"
+    child = mp.get_context("fork").Process(
+        target=_draw_then_mark_font_files, args=(str(tmp_path / "child.png"),)
+    )
+    child.start()
+    child.join(60)
+    assert child.exitcode == 0
+    assert (tmp_path / "child.png").stat().st_size > 0
+    shared = {fd: path for fd, path in before.items() if _offset(fd) == _MARK}
+    assert not shared, f"font files shared with a forked process: {shared}"
