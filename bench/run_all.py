@@ -799,9 +799,51 @@ def section_pipeline(quick):
             ),
             "",
         ]
-        return md
+        return md + plots_cost_md(quick)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def plots_cost_md(quick):
+    """Section 6's plot cost: ``ellipca run --plots`` against a run without (issue 14)."""
+    import plots_cost
+
+    n_sl = 20 if quick else 60
+    reps = 1 if quick else 3
+    res = plots_cost.measure(repeat=reps, slices=n_sl, workers=2, levels=("basic", "full"))
+    stage_keys = ("reading", "reconstruction", "lofting", "writing", "plots", "total")
+    rows = []
+    for label in res["labels"]:
+        r = res[label]
+        rows.append(
+            [label, f2(r["wall"], 2), f2(r["cpu"], 1), f2(r.get("ratio", 1.0), 2)]
+            + [f2(r["stages"].get(k, 0.0), 2) for k in stage_keys]
+        )
+    basic = res["--plots=basic"]
+    ok = "met" if basic["ratio"] <= plots_cost.GOAL else "**missed**"
+    return [
+        "### Plot cost",
+        "",
+        (
+            f"`ellipca run --workers 2` on a synthetic skull of {n_sl} slices "
+            f"(`ellipca synth skull --slices {n_sl}`), each run in its own process, the "
+            f"levels alternating, medians of {reps} (`bench/plots_cost.py`). CPU s: the "
+            "run's, with its workers and render process. Stage seconds from report.json."
+        ),
+        "",
+        table(
+            ["run", "wall s", "CPU s", "× no plots", *(f"{k} s" for k in stage_keys)],
+            rows,
+        ),
+        "",
+        (
+            f"`--plots` costs **{basic['ratio']:.2f}×** a run without (goal ≤ "
+            f"{plots_cost.GOAL}×: {ok}), {basic['cpu_ratio']:.2f}× its CPU; `--plots=full` "
+            f"(the supports drawn too) {res['--plots=full']['ratio']:.2f}×."
+            + ("" if not quick else f" (quick: {n_sl} slices, one run each)")
+        ),
+        "",
+    ]
 
 
 def section_stacks(quick):
@@ -975,6 +1017,73 @@ def section_accuracy(quick):
     return accuracy.markdown(res, quick=quick, figure=str(fig.relative_to(ROOT)))
 
 
+def _split_sections(text: str) -> tuple[list[str], list[tuple[str, list[str]]], list[str]]:
+    """Split a BENCHMARKS.md into its header, its ``## N.`` sections and its trailer.
+
+    Each section is ``(number, lines)``, from its ``## N. Title`` line to the next one
+    (its ``###`` parts included); the trailer is the final ``Total benchmark time`` line
+    and what follows it.
+
+    >>> text = "# B\\n\\n## 1. A\\na\\n## 2. B\\nb\\nTotal benchmark time: 1 s.\\n"
+    >>> h, s, t = _split_sections(text)
+    >>> h, [(n, len(x)) for n, x in s], t
+    (['# B', ''], [('1', 2), ('2', 2)], ['Total benchmark time: 1 s.', ''])
+    """
+    lines = text.split("\n")
+    end = next(
+        (i for i in range(len(lines) - 1, -1, -1) if lines[i].startswith("Total benchmark time")),
+        len(lines),
+    )
+    lines, trailer = lines[:end], lines[end:]
+    header: list[str] = []
+    sections: list[tuple[str, list[str]]] = []
+    for line in lines:
+        if line.startswith("## ") and line[3:].split(".", 1)[0].isdigit():
+            sections.append((line[3:].split(".", 1)[0], [line]))
+        elif sections:
+            sections[-1][1].append(line)
+        else:
+            header.append(line)
+    return header, sections, trailer
+
+
+def splice_sections(old: str | None, new: list[str], note: str, header: str) -> str:
+    """Return ``old`` (a BENCHMARKS.md) with the sections in ``new`` lines replaced.
+
+    A section of ``new`` replaces the one of the same number in ``old``, in place, with
+    ``note`` (which run measured it) at its end; one that ``old`` lacks is inserted in
+    number order. The other sections, the header and the trailer are kept as they are.
+    Without ``old`` the file is ``header``, then the new sections.
+
+    >>> old = "# B\\n\\n## 1. A\\na\\n\\n## 2. B\\nb\\n\\nTotal benchmark time: 9 s.\\n"
+    >>> print(splice_sections(old, ["## 2. B", "b2", ""], "(again)", "# B"))
+    # B
+    <BLANKLINE>
+    ## 1. A
+    a
+    <BLANKLINE>
+    ## 2. B
+    b2
+    <BLANKLINE>
+    (again)
+    <BLANKLINE>
+    Total benchmark time: 9 s.
+    <BLANKLINE>
+    """
+    _, fresh, _ = _split_sections("\n".join(new))
+    fresh = [(n, [*lines, note, ""]) for n, lines in fresh]
+    if old is None:
+        head, sections, trailer = header.split("\n"), [], []
+    else:
+        head, sections, trailer = _split_sections(old)
+    by_number = dict(fresh)
+    merged = [(n, by_number.pop(n, lines)) for n, lines in sections]
+    for n, lines in by_number.items():  # sections the file did not have
+        at = next((i for i, (m, _) in enumerate(merged) if int(m) > int(n)), len(merged))
+        merged.insert(at, (n, lines))
+    return "\n".join([*head, *(x for _, lines in merged for x in lines), *trailer])
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
@@ -1025,15 +1134,32 @@ def main(argv=None):
         "cloud": section_cloud,
         "accuracy": section_accuracy,
     }
+    unknown = sorted(set(a.only or ()) - set(sections))
+    if unknown:
+        ap.error(f"--only: no section {', '.join(unknown)} (sections: {', '.join(sections)})")
+    body: list[str] = []
     for key, fn in sections.items():
         if a.only and key not in a.only:
             continue
         ts = time.perf_counter()
-        parts += fn(a.quick)
+        body += fn(a.quick)
         print(f"{key}: {time.perf_counter() - ts:.1f}s", file=sys.stderr)
-    parts += [f"Total benchmark time: {time.perf_counter() - t0:.0f} s.", ""]
     out = ROOT / a.out
-    out.write_text("\n".join(parts))
+    if a.only:
+        # a partial run replaces its own sections of the file and keeps the others
+        # (and the header and total time of the run that wrote them)
+        note = (
+            f"(Section re-measured on {time.strftime('%Y-%m-%d')} by `python bench/run_all.py "
+            f"--only {' '.join(a.only)}{' --quick' if a.quick else ''}`; the other sections "
+            "come from the run named at the top.)"
+        )
+        old = out.read_text() if out.exists() else None
+        out.write_text(splice_sections(old, body, note, "\n".join(parts)))
+        print(f"{out}: replaced {', '.join(a.only)} in place", file=sys.stderr)
+    else:
+        parts += body
+        parts += [f"Total benchmark time: {time.perf_counter() - t0:.0f} s.", ""]
+        out.write_text("\n".join(parts))
     # the README's figure block comes from the same run, and only from a full one
     if not a.only and not a.quick and out.resolve() == (ROOT / "BENCHMARKS.md").resolve():
         update_readme(out, ROOT / "README.md")

@@ -1,5 +1,6 @@
 """Figures (plot.py): object colours the same in every slice, legends, paletted PNGs."""
 
+import itertools
 import multiprocessing as mp
 import os
 import sys
@@ -124,9 +125,7 @@ def test_slice_legend_frame_holds_its_rows_beside_the_axes(tmp_path):
     rng = np.random.default_rng(6)
     pts = noisy_ring(rng, r=40.0)
     res = reconstruct_slice(pts)
-    plot.plot_slice(
-        tmp_path / "a.png", pts, res.contours, fragments=res.trace.fragments, title="t"
-    )
+    plot.plot_slice(tmp_path / "a.png", pts, res.contours, fragments=res.trace.fragments, title="t")
     fig, ax = plot._SLICE_FIGURE
     r = fig.canvas.get_renderer()
     (frame,) = ax.patches
@@ -138,7 +137,7 @@ def test_slice_legend_frame_holds_its_rows_beside_the_axes(tmp_path):
     for t in texts:
         assert box.x0 < t.x0 and t.x1 < box.x1 and box.y0 < t.y0 and t.y1 < box.y1
     # rows top to bottom, none overlapping the next
-    for a, b in zip(texts, texts[1:]):
+    for a, b in itertools.pairwise(texts):
         assert b.y1 <= a.y0 + 1
 
 
