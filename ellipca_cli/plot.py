@@ -52,6 +52,8 @@ def preload() -> None:
 # the slice figure's width (inches) and resolution; its height follows the sample
 _SLICE_WIDTH = 8.5
 _SLICE_DPI = 100
+# the slice figure's height is a multiple of this (inches)
+_SLICE_HEIGHT_STEP = 0.4
 # the axes' box in figure fractions: the legend has the right-hand strip
 _SLICE_AXES = (0.09, 0.08, 0.66, 0.84)
 # contours named one by one in a slice's legend; the others are counted
@@ -237,11 +239,17 @@ def plot_slice(
     ext = np.ptp(points, axis=0) if len(points) else np.ones(2)
     aspect = float(np.clip(ext[1] / max(float(ext[0]), 1e-12), 0.35, 1.2))
     w, h = _SLICE_AXES[2], _SLICE_AXES[3]
-    fig.set_size_inches(_SLICE_WIDTH, max(3.2, _SLICE_WIDTH * w * aspect / h))
+    # in steps of _SLICE_HEIGHT_STEP: the slices of a stack mostly keep one size, and
+    # with it the canvas's renderer, whose text measurements matplotlib caches (a new
+    # size is a new renderer, measuring every label again)
+    height = max(3.2, _SLICE_WIDTH * w * aspect / h)
+    fig.set_size_inches(_SLICE_WIDTH, _SLICE_HEIGHT_STEP * round(height / _SLICE_HEIGHT_STEP))
     handles: list = []
     # the points on top, in a dark grey; supports a thin, faint overlay beneath them
     grey = str(_POINT_GREY)
-    ax.scatter(points[:, 0], points[:, 1], s=3, c=grey, lw=0, zorder=3)
+    # (markers of a line: as a scatter of size 3 looks, without its per-point sizes and
+    # colours to set up)
+    ax.plot(points[:, 0], points[:, 1], ls="none", marker="o", ms=3**0.5, mew=0, c=grey, zorder=3)
     handles.append(Line2D([], [], ls="", marker="o", ms=2, c=grey, label=_n(len(points), "point")))
     inks = ["tab:blue", "tab:orange"]
     if fragments:
@@ -273,7 +281,8 @@ def plot_slice(
                     linewidths=lw,
                     alpha=alpha,
                     zorder=1,
-                )
+                ),
+                autolim=False,  # the limits are the data's, set below
             )
             handles.append(Line2D([], [], c=colour, lw=0.6, label=_n(len(sel), noun)))
     # the contours in one collection; a legend entry per contour (the first few)
@@ -303,7 +312,8 @@ def plot_slice(
         )
     if segs:
         ax.add_collection(
-            LineCollection(segs, colors=colours, linestyles=styles, linewidths=1.4, zorder=2)
+            LineCollection(segs, colors=colours, linestyles=styles, linewidths=1.4, zorder=2),
+            autolim=False,
         )
     if crossings:
         xy = np.array([c.point for c in crossings])
@@ -349,8 +359,8 @@ def _save_png(fig, path: str | os.PathLike, *, inks: list | None = None) -> None
     with matplotlib.rc_context(_TEXT_RC):
         canvas.draw()
     size = canvas.get_width_height(physical=True)
-    img = Image.frombuffer("RGBA", size, canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
-    rgb = img.convert("RGB")
+    # the RGB of Agg's RGBA buffer read as such (the figure is opaque), not converted
+    rgb = Image.frombytes("RGB", size, canvas.buffer_rgba(), "raw", "RGBX")
     palette = _ink_palette(_rgb_key(inks)) if inks is not None else None
     if palette is not None:
         pal = rgb.quantize(palette=palette, dither=Image.Dither.NONE)
