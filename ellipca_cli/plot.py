@@ -76,6 +76,25 @@ _GREY_STEPS = 32
 _PALETTE_MAX = 256
 # unhinted glyphs: a sixth less drawing time for text barely softer at 100 dpi
 _TEXT_RC = {"text.hinting": "none"}
+
+
+@contextlib.contextmanager
+def _text_rc():
+    """Set ``_TEXT_RC`` for the block, then restore the values it replaced.
+
+    As ``matplotlib.rc_context(_TEXT_RC)``, less its copy of every rcParam (a
+    millisecond, twice per slice figure).
+    """
+    import matplotlib
+
+    old = {k: matplotlib.rcParams[k] for k in _TEXT_RC}
+    matplotlib.rcParams.update(_TEXT_RC)
+    try:
+        yield
+    finally:
+        matplotlib.rcParams.update(old)
+
+
 # one reusable slice figure per process (the pool's workers draw many slices each)
 _SLICE_FIGURE: list = []
 
@@ -175,10 +194,8 @@ def _slice_legend(fig, ax, handles: list) -> None:
         texts.append(t)
     # the frame: as wide as the longest label (measured with the settings the figure
     # is drawn with: matplotlib caches the metrics, whatever the hinting)
-    import matplotlib
-
     r = fig.canvas.get_renderer()
-    with matplotlib.rc_context(_TEXT_RC):
+    with _text_rc():
         width = max((t.get_window_extent(r).width for t in texts), default=0.0)
     width *= 72 / fig.dpi
     height = 2 * _LEGEND_PAD + len(handles) * _LEGEND_PITCH
@@ -352,11 +369,10 @@ def _save_png(fig, path: str | os.PathLike, *, inks: list | None = None) -> None
     than choosing a palette, and closer); else, or when they are too many, a palette of
     ``_PNG_COLOURS`` is chosen from the image.
     """
-    import matplotlib
     from PIL import Image
 
     canvas = fig.canvas
-    with matplotlib.rc_context(_TEXT_RC):
+    with _text_rc():
         canvas.draw()
     size = canvas.get_width_height(physical=True)
     # the RGB of Agg's RGBA buffer read as such (the figure is opaque), not converted
