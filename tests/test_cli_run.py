@@ -467,3 +467,18 @@ def test_run_config_plots_level_accepts_the_bool_spelling_and_names_the_choices(
     assert RunConfig(plots="FULL").plots is PlotLevel.FULL
     with pytest.raises(InputError, match="plots must be one of 'basic', 'full', got 'all'"):
         RunConfig(plots="all")
+
+
+def test_plots_are_the_same_bytes_whatever_the_worker_count(pelvis_stack, tmp_path):
+    # each worker reuses one slice figure (and its renderer) for the slices it gets,
+    # which depend on the worker count: the figures must not
+    outs = {}
+    for w in (1, 2):
+        out = tmp_path / f"w{w}"
+        r = run([str(pelvis_stack), "-o", str(out), "--workers", str(w), "-q", "--plots"])
+        assert r.exit_code == 0, r.output
+        outs[w] = out / "plots"
+    names = sorted(p.name for p in outs[1].iterdir() if p.name != "mesh.png")
+    assert len(names) == 6
+    for name in names:
+        assert (outs[1] / name).read_bytes() == (outs[2] / name).read_bytes(), name
