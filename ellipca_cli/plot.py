@@ -190,6 +190,7 @@ def _slice_legend(fig, ax, handles: list) -> None:
             va="center_baseline",
             clip_on=False,
             zorder=6,
+            parse_math=False,
         )
         texts.append(t)
     # the frame: as wide as the longest label (measured with the settings the figure
@@ -351,8 +352,9 @@ def plot_slice(
         ax.set_ylim(lo[1] - pad, hi[1] + pad)
     ax.set_xlabel(f"x ({units})")
     ax.set_ylabel(f"y ({units})")
-    # a fixed title position: the automatic one measures every tick label first
-    ax.set_title(title or "slice reconstruction", y=1.0, pad=6)
+    # a fixed title position: the automatic one measures every tick label first; the
+    # title names the slice's file, whose `$` signs are not mathtext
+    ax.set_title(title or "slice reconstruction", y=1.0, pad=6, parse_math=False)
     # beside the axes, so that it never hides a curve
     _slice_legend(fig, ax, handles)
     _save_png(fig, path, inks=inks)
@@ -488,7 +490,7 @@ def plot_stack(
     ax.set_zlabel("z (input units)")
     _equal_3d(ax, contours, z)
     n = sum(len(c) for c in contours)
-    ax.set_title(title or f"{_n(n, 'contour')} on {_n(len(z), 'slice')}", y=1.0)
+    ax.set_title(title or f"{_n(n, 'contour')} on {_n(len(z), 'slice')}", y=1.0, parse_math=False)
     if objects is not None:
         ids = sorted({o for row in objects for o in row if o is not None})
         shown = ids[:_LEGEND_CONTOURS]
@@ -707,7 +709,9 @@ def _plot_mesh_matplotlib(path: Path, mesh, *, title: str = "") -> str:
     ax.set_xlabel("x (input units)")
     ax.set_ylabel("y (input units)")
     ax.set_zlabel("z (input units)")
-    ax.set_title(title or f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces")
+    ax.set_title(
+        title or f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces", parse_math=False
+    )
     fig.savefig(path)
     plt.close(fig)
     return "matplotlib"

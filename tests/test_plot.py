@@ -141,6 +141,18 @@ def test_slice_legend_frame_holds_its_rows_beside_the_axes(tmp_path):
         assert b.y1 <= a.y0 + 1
 
 
+def test_dollar_signs_of_a_file_name_are_drawn_as_written(tmp_path):
+    # a slice's title names its file: `$` in a name is not mathtext (an unclosed
+    # group failed the plot job, and with it the run)
+    pts = ring(0, 0, 10)
+    title = "scan_$x^{$ (z = 1): 1 contour"
+    plot.plot_slice(tmp_path / "a.png", pts, [Contour(pts, closed=True)], title=title)
+    _, ax = plot._SLICE_FIGURE
+    assert ax.get_title() == title and (tmp_path / "a.png").stat().st_size > 0
+    plot.plot_stack(tmp_path / "s.png", [[Contour(pts, closed=True)]], np.zeros(1), title=title)
+    assert (tmp_path / "s.png").stat().st_size > 0
+
+
 # ---------------------------------------------------------------- fonts across fork
 
 # an offset no font file is read at (the fonts are well under 1 GB)
