@@ -52,6 +52,8 @@ def preload() -> None:
 # the slice figure's width (inches) and resolution; its height follows the sample
 _SLICE_WIDTH = 8.5
 _SLICE_DPI = 100
+# the slice figure's height is a multiple of this (inches)
+_SLICE_HEIGHT_STEP = 0.4
 # the axes' box in figure fractions: the legend has the right-hand strip
 _SLICE_AXES = (0.09, 0.08, 0.66, 0.84)
 # contours named one by one in a slice's legend; the others are counted
@@ -72,6 +74,27 @@ _POINT_GREY = 0.25
 _INK_STEPS = 12
 _GREY_STEPS = 32
 _PALETTE_MAX = 256
+# unhinted glyphs: a sixth less drawing time for text barely softer at 100 dpi
+_TEXT_RC = {"text.hinting": "none"}
+
+
+@contextlib.contextmanager
+def _text_rc():
+    """Set ``_TEXT_RC`` for the block, then restore the values it replaced.
+
+    As ``matplotlib.rc_context(_TEXT_RC)``, less its copy of every rcParam (a
+    millisecond, twice per slice figure).
+    """
+    import matplotlib
+
+    old = {k: matplotlib.rcParams[k] for k in _TEXT_RC}
+    matplotlib.rcParams.update(_TEXT_RC)
+    try:
+        yield
+    finally:
+        matplotlib.rcParams.update(old)
+
+
 # one reusable slice figure per process (the pool's workers draw many slices each)
 _SLICE_FIGURE: list = []
 
@@ -115,11 +138,82 @@ def _slice_figure():
             axis.set_major_locator(MaxNLocator(6))
         _SLICE_FIGURE.extend([fig, ax])
     fig, ax = _SLICE_FIGURE
-    for artist in [*ax.lines, *ax.collections]:
+    # (the legend is texts, lines and a frame of the axes: see _slice_legend)
+    for artist in [*ax.lines, *ax.collections, *ax.texts, *ax.patches]:
         artist.remove()
-    if ax.legend_ is not None:
-        ax.legend_.remove()
     return fig, ax
+
+
+# the slice legend's layout, in points (as matplotlib's legend at font size 7): the
+# font size, the row pitch, the handle's length, the gap to the label, the padding
+_LEGEND_FONT = 7.0
+_LEGEND_PITCH = 11.9
+_LEGEND_HANDLE = 14.0
+_LEGEND_GAP = 5.6
+_LEGEND_PAD = 4.0
+
+
+def _slice_legend(fig, ax, handles: list) -> None:
+    """Draw a legend of ``handles`` (labelled Line2D) beside the axes, as plain artists.
+
+    It looks as matplotlib's (``loc="upper left"`` at ``bbox_to_anchor=(1.02, 1)``,
+    font size 7, a faint frame), at a third of the cost: a Legend lays out its rows as
+    nested boxes, measured anew at every draw, a third of a slice figure's time. Rows
+    here are a fixed pitch apart: a handle (a line, or a marker at its middle) and a
+    text, in points from the anchor.
+    """
+    from matplotlib.patches import Rectangle
+    from matplotlib.transforms import Affine2D, ScaledTranslation
+
+    # points from the anchor (1.02, 1) of the axes
+    pts = (
+        Affine2D().scale(1 / 72) + fig.dpi_scale_trans + ScaledTranslation(1.02, 1.0, ax.transAxes)
+    )
+    x0, x1 = _LEGEND_PAD, _LEGEND_PAD + _LEGEND_HANDLE
+    texts = []
+    for i, h in enumerate(handles):
+        y = -_LEGEND_PAD - (i + 0.5) * _LEGEND_PITCH
+        if h.get_linestyle() in ("None", "", " "):
+            h.set_data([(x0 + x1) / 2], [y])  # a marker, or nothing ("and 3 more")
+        else:
+            h.set_data([x0, x1], [y, y])
+        h.set_transform(pts)
+        h.set_clip_on(False)
+        h.set_zorder(6)
+        ax.add_line(h)
+        t = ax.text(
+            x1 + _LEGEND_GAP,
+            y,
+            h.get_label(),
+            transform=pts,
+            fontsize=_LEGEND_FONT,
+            va="center_baseline",
+            clip_on=False,
+            zorder=6,
+            parse_math=False,
+        )
+        texts.append(t)
+    # the frame: as wide as the longest label (measured with the settings the figure
+    # is drawn with: matplotlib caches the metrics, whatever the hinting)
+    r = fig.canvas.get_renderer()
+    with _text_rc():
+        width = max((t.get_window_extent(r).width for t in texts), default=0.0)
+    width *= 72 / fig.dpi
+    height = 2 * _LEGEND_PAD + len(handles) * _LEGEND_PITCH
+    ax.add_patch(
+        Rectangle(
+            (0.0, -height),
+            x1 + _LEGEND_GAP + width + _LEGEND_PAD,
+            height,
+            transform=pts,
+            facecolor="white",
+            edgecolor="0.8",
+            linewidth=0.8,
+            alpha=0.8,
+            clip_on=False,
+            zorder=5,
+        )
+    )
 
 
 def plot_slice(
@@ -163,11 +257,17 @@ def plot_slice(
     ext = np.ptp(points, axis=0) if len(points) else np.ones(2)
     aspect = float(np.clip(ext[1] / max(float(ext[0]), 1e-12), 0.35, 1.2))
     w, h = _SLICE_AXES[2], _SLICE_AXES[3]
-    fig.set_size_inches(_SLICE_WIDTH, max(3.2, _SLICE_WIDTH * w * aspect / h))
+    # in steps of _SLICE_HEIGHT_STEP: the slices of a stack mostly keep one size, and
+    # with it the canvas's renderer, whose text measurements matplotlib caches (a new
+    # size is a new renderer, measuring every label again)
+    height = max(3.2, _SLICE_WIDTH * w * aspect / h)
+    fig.set_size_inches(_SLICE_WIDTH, _SLICE_HEIGHT_STEP * round(height / _SLICE_HEIGHT_STEP))
     handles: list = []
     # the points on top, in a dark grey; supports a thin, faint overlay beneath them
     grey = str(_POINT_GREY)
-    ax.scatter(points[:, 0], points[:, 1], s=3, c=grey, lw=0, zorder=3)
+    # (markers of a line: as a scatter of size 3 looks, without its per-point sizes and
+    # colours to set up)
+    ax.plot(points[:, 0], points[:, 1], ls="none", marker="o", ms=3**0.5, mew=0, c=grey, zorder=3)
     handles.append(Line2D([], [], ls="", marker="o", ms=2, c=grey, label=_n(len(points), "point")))
     inks = ["tab:blue", "tab:orange"]
     if fragments:
@@ -199,7 +299,8 @@ def plot_slice(
                     linewidths=lw,
                     alpha=alpha,
                     zorder=1,
-                )
+                ),
+                autolim=False,  # the limits are the data's, set below
             )
             handles.append(Line2D([], [], c=colour, lw=0.6, label=_n(len(sel), noun)))
     # the contours in one collection; a legend entry per contour (the first few)
@@ -229,7 +330,8 @@ def plot_slice(
         )
     if segs:
         ax.add_collection(
-            LineCollection(segs, colors=colours, linestyles=styles, linewidths=1.4, zorder=2)
+            LineCollection(segs, colors=colours, linestyles=styles, linewidths=1.4, zorder=2),
+            autolim=False,
         )
     if crossings:
         xy = np.array([c.point for c in crossings])
@@ -250,12 +352,11 @@ def plot_slice(
         ax.set_ylim(lo[1] - pad, hi[1] + pad)
     ax.set_xlabel(f"x ({units})")
     ax.set_ylabel(f"y ({units})")
-    # a fixed title position: the automatic one measures every tick label first
-    ax.set_title(title or "slice reconstruction", y=1.0, pad=6)
+    # a fixed title position: the automatic one measures every tick label first; the
+    # title names the slice's file, whose `$` signs are not mathtext
+    ax.set_title(title or "slice reconstruction", y=1.0, pad=6, parse_math=False)
     # beside the axes, so that it never hides a curve
-    ax.legend(
-        handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, framealpha=0.8
-    )
+    _slice_legend(fig, ax, handles)
     _save_png(fig, path, inks=inks)
 
 
@@ -270,16 +371,14 @@ def _save_png(fig, path: str | os.PathLike, *, inks: list | None = None) -> None
     than choosing a palette, and closer); else, or when they are too many, a palette of
     ``_PNG_COLOURS`` is chosen from the image.
     """
-    import matplotlib
     from PIL import Image
 
     canvas = fig.canvas
-    # unhinted glyphs: a sixth less drawing time for text barely softer at 100 dpi
-    with matplotlib.rc_context({"text.hinting": "none"}):
+    with _text_rc():
         canvas.draw()
     size = canvas.get_width_height(physical=True)
-    img = Image.frombuffer("RGBA", size, canvas.buffer_rgba(), "raw", "RGBA", 0, 1)
-    rgb = img.convert("RGB")
+    # the RGB of Agg's RGBA buffer read as such (the figure is opaque), not converted
+    rgb = Image.frombytes("RGB", size, canvas.buffer_rgba(), "raw", "RGBX")
     palette = _ink_palette(_rgb_key(inks)) if inks is not None else None
     if palette is not None:
         pal = rgb.quantize(palette=palette, dither=Image.Dither.NONE)
@@ -391,7 +490,7 @@ def plot_stack(
     ax.set_zlabel("z (input units)")
     _equal_3d(ax, contours, z)
     n = sum(len(c) for c in contours)
-    ax.set_title(title or f"{_n(n, 'contour')} on {_n(len(z), 'slice')}", y=1.0)
+    ax.set_title(title or f"{_n(n, 'contour')} on {_n(len(z), 'slice')}", y=1.0, parse_math=False)
     if objects is not None:
         ids = sorted({o for row in objects for o in row if o is not None})
         shown = ids[:_LEGEND_CONTOURS]
@@ -610,7 +709,9 @@ def _plot_mesh_matplotlib(path: Path, mesh, *, title: str = "") -> str:
     ax.set_xlabel("x (input units)")
     ax.set_ylabel("y (input units)")
     ax.set_zlabel("z (input units)")
-    ax.set_title(title or f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces")
+    ax.set_title(
+        title or f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces", parse_math=False
+    )
     fig.savefig(path)
     plt.close(fig)
     return "matplotlib"

@@ -1,6 +1,12 @@
 """Figures (plot.py): object colours the same in every slice, legends, paletted PNGs."""
 
+import itertools
+import multiprocessing as mp
+import os
+import sys
+
 import numpy as np
+import pytest
 from matplotlib.image import imread
 
 from ellipca_cli import plot
@@ -21,7 +27,7 @@ def test_same_object_same_colour_in_every_slice_and_named_in_the_legend(tmp_path
     plot.plot_slice(tmp_path / "a.png", pts, a, objects=[4, 7])
     _, ax = plot._SLICE_FIGURE
     first = dict(zip([4, 7], _contour_colours(ax), strict=True))
-    labels_a = [t.get_text() for t in ax.get_legend().get_texts()]
+    labels_a = [t.get_text() for t in ax.texts]
     # the next slice lists them the other way round, with a hole in object 4
     b = [a[1], a[0], Contour(ring(-30, 0, 4, ccw=False), closed=True, depth=1, parent=1)]
     plot.plot_slice(tmp_path / "b.png", pts, b, objects=[7, 4, 4])
@@ -32,7 +38,7 @@ def test_same_object_same_colour_in_every_slice_and_named_in_the_legend(tmp_path
         first[4],
         first[7],
     ]
-    labels_b = [t.get_text() for t in ax.get_legend().get_texts()]
+    labels_b = [t.get_text() for t in ax.texts]
     assert "object 4: contour 0 (closed)" in labels_a and "object 7: contour 1 (closed)" in labels_a
     # in object order, whatever the contours' order in the slice; the hole named as one
     assert [t for t in labels_b if t.startswith("object")] == [
@@ -78,3 +84,133 @@ def test_slice_png_keeps_the_figure_s_colours(tmp_path):
         where = np.all(drawn == ink, axis=-1)
         assert where.sum() > 20
         assert np.all(png[where] == ink)
+
+
+def test_supports_are_drawn_only_when_given_and_the_next_figure_drops_them(tmp_path):
+    rng = np.random.default_rng(3)
+    pts = noisy_ring(rng, r=40.0)
+    res = reconstruct_slice(pts)
+
+    def kinds():
+        _, ax = plot._SLICE_FIGURE
+        labels = [t.get_text() for t in ax.texts]
+        ellipses = [c for c in ax.collections if type(c).__name__ == "EllipseCollection"]
+        return len(ellipses), [t for t in labels if "support" in t]
+
+    plot.plot_slice(tmp_path / "full.png", pts, res.contours, fragments=res.trace.fragments)
+    n, labels = kinds()
+    assert n >= 1 and labels and labels[0].endswith(("disk support", "disk supports"))
+    # the reused figure keeps nothing of the one before
+    plot.plot_slice(tmp_path / "basic.png", pts, res.contours)
+    assert kinds() == (0, [])
+
+
+def test_a_reused_slice_figure_draws_what_a_new_one_draws(tmp_path, monkeypatch):
+    # each worker reuses one figure: a slice's pixels must not depend on the slices the
+    # worker drew before it (a taller one, one with supports)
+    from matplotlib.image import imread
+
+    rng = np.random.default_rng(5)
+    pts = np.vstack([noisy_ring(rng, r=50.0), noisy_ring(rng, r=20.0, cx=4.0)])
+    res = reconstruct_slice(pts)
+    monkeypatch.setattr(plot, "_SLICE_FIGURE", [])
+    plot.plot_slice(tmp_path / "new.png", pts, res.contours, title="slice 1")
+    plot.plot_slice(tmp_path / "tall.png", pts * [1, 3], res.contours, title="tall")
+    plot.plot_slice(tmp_path / "full.png", pts, res.contours, fragments=res.trace.fragments)
+    plot.plot_slice(tmp_path / "again.png", pts, res.contours, title="slice 1")
+    assert np.array_equal(imread(tmp_path / "new.png"), imread(tmp_path / "again.png"))
+
+
+def test_slice_legend_frame_holds_its_rows_beside_the_axes(tmp_path):
+    rng = np.random.default_rng(6)
+    pts = noisy_ring(rng, r=40.0)
+    res = reconstruct_slice(pts)
+    plot.plot_slice(tmp_path / "a.png", pts, res.contours, fragments=res.trace.fragments, title="t")
+    fig, ax = plot._SLICE_FIGURE
+    r = fig.canvas.get_renderer()
+    (frame,) = ax.patches
+    box = frame.get_window_extent(r)
+    axes_box = ax.get_window_extent(r)
+    texts = [t.get_window_extent(r) for t in ax.texts]
+    assert len(texts) >= 3  # points, supports, a contour
+    assert box.x0 > axes_box.x1
+    for t in texts:
+        assert box.x0 < t.x0 and t.x1 < box.x1 and box.y0 < t.y0 and t.y1 < box.y1
+    # rows top to bottom, none overlapping the next
+    for a, b in itertools.pairwise(texts):
+        assert b.y1 <= a.y0 + 1
+
+
+def test_dollar_signs_of_a_file_name_are_drawn_as_written(tmp_path):
+    # a slice's title names its file: `$` in a name is not mathtext (an unclosed
+    # group failed the plot job, and with it the run)
+    pts = ring(0, 0, 10)
+    title = "scan_$x^{$ (z = 1): 1 contour"
+    plot.plot_slice(tmp_path / "a.png", pts, [Contour(pts, closed=True)], title=title)
+    _, ax = plot._SLICE_FIGURE
+    assert ax.get_title() == title and (tmp_path / "a.png").stat().st_size > 0
+    plot.plot_stack(tmp_path / "s.png", [[Contour(pts, closed=True)]], np.zeros(1), title=title)
+    assert (tmp_path / "s.png").stat().st_size > 0
+
+
+# ---------------------------------------------------------------- fonts across fork
+
+# an offset no font file is read at (the fonts are well under 1 GB)
+_MARK = 987_654_321
+
+
+def _open_font_files() -> dict[int, str]:
+    """Return this process's file descriptors open on a font file, with the file."""
+    out = {}
+    for name in os.listdir("/proc/self/fd"):
+        try:
+            target = os.readlink(f"/proc/self/fd/{name}")
+        except OSError:
+            continue
+        if target.lower().endswith((".ttf", ".otf", ".ttc", ".afm", ".pfb")):
+            out[int(name)] = target
+    return out
+
+
+def _offset(fd: int) -> int:
+    with open(f"/proc/self/fdinfo/{fd}") as f:
+        return int(f.readline().split()[1])
+
+
+def _draw_then_mark_font_files(png: str) -> None:
+    rng = np.random.default_rng(8)
+    pts = noisy_ring(rng, r=30.0)
+    res = reconstruct_slice(pts)
+    # other strings than the parent's, and the same ones
+    plot.plot_slice(png, pts, res.contours, objects=[5], title="child: slice Ωμ 0.25")
+    plot.plot_slice(png, pts, res.contours, title="parent")
+    for fd in _open_font_files():
+        os.lseek(fd, _MARK, os.SEEK_SET)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork and /proc")
+def test_a_forked_process_draws_with_font_files_of_its_own(tmp_path):
+    # The pool's workers (and the render process) are forked from a process that may
+    # have drawn figures already. A matplotlib font object (FT2Font) kept across the
+    # fork, in any cache, has its font file open in the parent and in every worker as
+    # ONE open file (one offset): FreeType's seek-then-read of one process lands in
+    # another's, and a 2-worker run fails now and then with FT_Load_Glyph "invalid
+    # outline" (the reverted glyph caches of plots2-old, d40725f). Probe: the parent
+    # draws, a forked child draws, then moves every font file it has open to a marked
+    # offset; none of the parent's may move.
+    rng = np.random.default_rng(7)
+    pts = noisy_ring(rng, r=40.0)
+    res = reconstruct_slice(pts)
+    plot.plot_slice(tmp_path / "parent.png", pts, res.contours, title="parent")
+    plot.plot_stack(tmp_path / "stack.png", [res.contours], np.array([0.0]))
+    before = _open_font_files()
+    assert before, "the parent holds no font file open: the probe would prove nothing"
+    child = mp.get_context("fork").Process(
+        target=_draw_then_mark_font_files, args=(str(tmp_path / "child.png"),)
+    )
+    child.start()
+    child.join(60)
+    assert child.exitcode == 0
+    assert (tmp_path / "child.png").stat().st_size > 0
+    shared = {fd: path for fd, path in before.items() if _offset(fd) == _MARK}
+    assert not shared, f"font files shared with a forked process: {shared}"
