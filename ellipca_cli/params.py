@@ -319,6 +319,12 @@ class Tuning:
         noise, while a bend the parabola cannot follow still shows (on the accuracy
         grid's radii 10 and 30, 3 did as well as 2 or better at every noise level; 4
         gained little more and made more cells worse than the single window) (3.0).
+    refine_kernel_power : int
+        Weights of a window's parabola fit: (1 − (d/h)²)^P in a point's arc offset d from
+        the vertex, h the window's half-width: 1 is Epanechnikov's, 2 the biweight (more
+        weight near the vertex, less bias where a window spans a bend, more noise). A
+        polynomial in d, so every nested window's sums are differences of running sums
+        along the contour (the cost does not grow with the windows' number) (1).
     refine_chord : float
         After the fit, a vertex goes where the chord that replaces it stays within this
         many noise bands (Douglas-Peucker): a sixteenth of the band, an eighth of the
@@ -438,6 +444,7 @@ class Tuning:
     refine_levels: int = 4
     refine_grow: float = 1.41421356
     refine_lepski: float = 3.0
+    refine_kernel_power: int = 1
     turn_cost: float = 4.0
     gap_cost: float = 2.0
     loop_length_ratio: float = 3.0

@@ -10,11 +10,11 @@ farther points are outliers and own nothing). For each vertex p with tangent t (
 its two neighbours) and normal n, the points that its contour owns within h of arc of p
 (its window, the contour's own ordering says which stretch of the band is p's, wherever
 else the contour passes near) are written in the frame (u, w) = ((x − p)·t, (x − p)·n)
-and fitted, in weighted least squares with Gaussian weights of width h/2 in u, by the
-parabola w = c₀ + c₁u + c₂u². The parabola models the curvature, so its value at u = 0
-is unbiased to second order where the centroid is not, and the window can be wider
-than the tracer's support, which averages the fit's noise down; the vertex moves to
-p + c₀ n (moving-least-squares style, one pass).
+and fitted, in weighted least squares with weights (1 − (d/h)²)^P in their arc offset d
+(``refine_kernel_power`` P), by the parabola w = c₀ + c₁u + c₂u². The parabola models
+the curvature, so its value at u = 0 is unbiased to second order where the centroid
+is not, and the window can be wider than the tracer's support, which averages the
+fit's noise down; the vertex moves to p + c₀ n (moving-least-squares style, one pass).
 
 * **The window follows the curve** (Lepski's rule). ``refine_levels`` nested windows,
   from h = ``refine_window`` R growing by ``refine_grow``: each vertex takes the widest
@@ -23,6 +23,14 @@ p + c₀ n (moving-least-squares style, one pass).
   Where the bend is gentle the wide windows agree and average more points; where the
   curvature changes within a window the parabola no longer models it, the wide fit's
   bias shows as a disagreement and a narrower window is kept.
+* **Every window costs O(1) per vertex.** The weights are polynomials in the arc offset,
+  so the sums a fit needs are differences of running sums of the products of u, w and d
+  along the widest window's (vertex, point) pairs, taken once (:func:`_fits`).
+* **Chords do not cut bends.** After the fit, vertices a chord replaces within
+  ``refine_chord`` bands are dropped (Douglas-Peucker); a chord across a bend lies 2/3 of
+  its sagitta inside it on average, so the kept vertices move out until each chord sits
+  on the mean line of the run it replaced (:func:`_chord_shift`): the thinned contour
+  keeps the refined one's area, corners stay where they are.
 * **Corners stay sharp.** A vertex where the contour turns by more than
   ``refine_corner_deg`` (a corner placed by the closure or by the corner sharpening),
   and every vertex within R of arc of one, stays where it is: a parabola cannot model a
@@ -161,8 +169,7 @@ def _offsets(
         arc = np.concatenate([arc - total, arc, arc + total])
         pts = np.vstack([pts, pts, pts])
     levels = [tn.refine_window * R * tn.refine_grow**i for i in range(max(tn.refine_levels, 1))]
-    pairs = _pairs(p, t, n, s, arc, pts, frozen, max(levels), tn)
-    fits = [_fit(len(p), pairs, s, h, tn) for h in levels]
+    fits = _fits(p, t, n, s, arc, pts, frozen, levels, tn)
     est, _, good = fits[0]
     chosen = est.copy()
     alive = good.copy()
@@ -182,7 +189,7 @@ def _offsets(
     return off
 
 
-def _pairs(
+def _fits(
     p: np.ndarray,
     t: np.ndarray,
     n: np.ndarray,
@@ -190,114 +197,108 @@ def _pairs(
     arc: np.ndarray,
     pts: np.ndarray,
     frozen: np.ndarray,
-    h: float,
+    levels: list[float],
     tn: Tuning,
-) -> tuple[np.ndarray, ...] | None:
-    """Every (vertex, owned point within h of arc) pair, vertex by vertex (None: none).
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Weighted parabola fits of every vertex in each of the nested windows ``levels``.
 
-    Returns the pairs' vertex, the points' arc positions, and their tangential and
-    normal offsets in the vertex's frame; the narrower windows of the same vertices are
-    sub-blocks of these.
+    For each vertex, the points owned within h of arc of it (``arc`` sorted, so a window
+    is a run of them), in its frame: u along the tangent, w along the normal; the
+    least-squares parabola w = c₀ + c₁u + c₂u² with weights 1 − ((a − s)/h)² in the
+    points' arc offset a − s (Epanechnikov's: 0 at the window's ends, so a point enters
+    or leaves a moving window without a jump). Returns, per window, c₀, its variance
+    (the sandwich M⁻¹ (Xᵀ W² X) M⁻¹ times the window's weighted residual variance) and
+    whether the fit is supported (at least ``refine_min_points`` points, two either
+    side of the vertex along the tangent).
+
+    Every window's sums come from one pass: the (vertex, point) pairs of the widest
+    window, vertex by vertex in arc order, and the running sums of the 25 terms
+    (powers of u, w and the arc offset) along them; the weights are polynomials in the
+    arc offset, so a narrower window's weighted sums are a difference of two running
+    sums of those terms, O(1) per vertex and window, whatever their width.
     """
-    lo = np.searchsorted(arc, s - h, side="left")
-    hi = np.searchsorted(arc, s + h, side="right")
+    m = len(p)
+    empty = (np.zeros(m), np.full(m, np.inf), np.zeros(m, dtype=bool))
+    H = max(levels)
+    lo = np.searchsorted(arc, s - H, side="left")
+    hi = np.searchsorted(arc, s + H, side="right")
     cnt = hi - lo
     ok = ~frozen & (cnt >= tn.refine_min_points)
     if not ok.any():
-        return None
+        return [empty] * len(levels)
     v = np.flatnonzero(ok)
     c = cnt[v]
+    start = np.cumsum(c) - c  # each vertex's first pair
     vi = np.repeat(v, c)
-    first = np.repeat(np.cumsum(c) - c, c)
-    j = np.repeat(lo[v], c) + (np.arange(int(c.sum())) - first)
+    j = np.repeat(lo[v] - start, c) + np.arange(int(c.sum()))
     d = pts[j] - p[vi]
-    return vi, arc[j], np.einsum("ij,ij->i", d, t[vi]), np.einsum("ij,ij->i", d, n[vi])
-
-
-def _fit(
-    m: int,
-    pairs: tuple[np.ndarray, ...] | None,
-    s: np.ndarray,
-    h: float,
-    tn: Tuning,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Weighted parabola fit of every vertex's window of half-width h.
-
-    Every (vertex, owned point in its window) pair at once (the window's pairs taken
-    from ``pairs``, those of a window at least as wide, :func:`_pairs`); the weighted
-    least-squares parabola w = c₀ + c₁u + c₂u² of each window from its normal
-    equations (u scaled by h, Gaussian weights of width h/2). Returns c₀, its variance
-    (the sandwich M⁻¹ (Xᵀ W² X) M⁻¹ with the window's weighted residual variance) and
-    whether the fit is supported (at least ``refine_min_points`` points, two on either
-    side).
-    """
-    est, var = np.zeros(m), np.full(m, np.inf)
-    good_all = np.zeros(m, dtype=bool)
-    if pairs is None:
-        return est, var, good_all
-    vi, a, du, dw = pairs
-    inside = (a >= s[vi] - h) & (a <= s[vi] + h)
-    cnt = np.bincount(vi, weights=inside, minlength=m).astype(np.int64)
-    keep = inside & (cnt[vi] >= tn.refine_min_points)
-    if not keep.any():
-        return est, var, good_all
-    vi = vi[keep]
-    v, c = np.unique(vi, return_counts=True)
-    u = du[keep] / h
-    w = dw[keep]
-    wt = np.exp(-2.0 * u * u)  # Gaussian of width h/2: exp(-(u h)² / (2 (h/2)²))
-
-    # the pairs come window by window (vi ascending, every window non-empty): each
-    # window's sums are one reduceat over the stacked terms
-    first_of = np.cumsum(c) - c
-
-    def total_of(x):
-        return np.add.reduceat(x, first_of, axis=0)
-
-    # the weighted moments of u (powers built once, by products)
-    up = np.empty((len(u), 5))
-    up[:, 0] = 1.0
+    U = np.einsum("ij,ij->i", d, t[vi]) / H  # scaled by the widest window
+    W = np.einsum("ij,ij->i", d, n[vi])
+    D2 = ((arc[j] - s[vi]) / H) ** 2
+    # the terms, one row each: D^2m U^k (m ≤ 2P, k ≤ 4), D^2m W U^k (m ≤ P, k ≤ 2),
+    # D^2m W² (m ≤ P), and the points either side of the vertex along the tangent, for
+    # weights (1 − D²λ²)^P (P = refine_kernel_power)
+    P = max(int(tn.refine_kernel_power), 0)
+    n_pairs = len(U)
+    nu, nb, nw = 5 * (2 * P + 1), 3 * (P + 1), P + 1
+    run = np.zeros((nu + nb + nw + 2, n_pairs + 1))
+    T = run[:, 1:]
+    T[0] = 1.0
     for k in range(1, 5):
-        up[:, k] = up[:, k - 1] * u
-    terms = np.hstack(
-        [
-            wt[:, None] * up,
-            (wt * wt)[:, None] * up,
-            (wt * w)[:, None] * up[:, :3],
-            (u > 0)[:, None],
-            (u < 0)[:, None],
-        ]
-    )
-    tot = total_of(terms)
-    S = list(tot[:, 0:5].T)
-    S2 = list(tot[:, 5:10].T)
-    B = list(tot[:, 10:13].T)
-    sides = np.minimum(tot[:, 13], tot[:, 14])
+        np.multiply(T[k - 1], U, out=T[k])
+    for mm in range(1, 2 * P + 1):
+        np.multiply(T[5 * (mm - 1) : 5 * mm], D2, out=T[5 * mm : 5 * mm + 5])
+    np.multiply(T[0:3], W, out=T[nu : nu + 3])
+    for mm in range(1, P + 1):
+        o = nu + 3 * mm
+        np.multiply(T[o - 3 : o], D2, out=T[o : o + 3])
+    o = nu + nb
+    np.multiply(T[nu], W, out=T[o])
+    for mm in range(1, P + 1):
+        np.multiply(T[o + mm - 1], D2, out=T[o + mm])
+    T[-2] = U > 0
+    T[-1] = U < 0
+    np.cumsum(T, axis=1, out=T)
+    from math import comb
 
-    def mat(S):
-        return np.stack([np.stack([S[a], S[a + 1], S[a + 2]], -1) for a in range(3)], 1)
-
-    M = mat(S)
-    det = np.linalg.det(M)
-    good = (sides >= 2) & (np.abs(det) > 1e-12 * np.maximum(S[0], 1e-300) ** 3)
-    if not good.any():
-        return est, var, good_all
-    g = v[good]
-    Mi = np.linalg.inv(M[good])
-    coef = Mi @ np.stack(B, -1)[good][:, :, None]
-    est[g] = coef[:, 0, 0]
-    # residual variance of the fit (weighted), and the sandwich variance of c0
-    full = np.zeros((m, 3))
-    full[g] = coef[:, :, 0]
-    fitted = full[vi, 0] + full[vi, 1] * u + full[vi, 2] * u * u
-    res = w - fitted
-    sw = total_of(wt)[good]
-    dof = np.maximum(sw * (1.0 - 3.0 / np.maximum(c[good], 4)), 1e-300)
-    s2 = total_of(wt * res * res)[good] / dof
-    V = np.einsum("kab,kbc,kcd->kad", Mi, mat(S2)[good], Mi)
-    var[g] = s2 * V[:, 0, 0]
-    good_all[g] = True
-    return est, var, good_all
+    out = []
+    for h in levels:
+        e = np.zeros(m)
+        var = np.full(m, np.inf)
+        good_all = np.zeros(m, dtype=bool)
+        a = np.searchsorted(arc, s[v] - h, side="left") - lo[v] + start
+        b = np.searchsorted(arc, s[v] + h, side="right") - lo[v] + start
+        inw = (b - a) >= tn.refine_min_points
+        T = (run[:, b] - run[:, a]).T
+        lam = H / h
+        l2 = lam * lam
+        pw = lam ** np.arange(5)  # u in units of h: U λ
+        w1 = np.array([comb(P, i) * (-l2) ** i for i in range(P + 1)])  # wt = Σ w1ᵢ D²ⁱ
+        w2 = np.array([comb(2 * P, i) * (-l2) ** i for i in range(2 * P + 1)])  # wt²
+        TU = T[:, :nu].reshape(-1, 2 * P + 1, 5)
+        S = np.einsum("kmj,m->kj", TU[:, : P + 1], w1) * pw  # Σ wt u^j
+        S2 = np.einsum("kmj,m->kj", TU, w2) * pw  # Σ wt² u^j
+        B = np.einsum("kmj,m->kj", T[:, nu : nu + nb].reshape(-1, P + 1, 3), w1) * pw[:3]
+        SW2 = T[:, nu + nb : nu + nb + nw] @ w1  # Σ wt w²
+        sides = np.minimum(T[:, -2], T[:, -1])
+        M = np.stack([S[:, 0:3], S[:, 1:4], S[:, 2:5]], axis=1)
+        det = np.linalg.det(M)
+        good = inw & (sides >= 2) & (np.abs(det) > 1e-12 * np.maximum(S[:, 0], 1e-300) ** 3)
+        if good.any():
+            g = v[good]
+            Mi = np.linalg.inv(M[good])
+            coef = np.einsum("kab,kb->ka", Mi, B[good])
+            # weighted residual sum of squares: Σ wt (w − x·c)² = Σ wt w² − c·B (M c = B)
+            rss = np.maximum(SW2[good] - np.einsum("ka,ka->k", coef, B[good]), 0.0)
+            nn = (b - a)[good]
+            dof = np.maximum(S[good, 0] * (1.0 - 3.0 / np.maximum(nn, 4)), 1e-300)
+            M2 = np.stack([S2[good, 0:3], S2[good, 1:4], S2[good, 2:5]], axis=1)
+            V = np.einsum("ka,kab,kb->k", Mi[:, 0], M2, Mi[:, 0])
+            e[g] = coef[:, 0]
+            var[g] = rss / dof * V
+            good_all[g] = True
+        out.append((e, var, good_all))
+    return out
 
 
 def _polar(p: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -570,7 +571,8 @@ def refine_contours(
                 total += float(np.abs(scale * off).sum())
             else:
                 kept += 1
-        q = _thin(q, c.closed, sign, others, k, tn.refine_chord * band)
+        corner = _frames(p, c.closed)[2] > np.radians(tn.refine_corner_deg)
+        q = _thin(q, c.closed, sign, others, k, tn.refine_chord * band, corner)
         out.append(c if q is p else Contour(q, c.closed, c.depth, c.parent))
         others.geoms[k] = shapely.LinearRing(q) if c.closed else shapely.LineString(q)
         nout += len(q)
@@ -578,13 +580,22 @@ def refine_contours(
 
 
 def _thin(
-    q: np.ndarray, closed: bool, sign: float, others: _Others, k: int, tol: float
+    q: np.ndarray,
+    closed: bool,
+    sign: float,
+    others: _Others,
+    k: int,
+    tol: float,
+    keep: np.ndarray | None = None,
 ) -> np.ndarray:
     """Drop the vertices a chord replaces within ``tol`` (Douglas-Peucker; checked).
 
     Spacing then follows curvature: straight stretches keep few vertices, bends and
-    corners all they need. The thinned contour must stay valid (simple, same
-    orientation, clear of the others), else q is kept.
+    corners all they need. A chord across a bend lies on its inner side (by 2/3 of its
+    sagitta on average), so the kept vertices then move out by what the chords lost
+    (:func:`_chord_shift`; ``keep`` marks vertices that stay, the corners). The thinned
+    contour must stay valid (simple, same orientation, clear of the others): else the
+    unshifted thinned one, else q.
     """
     import shapely
 
@@ -594,6 +605,74 @@ def _thin(
     t = np.asarray(shapely.simplify(g, tol, preserve_topology=True).coords)
     if closed:
         t = t[:-1]
-    if len(t) >= len(q) or len(t) < (4 if closed else 2) or not _valid(t, closed, sign, others, k):
+    if len(t) >= len(q) or len(t) < (4 if closed else 2):
         return q
-    return t
+    shifted = _chord_shift(q, t, closed, keep)
+    for cand in (shifted, t):
+        if cand is not None and _valid(cand, closed, sign, others, k):
+            return cand
+    return q
+
+
+def _chord_shift(
+    q: np.ndarray, t: np.ndarray, closed: bool, keep: np.ndarray | None
+) -> np.ndarray | None:
+    """Move the kept vertices t of q so that each chord sits where q's run along it does.
+
+    Each chord of t replaces a run of q; the run's signed area against the chord over
+    the chord's length is the mean distance between them (2/3 of the sagitta on a
+    bend, toward its outer side). Moving the chord's line out by that much puts the
+    thinned contour on the same mean line as q and keeps the area q had; each vertex
+    moves to where its two chords' moved lines meet (along the bisector of their
+    normals). Vertices of q marked in ``keep`` stay. None when t is not a subsequence
+    of q's vertices.
+    """
+    from scipy.spatial import cKDTree
+
+    dist, idx = cKDTree(q).query(t)
+    if np.any(dist > 0):
+        return None
+    m, nq = len(t), len(q)
+    if closed:
+        # t may start anywhere on the ring: runs go forward, cyclically
+        nxt = np.roll(idx, -1)
+        span = (nxt - idx) % nq
+    else:
+        nxt = idx[1:]
+        span = nxt - idx[:-1]
+    if np.any(span <= 0):
+        return None
+    ncho = m if closed else m - 1
+    i0 = idx[:ncho]
+    i1 = i0 + span[:ncho]  # on the doubled ring where closed
+    x = q - q.mean(axis=0)
+    if closed:
+        x = np.vstack([x, x])
+    # the shoelace of each run closed by its chord, from running sums of the edges' terms
+    term = x[:-1, 0] * x[1:, 1] - x[1:, 0] * x[:-1, 1]
+    acc = np.concatenate([[0.0], np.cumsum(term)])
+    A, B = x[i0], x[i1]
+    area = 0.5 * (acc[i1] - acc[i0] + B[:, 0] * A[:, 1] - A[:, 0] * B[:, 1])
+    ab = B - A
+    L = np.hypot(*ab.T)
+    if np.any(L <= 0):
+        return None
+    nrm = np.column_stack([-ab[:, 1], ab[:, 0]]) / L[:, None]  # left of the chord
+    # a run left of its chord closes clockwise (negative area): dev > 0 to the left
+    dev = -area / L
+    if closed:
+        before, after = np.roll(np.arange(m), 1), np.arange(m)
+    else:
+        before = np.concatenate([[0], np.arange(m - 1)])
+        after = np.concatenate([np.arange(m - 1), [m - 2]])
+    n1, n2 = nrm[before], nrm[after]
+    e = 0.5 * (dev[before] + dev[after])
+    bis = n1 + n2
+    bl = np.hypot(*bis.T)
+    cos = np.einsum("ij,ij->i", bis, n1) / np.maximum(bl, 1e-300)
+    ok = (bl > 1e-9) & (cos > 0.5)  # where the chords turn by less than 120°
+    d = np.zeros((m, 2))
+    d[ok] = (e[ok] / cos[ok] / bl[ok])[:, None] * bis[ok]
+    if keep is not None:
+        d[keep[idx]] = 0.0
+    return t + d
