@@ -324,7 +324,21 @@ class Tuning:
         the vertex, h the window's half-width: 1 is Epanechnikov's, 2 the biweight (more
         weight near the vertex, less bias where a window spans a bend, more noise). A
         polynomial in d, so every nested window's sums are differences of running sums
-        along the contour (the cost does not grow with the windows' number) (1).
+        along the contour (the cost does not grow with the windows' number). On the
+        accuracy grid (2 seeds) 2 matched 1 within 0.01 of the on/off ratio at every
+        noise level, was better at 4–6 δn (where even the narrowest window, 2 R, spans
+        bends of radius 30 δn) and kept the blob r = 30, noise 6 inside fraction in
+        45–55 % where 1 did not (0.449); 1 costs about 15 % less (2).
+    refine_loop_min_points : int
+        Least number of owned points of a small section fitted whole for its Fourier
+        refit (:func:`~ellipca_cli.refine._loop`); fewer stay as the section fit made
+        them: the tiny ellipses of tests/test_robustness.py lost IoU to refits of fewer,
+        and on the accuracy grid's r = 3 δn sections (about 36 points) a floor of 24
+        gained at noise ≤ 1 δn but lost at 2–6 δn, where Schwarz's criterion took a
+        circle over the ellipse the points came from (48: 8 ``refine_min_points``).
+    refine_loop_per_coef : int
+        Least number of owned points per coefficient of that refit: the highest order
+        is the largest with this many points for each of its 2m + 1 coefficients (6).
     refine_chord : float
         After the fit, a vertex goes where the chord that replaces it stays within this
         many noise bands (Douglas-Peucker): a sixteenth of the band, an eighth of the
@@ -444,7 +458,9 @@ class Tuning:
     refine_levels: int = 4
     refine_grow: float = 1.41421356
     refine_lepski: float = 3.0
-    refine_kernel_power: int = 1
+    refine_kernel_power: int = 2
+    refine_loop_min_points: int = 48
+    refine_loop_per_coef: int = 6
     turn_cost: float = 4.0
     gap_cost: float = 2.0
     loop_length_ratio: float = 3.0

@@ -146,6 +146,7 @@ def _offsets(
     R: float,
     band: float,
     tn: Tuning,
+    frames: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> np.ndarray:
     """Return the normal displacement of every vertex from the parabola fits (0: stays).
 
@@ -155,7 +156,7 @@ def _offsets(
     the widest of the nested windows whose intercept agrees with every narrower one's
     (Lepski's rule, module doc).
     """
-    t, n, turn = _frames(p, closed)
+    t, n, turn = frames  # _frames(p, closed)
     off = np.zeros(len(p))
     if len(own) < tn.refine_min_points or len(p) < 4:
         return off
@@ -323,6 +324,8 @@ def _fourier(th: np.ndarray, m: int) -> np.ndarray:
 # least radius of a refitted section, in noise bands (twice the noise half-width: 1.5
 # half-widths, off the centre by more than the noise reaches with room to spare)
 _FOLD = 0.75
+# coefficients of the section fit a refit competes with (an ellipse's five)
+_SECTION_COEFS = 5
 
 
 def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray | None:
@@ -331,14 +334,16 @@ def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray
     The section's loop (an ellipse, :mod:`~ellipca_cli.topology.sections`) is too short
     for windows along it, but its points all round it fix a low-order radial Fourier
     series ρ(θ) = a₀ + Σ (aₖ cos kθ + bₖ sin kθ) about its centre in least squares. The
-    order m (1 to ``refine_loop_order``, with at least ``refine_min_points`` points per
-    coefficient; sections of fewer than 8 ``refine_min_points`` points stay, as the
-    tiny ellipses of tests/test_robustness.py lost IoU to it) is the one Schwarz's
+    order m (1 to ``refine_loop_order``, with at least ``refine_loop_per_coef`` points
+    per coefficient; sections of fewer than ``refine_loop_min_points`` points stay, as
+    the tiny ellipses of tests/test_robustness.py lost IoU to it) is the one Schwarz's
     criterion N ln(RSS/N) + (2m + 1) ln N picks: a
     coefficient must pay for itself, so a round section keeps a circle's three (a
     leave-one-out choice took a fourth and fifth too often on 60 points) and a lobed one
     gets the harmonics its points carry. Fitted twice, the second time about the first
-    fit's centroid. The loop is sampled where the chord stays within ``refine_chord``
+    fit's centroid. The section's own fit competes by the same criterion (its radial
+    residuals about that centre, five coefficients): it stays unless a series beats it.
+    The loop is sampled where the chord stays within ``refine_chord``
     bands (at least as many vertices as it had), its radii grown as the small-section
     fit grows its polygon (its area is the curve's), and no vertex moves farther than
     the band from the input loop's radius (which keeps the touching margin of
@@ -346,7 +351,7 @@ def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray
     half-widths stays as it is: the noise reaches past its centre, and radii folded
     there bias the fit outwards (circles of radius 3 δn at noise 3–6 δn).
     """
-    if len(own) < 8 * tn.refine_min_points:
+    if len(own) < tn.refine_loop_min_points:
         return None
     q = np.vstack([p, p[:1]])
     cross = q[:-1, 0] * q[1:, 1] - q[1:, 0] * q[:-1, 1]
@@ -355,7 +360,7 @@ def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray
         return None
     c = np.array([((q[:-1, 0] + q[1:, 0]) * cross).sum(), ((q[:-1, 1] + q[1:, 1]) * cross).sum()])
     c /= 6.0 * area
-    top = min(tn.refine_loop_order, (len(own) // tn.refine_min_points - 1) // 2)
+    top = min(tn.refine_loop_order, (len(own) // tn.refine_loop_per_coef - 1) // 2)
     beta = None
     for it in range(2):
         d = own - c
@@ -389,6 +394,14 @@ def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray
     th0, r0 = pol
     a0 = float(np.arctan2(*(p[0] - c)[::-1]))
     ccw = area > 0
+    # the section's own fit (an ellipse: five coefficients) is a candidate too: it stays
+    # unless a series beats it by the same criterion
+    phi = np.mod((th - a0) if ccw else (a0 - th), 2.0 * np.pi)
+    rho_p = np.interp(phi, np.concatenate([th0, [2.0 * np.pi]]), np.concatenate([r0, r0[:1]]))
+    rss_p = float(np.sum((rho - rho_p) ** 2))
+    N = len(rho)
+    if N * np.log(max(rss_p, 1e-300) / N) + _SECTION_COEFS * np.log(N) <= best:
+        return None
     rmax = float(np.max(np.abs(_fourier(t, order) @ beta)))
     tol = max(tn.refine_chord * band, 1e-12)
     n = max(len(p), int(np.ceil(np.pi * np.sqrt(rmax / (2.0 * tol)))))
@@ -557,11 +570,12 @@ def refine_contours(
                 out.append(c)
                 nout += len(p)
             continue
-        off = _offsets(p, c.closed, pts[mine], own_arc[mine], R, band, tn)
+        frames = _frames(p, c.closed)
+        off = _offsets(p, c.closed, pts[mine], own_arc[mine], R, band, tn, frames)
         sign = float(np.sign(signed_area(p))) if c.closed else 0.0
         q = p
         if off.any():
-            _, n, _ = _frames(p, c.closed)
+            n = frames[1]
             for scale in (1.0, 0.5, 0.0):
                 q = p + (scale * off)[:, None] * n
                 if scale == 0.0 or _valid(q, c.closed, sign, others, k):
@@ -571,7 +585,7 @@ def refine_contours(
                 total += float(np.abs(scale * off).sum())
             else:
                 kept += 1
-        corner = _frames(p, c.closed)[2] > np.radians(tn.refine_corner_deg)
+        corner = frames[2] > np.radians(tn.refine_corner_deg)
         q = _thin(q, c.closed, sign, others, k, tn.refine_chord * band, corner)
         out.append(c if q is p else Contour(q, c.closed, c.depth, c.parent))
         others.geoms[k] = shapely.LinearRing(q) if c.closed else shapely.LineString(q)

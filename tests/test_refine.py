@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import numpy as np
+import pytest
 import shapely
 import shapely.affinity
 
@@ -148,3 +149,62 @@ def test_a_thin_section_is_never_refined_into_a_spike():
     for c in res.contours:
         ring = shapely.LinearRing(c.points)
         assert ring.is_simple and shapely.minimum_clearance(ring) > 1e-6 * res.trace.scale.delta
+
+
+def test_every_nested_window_is_the_weighted_least_squares_parabola_of_its_points():
+    # the running-sum fits (refine._fits) against a direct weighted least-squares fit of
+    # each window's points: the same intercept, for every kernel power and window
+    from ellipca_cli.params import Tuning
+    from ellipca_cli.refine import _arcs, _fits, _frames
+
+    rng = np.random.default_rng(11)
+    p = _ring(20.0, 80)
+    a = rng.uniform(0, 2 * np.pi, 1500)
+    rad = 20 + 0.3 * np.sin(3 * a) + rng.uniform(-0.5, 0.5, 1500)
+    pts = np.column_stack([rad * np.cos(a), rad * np.sin(a)])
+    s, total = _arcs(p, True)
+    own_arc = np.mod(a, 2 * np.pi) * 20.0 * total / (2 * np.pi * 20.0)
+    order = np.argsort(own_arc)
+    arc, srt = own_arc[order], pts[order]
+    arc = np.concatenate([arc - total, arc, arc + total])
+    srt = np.vstack([srt, srt, srt])
+    t, n, _ = _frames(p, True)
+    frozen = np.zeros(len(p), dtype=bool)
+    levels = [3.0, 4.5, 7.0]
+    for power in (0, 1, 2):
+        tn = Tuning(refine_kernel_power=power)
+        fits = _fits(p, t, n, s, arc, srt, frozen, levels, tn)
+        for h, (est, var, good) in zip(levels, fits, strict=True):
+            assert good.all() and np.isfinite(var).all() and (var > 0).all()
+            for i in (0, 17, 41, 79):
+                inw = np.abs(arc - s[i]) <= h
+                d = srt[inw] - p[i]
+                u, w = d @ t[i] / h, d @ n[i]
+                wt = (1 - ((arc[inw] - s[i]) / h) ** 2) ** power
+                X = np.column_stack([np.ones_like(u), u, u * u]) * np.sqrt(wt)[:, None]
+                c = np.linalg.lstsq(X, w * np.sqrt(wt), rcond=None)[0]
+                assert est[i] == pytest.approx(c[0], abs=1e-9)
+
+
+def test_thinned_chords_keep_the_area_of_the_refined_contour():
+    # a dense refined circle thinned to chords a sixteenth of a band off it: plain
+    # chords cut every bend (area short by 2/3 of the sagitta times the length); moved
+    # out onto the mean line of the runs they replace, the area is the dense contour's
+    from ellipca_cli.refine import _chord_shift
+
+    q = _ring(100.0, 2000)
+    t = np.asarray(shapely.simplify(shapely.LinearRing(q), 0.0625).coords)[:-1]
+    assert len(t) < 0.1 * len(q)
+    shifted = _chord_shift(q, t, True, None)
+    dense = shapely.Polygon(q).area
+    assert abs(shapely.Polygon(t).area / dense - 1) > 1e-4  # what the chords cut off
+    assert abs(shapely.Polygon(shifted).area / dense - 1) <= 1e-5
+    # the shifted polygon straddles the dense one: within the plain chords' error of it
+    r = np.hypot(*densify_ring(shifted).T)
+    assert abs(r.mean() - 100.0) <= 0.01 and r.max() - r.min() <= 0.0625
+
+
+def densify_ring(q):
+    from ellipca_cli.geometry import densify
+
+    return densify(q, closed=True, step=0.05)
