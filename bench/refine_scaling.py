@@ -8,6 +8,14 @@ per contour should stay flat as K grows: the table's last column is each K's tim
 contour over the smallest K's, in the same run.
 
     python bench/refine_scaling.py [--sizes 50 200 800] [--repeat 3]
+
+``--pipeline N`` times instead the refinement of the first N slices of BENCHMARKS.md
+section 6's stack (four tubes of radius about 200 δn, noise 3 δn, ~4,900 points each;
+the same generator as bench/run_all.py), each traced and integrated once beforehand, and
+``--levels`` repeats it with other numbers of nested windows (``refine_levels``), so
+the cost of the windows is measured in one run:
+
+    python bench/refine_scaling.py --pipeline 5 --levels 1 4 6
 """
 
 from __future__ import annotations
@@ -37,11 +45,60 @@ def rings(k: int, seed: int = 0) -> tuple[list[Contour], np.ndarray]:
     return cs, np.vstack(pts)
 
 
+def pipeline_slices(n: int) -> list[tuple]:
+    """The first n slices of the pipeline benchmark, traced and integrated (refine's input)."""
+    from ellipca_cli.params import TopologyParams
+    from ellipca_cli.reconstruction import reconstruct_slice
+    from ellipca_cli.synth import sample_contours
+
+    rng = np.random.default_rng(0)
+    t = np.linspace(0, 2 * np.pi, 600, endpoint=False)
+    jobs = []
+    for k in range(n):
+        r = 195 + 10 * np.sin(k / 10)
+        curves = [
+            (np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)]), True)
+            for cx, cy in ((0, 0), (500, 0), (0, 500), (500, 500))
+        ]
+        p = sample_contours(curves, noise=3.0, rng=rng)
+        sr = reconstruct_slice(p, topology_params=TopologyParams(refine=False))
+        sc = sr.trace.scale
+        band = max(2.0 * sc.noise, sc.delta)
+        jobs.append((sr.contours, p, sc.radius, band, sr.integration.fitted))
+    return jobs
+
+
+def time_pipeline(n: int, levels: list[int], repeat: int) -> None:
+    from ellipca_cli.params import Tuning
+
+    jobs = pipeline_slices(n)
+    print("| refine_levels | s per slice (best of repeats) | vertices in → out |")
+    print("|---:|---:|---:|")
+    for lv in levels:
+        tn = Tuning(refine_levels=lv)
+        best, res = np.inf, []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            res = [
+                refine_contours(c, p, radius=R, band=b, fixed=f, tuning=tn)
+                for c, p, R, b, f in jobs
+            ]
+            best = min(best, time.perf_counter() - t0)
+        vin = sum(r.vertices_in for r in res)
+        vout = sum(r.vertices_out for r in res)
+        print(f"| {lv} | {best / n:.4f} | {vin} → {vout} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[50, 200, 800])
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--pipeline", type=int, default=0, help="time N pipeline-bench slices")
+    ap.add_argument("--levels", type=int, nargs="+", default=[4])
     a = ap.parse_args()
+    if a.pipeline:
+        time_pipeline(a.pipeline, a.levels, a.repeat)
+        return
     rows = []
     for k in a.sizes:
         cs, pts = rings(k)

@@ -88,11 +88,11 @@ def _miss(value, figure):
     "noise",
     [
         0.5,
-        _miss(1, "on / off 0.604"),
-        _miss(2, "on / off 0.680"),
+        _miss(1, "on / off 0.602"),
+        _miss(2, "on / off 0.696"),
         3,
-        _miss(4, "on / off 0.531"),
-        _miss(6, "on / off 0.595"),
+        _miss(4, "on / off 0.521"),
+        _miss(6, "on / off 0.587"),
     ],
 )
 def test_refined_mean_distance_at_most_half_the_unrefined(noise):
@@ -124,10 +124,10 @@ def test_refined_never_worse_than_unrefined(noise):
 @pytest.mark.parametrize(
     "noise",
     [
-        _miss(0.5, "ellipse r = 10 -1.44 %"),
+        _miss(0.5, "ellipse r = 10 -1.51 %"),
         _miss(1, "circle r = 10 -3.44 %"),
-        _miss(2, "circle r = 10 +3.94 %, blob r = 10 -2.89 %"),
-        _miss(3, "circle r = 30 -1.67 %"),
+        _miss(2, "circle r = 10 +3.94 %, blob r = 10 -2.70 %"),
+        _miss(3, "circle r = 30 -1.55 %"),
     ],
 )
 def test_closed_contour_area_within_one_percent(noise):
@@ -141,9 +141,9 @@ def test_closed_contour_area_within_one_percent(noise):
 @pytest.mark.parametrize(
     "noise",
     [
-        _miss(0.5, "ellipse r = 10: 0.437"),
+        _miss(0.5, "ellipse r = 10: 0.429"),
         _miss(1, "circle r = 10: 0.448"),
-        _miss(2, "ellipse r = 10: 0.412, blob r = 10: 0.446"),
+        _miss(2, "ellipse r = 10: 0.408, blob r = 10: 0.440"),
         3,
         4,
         6,
@@ -256,7 +256,9 @@ def test_slab_volume_is_the_volume_between_the_planes():
             0.5,
             "mean radial error 0.057 (even), 0.053 (random) (0.072, 0.077 unrefined): the "
             "section fitted whole, refitted as a circle (Fourier order 1), its centre "
-            "and radius off by what 100 points at ±0.5 leave (σ/√N ≈ 0.03 each)",
+            "and radius off by what 100 points at ±0.5 leave (σ/√N ≈ 0.03 each): the "
+            "geometric least-squares circle of the same samples (scipy least_squares on "
+            "the radial residuals) is off by 0.055 (even), 0.053 (random) on these seeds",
         ),
     ],
 )
