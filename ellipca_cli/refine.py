@@ -573,20 +573,27 @@ def refine_contours(
         frames = _frames(p, c.closed)
         off = _offsets(p, c.closed, pts[mine], own_arc[mine], R, band, tn, frames)
         sign = float(np.sign(signed_area(p))) if c.closed else 0.0
+        corner = frames[2] > np.radians(tn.refine_corner_deg)
+        tol = tn.refine_chord * band
         q = p
+        done = None
         if off.any():
             n = frames[1]
-            for scale in (1.0, 0.5, 0.0):
-                q = p + (scale * off)[:, None] * n
-                if scale == 0.0 or _valid(q, c.closed, sign, others, k):
-                    break
+            # the refined contour thinned, checked once (the output is what is checked);
+            # where no thinned version is valid, the full displacement, half, then none
+            done = _thin(p + off[:, None] * n, c.closed, sign, others, k, tol, corner, False)
+            scale = 1.0
+            if done is None:
+                for scale in (1.0, 0.5, 0.0):
+                    q = p + (scale * off)[:, None] * n
+                    if scale == 0.0 or _valid(q, c.closed, sign, others, k):
+                        break
             if scale:
                 moved += int(np.count_nonzero(off))
                 total += float(np.abs(scale * off).sum())
             else:
                 kept += 1
-        corner = frames[2] > np.radians(tn.refine_corner_deg)
-        q = _thin(q, c.closed, sign, others, k, tn.refine_chord * band, corner)
+        q = done if done is not None else _thin(q, c.closed, sign, others, k, tol, corner)
         out.append(c if q is p else Contour(q, c.closed, c.depth, c.parent))
         others.geoms[k] = shapely.LinearRing(q) if c.closed else shapely.LineString(q)
         nout += len(q)
@@ -601,7 +608,8 @@ def _thin(
     k: int,
     tol: float,
     keep: np.ndarray | None = None,
-) -> np.ndarray:
+    fallback: bool = True,
+) -> np.ndarray | None:
     """Drop the vertices a chord replaces within ``tol`` (Douglas-Peucker; checked).
 
     Spacing then follows curvature: straight stretches keep few vertices, bends and
@@ -609,23 +617,24 @@ def _thin(
     sagitta on average), so the kept vertices then move out by what the chords lost
     (:func:`_chord_shift`; ``keep`` marks vertices that stay, the corners). The thinned
     contour must stay valid (simple, same orientation, clear of the others): else the
-    unshifted thinned one, else q.
+    unshifted thinned one, else q (None instead of q, unchecked, without ``fallback``).
     """
     import shapely
 
+    back = q if fallback else None
     if tol <= 0 or len(q) < (5 if closed else 3):
-        return q
+        return back
     g = shapely.LinearRing(q) if closed else shapely.LineString(q)
     t = np.asarray(shapely.simplify(g, tol, preserve_topology=True).coords)
     if closed:
         t = t[:-1]
     if len(t) >= len(q) or len(t) < (4 if closed else 2):
-        return q
+        return back
     shifted = _chord_shift(q, t, closed, keep)
     for cand in (shifted, t):
         if cand is not None and _valid(cand, closed, sign, others, k):
             return cand
-    return q
+    return back
 
 
 def _chord_shift(
