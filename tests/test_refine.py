@@ -208,3 +208,53 @@ def densify_ring(q):
     from ellipca_cli.geometry import densify
 
     return densify(q, closed=True, step=0.05)
+
+
+def _section_case(kind, seed):
+    """A small section's sample (150 points, ±0.5 across the curve) and its true ring."""
+    rng = np.random.default_rng([21, seed])
+    t = np.linspace(0, 2 * np.pi, 4000, endpoint=False)
+    if kind == "blob":  # three lobes, which no ellipse has
+        rr = 6.0 * (1 + 0.15 * np.cos(3 * t))
+        truth = np.column_stack([rr * np.cos(t), rr * np.sin(t)])
+    else:
+        truth = np.column_stack([7.5 * np.cos(t), 5.0 * np.sin(t)])
+    ring = shapely.LinearRing(truth)
+    base = np.array([ring.interpolate(x).coords[0] for x in rng.uniform(0, ring.length, 150)])
+    pts = base + (base / np.hypot(*base.T)[:, None]) * rng.uniform(-0.5, 0.5, 150)[:, None]
+    return pts, ring
+
+
+def _mean_distance(c, ring):
+    from ellipca_cli.geometry import densify
+
+    return float(shapely.distance(shapely.points(densify(c, closed=True, step=0.05)), ring).mean())
+
+
+def test_a_lobed_small_section_is_refitted_onto_its_lobes():
+    # the section fit of a three-lobed section is a circle (0.55 off the lobes); the
+    # Fourier refit must put it on the curve: within a quarter of the noise half-width
+    for seed in range(6):
+        pts, ring = _section_case("blob", seed)
+        sec = Contour(_ring(6.0, 24), True)
+        res = refine_contours([sec], pts, radius=2.0, band=1.0, fixed=(0,))
+        assert _mean_distance(sec.points, ring) > 0.5
+        assert _mean_distance(res.contours[0].points, ring) <= 0.125, seed
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="2 of 6 seeds refitted 0.088 and 0.124 off (the section fit 0.013): Schwarz's "
+    "criterion compares radial residuals, and those of the 24-gon section fit carry its "
+    "own chord error",
+)
+def test_a_small_section_fitted_by_its_true_ellipse_is_not_refitted_farther_off():
+    for seed in range(6):
+        pts, ring = _section_case("ellipse", seed)
+        t = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+        grow = np.sqrt(2 * np.pi / (24 * np.sin(2 * np.pi / 24)))  # the section fit's area
+        sec = Contour(grow * np.column_stack([7.5 * np.cos(t), 5.0 * np.sin(t)]), True)
+        res = refine_contours([sec], pts, radius=2.0, band=1.0, fixed=(0,))
+        got, was = _mean_distance(res.contours[0].points, ring), _mean_distance(sec.points, ring)
+        assert got <= was + 1e-9, f"seed {seed}: {was:.3f} -> {got:.3f}"
