@@ -189,7 +189,7 @@ def hand_mesh(hand_run):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="whole hand mesh -1.12 % (unrefined -2.31 %; the part between the end slices "
+    reason="whole hand mesh -1.11 % (unrefined -2.30 %; the part between the end slices "
     "is within 1 %: the deficit is in the caps beyond them); issue 12",
 )
 def test_hand_mesh_volume_within_one_percent(hand_mesh):
@@ -211,8 +211,8 @@ def test_hand_mesh_volume_between_the_end_slices_within_one_percent(hand_mesh):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="hand_014 0.560, hand_016 0.554 (over 0.55: the finger contours of these "
-    "slices now sit a little outside); issue 12",
+    reason="hand_014 0.571, hand_016 0.556 (over 0.55: the finger contours of these "
+    "slices now sit a little outside), hand_020 0.448; issue 12",
 )
 def test_every_hand_slice_holds_half_its_points(hand_run):
     # the issue's finger measure, per slice: of each true contour's own points (those
