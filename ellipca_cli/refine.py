@@ -205,18 +205,21 @@ def _fits(
 
     For each vertex, the points owned within h of arc of it (``arc`` sorted, so a window
     is a run of them), in its frame: u along the tangent, w along the normal; the
-    least-squares parabola w = c₀ + c₁u + c₂u² with weights 1 − ((a − s)/h)² in the
-    points' arc offset a − s (Epanechnikov's: 0 at the window's ends, so a point enters
-    or leaves a moving window without a jump). Returns, per window, c₀, its variance
-    (the sandwich M⁻¹ (Xᵀ W² X) M⁻¹ times the window's weighted residual variance) and
-    whether the fit is supported (at least ``refine_min_points`` points, two either
-    side of the vertex along the tangent).
+    least-squares parabola w = c₀ + c₁u + c₂u² with weights (1 − ((a − s)/h)²)^P in the
+    points' arc offset a − s (P = ``refine_kernel_power``: 1 Epanechnikov's, 2 the
+    biweight; 0 at the window's ends, so a point enters or leaves a moving window
+    without a jump). Returns, per window, c₀, its variance (the sandwich
+    M⁻¹ (Xᵀ W² X) M⁻¹ times the window's weighted residual variance) and whether the
+    fit is supported (at least ``refine_min_points`` points, two either side of the
+    vertex along the tangent).
 
     Every window's sums come from one pass: the (vertex, point) pairs of the widest
-    window, vertex by vertex in arc order, and the running sums of the 25 terms
-    (powers of u, w and the arc offset) along them; the weights are polynomials in the
-    arc offset, so a narrower window's weighted sums are a difference of two running
-    sums of those terms, O(1) per vertex and window, whatever their width.
+    window, vertex by vertex in arc order, and the running sums along them of the
+    products of powers of u, w and the arc offset (5 (2P + 1) + 3 (P + 1) + P + 3 terms:
+    25 for P = 1, 39 for P = 2); the weights are polynomials in the arc offset, so a
+    narrower window's weighted sums are differences of two running sums of those terms,
+    O(1) per vertex and window. The cost is that of the widest window's pairs, whatever
+    the number of windows inside it.
     """
     m = len(p)
     empty = (np.zeros(m), np.full(m, np.inf), np.zeros(m, dtype=bool))
