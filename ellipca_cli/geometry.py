@@ -13,6 +13,7 @@
 - :func:`filled`, :func:`even_odd_region`: the material of closed rings by even-odd
   nesting (``split=auto``'s reference, the benchmarks' and tests' truth).
 - :func:`unique_rows`: exact duplicate points dropped (the tracer's input).
+- :func:`polygonal`: the polygons of an overlay, without its stray lines and points.
 - :func:`inradius`: the largest circle inside a region (the loft's domes).
 
 :mod:`ellipca_cli.metrics` (evaluation against ground truth) builds on these and serves
@@ -317,7 +318,7 @@ def filled(ring: np.ndarray):
     import shapely
 
     g = shapely.Polygon(ring)
-    return g if g.is_valid else shapely.make_valid(g)
+    return g if g.is_valid else polygonal(shapely.make_valid(g))
 
 
 def even_odd_region(rings: list[np.ndarray]):
@@ -359,9 +360,9 @@ def even_odd_region(rings: list[np.ndarray]):
 def polygonal(geom):
     """Return the polygonal part of a shapely geometry (a (Multi)Polygon, maybe empty).
 
-    Overlays of regions that share an edge can come back as a GeometryCollection holding
-    that edge as a line; a collection has no boundary, so region code keeps only the
-    polygons.
+    ``make_valid`` of a ring with a zero-width spike (out and back along one line) gives
+    a GeometryCollection of a polygon and that line, and a collection has no boundary:
+    region code keeps only the polygons.
 
     Examples
     --------

@@ -269,6 +269,12 @@ class Tuning:
         one support of the rest): the ends of a loop traced past its start through a
         sparse stretch run along each other for a step or two of the support there,
         which is wider than the slice's R (4.0).
+    overlap_twin : float
+        A curve whose end runs on beside its own start is closed by cutting the doubled
+        head only where the head was traced twice: each of its vertices within one
+        support of the ring left, or within this many noise bands of another curve
+        (a second trace of it). A head that leaves both is boundary, such as the walls
+        of a slot whose mouth the end ran across (2.0).
     mouth_reach : float
         In closed mode, two stretches of different contours that no sample point
         supports (bridges) and face each other within this many R, with no point
@@ -467,6 +473,7 @@ class Tuning:
     end_step: float = 0.5
     end_support_ratio: float = 2.0
     overlap_reach: float = 4.0
+    overlap_twin: float = 2.0
     mouth_reach: float = 1.5
     mouth_min_run: float = 2.0
     thin_reach: float = 2.0
@@ -514,6 +521,16 @@ class Tuning:
     shallow_crossing_deg: float = 30.0
     spur_explained: float = 0.9
     spur_max_length: float = 6.0
+
+    def __post_init__(self) -> None:
+        f = tuple(self.coarse_factors)
+        if any(not (isinstance(x, int | float) and x > 1) for x in f) or list(f) != sorted(f):
+            raise InputError(
+                f"coarse_factors must be increasing numbers > 1 (multiples of the estimated "
+                f"delta), got {self.coarse_factors!r}"
+            )
+        if not (isinstance(self.coarse_max_radius, int | float) and self.coarse_max_radius > 0):
+            raise InputError(f"coarse_max_radius must be > 0, got {self.coarse_max_radius!r}")
 
 
 @dataclass(frozen=True)

@@ -86,9 +86,10 @@ def reconstruct_slice(
 ) -> SliceResult:
     """Trace and integrate one slice, keeping every intermediate result.
 
-    In closed mode, when a curve is left open and δ was estimated rather than given, the
-    slice is traced again at the coarser scales of ``Tuning.coarse_factors`` and the
-    first trace whose curves all close is kept (``SliceResult.coarse`` says which).
+    In closed mode, when a curve is left open (or no curve is found) and neither δ nor
+    the support radius was given, the slice is traced again at the coarser scales of
+    ``Tuning.coarse_factors`` and the first trace whose curves all close is kept
+    (``SliceResult.coarse`` says which; the trace's scale is then the coarse one).
 
     Parameters
     ----------
@@ -114,22 +115,22 @@ def reconstruct_slice(
         and trace_result is None
         and tp.delta is None
         and tp.radius is None
-        and any(not c.closed for c in ig.contours)
+        and (not ig.contours or any(not c.closed for c in ig.contours))
     ):
-        # closed mode with a curve left open, δ estimated: try coarser scales (Tuning.
-        # coarse_factors says why), keep the first whose curves all close, and stop
-        # where the support outgrows the slice or a section must be fitted whole
+        # closed mode with a curve left open (or none at all), δ estimated: try
+        # coarser scales (Tuning.coarse_factors says why), keep the first whose curves
+        # all close, and stop where the support outgrows the slice or a section must
+        # be fitted whole
         diameter = float(np.hypot(*np.ptp(pts, axis=0)))
         for f in gp.tuning.coarse_factors:
-            if f * tr.scale.radius > gp.tuning.coarse_max_radius * diameter:
-                break
             tr2 = trace(points, params=replace(tp, delta=f * tr.scale.delta))
             if tr2.scale.radius > gp.tuning.coarse_max_radius * diameter:
                 break
             ig2 = _integrate(pts, tr2, gp, reference)
-            if ig2.fitted:
-                # a cluster too small for the coarse support: the scale has outgrown
-                # the curves, and coarser ones only see blobs
+            if _new_blobs(ig2, ig):
+                # a cluster the first trace did not close, too small for the coarse
+                # support: the scale has outgrown the curves, and coarser ones only
+                # see blobs
                 break
             if ig2.contours and all(c.closed for c in ig2.contours):
                 tr, ig, coarse = tr2, ig2, f
@@ -146,6 +147,27 @@ def reconstruct_slice(
         tuning=gp.tuning,
     )
     return SliceResult(rf.contours, tr, ig, rf, coarse=coarse)
+
+
+def _new_blobs(coarse: IntegrationResult, fine: IntegrationResult) -> bool:
+    """Whether the coarse integration fitted a section whole where the fine closed none.
+
+    A small section fitted at both scales (a pin hole, a boss) is the sample's own; one
+    fitted only at the coarse scale, over no closed contour of the fine trace, is a
+    stretch of curve the coarse support swallowed.
+    """
+    import shapely
+
+    from .geometry import filled
+
+    if not coarse.fitted:
+        return False
+    known = [filled(c.points) for c in fine.contours if c.closed and len(c.points) >= 3]
+    for k in coarse.fitted:
+        blob = filled(coarse.contours[k].points)
+        if not any(shapely.intersects(blob, g) for g in known):
+            return True
+    return False
 
 
 def _integrate(

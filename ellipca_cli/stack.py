@@ -453,7 +453,8 @@ def resplit_from_neighbours(
         )
         r = results[k]
         r.contours = res.contours
-        r.stats = res.stats
+        # the trace reused is the one the first pass kept, at its coarse factor
+        r.stats = {**res.stats, "coarse": r.stats.get("coarse", 1.0)}
         r.crossings = res.integration.crossings
         r.unclosed = list(res.integration.unclosed)
 

@@ -379,14 +379,22 @@ class _Tracer:
         """Find the support where the sample resumes ahead, its step and radius (None: an end).
 
         A gap of g spacings in a sparse stretch: the support must hold several points
-        there, so it grows with the gap (within R_max).
+        there, so it grows with the gap (within R_max), as far as the points beyond
+        need.
         """
         hop = self._resume(px, py, vx, vy, R, sp, frag, pos)
         if hop is None:
             return None
         tx, ty, g = hop
-        R = min(max(R, self.tn.gap_radius * g), self.R_max)
-        return self._gather(tx, ty, vx, vy, R), g, R
+        # the support grows from R towards gap_radius × g only while the stretch beyond
+        # holds fewer points than a seed's disk needs: a wide disk on a bend puts its
+        # centroid deep inside it (R²/6r), so a stretch as dense as before keeps R
+        R_gap = min(max(R, self.tn.gap_radius * g), self.R_max)
+        sup = self._gather(tx, ty, vx, vy, R)
+        while R < R_gap and len(sup.idx) < max(self.min_pts, 0.4 * R / sp):
+            R = min(1.25 * R, R_gap)
+            sup = self._gather(tx, ty, vx, vy, R)
+        return sup, g, R
 
     def _fit(self, sup: _Support, vx: float, vy: float, R: float, sp: float) -> _Fit | None:
         """PCA of the disk, flattened into ellipses along v while unclear (Sect. 3.3).

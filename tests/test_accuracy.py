@@ -124,7 +124,7 @@ def test_refined_never_worse_than_unrefined(noise):
 @pytest.mark.parametrize(
     "noise",
     [
-        _miss(0.5, "ellipse r = 10 -1.51 %"),
+        0.5,
         _miss(1, "circle r = 10 -3.44 %"),
         _miss(2, "circle r = 10 +3.94 %, blob r = 10 -2.70 %"),
         _miss(3, "circle r = 30 -1.55 %"),
@@ -141,7 +141,7 @@ def test_closed_contour_area_within_one_percent(noise):
 @pytest.mark.parametrize(
     "noise",
     [
-        _miss(0.5, "ellipse r = 10: 0.429"),
+        0.5,
         _miss(1, "circle r = 10: 0.448"),
         _miss(2, "ellipse r = 10: 0.408, blob r = 10: 0.440"),
         3,

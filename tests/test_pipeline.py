@@ -309,10 +309,9 @@ def test_run_keeps_slices_only_a_coarser_trace_closes_and_says_so(tmp_path, monk
     # rings are rungs 50:1 denser than the walls): at the estimated δ each leaves
     # curves open; run keeps both, each from a coarser trace, and report.json says by
     # how much
-    import sys
     from pathlib import Path
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "bench"))
     import corpus as C
 
     cases = C.mesh_stack("cad", "holes_plate", "vertices", "x", 0, slabs=12)[1:4:2]

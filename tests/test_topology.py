@@ -340,6 +340,17 @@ def test_a_second_trace_a_step_beside_a_closed_contour_of_clustered_vertices_is_
     assert [len(p) for p, _ in out] == [len(ring), len(arc)]
 
 
+def test_coarse_factors_are_checked_and_named():
+    from ellipca_cli.params import Tuning
+
+    for bad in [(0.5, 2.0), (3.0, 1.5), (-1.0,)]:
+        with pytest.raises(InputError, match="coarse_factors"):
+            Tuning(coarse_factors=bad)
+    with pytest.raises(InputError, match="coarse_max_radius"):
+        Tuning(coarse_max_radius=0.0)
+    assert Tuning(coarse_factors=()).coarse_factors == ()  # the retry off
+
+
 def test_reconstruct_takes_points_of_one_plane_with_their_z():
     t = np.linspace(0, 2 * np.pi, 300, endpoint=False)
     xy = np.column_stack([30 * np.cos(t), 30 * np.sin(t)])

@@ -156,7 +156,7 @@ def close_curves(
                 done.append((p, c))
     bridges: list[np.ndarray] = []
     kinds = {"overlap": 0, "corner": 0, "smooth": 0, "chord": 0, "path": 0, "self": 0}
-    opened = _overlaps(opened, done, band, R, kinds)
+    opened = _overlaps(opened, done, band, R, kinds, tn)
     m = len(opened)
     if m:
         # end e: curve e // 2, its start (e even) or its end (e odd)
@@ -228,7 +228,7 @@ def close_curves(
         # the vertices a corner bridge replaces go (ends taken by a bridge only)
         opened = [p[cuts[2 * i] : len(p) - cuts[2 * i + 1]] for i, p in enumerate(opened)]
         opened = _assemble(opened, partner, bridge_of, done)
-        opened = _overlaps(opened, done, band, R, kinds)
+        opened = _overlaps(opened, done, band, R, kinds, tn)
     unclosed: list[OpenEnd] = []
     if closed and opened:
         geoms = [
@@ -280,16 +280,20 @@ def _end_step(p: np.ndarray, at_start: bool, k: int = 4) -> float:
     return float(np.median(np.hypot(*np.diff(q, axis=0).T)))
 
 
-def _overlaps(opened, done, band, R, kinds) -> list[np.ndarray]:
+def _overlaps(opened, done, band, R, kinds, tn: Tuning) -> list[np.ndarray]:
     """Close the curves whose ends overlap (into ``done``); return the others."""
     import shapely
 
     rest = []
     lines = [shapely.LineString(q) if len(q) >= 2 else None for q in opened]
-    lines += [shapely.LineString(q) for q, _ in done if len(q) >= 2]
+    lines += [
+        shapely.LinearRing(q) if c and len(q) >= 3 else shapely.LineString(q)
+        for q, c in done
+        if len(q) >= 2
+    ]
     for i, p in enumerate(opened):
         others = [g for j, g in enumerate(lines) if j != i and g is not None]
-        ring = _close_overlap(p, band, R, others)
+        ring = _close_overlap(p, band, R, others, tn.overlap_twin)
         if ring is None:
             rest.append(p)
         else:
@@ -299,7 +303,7 @@ def _overlaps(opened, done, band, R, kinds) -> list[np.ndarray]:
 
 
 def _close_overlap(
-    p: np.ndarray, band: float, R: float, others: list | None = None
+    p: np.ndarray, band: float, R: float, others: list | None = None, twin: float = 2.0
 ) -> np.ndarray | None:
     """Cut a loop whose end runs on along its own start to a simple ring (None: not so).
 
@@ -307,8 +311,9 @@ def _close_overlap(
     before they stop, and a chain of joined pieces can end alongside its own start: the
     end then lies within the noise band of the curve's first stretch, heading the same
     way. The doubled head (up to the point beside the end) goes and the rest closes,
-    provided every vertex of the head lies within R of that ring or of ``others`` (the
-    other curves, shapely geometries): it was traced twice. A head that
+    provided every vertex of the head lies within R of that ring, or within ``twin``
+    noise bands of ``others`` (the other curves, shapely geometries): it was traced
+    twice. A head that
     leaves them is part of the boundary, such as the walls of a slot whose mouth the
     end ran across. Tried for both ends.
     """
@@ -339,15 +344,15 @@ def _close_overlap(
         if len(ring) < 3 or not shapely.LinearRing(ring).is_simple:
             continue
         # the head cut is a stretch traced twice: every vertex of it lies beside the
-        # ring or another curve, within a support (not the walls of a slot the end
-        # ran across, which no other curve traces)
+        # ring (within a support) or along another curve (within its noise), not the
+        # walls of a slot the end ran across, which no other curve traces
         cut = shapely.points(q[: k + 1])
         far = shapely.distance(cut, shapely.LinearRing(ring)) > R
         if far.any():
             if not others:
                 continue
             d_other = np.min(np.stack([shapely.distance(cut[far], g) for g in others]), axis=0)
-            if np.any(d_other > R):
+            if np.any(d_other > twin * band):
                 continue
         return ring
     return None
