@@ -54,7 +54,11 @@ class SliceResult:
 
     @property
     def stats(self) -> dict:
-        """Tracer and integration statistics merged, plus the scale estimate."""
+        """Tracer and integration statistics merged, plus the scale of the trace kept.
+
+        ``delta``, ``noise`` and ``radius`` are that trace's: with ``coarse`` > 1 (a
+        coarser trace closed every curve) ``delta`` is ``coarse`` × the estimate.
+        """
         s = dict(self.trace.stats)
         s.update(self.integration.stats)
         sc = self.trace.scale
