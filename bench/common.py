@@ -124,3 +124,20 @@ def cassini_oval(gap=2.0, c=60.0, n=8000):
     c2 = np.cos(2 * th)
     r = np.sqrt(c * c * c2 + np.sqrt(c**4 * c2**2 + a2 * a2 - c**4))
     return [(np.column_stack([r * np.cos(th), r * np.sin(th)]), True)]
+
+
+def pipeline_tubes_slice(k: int, rng: np.random.Generator) -> np.ndarray:
+    """Slice k of the pipeline benchmark (§6): four tubes of radius ~200 δn, noise 3 δn.
+
+    About 5,000 points; the radius swings by ±10 along the stack. One generator drawn
+    from slice after slice gives the benchmark's stack.
+    """
+    from ellipca_cli.synth import sample_contours
+
+    t = np.linspace(0, 2 * np.pi, 600, endpoint=False)
+    r = 195 + 10 * np.sin(k / 10)
+    curves = [
+        (np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)]), True)
+        for cx, cy in ((0, 0), (500, 0), (0, 500), (500, 500))
+    ]
+    return sample_contours(curves, noise=3.0, rng=rng)

@@ -24,6 +24,7 @@ import argparse
 import time
 
 import numpy as np
+from common import pipeline_tubes_slice
 
 from ellipca_cli.contour import Contour
 from ellipca_cli.refine import refine_contours
@@ -49,18 +50,11 @@ def pipeline_slices(n: int) -> list[tuple]:
     """The first n slices of the pipeline benchmark, traced and integrated (refine's input)."""
     from ellipca_cli.params import TopologyParams
     from ellipca_cli.reconstruction import reconstruct_slice
-    from ellipca_cli.synth import sample_contours
 
     rng = np.random.default_rng(0)
-    t = np.linspace(0, 2 * np.pi, 600, endpoint=False)
     jobs = []
     for k in range(n):
-        r = 195 + 10 * np.sin(k / 10)
-        curves = [
-            (np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)]), True)
-            for cx, cy in ((0, 0), (500, 0), (0, 500), (500, 500))
-        ]
-        p = sample_contours(curves, noise=3.0, rng=rng)
+        p = pipeline_tubes_slice(k, rng)
         sr = reconstruct_slice(p, topology_params=TopologyParams(refine=False))
         sc = sr.trace.scale
         band = max(2.0 * sc.noise, sc.delta)

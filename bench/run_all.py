@@ -22,6 +22,7 @@ from common import (
     cassini_oval,
     machine,
     peak_rss_of,
+    pipeline_tubes_slice,
     spheres_samples,
     surface_errors,
     timed,
@@ -728,15 +729,8 @@ def section_pipeline(quick):
         d = tmp / "stack"
         d.mkdir()
         rng = np.random.default_rng(0)
-        t = np.linspace(0, 2 * np.pi, 600, endpoint=False)
         for k in range(n_sl):
-            # four tubes of radius ~200 δn: ~5,000 points per slice
-            r = 195 + 10 * np.sin(k / 10)
-            curves = [
-                (np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)]), True)
-                for cx, cy in ((0, 0), (500, 0), (0, 500), (500, 500))
-            ]
-            p = sample_contours(curves, noise=3.0, rng=rng)
+            p = pipeline_tubes_slice(k, rng)  # four tubes: ~5,000 points per slice
             np.savetxt(
                 d / f"s{k:03d}.xyz", np.column_stack([p, np.full(len(p), 2.0 * k)]), fmt="%.4f"
             )

@@ -14,6 +14,15 @@ def strict_mode():
     params.set_strict(False)
 
 
+def synthetic_pelvis(tmp_path_factory, slices, name="stack"):
+    """A small synthetic Pelvis-like stack (noise 1 δn, seed 3, no mesh) in a fresh folder."""
+    from ellipca_cli.synth import write_synthetic_stack
+
+    d = tmp_path_factory.mktemp(name) / "pelvis"
+    write_synthetic_stack("pelvis", d, slices=slices, noise=1.0, seed=3, with_mesh=False)
+    return d
+
+
 def ring(cx=0.0, cy=0.0, r=10.0, n=200, ccw=True):
     t = np.linspace(0, 2 * np.pi, n, endpoint=False)
     p = np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])

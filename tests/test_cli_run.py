@@ -379,11 +379,9 @@ def test_object_ids_are_stable_across_slices_and_workers(tmp_path, monkeypatch):
 
 @pytest.fixture(scope="module")
 def pelvis_stack(tmp_path_factory):
-    from ellipca_cli.synth import write_synthetic_stack
+    from .conftest import synthetic_pelvis
 
-    d = tmp_path_factory.mktemp("plots") / "pelvis"
-    write_synthetic_stack("pelvis", d, slices=5, noise=1.0, seed=3, with_mesh=False)
-    return d
+    return synthetic_pelvis(tmp_path_factory, 5, name="plots")
 
 
 def _faint_colour_pixels(png):

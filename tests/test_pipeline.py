@@ -10,18 +10,16 @@ from ellipca_cli.io import Slice, read_contours_csv
 from ellipca_cli.metrics import best_match_iou, curve_hausdorff
 from ellipca_cli.params import RunConfig, TopologyParams, TraceParams
 from ellipca_cli.pipeline import describe_unclosed, reconstruct_stack, unclosed_entries
-from ellipca_cli.synth import sample_random_positions, write_synthetic_stack
+from ellipca_cli.synth import sample_random_positions
 from ellipca_cli.topology.closure import OpenEnd
 
-from .conftest import noisy_ring
+from .conftest import noisy_ring, synthetic_pelvis
 from .test_cli import OPEN_LINE, assert_ends_are_zigzag_ends, half_circle_points, zigzag_points
 
 
 @pytest.fixture(scope="module")
 def small_stack(tmp_path_factory):
-    d = tmp_path_factory.mktemp("stack") / "pelvis"
-    write_synthetic_stack("pelvis", d, slices=6, noise=1.0, seed=3, with_mesh=False)
-    return d
+    return synthetic_pelvis(tmp_path_factory, 6)
 
 
 def run(args):
