@@ -236,6 +236,23 @@ class Tuning:
     shallow_crossing_deg : float
         Branches crossing within this angle of parallel are two curves nearly
         touching, which the noise made cross: they bounce apart (30).
+    pinch_gap : float
+        Two passes of closed curves within this many noise bands of each other, far
+        apart along the curve, are a pinch: where the tracer may have left a crossing
+        on the other strand (1.5).
+    pinch_window : (float, float)
+        A pinch's four branches are fitted as lines from this far to that far along
+        the curve, in R: the switched trace runs down the middle of both bands for
+        about a support from the crossing (1, 3).
+    pinch_straight_deg : float
+        A pinch is a crossing when each branch continues within this angle of straight
+        into a branch of the other pass (20).
+    pinch_residual : float
+        ... and the points of each strand so found lie within this many noise bands
+        (RMS) of one line (0.5).
+    pinch_min_deg : float
+        ... and the two strands cross at this angle or more; closer to parallel, the
+        passes are a neck or a slot's walls (10).
     spur_explained : float
         An open piece is a spur, and goes, when at least this fraction of the points
         near it are also near another curve (0.9).
@@ -519,6 +536,11 @@ class Tuning:
     coarse_factors: tuple[float, ...] = (1.5, 3.0, 6.0, 12.0, 24.0, 48.0)
     coarse_max_radius: float = 0.25
     shallow_crossing_deg: float = 30.0
+    pinch_gap: float = 1.5
+    pinch_window: tuple[float, float] = (1.0, 3.0)
+    pinch_straight_deg: float = 30.0
+    pinch_residual: float = 0.5
+    pinch_min_deg: float = 10.0
     spur_explained: float = 0.9
     spur_max_length: float = 6.0
 

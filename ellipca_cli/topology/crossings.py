@@ -244,8 +244,9 @@ class ArcGraph:
                 for m in range(len(cuts)):
                     arcs.append(_piece(q, P, cuts[m], cuts[(m + 1) % len(cuts)]))
             else:
-                s0, _t0, k0, b0 = cuts[0]
-                arcs.append(Arc(np.vstack([q[: s0 + 1], P[k0]]), None, (k0, b0)))
+                s0, t0, k0, b0 = cuts[0]
+                e0 = s0 + 1 if t0 > 0.0 or s0 == 0 else s0  # as in _piece
+                arcs.append(Arc(np.vstack([q[:e0], P[k0]]), None, (k0, b0)))
                 for m in range(len(cuts) - 1):
                     arcs.append(_piece(q, P, cuts[m], cuts[m + 1]))
                 s1, _t1, k1, b1 = cuts[-1]
@@ -332,10 +333,13 @@ def _piece(
 ) -> Arc:
     """Cut the arc from event a to event b out of curve ``q`` (closed: first vertex repeated)."""
     (s0, t0, k0, b0), (s1, t1, k1, b1) = a, b
+    # a crossing at a vertex (t = 0) is that vertex: the arc ends at its crossing point
+    # only, so that the passes through the node do not both keep it
+    e1 = s1 + 1 if t1 > 0.0 else s1
     if s1 > s0 or (s1 == s0 and t1 > t0):
-        inner = q[s0 + 1 : s1 + 1]
+        inner = q[s0 + 1 : e1]
     else:  # wraps around a closed curve
-        inner = np.vstack([q[s0 + 1 : -1], q[: s1 + 1]])
+        inner = np.vstack([q[s0 + 1 : -1], q[:e1]])
     return Arc(np.vstack([P[k0], inner, P[k1]]), (k0, b0), (k1, b1))
 
 

@@ -24,7 +24,10 @@
    (:func:`~ellipca_cli.topology.enclose.enclose_leftovers`); and a strip of material
    between two
    bridges of different contours that no point shows is cut out
-   (:func:`~ellipca_cli.topology.mouths.open_mouths`: a slot's mouth).
+   (:func:`~ellipca_cli.topology.mouths.open_mouths`: a slot's mouth). Then, with
+   ``split=auto``, a ring touching itself (or another) where the tracer left a shallow
+   crossing on the other strand is split there as that crossing
+   (:func:`~ellipca_cli.topology.pinches.split_pinches`).
 7. **Clean-up**: open curves shorter than ``min_open_length`` R and closed curves with a
    perimeter under ``min_closed_length`` R are dropped (counted in the stats with the
    points they covered); rounded corners are sharpened
@@ -53,7 +56,7 @@ import numpy as np
 from ..contour import Contour, nest, polyline_length, signed_area
 from ..errors import InvariantError
 from ..geometry import near_curves
-from ..params import TopologyParams, is_strict
+from ..params import SplitMode, TopologyParams, is_strict
 from .cleanup import _drop_spurs, _guard, check_manifold, drop_redundant
 from .closure import OpenEnd, close_curves
 from .corners import sharpen_corners
@@ -62,6 +65,7 @@ from .curves import Curve, _drop_close_duplicates
 from .enclose import enclose_leftovers
 from .join import join_fragments
 from .mouths import open_mouths
+from .pinches import split_pinches
 from .sections import fit_small_sections
 from .thicken import thicken_slivers
 
@@ -263,6 +267,11 @@ def _finish(
             delta=delta if delta is not None else 0.2 * R,
             tuning=prm.tuning,
         )
+    # crossings the tracer passed by switching strands: one ring pinched at each (a
+    # rule the user asked for, left or right, is kept as it is)
+    n_pinch = 0
+    if prm.split is SplitMode.AUTO:
+        curves, n_pinch = split_pinches(curves, radius=R, band=band, tuning=prm.tuning)
     kept: list[Curve] = []
     dropped_len: list[np.ndarray] = []
     for p, c in curves:
@@ -311,6 +320,7 @@ def _finish(
     stats = {
         **counts,
         "crossings_split": len(crossings),
+        "pinches_split": n_pinch,
         "gaps_closed": sum(closure.kinds.values()) + sum(early.kinds.values()),
         "bridges": {k: closure.kinds[k] + early.kinds[k] for k in closure.kinds},
         "spurs_dropped": n_spur,
