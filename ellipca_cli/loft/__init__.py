@@ -25,8 +25,13 @@
 * **Caps** close every contour that has no partner on one side (appearing/vanishing
   contours, first and last slices), over the even-odd regions of the capped rings:
   ``flat`` triangulates them (earcut, with the collinear ring vertices earcut skips put
-  back) in their plane; ``dome`` lofts inward offsets of the region up to half a slice
-  spacing beyond the slice with a circular profile, and closes the last level flat.
+  back) in their plane; ``dome`` follows the trend of the section from the slice a
+  spacing back (:func:`~ellipca_cli.loft.caps.cap_shape`): a section that closes gets
+  inward offsets of the region on a circular profile up to where its half-width
+  extrapolates to zero (a quarter to one spacing), the last level closed flat; one that
+  does not (a prism's end) is carried straight by vertical walls half a spacing beyond
+  the slice, where its end is expected, and closed flat there; a region with no partner
+  either way gets domes of half a spacing.
   A region with no partner on either side (a structure seen on one slice only) would get
   two flat caps in one plane, of no thickness: with ``flat`` it is a slab instead, its
   rings carried a quarter of the spacing below and above the slice by vertical walls

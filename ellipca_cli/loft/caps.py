@@ -2,9 +2,12 @@
 
 Appearing and vanishing contours, first and last slices are closed over the even-odd
 regions of the capped rings: ``flat`` triangulates them (earcut, with the collinear ring
-vertices earcut skips put back) in their plane; ``dome`` lofts inward offsets of the
-region up to half a slice spacing beyond the slice with a circular profile, and closes
-the last level flat.
+vertices earcut skips put back) in their plane; ``dome`` follows the trend of the
+section (:func:`cap_shape`): where it closes (its partner a slice back is wider), a dome
+of inward offsets of the region on a circular profile, up to where the section's
+half-width extrapolates to zero (within a spacing), the last level closed flat; where it
+does not close (a prism's end, a cylinder's), a prism: vertical walls half a spacing
+beyond the slice, closed flat.
 """
 
 from __future__ import annotations
@@ -15,7 +18,6 @@ import numpy as np
 
 from ..contour import Contour, resample, signed_area
 from ..errors import InvariantError
-from ..geometry import inradius
 from ..params import LoftParams
 from .correspondence import _with_parents
 from .tiling import _band, _tile
@@ -290,6 +292,166 @@ def _restore_collinear(tri: np.ndarray, ends: np.ndarray) -> np.ndarray:
     return np.vstack([tri[keep], np.asarray(extra, dtype=np.int64)])
 
 
+#: a capped region counts as closing when the partner it is tiled to on the slice a
+#: spacing back has an inradius more than this factor above its own (5 %: well above the
+#: error of GEOS's inscribed circle, a thousandth of the region's extent, so two sections
+#: of one prism never count as closing)
+CLOSING_RATIO = 1.05
+
+#: a closing section's dome reaches where its half-width extrapolates to zero, kept
+#: within this fraction of the spacing and ``DOME_MAX_REACH`` of it. Near a smooth
+#: extremum ρ² shrinks linearly with the distance to it (ρ here, ρ' a spacing s back:
+#: H = s·ρ²/(ρ'² − ρ²)); the floor keeps a dome over a section that closes fast (a cone's
+#: tip, whose ρ² shrinks faster than linearly) from vanishing into its plane
+DOME_MIN_REACH = 0.25
+
+#: ... and a closed object ends within one spacing beyond its last section, whatever the
+#: trend says (evenly spaced planes through it leave no more than a spacing uncut)
+DOME_MAX_REACH = 1.0
+
+#: a section that does not close (as wide as its partner a spacing back or wider, or with
+#: none: a prism's or an end-on cylinder's end, a bottle's base) is carried straight
+#: beyond its slice by this fraction of the spacing and closed flat. Its object ends
+#: somewhere within the next spacing, anywhere alike for planes laid without regard to
+#: it: half a spacing is that end's expected position, and straight walls keep the
+#: section as it is up to there (a dome of that reach held two thirds of the volume:
+#: boxes and cylinders sliced at random offsets came out 7 % and 6 % short on average)
+PRISM_REACH = 0.5
+
+#: a prism that a neighbouring tube's band leaves less than this fraction of the spacing
+#: to rise into (see ``ceiling``) is closed flat in the slice plane instead
+PRISM_MIN_REACH = 1e-3
+
+
+def cap_shape(
+    rmax: np.ndarray, r_prev: np.ndarray, s_prev: np.ndarray, dz: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """How far each cap reaches beyond its slice, and whether it is a prism.
+
+    Parameters
+    ----------
+    rmax : ndarray of shape (R,)
+        The capped regions' inradii.
+    r_prev : ndarray of shape (R,)
+        The inradius of the face each region is tiled to on the slice a spacing back
+        (NaN where it has none: a region capped on both sides).
+    s_prev : ndarray of shape (R,)
+        The distance to that slice.
+    dz : ndarray of shape (R,)
+        The spacing beyond the region's slice.
+
+    Returns
+    -------
+    reach : ndarray of shape (R,)
+        The dome's or the prism's height H beyond the slice (before any ceiling).
+    prism : ndarray of shape (R,) of bool
+        Whether the section does not close there (``CLOSING_RATIO``): a prism of
+        ``PRISM_REACH`` spacings; else a dome (reach ``DOME_MIN_REACH`` to
+        ``DOME_MAX_REACH`` spacings, where the half-width extrapolates to zero). A
+        region with no partner either way (``r_prev`` NaN) gets a dome of half a spacing.
+
+    Examples
+    --------
+    >>> reach, prism = cap_shape(
+    ...     np.array([10.0, 10.0, 6.0, 5.0]),
+    ...     np.array([10.0, 12.0, 8.0, np.nan]),
+    ...     np.ones(4),
+    ...     np.ones(4),
+    ... )
+    >>> reach.round(3).tolist(), prism.tolist()
+    ([0.5, 1.0, 1.0, 0.5], [True, False, False, False])
+    """
+    rmax, r_prev = np.asarray(rmax, dtype=np.float64), np.asarray(r_prev, dtype=np.float64)
+    s_prev, dz = np.asarray(s_prev, dtype=np.float64), np.asarray(dz, dtype=np.float64)
+    known = np.isfinite(r_prev)
+    closing = known & (r_prev > CLOSING_RATIO * rmax)
+    gap = np.where(closing, r_prev**2 - rmax**2, 1.0)
+    h_end = np.where(closing, s_prev * rmax**2 / gap, 0.0)
+    reach = np.where(
+        closing,
+        np.clip(h_end, DOME_MIN_REACH * dz, DOME_MAX_REACH * dz),
+        np.where(known, PRISM_REACH * dz, 0.5 * dz),
+    )
+    return reach, known & ~closing
+
+
+def _prisms(
+    regions: list[list[np.ndarray]],
+    V: np.ndarray,
+    *,
+    tops: np.ndarray,
+    heights: np.ndarray,
+    base: int,
+) -> tuple[list[np.ndarray], np.ndarray]:
+    """Close regions by vertical walls carried beyond their planes, closed flat there.
+
+    Each region's rings (outer ring, then holes) are copied ``heights`` above their plane
+    (below for a bottom cap, ``tops`` False), joined to their copies by walls of two
+    triangles per ring edge, and the copies closed flat (:func:`_caps_many` for the
+    single-ring regions in one batch, :func:`_cap` for the others). The walls pass
+    through the rings' own vertices, so the mesh's section anywhere within a prism is its
+    region, exactly; time is linear in the number of ring vertices.
+
+    Parameters
+    ----------
+    regions : list of list of ndarray of int
+        Each region's rings, indices into ``V``: outer ring first.
+    V : ndarray of shape (N, 3)
+    tops : ndarray of shape (R,) of bool
+        Whether each prism rises above its plane.
+    heights : ndarray of shape (R,)
+        How far each rises (> 0).
+    base : int
+        The index the first new vertex will have.
+
+    Returns
+    -------
+    faces : list of ndarray of shape (K, 3)
+        In global indices.
+    new_v : ndarray of shape (P, 3)
+        The copies' vertices, in region order (faces index them from ``base`` on).
+    """
+    if not regions:
+        return [], np.zeros((0, 3))
+    rings = [r for reg in regions for r in reg]
+    rid = np.repeat(np.arange(len(regions)), [len(reg) for reg in regions])
+    lens = np.array([len(r) for r in rings], dtype=np.int64)
+    own = np.concatenate(rings)
+    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    vid = np.repeat(rid, lens)  # each ring vertex's region
+    top_v = np.asarray(tops, dtype=bool)[vid]
+    new_v = V[own].copy()
+    new_v[:, 2] += np.where(top_v, 1.0, -1.0) * np.asarray(heights, dtype=np.float64)[vid]
+    cp = base + np.arange(len(own))  # each ring vertex's copy, in global indices
+    # the walls: ring edge (a, a') and its copy (c, c'), lower loop first, as in _tile's
+    # bands: (lo, lo', hi) and (lo', hi', hi)
+    nxt = np.arange(1, len(own) + 1)
+    nxt[starts + lens - 1] = starts
+    lo = np.where(top_v, own, cp)
+    hi = np.where(top_v, cp, own)
+    walls = np.concatenate(
+        [
+            np.column_stack([lo, lo[nxt], hi]),
+            np.column_stack([lo[nxt], hi[nxt], hi]),
+        ]
+    )
+    faces = [walls]
+    # the copies closed flat: local indices into new_v, then global
+    local = [np.arange(s, s + n) for s, n in zip(starts.tolist(), lens.tolist(), strict=True)]
+    by_region: list[list[np.ndarray]] = [[] for _ in regions]
+    for r, lp in zip(rid.tolist(), local, strict=True):
+        by_region[r].append(lp)
+    single = [i for i, reg in enumerate(by_region) if len(reg) == 1]
+    tops = np.asarray(tops, dtype=bool)
+    if single:
+        f = _caps_many([by_region[i][0] for i in single], new_v, tops[single])
+        faces.append(base + f)
+    for i, reg in enumerate(by_region):
+        if len(reg) > 1:
+            faces.append(base + _cap(reg, new_v, top=bool(tops[i])))
+    return faces, new_v
+
+
 #: a dome's levels are resampled at this many times the capped ring's median edge. The
 #: dome is an extrapolation past the last slice, its profile a guess; its levels' chord
 #: error at twice the edge, s²/8ρ, is 10⁻³ of a spacing on the torus of BENCHMARKS §5
@@ -318,7 +480,7 @@ def _dome(
     dz: float,
     prm: LoftParams,
     levels: int = 4,
-    trend: tuple[object, float] | None = None,
+    reach: float | None = None,
     ceiling: float = np.inf,
 ) -> tuple[list[np.ndarray], np.ndarray, str | None]:
     """Close a region with a dome reaching beyond its slice.
@@ -329,12 +491,9 @@ def _dome(
     inradius o_max, tiled level to level with the same correspondence, composite and
     tiling code; the last level is closed flat.
 
-    The reach H follows the trend of the section: near a smooth extremum the section's
-    half-width ρ grows like √(distance to the extremum), so with ρ here and ρ' on the
-    partner face a spacing s before (``trend``: its geometry and s), H = s·ρ²/(ρ'² − ρ²),
-    kept within [dz/4, dz]. Without a shrinking trend (a new or a widening section)
-    H = dz/2. H stays below ``ceiling``, where another tube of the slab leans over the
-    region.
+    The reach H follows the trend of the section (:func:`cap_shape`, computed by the
+    caller; ``None``: half of ``dz``) and stays below ``ceiling``, where another tube of
+    the slab leans over the region.
 
     The dome works on its own small vertex array (the region's rings, then its levels)
     and never copies ``V``: its new vertices get the global indices ``base, base + 1,
@@ -376,14 +535,8 @@ def _dome(
     seg *= DOME_LEVEL_SPACING
     if rmax <= 0 or not np.isfinite(rmax):
         return flat(f"the region has no interior (inradius {rmax:g})")
-    reach = 0.5 * dz
-    if trend is not None:
-        prev, s_prev = trend
-        rp = inradius(prev)
-        if rp > 1.05 * rmax:
-            reach = float(np.clip(s_prev * rmax**2 / (rp**2 - rmax**2), 0.25 * dz, dz))
     # never up into a neighbouring tube that leans over the region
-    reach = min(reach, ceiling)
+    reach = min(0.5 * dz if reach is None else reach, ceiling)
     parity = region[0].depth % 2
     sgn = 1.0 if top else -1.0
     faces: list[np.ndarray] = []

@@ -17,33 +17,56 @@ from .caps import (
     _FIRST_STEP_HALVINGS,
     DOME_LEVEL_SPACING,
     LEVEL_RESAMPLE_HALVINGS,
+    PRISM_MIN_REACH,
+    _cap,
     _caps_many,
     _dome,
+    _prisms,
+    cap_shape,
 )
 from .tiling import _tile
 
 
-def _reach(rmax: np.ndarray, trends: list, dz: np.ndarray) -> np.ndarray:
-    """Compute the domes' reach H (see :func:`_dome`) for many regions at once."""
+def _inradii(geoms: list) -> np.ndarray:
+    """Inradii of many regions in one shapely call (one by one where GEOS fails: 0)."""
     import shapely
 
-    reach = 0.5 * dz
-    have = [i for i, t in enumerate(trends) if t is not None]
-    if not have:
-        return reach
-    geoms = [trends[i][0] for i in have]
+    if not geoms:
+        return np.zeros(0)
     try:
-        rp = shapely.length(shapely.maximum_inscribed_circle(geoms))
+        r = shapely.length(shapely.maximum_inscribed_circle(geoms))
     except shapely.errors.GEOSException:
-        rp = np.array([inradius(g) for g in geoms])
-    rp = np.nan_to_num(np.asarray(rp, dtype=np.float64))
-    for i, r in zip(have, rp.tolist(), strict=True):
-        s_prev = trends[i][1]
-        if r > 1.05 * rmax[i]:
-            reach[i] = float(
-                np.clip(s_prev * rmax[i] ** 2 / (r**2 - rmax[i] ** 2), 0.25 * dz[i], dz[i])
-            )
-    return reach
+        r = np.array([inradius(g) for g in geoms])
+    return np.nan_to_num(np.asarray(r, dtype=np.float64))
+
+
+def _trends(requests: list[tuple], V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each cap's reach and whether it is a prism (:func:`~.caps.cap_shape`).
+
+    The regions with a partner face a slice back are measured (their inradius and the
+    partner's) in one batch; a region GEOS cannot measure is left to a dome, which then
+    records why it closed flat.
+    """
+    import shapely
+
+    dz = np.array([r[4] for r in requests], dtype=np.float64)
+    r_prev = np.full(len(requests), np.nan)
+    s_prev = np.ones(len(requests))
+    rmax = np.ones(len(requests))
+    have = [t for t, r in enumerate(requests) if r[5] is not None]
+    if have:
+        regions = []
+        for t in have:
+            rings = requests[t][3]
+            poly = shapely.Polygon(V[rings[0], :2], [V[r, :2] for r in rings[1:]])
+            regions.append(poly if poly.is_valid else shapely.make_valid(poly))
+        rm = _inradii(regions)
+        rp = _inradii([requests[t][5][0] for t in have])
+        ok = (rm > 0) & (rp > 0)
+        idx = np.array(have)[ok]
+        rmax[idx], r_prev[idx] = rm[ok], rp[ok]
+        s_prev[idx] = [requests[t][5][1] for t in idx.tolist()]
+    return cap_shape(rmax, r_prev, s_prev, dz)
 
 
 def _ragged(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -282,8 +305,7 @@ def _simple_domes(
     base: int,
     tops: np.ndarray,
     parity: np.ndarray,
-    dz: np.ndarray,
-    trends: list,
+    reach: np.ndarray,
     ceiling: np.ndarray,
     levels: int = 4,
 ) -> tuple[list[np.ndarray], np.ndarray, list[str | None]]:
@@ -323,7 +345,7 @@ def _simple_domes(
         if why_u[i] is None:
             why_u[i] = f"the region has no interior (inradius {rmax[i]:g})"
     why = [why_u[u] for u in u_of.tolist()]
-    reach = np.minimum(_reach(rmax[u_of], trends, dz), ceiling)
+    reach = np.minimum(reach, ceiling)
     # the levels are resampled at the ring's median edge, as in _dome
     nxt0 = starts0[gid0] + (pos0 + 1) % lens[gid0]
     e = np.hypot(*(P0[nxt0] - P0).T)
@@ -454,24 +476,57 @@ def _simple_domes(
 def _domes(
     requests: list[tuple], V: np.ndarray, *, base: int, prm: LoftParams
 ) -> tuple[list[np.ndarray], np.ndarray, list[str | None]]:
-    """All of a stack's domes: single-ring regions in one batch, the others one by one.
+    """All of a stack's dome caps: prisms, single-ring domes in one batch, the others.
 
-    ``requests`` are (slice, top, region contours, rings, dz, trend, ceiling: how high the
-    dome may rise before another tube is over it). Returns the faces,
-    the new vertices (global indices from ``base``, in request order of the one-by-one
-    domes, then the batch) and, per request, why it was closed flat (or None).
+    ``requests`` are (slice, top, region contours, rings, dz, trend: the partner face a
+    slice back and its distance or None, ceiling: how high the cap may rise before
+    another tube is over it). The trend says how each cap closes (:func:`~.caps.cap_shape`):
+    a section that does not close gets a prism (:func:`~.caps._prisms`), one that does a
+    dome. Returns the faces, the new vertices (global indices from ``base``: the prisms',
+    then the one-by-one domes' in request order, then the batch's) and, per request, why
+    it was closed flat (or None).
     """
     why: list[str | None] = [None] * len(requests)
     faces: list[np.ndarray] = []
     blocks: list[np.ndarray] = []
     n = base
+    reach, prism = _trends(requests, V)
+    ceiling = np.array([r[6] for r in requests], dtype=np.float64)
+    dz = np.array([r[4] for r in requests], dtype=np.float64)
+    height = np.minimum(reach, ceiling)
+    # a prism with no room to rise (a tube leans over the region) closes in its plane
+    low = prism & (height < PRISM_MIN_REACH * dz)
+    for t in np.flatnonzero(low).tolist():
+        faces.append(_cap(requests[t][3], V, top=requests[t][1]))
+    rise = np.flatnonzero(prism & ~low)
+    if len(rise):
+        f, new_v = _prisms(
+            [requests[t][3] for t in rise.tolist()],
+            V,
+            tops=np.array([requests[t][1] for t in rise.tolist()], dtype=bool),
+            heights=height[rise],
+            base=n,
+        )
+        faces += f
+        blocks.append(new_v)
+        n += len(new_v)
     simple = []
-    for t, (_k, top, region, rings, dz, trend, ceiling) in enumerate(requests):
+    for t, (_k, top, region, rings, dz_t, _trend, ceil_t) in enumerate(requests):
+        if prism[t]:
+            continue
         if len(rings) == 1:
             simple.append(t)
             continue
         f, new_v, w = _dome(
-            region, rings, V, base=n, top=top, dz=dz, prm=prm, trend=trend, ceiling=ceiling
+            region,
+            rings,
+            V,
+            base=n,
+            top=top,
+            dz=dz_t,
+            prm=prm,
+            reach=float(reach[t]),
+            ceiling=ceil_t,
         )
         faces += f
         blocks.append(new_v)
@@ -484,9 +539,8 @@ def _domes(
             base=n,
             tops=np.array([requests[t][1] for t in simple]),
             parity=np.array([requests[t][2][0].depth % 2 for t in simple]),
-            dz=np.array([requests[t][4] for t in simple], dtype=np.float64),
-            trends=[requests[t][5] for t in simple],
-            ceiling=np.array([requests[t][6] for t in simple], dtype=np.float64),
+            reach=reach[simple],
+            ceiling=ceiling[simple],
         )
         faces += f
         blocks.append(new_v)
