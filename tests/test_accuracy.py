@@ -189,8 +189,9 @@ def hand_mesh(hand_run):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="whole hand mesh -1.11 % (unrefined -2.30 %; the part between the end slices "
-    "is within 1 %: the deficit is in the caps beyond them); issue 12",
+    reason="whole hand mesh -1.01 % (unrefined -2.26 %; the part between the end slices "
+    "is within 1 %: the deficit is beyond them, where the true mesh reaches 1.08 spacings "
+    "past the wrist's end slice and a cap rises half a spacing); issue 12",
 )
 def test_hand_mesh_volume_within_one_percent(hand_mesh):
     # the issue's reading: the whole mesh against the whole true mesh
