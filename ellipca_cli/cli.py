@@ -447,7 +447,13 @@ def contours(slice_file, out, plot, z_level, closed, force, columns, **kw):
     click.echo(
         f"{slice_file}: {st['contours_closed']} closed, {st['contours_open']} open "
         f"contours; {st['crossings_split']} crossings split; "
-        f"δ={st['delta']:.4g} noise={st['noise']:.4g}",
+        f"δ={st['delta']:.4g} noise={st['noise']:.4g}"
+        + (
+            f" (traced at {st['coarse']:g}× the estimated δ {st['delta'] / st['coarse']:.4g}: "
+            "the first trace left a curve open)"
+            if st.get("coarse", 1.0) > 1.0
+            else ""
+        ),
         err=True,
     )
     unclosed = unclosed_entries(res.integration.unclosed)

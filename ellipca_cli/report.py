@@ -108,8 +108,12 @@ def slice_entry(s: Slice, o: SliceOutcome, *, prior_stem: str | None = None) -> 
         # δ of the trace kept over the slice's estimate (> 1: a coarser trace closed
         # every curve where the first left one open; Tuning.coarse_factors)
         coarse=st.get("coarse", 1.0),
+        # the slice's own δ estimate (delta is coarse × it)
+        delta_estimate=st["delta"] / st.get("coarse", 1.0),
         fragments=st["fragments"],
         crossings_split=st["crossings_split"],
+        # crossings the tracer passed by switching strands, split at their pinch
+        pinches_split=st.get("pinches_split", 0),
         contours_closed=st["contours_closed"],
         # each contour's object ID, in the contour CSV's order (None: an open curve)
         objects=list(o.objects),

@@ -190,6 +190,27 @@ def test_contours_closed_says_where_and_why_a_curve_stays_open(runner, tmp_path,
     assert_ends_are_zigzag_ends((x0, y0), (x1, y1))
 
 
+def test_contours_closed_says_when_a_coarser_trace_closed_the_slice(runner, tmp_path, monkeypatch):
+    # a slab across a CAD plate's holes, as its mesh vertices: the walls' vertex rings
+    # are rungs 50:1 denser than the walls, so the estimated δ follows every rung and
+    # only a coarser trace closes the walls; the user is told, with the estimate
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "bench"))
+    import corpus as C
+
+    case = C.mesh_stack("cad", "holes_plate", "vertices", "x", 0, slabs=12)[1]
+    monkeypatch.chdir(tmp_path)
+    np.savetxt("slab.xyz", np.column_stack([case.points, np.zeros(len(case.points))]))
+    r = runner.invoke(main, ["contours", "slab.xyz", "-o", "c.csv", "--closed"])
+    assert r.exit_code == 0, r.output
+    m = re.search(r"δ=([0-9.e+-]+) .*traced at ([0-9.]+)× the estimated δ ([0-9.e+-]+)", r.stderr)
+    assert m, r.stderr
+    delta, factor, estimate = map(float, m.groups())
+    assert factor > 1.0 and delta == pytest.approx(factor * estimate, rel=1e-3)
+    assert "left open" not in r.stderr
+    cs, _ = read_contours_csv(Path("c.csv"))
+    assert cs and all(c.closed for c in cs)
+
+
 def test_no_refine_leaves_the_traced_contour_and_run_reports_the_displacement(runner, tmp_path):
     # a ring of radius 40: refinement moves the traced vertices (off: they stay where the
     # tracer put them); run's report gives each slice's mean displacement

@@ -323,4 +323,7 @@ def test_run_keeps_slices_only_a_coarser_trace_closes_and_says_so(tmp_path, monk
     assert rep["summary"]["ok"] == 2
     assert all(s["contours_open"] == 0 and s["contours_closed"] >= 1 for s in rep["slices"])
     assert all(s["coarse"] > 1.0 for s in rep["slices"]), [s["coarse"] for s in rep["slices"]]
+    # the slice's own estimate is kept beside the δ of the trace used
+    for s in rep["slices"]:
+        assert s["delta"] == pytest.approx(s["coarse"] * s["delta_estimate"])
     assert rep["mesh"]["watertight"]
