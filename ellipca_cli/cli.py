@@ -450,7 +450,7 @@ def contours(slice_file, out, plot, z_level, closed, force, columns, **kw):
         f"δ={st['delta']:.4g} noise={st['noise']:.4g}"
         + (
             f" (traced at {st['coarse']:g}× the estimated δ {st['delta'] / st['coarse']:.4g}: "
-            "the first trace left a curve open)"
+            "the first trace left a curve open or found none)"
             if st.get("coarse", 1.0) > 1.0
             else ""
         ),

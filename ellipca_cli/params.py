@@ -244,15 +244,12 @@ class Tuning:
         A pinch's four branches are fitted as lines from this far to that far along
         the curve, in R: the switched trace runs down the middle of both bands for
         about a support from the crossing (1, 3).
-    pinch_straight_deg : float
-        A pinch is a crossing when each branch continues within this angle of straight
-        into a branch of the other pass (20).
     pinch_residual : float
-        ... and the points of each strand so found lie within this many noise bands
-        (RMS) of one line (0.5).
+        ... when the branches of one pass run straight on into the other's: the points
+        of each strand so found lie within this many noise bands (RMS) of one line (0.5).
     pinch_min_deg : float
-        ... and the two strands cross at this angle or more; closer to parallel, the
-        passes are a neck or a slot's walls (10).
+        ... and each pass turns by this angle or more at the pinch: passes running
+        straight on are a thin wall's two sides, a neck or a slot's walls (10).
     spur_explained : float
         An open piece is a spur, and goes, when at least this fraction of the points
         near it are also near another curve (0.9).
@@ -538,7 +535,6 @@ class Tuning:
     shallow_crossing_deg: float = 30.0
     pinch_gap: float = 1.5
     pinch_window: tuple[float, float] = (1.0, 3.0)
-    pinch_straight_deg: float = 30.0
     pinch_residual: float = 0.5
     pinch_min_deg: float = 10.0
     spur_explained: float = 0.9
@@ -553,6 +549,13 @@ class Tuning:
             )
         if not (isinstance(self.coarse_max_radius, int | float) and self.coarse_max_radius > 0):
             raise InputError(f"coarse_max_radius must be > 0, got {self.coarse_max_radius!r}")
+        w = tuple(self.pinch_window)
+        if len(w) != 2 or not all(isinstance(x, int | float) for x in w) or not 0 < w[0] < w[1]:
+            raise InputError(
+                f"pinch_window must be two numbers 0 < near < far (in R), got {self.pinch_window!r}"
+            )
+        if not (isinstance(self.pinch_gap, int | float) and self.pinch_gap > 0):
+            raise InputError(f"pinch_gap must be > 0, got {self.pinch_gap!r}")
 
 
 @dataclass(frozen=True)

@@ -205,7 +205,12 @@ def test_contours_closed_says_when_a_coarser_trace_closed_the_slice(runner, tmp_
     m = re.search(r"δ=([0-9.e+-]+) .*traced at ([0-9.]+)× the estimated δ ([0-9.e+-]+)", r.stderr)
     assert m, r.stderr
     delta, factor, estimate = map(float, m.groups())
-    assert factor > 1.0 and delta == pytest.approx(factor * estimate, rel=1e-3)
+    # the estimate is the first trace's own δ, and the kept trace's is factor × it
+    from ellipca_cli.trace import trace
+
+    first = trace(case.points).scale.delta
+    assert factor > 1.0 and estimate == pytest.approx(first, rel=1e-3)
+    assert delta == pytest.approx(factor * first, rel=1e-3)
     assert "left open" not in r.stderr
     cs, _ = read_contours_csv(Path("c.csv"))
     assert cs and all(c.closed for c in cs)

@@ -116,12 +116,91 @@ def test_two_circles_touching_are_not_a_crossing():
     assert n == 0 and out is curves
 
 
-@pytest.mark.parametrize("gap", [0.0, 0.6, 1.4])
+@pytest.mark.parametrize("gap", [0.2, 0.6, 1.4])
 def test_the_split_keeps_every_curve_simple_and_apart(gap):
-    # however close the switched passes come (touching at gap 0 is not a valid input:
-    # it is skipped), the output is a 1-manifold
+    # however close the switched passes come (within the pinch gap), the crossing is
+    # split and the output is a 1-manifold
     ring = _place(_switched_ring(gap))
-    if not shapely.LinearRing(ring).is_simple:
-        return
-    out, _ = split_pinches([(ring, True)], radius=R, band=BAND)
+    out, n = split_pinches([(ring, True)], radius=R, band=BAND)
+    assert n == 1
     assert not check_manifold([Contour(p, closed=c) for p, c in out])
+
+
+def _strip(width, length=60.0, step=0.25):
+    """A thin strip of material, one ring: its two long sides ``width`` apart."""
+    ring = shapely.box(0.0, -0.5 * width, length, 0.5 * width).exterior
+    d = np.arange(0.0, ring.length, step)
+    return np.array([ring.interpolate(x).coords[0] for x in d])
+
+
+@pytest.mark.parametrize("width", [0.6, 0.9, 1.2, 1.4])
+def test_a_thin_wall_is_not_cut_into_pieces(width):
+    # a wall thinner than the pinch gap: its two sides are passes within the gap all
+    # along, whose joint line fits tilt (the sides "cross" at 2 atan(w / 4 R)), but
+    # neither pass turns there
+    ring = _place(_strip(width))
+    out, n = split_pinches([(ring, True)], radius=R, band=BAND)
+    assert n == 0 and len(out) == 1
+    t = np.linspace(0.0, 2.0 * np.pi, 2000, endpoint=False)
+    rings = [np.column_stack([np.cos(t), np.sin(t)]) * r for r in (100.0, 100.0 + BAND)]
+    curves = [(_place(r), True) for r in rings]  # an annulus with a wall a band thick
+    out, n = split_pinches(curves, radius=R, band=BAND)
+    assert n == 0 and len(out) == 2
+
+
+@pytest.mark.parametrize("shift", [0, 72, 145, 217])
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_the_split_depends_neither_on_where_the_ring_starts_nor_on_curves_nearby(shift, side):
+    # a small ring just beside the crossing (above or below it, at 0.4 to 1 of the
+    # gap): the pinch is still that crossing, however the ring is numbered
+    ring = np.roll(_switched_ring(), shift, axis=0)
+    t = np.linspace(0.0, 2.0 * np.pi, 40, endpoint=False)
+    for g in (0.4, 1.0):
+        small = np.column_stack([np.cos(t), np.sin(t)]) * 3.0 + np.array(
+            [0.0, side * (0.3 + g + 3.0)]
+        )
+        for curves in ([(ring, True), (small, True)], [(small, True), (ring, True)]):
+            out, n = split_pinches(curves, radius=R, band=BAND)
+            assert n == 1, (shift, side, g)
+            assert not check_manifold([Contour(p, closed=c) for p, c in out])
+
+
+def test_a_split_that_would_cross_is_skipped_and_the_others_still_made():
+    # a speck (a tiny ring) on the crossing point of one switched figure-eight: its
+    # split would cut through the speck; a second figure-eight far away still splits
+    ring = _switched_ring()
+    speck = np.array([[-0.5, -0.15], [0.5, -0.15], [0.0, 0.15]])
+    curves = [(ring, True), (speck, True), (ring + np.array([500.0, 0.0]), True)]
+    out, n = split_pinches(curves, radius=R, band=BAND)
+    assert n == 1 and len(out) == 4
+    assert not check_manifold([Contour(p, closed=c) for p, c in out])
+
+
+def test_branches_that_do_not_run_straight_on_are_not_a_crossing():
+    # the passes turn at the pinch, but what leaves on the right runs at 60° to the
+    # strands coming in from the left: no straight strand goes through
+    lo, hi = np.array([0.0, -0.3]), np.array([0.0, 0.3])
+    c, s = np.cos(np.radians(60.0)), np.sin(np.radians(60.0))
+    ra, rb = L * np.array([c, s]), L * np.array([c, -s])
+    pass1 = np.vstack([_line(-L * A, lo)[1:], [lo], _line(lo, rb)[1:]])
+    pass2 = np.vstack([_line(ra, hi)[1:], [hi], _line(hi, -L * B)[1:]])
+    ring = np.vstack([pass1, _arc(rb, ra, 15.0), pass2, _arc(-L * B, -L * A, 15.0)])
+    assert shapely.LinearRing(ring).is_simple
+    curves = [(ring, True)]
+    out, n = split_pinches(curves, radius=R, band=BAND)
+    assert n == 0 and out is curves
+
+
+def test_strands_off_one_line_are_not_a_crossing():
+    # the switched ring with its strands zig-zagging by 0.8 bands each side from three
+    # supports out (RMS about 0.7 bands off their lines over the windows, over the 0.5
+    # the rule allows): not straight strands
+    ring = _switched_ring()
+    far = np.hypot(*ring.T)
+    sign = np.where(np.arange(len(ring)) % 2, 1.0, -1.0)
+    zig = ring.copy()
+    zig[:, 1] += np.where((far > 3.0) & (far < 38.0), 0.8 * BAND * sign, 0.0)
+    assert shapely.LinearRing(zig).is_simple
+    curves = [(zig, True)]
+    out, n = split_pinches(curves, radius=R, band=BAND)
+    assert n == 0 and out is curves

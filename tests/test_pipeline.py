@@ -46,6 +46,8 @@ def test_run_writes_everything(small_stack, tmp_path):
         "noise",
         "fragments",
         "crossings_split",
+        "pinches_split",
+        "delta_estimate",
         "contours_closed",
         "contours_open",
         "points_unexplained",
@@ -323,7 +325,13 @@ def test_run_keeps_slices_only_a_coarser_trace_closes_and_says_so(tmp_path, monk
     assert rep["summary"]["ok"] == 2
     assert all(s["contours_open"] == 0 and s["contours_closed"] >= 1 for s in rep["slices"])
     assert all(s["coarse"] > 1.0 for s in rep["slices"]), [s["coarse"] for s in rep["slices"]]
-    # the slice's own estimate is kept beside the δ of the trace used
-    for s in rep["slices"]:
-        assert s["delta"] == pytest.approx(s["coarse"] * s["delta_estimate"])
+    # the slice's own estimate (the first trace's δ) is kept beside the δ of the trace
+    # used, which is coarse × it
+    from ellipca_cli.trace import trace
+
+    for s, c in zip(rep["slices"], cases, strict=True):
+        first = trace(c.points).scale.delta
+        assert s["delta_estimate"] == pytest.approx(first, rel=1e-9)
+        assert s["delta"] == pytest.approx(s["coarse"] * first, rel=1e-9)
+        assert s["pinches_split"] == 0  # a plate's walls cross nothing
     assert rep["mesh"]["watertight"]

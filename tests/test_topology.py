@@ -7,7 +7,7 @@ from hypothesis.extra.numpy import arrays
 from ellipca_cli.contour import Contour
 from ellipca_cli.errors import InputError, NoCurveWarning
 from ellipca_cli.metrics import curve_hausdorff, topology_counts
-from ellipca_cli.params import SplitMode, TopologyParams
+from ellipca_cli.params import SplitMode, TopologyParams, Tuning
 from ellipca_cli.reconstruction import reconstruct, reconstruct_slice
 from ellipca_cli.stack import reconstruct_with_prior
 from ellipca_cli.synth import CURVES, sample_contours
@@ -338,6 +338,27 @@ def test_a_second_trace_a_step_beside_a_closed_contour_of_clustered_vertices_is_
     out, dropped = _drop_spurs(curves, pts, 0.02, 0.1, any_length=True)
     assert dropped == 1
     assert [len(p) for p, _ in out] == [len(ring), len(arc)]
+
+
+def test_a_crossing_through_a_vertex_of_both_passes_resolves_into_simple_curves():
+    # a figure-eight whose node is a vertex of both passes (t = 0 on both segments):
+    # the raw node vertex must not stay in both passes, or they touch there
+    t = np.linspace(0, 2 * np.pi, 200, endpoint=False)
+    eight = np.column_stack([10 * np.sin(2 * t), 10 * np.sin(t)])
+    assert np.count_nonzero(np.hypot(*eight.T) < 1e-12) == 2
+    for rule in (SplitMode.LEFT, SplitMode.RIGHT, SplitMode.AUTO):
+        out, xs = resolve_crossings([(eight, True)], split=rule, R=1.0)
+        assert len(xs) == 1
+        assert not check_manifold([Contour(p, closed=c) for p, c in out]), rule
+
+
+@pytest.mark.parametrize(
+    "bad", [{"pinch_window": (3.0, 1.0)}, {"pinch_window": (0.0, 3.0)}, {"pinch_window": (1.0,)},
+            {"pinch_gap": -1.0}]
+)  # fmt: skip
+def test_pinch_tuning_is_checked_and_named(bad):
+    with pytest.raises(InputError, match=next(iter(bad))):
+        Tuning(**bad)
 
 
 def test_coarse_factors_are_checked_and_named():

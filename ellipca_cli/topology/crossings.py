@@ -27,6 +27,10 @@ from .curves import Curve, _unit
 
 __all__ = ["Arc", "ArcGraph", "Crossing", "HalfEdge", "find_crossings", "resolve_crossings"]
 
+#: a pass's copy of a crossing point moves this many R into its own sector, so the
+#: resolved curves are simple and disjoint (far below any sample's resolution)
+PULL = 1e-3
+
 
 @dataclass(frozen=True)
 class Crossing:
@@ -384,7 +388,7 @@ def resolve_crossings(
         return curves, []
     graph = ArcGraph.from_crossings(curves, X)
     tn = tuning or Tuning()
-    eps = 1e-3 * R
+    eps = PULL * R
     choice: list[tuple[str, str]] = []
     geo = []
     for k in range(len(X)):

@@ -12,27 +12,36 @@ round its three petals and its middle).
 pinch is where two passes of closed curves come within ``pinch_gap`` noise bands of
 each other, far apart along the curve. Its four branches are fitted as lines away from
 it, from ``pinch_window[0]`` to ``pinch_window[1]`` R along the curve (near the pinch
-the switched trace runs down the middle of both bands). It is a crossing when each
-branch continues straight (within ``pinch_straight_deg``, and within
-``pinch_residual`` bands of one line) into a branch of the *other* pass, and the two
-strands so found cross at ``pinch_min_deg`` or more; two passes that merely come close
-(a neck, a slot's walls, two curves nearly touching) continue straight into their own
-branches, or run parallel. The branches are then cut back to the window's start and
-joined at the strands' intersection, the crossing point, reconnected the even-odd way
+the switched trace runs down the middle of both bands). It is a crossing when
+
+* each pass turns there by ``pinch_min_deg`` or more (two passes running straight on
+  are a thin wall's two sides, a neck, a slot's walls);
+* each branch of one pass runs straight on into a branch of the *other*: the two
+  branches' points lie within ``pinch_residual`` noise bands (RMS) of one line, the
+  strand;
+* the sector between each pass's own branches is outside by the even-odd parity of the
+  two curves (where it is material, the crossing is already split the even-odd way:
+  two rings touching, as a crossing of two nearly touching curves is resolved).
+
+The branches are then cut back to the window's start and joined at the strands'
+intersection, the crossing point, reconnected the even-odd way
 (:func:`~ellipca_cli.topology.crossings.resolve_crossings` does the same for crossings
 the tracer did go through): each lobe becomes a ring of its own, sharp at the crossing.
+Pinches are split one at a time, each checked: one whose new branches would cross
+anything is left as it is. O(M log M) in the vertices.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ..geometry import pca
 from ..params import Tuning
-from .crossings import ArcGraph, _sector_bisector, find_crossings
+from .crossings import PULL, ArcGraph, _sector_bisector, find_crossings
 from .curves import Curve, _drop_close_duplicates
 
 __all__ = ["split_pinches"]
@@ -45,10 +54,27 @@ def _arc(p: np.ndarray) -> tuple[np.ndarray, float]:
     return s[:-1], float(s[-1])
 
 
+#: a closed curve with fewer vertices has no four branches of a pinch to fit
+_MIN_RING = 8
+#: where the sectors are probed for material, from the crossing point: at the start
+#: and the middle of the branch windows (in units of pinch_window's bounds)
+_PROBES = (0.0, 0.5)
+
+
 def _window(s: np.ndarray, length: float, at: float, lo: float, hi: float, sign: int) -> np.ndarray:
-    """Return the vertices lo to hi along the closed curve from arc position ``at``."""
-    d = ((s - at) * sign) % length
-    return np.flatnonzero((d >= lo) & (d <= hi))
+    """Return the vertices lo to hi along the closed curve from arc position ``at``.
+
+    ``s`` is the arc length at each vertex (increasing from 0); ``sign`` says which way
+    along the curve. O(log M) plus the window's size.
+    """
+    x0 = (at + lo) if sign > 0 else (at - hi)
+    start = x0 % length
+    end = start + (hi - lo)
+    i0 = int(np.searchsorted(s, start, "left"))
+    if end <= length:
+        return np.arange(i0, int(np.searchsorted(s, end, "right")))
+    i1 = int(np.searchsorted(s, end - length, "right"))
+    return np.concatenate([np.arange(i0, len(s)), np.arange(0, i1)])
 
 
 def _ray(p: np.ndarray, idx: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -69,20 +95,129 @@ def _line_rms(q: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     return float(np.sqrt(np.mean(((q - c) @ n) ** 2))), c, v
 
 
-def _parity(rings, x: np.ndarray) -> bool:
-    """Whether ``x`` lies inside an odd number of the polygons ``rings`` (shapely)."""
-    import shapely
-
-    return bool(np.count_nonzero(shapely.contains_xy(rings, x[0], x[1])) % 2)
-
-
 def _intersect(c1, v1, c2, v2) -> np.ndarray | None:
+    """Where the lines c1 + t v1 and c2 + s v2 meet (None: parallel)."""
     den = v1[0] * v2[1] - v1[1] * v2[0]
-    if abs(den) < 1e-12:
+    if den == 0.0:
         return None
     w = c2 - c1
     t = (w[0] * v2[1] - w[1] * v2[0]) / den
     return c1 + t * v1
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> float:
+    return float(u[0] * v[1] - u[1] * v[0])
+
+
+class _Pinch(NamedTuple):
+    """A pinch that is a crossing: its two passes, the crossing point, the strands."""
+
+    kp: int  # curve of pass P, and the vertex of its closest approach
+    a: int
+    kq: int  # curve of pass Q (kp itself when one curve passes twice)
+    b: int
+    X: np.ndarray  # where the strands' lines meet
+    x: str  # the branch of Q that continues P's incoming branch: "Qb" or "Qa"
+
+
+def _evaluate(
+    curves: list[Curve],
+    kp: int,
+    a: int,
+    kq: int,
+    b: int,
+    r0: float,
+    r1: float,
+    band: float,
+    tn: Tuning,
+    arcs: dict[int, tuple[np.ndarray, float]],
+) -> _Pinch | None:
+    """Return the pinch at vertex a of curve kp and b of curve kq if it is a crossing."""
+    import shapely
+
+    P, Q = curves[kp][0], curves[kq][0]
+    for k in (kp, kq):
+        if k not in arcs:
+            arcs[k] = _arc(curves[k][0])
+    sp_, Lp = arcs[kp]
+    sq_, Lq = arcs[kq]
+    x0 = 0.5 * (P[a] + Q[b])
+    rays = {}
+    for name, (pp, s, L, at, sign) in {
+        "Pb": (P, sp_, Lp, sp_[a], -1),
+        "Pa": (P, sp_, Lp, sp_[a], 1),
+        "Qb": (Q, sq_, Lq, sq_[b], -1),
+        "Qa": (Q, sq_, Lq, sq_[b], 1),
+    }.items():
+        r = _ray(pp, _window(s, L, at, r0, r1, sign), x0)
+        if r is None:
+            return None
+        rays[name] = r
+    d = {k: v[0] for k, v in rays.items()}
+    sin_min = math.sin(math.radians(tn.pinch_min_deg))
+    # each pass turns at the pinch, as a trace that left a crossing on the other strand
+    # does; two passes running straight on (a thin wall's two sides, a neck) do not
+    if abs(_cross(d["Pb"], d["Pa"])) < sin_min or abs(_cross(d["Qb"], d["Qa"])) < sin_min:
+        return None
+    # the strand through Pb goes on along the Q branch most opposite to it
+    x = "Qb" if d["Pb"] @ d["Qb"] < d["Pb"] @ d["Qa"] else "Qa"
+    y = "Qa" if x == "Qb" else "Qb"
+    rms_a, ca, va = _line_rms(np.vstack([rays["Pb"][1], rays[x][1]]))
+    rms_b, cb, vb = _line_rms(np.vstack([rays["Pa"][1], rays[y][1]]))
+    if max(rms_a, rms_b) > tn.pinch_residual * band:
+        return None  # no straight strand runs through (within a band of one line)
+    X = _intersect(ca, va, cb, vb)
+    if X is None or np.hypot(*(X - x0)) > r0:
+        # a safety net: straight strands through passes this close, turning as much,
+        # meet at the pinch; lines meeting elsewhere are a degenerate fit
+        return None
+    # already split the even-odd way (two rings touching, as a crossing of two curves
+    # nearly touching is resolved): the sector between a pass's branches is material
+    # then, not the outside connected through the pinch. Both passes' sectors must be
+    # outside, by the parity of these two curves alone
+    rings = [shapely.Polygon(P)] if kq == kp else [shapely.Polygon(P), shapely.Polygon(Q)]
+    for h1, h2, o1, o2 in (("Pb", "Pa", "Qb", "Qa"), ("Qb", "Qa", "Pb", "Pa")):
+        bis = _sector_bisector(d[h1], d[h2], [d[o1], d[o2]])
+        for t in _PROBES:
+            z = X + (r0 + t * (r1 - r0)) * bis
+            if sum(bool(g.contains(shapely.Point(z))) for g in rings) % 2:
+                return None
+    return _Pinch(kp, a, kq, b, X, x)
+
+
+def _apply(curves: list[Curve], pin: _Pinch, r0: float, radius: float) -> list[Curve]:
+    """Cut the pinch's passes back to r0 from it and join them at X the even-odd way."""
+    cut: dict[int, tuple[np.ndarray, dict[int, int]]] = {}
+    for br, (k, v) in enumerate(((pin.kp, pin.a), (pin.kq, pin.b))):
+        p = curves[k][0]
+        s, L = _arc(p)
+        drop, put = cut.setdefault(k, (np.zeros(len(p), dtype=bool), {}))
+        drop |= ((s - s[v] + 0.5 * L) % L - 0.5 * L) ** 2 < r0 * r0
+        put[v] = br
+    new = list(curves)
+    at: dict[int, int] = {}
+    for k, (drop, put) in cut.items():
+        p = curves[k][0].copy()
+        for v in put:
+            drop[v] = False
+            p[v] = pin.X
+        kept = np.flatnonzero(~drop)
+        for v, br in put.items():
+            at[br] = int(np.searchsorted(kept, v))
+        new[k] = (p[kept], True)
+    row = np.array([[pin.kp, at[0], 0.0, pin.kq, at[1], 0.0]], dtype=np.float64)
+    graph = ArcGraph.from_crossings(new, row)
+    h = graph.half_edges(0)
+    dirs = {name: graph.direction(e) for name, e in h.items()}
+    # the even-odd reconnection: the other adjacent pairing than the traced one (ai-ao,
+    # bi-bo), which leaves the strands (Pb with x, Pa with the other) apart
+    names = (("ai", "bo"), ("ao", "bi")) if pin.x == "Qb" else (("ai", "bi"), ("ao", "bo"))
+    pairs = []
+    for h1, h2 in names:
+        others = [dirs[n] for n in dirs if n not in (h1, h2)]
+        q = graph.points[0] + PULL * radius * _sector_bisector(dirs[h1], dirs[h2], others)
+        pairs.append((h[h1], h[h2], q))
+    return [(_drop_close_duplicates(p, closed=c), c) for p, c in graph.linked(pairs).passes()]
 
 
 def split_pinches(
@@ -92,170 +227,107 @@ def split_pinches(
 
     Parameters
     ----------
-    curves : list of (ndarray, bool)
+    curves : list of (ndarray of shape (M, 2), bool)
         Simple, mutually disjoint curves (after the crossings are resolved).
     radius : float
-        Support radius R.
+        Support radius R (input units).
     band : float
-        Noise band width.
+        The integration's noise band (input units): ``max(2 w, δ)`` for a noise
+        half-width w.
     tuning : Tuning, optional
-        ``pinch_gap``, ``pinch_window``, ``pinch_straight_deg``, ``pinch_residual`` and
-        ``pinch_min_deg`` are read from it.
+        ``pinch_gap``, ``pinch_window``, ``pinch_residual`` and ``pinch_min_deg`` are
+        read from it.
 
     Returns
     -------
     curves : list of (ndarray, bool)
+        Still simple and mutually disjoint: each split is checked, and one whose new
+        branches would cross anything is not made.
     n : int
         Pinches split.
 
+    Examples
+    --------
+    One ring round two lobes, through their crossing twice, turning onto the other
+    strand each time (as a trace does that left the crossing on the other strand):
+
+    >>> t = np.linspace(0.0, 1.0, 40, endpoint=False)[:, None]
+    >>> a, b = np.array([40.0, 10.0]), np.array([40.0, -10.0])
+    >>> arc = lambda p, q: (p + q) / 2 + np.cos(np.pi * (1 - t)) * (q - p) / 2 + np.sin(
+    ...     np.pi * (1 - t)) * np.array([(q - p)[1], -(q - p)[0]]) / 2
+    >>> lo, hi = np.array([0.0, -0.3]), np.array([0.0, 0.3])
+    >>> ring = np.vstack([-a + t * (lo + a), lo + t * (b - lo), arc(b, a),
+    ...                   a + t * (hi - a), hi + t * (-b - hi), arc(-b, -a)])
+    >>> out, n = split_pinches([(ring, True)], radius=2.0, band=1.0)
+    >>> n, [c for _, c in out]
+    (1, [True, True])
     """
     tn = tuning or Tuning()
-    closed = [k for k, (p, c) in enumerate(curves) if c and len(p) >= 8]
+    closed = [k for k, (p, c) in enumerate(curves) if c and len(p) >= _MIN_RING]
     if not closed:
         return curves, 0
     r0, r1 = tn.pinch_window[0] * radius, tn.pinch_window[1] * radius
-    gap = tn.pinch_gap * band
-    arcs = {k: _arc(curves[k][0]) for k in closed}
     owner = np.concatenate([np.full(len(curves[k][0]), k) for k in closed])
     index = np.concatenate([np.arange(len(curves[k][0])) for k in closed])
+    arcs = {k: _arc(curves[k][0]) for k in closed}
+    s_all = np.concatenate([arcs[k][0] for k in closed])
+    L_all = np.concatenate([np.full(len(curves[k][0]), arcs[k][1]) for k in closed])
     V = np.vstack([curves[k][0] for k in closed])
-    pairs = cKDTree(V).query_pairs(gap, output_type="ndarray")
+    pairs = cKDTree(V).query_pairs(tn.pinch_gap * band, output_type="ndarray")
     if len(pairs) == 0:
         return curves, 0
     i, j = pairs[:, 0], pairs[:, 1]
-    d = np.hypot(*(V[i] - V[j]).T)
-    # two passes: of two curves, or of one curve far apart along it (both windows on
-    # each side fit between them)
-    same = owner[i] == owner[j]
-    sep = np.full(len(i), np.inf)
-    for k in closed:
-        m = same & (owner[i] == k)
-        if m.any():
-            s, L = arcs[k]
-            dd = np.abs(s[index[i[m]]] - s[index[j[m]]])
-            sep[m] = np.minimum(dd, L - dd)
-    ok = sep > 2.0 * (r1 + r0)
-    i, j, d = i[ok], j[ok], d[ok]
-    import shapely
-
-    rings = np.array([shapely.Polygon(curves[k][0]) for k in closed], dtype=object)
-    cos_straight = math.cos(math.radians(tn.pinch_straight_deg))
-    sin_min = math.sin(math.radians(tn.pinch_min_deg))
-    taken: list[tuple[int, float]] = []  # (curve, arc position) of the pinches seen
-
-    def near_taken(k: int, at: float) -> bool:
-        L = arcs[k][1]
-        for kk, a in taken:
-            if kk == k:
-                dd = abs(a - at)
-                if min(dd, L - dd) <= 2.0 * r1:
-                    return True
-        return False
-
-    found = []  # (curve P, vertex, curve Q, vertex, X, strand pairing)
-    for m in np.argsort(d, kind="stable"):
+    # two passes: of two curves, or of one curve far enough apart along it that the
+    # branch windows on either side of each do not overlap
+    dd = np.abs(s_all[i] - s_all[j])
+    sep = np.where(owner[i] == owner[j], np.minimum(dd, L_all[i] - dd), np.inf)
+    keep = sep > 2.0 * r1
+    i, j = i[keep], j[keep]
+    dist = np.hypot(*(V[i] - V[j]).T)
+    blocked = {k: np.zeros(len(curves[k][0]), dtype=bool) for k in closed}
+    cell = 2.0 * r1
+    tried: set[tuple[int, int, int, int]] = set()
+    found: list[_Pinch] = []
+    for m in np.argsort(dist, kind="stable").tolist():
         kp, kq = int(owner[i[m]]), int(owner[j[m]])
         a, b = int(index[i[m]]), int(index[j[m]])
-        sp_, Lp = arcs[kp]
-        sq_, Lq = arcs[kq]
-        if near_taken(kp, sp_[a]) or near_taken(kq, sq_[b]):
+        if blocked[kp][a] or blocked[kq][b]:
             continue
-        # the passes' closest approach stands for its pinch: nearer pairs come first
-        taken.append((kp, float(sp_[a])))
-        taken.append((kq, float(sq_[b])))
-        P, Q = curves[kp][0], curves[kq][0]
-        x0 = 0.5 * (P[a] + Q[b])
-        rays = {}
-        for name, (pp, s, L, at, sign) in {
-            "Pb": (P, sp_, Lp, sp_[a], -1),
-            "Pa": (P, sp_, Lp, sp_[a], 1),
-            "Qb": (Q, sq_, Lq, sq_[b], -1),
-            "Qa": (Q, sq_, Lq, sq_[b], 1),
-        }.items():
-            r = _ray(pp, _window(s, L, at, r0, r1, sign), x0)
-            if r is None:
-                break
-            rays[name] = r
-        if len(rays) < 4:
+        # the closest approach of two passes stands for their pinch: nearby pairs of
+        # the same two passes are not tried again (a pinch accepted blocks its passes
+        # for every other pass)
+        ca, cb = int(s_all[i[m]] // cell), int(s_all[j[m]] // cell)
+        if any((kp, ca + u, kq, cb + w) in tried for u in (-1, 0, 1) for w in (-1, 0, 1)):
             continue
-        # the strand through Pb goes on along the Q branch most opposite to it
-        x = "Qb" if rays["Pb"][0] @ rays["Qb"][0] < rays["Pb"][0] @ rays["Qa"][0] else "Qa"
-        y = "Qa" if x == "Qb" else "Qb"
-        if not (
-            rays["Pb"][0] @ rays[x][0] <= -cos_straight
-            and rays["Pa"][0] @ rays[y][0] <= -cos_straight
-        ):
+        tried.add((kp, ca, kq, cb))
+        pin = _evaluate(curves, kp, a, kq, b, r0, r1, band, tn, arcs)
+        if pin is None:
             continue
-        rms_a, ca, va = _line_rms(np.vstack([rays["Pb"][1], rays[x][1]]))
-        rms_b, cb, vb = _line_rms(np.vstack([rays["Pa"][1], rays[y][1]]))
-        if max(rms_a, rms_b) > tn.pinch_residual * band:
+        found.append(pin)
+        for k, v in ((kp, a), (kq, b)):
+            s, L = arcs[k]
+            blocked[k] |= ((s - s[v] + 0.5 * L) % L - 0.5 * L) ** 2 <= cell * cell
+    # split one at a time, each checked: one whose new branches would cross anything
+    # (a stray vertex near the pinch) is not made, and the others still are. A split
+    # renumbers the curves but keeps the vertices beyond its windows, where the other
+    # pinches are: they are found again by position
+    out, n = curves, 0
+    for pin in found:
+        where = {
+            (float(x), float(y)): (k, v)
+            for k, (p, c) in enumerate(out)
+            if c
+            for v, (x, y) in enumerate(p)
+        }
+        pa = where.get(tuple(map(float, curves[pin.kp][0][pin.a])))
+        pb = where.get(tuple(map(float, curves[pin.kq][0][pin.b])))
+        if pa is None or pb is None:
             continue
-        if abs(va[0] * vb[1] - va[1] * vb[0]) < sin_min:
-            continue  # the strands run parallel: a neck or a slot, not a crossing
-        X = _intersect(ca, va, cb, vb)
-        if X is None or np.hypot(*(X - x0)) > r0:
+        again = _evaluate(out, pa[0], pa[1], pb[0], pb[1], r0, r1, band, tn, {})
+        if again is None:
             continue
-        # already split the even-odd way (two rings touching, as a crossing of two
-        # curves nearly touching is resolved): the sector between P's branches is
-        # material then, not the outside connected through the pinch
-        mid = 0.5 * (r0 + r1)
-        bis = _sector_bisector(rays["Pb"][0], rays["Pa"][0], [rays["Qb"][0], rays["Qa"][0]])
-        inside = {_parity(rings, X + t * bis) for t in (r0, mid)}
-        if inside != {False}:
+        res = _apply(out, again, r0, radius)
+        if len(find_crossings(res)) or any(c and len(p) < 3 for p, c in res):
             continue
-        found.append((kp, a, kq, b, X, x))
-    if not found:
-        return curves, 0
-    # cut each pass back to the window's start and put the crossing point in its place
-    cuts: dict[int, list[tuple[int, int, np.ndarray, int]]] = {}
-    for f_id, (kp, a, kq, b, X, _) in enumerate(found):
-        cuts.setdefault(kp, []).append((a, f_id, X, 0))
-        cuts.setdefault(kq, []).append((b, f_id, X, 1))
-    new = list(curves)
-    at_vertex: dict[tuple[int, int], int] = {}  # (pinch, branch) -> vertex index of X
-    for k, cs in cuts.items():
-        p = curves[k][0]
-        s, L = arcs[k]
-        drop = np.zeros(len(p), dtype=bool)
-        put: dict[int, tuple[np.ndarray, int, int]] = {}
-        for v, f_id, X, br in cs:
-            w = np.flatnonzero(((s - s[v] + 0.5 * L) % L - 0.5 * L) ** 2 < r0 * r0)
-            drop[w] = True
-            drop[v] = False
-            put[v] = (X, f_id, br)
-        out = []
-        for v in range(len(p)):
-            if v in put:
-                X, f_id, br = put[v]
-                at_vertex[(f_id, br)] = len(out)
-                out.append(X)
-            elif not drop[v]:
-                out.append(p[v])
-        new[k] = (np.asarray(out, dtype=np.float64), True)
-    X_rows = np.array(
-        [
-            (kp, at_vertex[(f, 0)], 0.0, kq, at_vertex[(f, 1)], 0.0)
-            for f, (kp, _, kq, _, _, _) in enumerate(found)
-        ],
-        dtype=np.float64,
-    )
-    graph = ArcGraph.from_crossings(new, X_rows)
-    eps = 1e-3 * radius
-    pairs_l = []
-    for f, (_, _, _, _, _, x) in enumerate(found):
-        h = graph.half_edges(f)
-        dirs = {name: graph.direction(e) for name, e in h.items()}
-        # the even-odd reconnection: the other adjacent pairing than the traced one
-        # (ai-ao, bi-bo), which leaves the strands (Pb with x, Pa with the other) apart
-        names = (("ai", "bo"), ("ao", "bi")) if x == "Qb" else (("ai", "bi"), ("ao", "bo"))
-        for h1, h2 in names:
-            others = [dirs[n] for n in dirs if n not in (h1, h2)]
-            q = graph.points[f] + eps * _sector_bisector(dirs[h1], dirs[h2], others)
-            pairs_l.append((h[h1], h[h2], q))
-    out = graph.linked(pairs_l).passes()
-    result = [(_drop_close_duplicates(p, closed=c), c) for p, c in out]
-    # the cut-back branches meet at the crossing point in their own sectors; should a
-    # stray vertex near the pinch make a new branch cross anything, nothing is split
-    if len(find_crossings(result)) or any(c and len(p) < 3 for p, c in result):
-        return curves, 0
-    return result, len(found)
+        out, n = res, n + 1
+    return out, n
