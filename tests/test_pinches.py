@@ -204,3 +204,19 @@ def test_strands_off_one_line_are_not_a_crossing():
     curves = [(zig, True)]
     out, n = split_pinches(curves, radius=R, band=BAND)
     assert n == 0 and out is curves
+
+
+@pytest.mark.parametrize(("width", "seed"), [(0.5, 1), (1.0, 2), (1.5, 1), (2.0, 1)])
+def test_a_thin_strip_comes_out_as_one_section(width, seed):
+    # end to end, as a slice of a stack of closed sections: a strip 80 long and 0.5 to
+    # 2 wide under noise 0.5 is one section (its traced sliver is thickened into one
+    # ring, which the pinches must leave whole)
+    from ellipca_cli.params import TopologyParams
+    from ellipca_cli.reconstruction import reconstruct_slice
+    from ellipca_cli.synth import sample_contours
+
+    rng = np.random.default_rng(seed)
+    pts = sample_contours([(_strip(width, 80.0, 0.05), True)], spacing=0.5, noise=0.5, rng=rng)
+    res = reconstruct_slice(pts, topology_params=TopologyParams(closed=True))
+    assert [c.closed for c in res.contours] == [True]
+    assert res.stats["pinches_split"] == 0
