@@ -677,9 +677,10 @@ def run_stack(
         if cfg.plots:
             from . import plot
 
-            plot.preload()  # once, before the pool forks, not once per worker
-            # VTK imports in its own process while the stack is reconstructed
+            # first: VTK imports in its own process (which needs nothing of matplotlib)
+            # while this one imports matplotlib and reads the stack
             renderer = scope.enter_context(plot.MeshRenderer())
+            plot.preload()  # once, before the pool forks, not once per worker
         ex = scope.enter_context(_local_pool(1 if cfg.scheduler else cfg.n_workers))
         report, mesh, bug, contours, zz = _run(source, out, cfg, ex, renderer, t_start)
     if bug or any(s["status"] == "internal_error" for s in report["slices"]):
@@ -733,7 +734,7 @@ def _run(
         t0 = lap("writing", t0)
         if cfg.plots:
             if mesh is not None:
-                # its own process (pyvista), while the pool renders the slices
+                # its own process (VTK), while the pool renders the slices
                 mesh_info["render"] = renderer.render(tmp / "plots" / "mesh.png", mesh)
             _wait_plots(pending, cfg.progress)
             t0 = lap("plots", t0)

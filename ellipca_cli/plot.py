@@ -1,6 +1,6 @@
 """Figures: one slice (paper Figs. 8/14), the contour stack, a shaded mesh render.
 
-matplotlib is imported lazily with the Agg backend; the mesh render uses pyvista off
+matplotlib is imported lazily with the Agg backend; the mesh render uses VTK off
 screen in a child process (VTK can abort a process when no off-screen context exists;
 :class:`MeshRenderer`, ``_render_server.py``) and falls back to matplotlib.
 """
@@ -523,21 +523,22 @@ def _equal_3d(ax, contours, z):
 
 
 class MeshRenderer:
-    """A pyvista render process, started ahead so that VTK imports while other work runs.
+    """A VTK render process, started ahead so that VTK imports while other work runs.
 
     Off screen in a child process of its own (VTK can abort a process when no off-screen
-    context exists): on Linux a fork of this process (start it after :func:`preload`:
-    the child then has matplotlib, which pyvista imports, for free), elsewhere a Python
-    running ``_render_server.py``, which imports pyvista but not this package. Started
-    with SIGINT ignored: Ctrl-C is the parent's, which kills it. Use as a context
-    manager; :meth:`render` once.
+    context exists): on Linux a fork of this process, elsewhere a Python running
+    ``_render_server.py``; either imports VTK alone (not matplotlib, pyvista or this
+    package), so start it before :func:`preload`: its imports and OpenGL context then
+    take the core this process leaves idle while it imports matplotlib. Started with
+    SIGINT ignored: Ctrl-C is the parent's, which kills it. Use as a context manager;
+    :meth:`render` once.
 
     Examples
     --------
     >>> import tempfile, pathlib, trimesh
     >>> png = pathlib.Path(tempfile.mkdtemp()) / "box.png"
     >>> with MeshRenderer() as r:
-    ...     r.render(png, trimesh.creation.box()) in ("pyvista", "matplotlib")
+    ...     r.render(png, trimesh.creation.box()) in ("vtk", "matplotlib")
     True
     """
 
@@ -545,8 +546,8 @@ class MeshRenderer:
         old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # kept across fork and exec
         try:
             if sys.platform.startswith("linux"):
-                # forked: this process's matplotlib and numpy come with it, so the child
-                # imports only pyvista and VTK (about half the CPU of a fresh Python)
+                # forked: this process's numpy comes with it, so the child imports only
+                # VTK's modules (about a third of the CPU of a fresh Python)
                 self._proc: Any = _ForkedServer()
             else:
                 server = Path(__file__).with_name("_render_server.py")
@@ -587,7 +588,7 @@ class MeshRenderer:
     def render(self, path: str | os.PathLike, mesh, *, title: str = "") -> str:
         """Render a trimesh.Trimesh to the PNG ``path``; return the renderer used.
 
-        Falls back to matplotlib when pyvista fails or takes longer than
+        Falls back to matplotlib when VTK fails or takes longer than
         ``_RENDER_SECONDS``.
         """
         path = Path(path)
@@ -610,13 +611,13 @@ class MeshRenderer:
                 if self._proc.poll() is not None:
                     break
         except (OSError, ValueError) as err:
-            log.info("pyvista render process failed: %s", err)
+            log.info("VTK render process failed: %s", err)
         finally:
             tmp_mesh.unlink(missing_ok=True)
         self.close()
         if ok and path.exists() and path.stat().st_size > 0:
-            return "pyvista"
-        log.info("pyvista render failed (exit %s); using matplotlib", self._proc.returncode)
+            return "vtk"
+        log.info("VTK render failed (exit %s); using matplotlib", self._proc.returncode)
         return _plot_mesh_matplotlib(path, mesh, title=title)
 
 
@@ -681,7 +682,7 @@ def plot_mesh(
     Returns
     -------
     str
-        ``"pyvista"`` or ``"matplotlib"``.
+        ``"vtk"`` or ``"matplotlib"``.
     """
     if renderer is not None:
         return renderer.render(path, mesh, title=title)

@@ -450,7 +450,7 @@ def test_plots_do_not_change_contours_mesh_or_report(pelvis_stack, tmp_path):
         assert (ref / "mesh.stl").read_bytes() == (out / "mesh.stl").read_bytes(), level
         rep = json.loads((out / "report.json").read_text())
         # the one addition: which renderer drew plots/mesh.png
-        assert rep["mesh"].pop("render") in ("pyvista", "matplotlib")
+        assert rep["mesh"].pop("render") in ("vtk", "matplotlib")
         assert _without_timings(rep) == _without_timings(
             json.loads((ref / "report.json").read_text())
         )

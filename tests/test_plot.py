@@ -214,3 +214,75 @@ def test_a_forked_process_draws_with_font_files_of_its_own(tmp_path):
     assert (tmp_path / "child.png").stat().st_size > 0
     shared = {fd: path for fd, path in before.items() if _offset(fd) == _MARK}
     assert not shared, f"font files shared with a forked process: {shared}"
+
+
+# ---------------------------------------------------------------- the mesh render
+
+
+def _shells(tmp_path):
+    """A hollow box (an outer shell, outward, and a cavity, inward) as PLY, and as trimesh."""
+    import trimesh
+
+    outer = trimesh.creation.box(extents=(10.0, 10.0, 10.0))
+    inner = trimesh.creation.box(extents=(4.0, 4.0, 4.0))
+    inner.invert()
+    mesh = trimesh.util.concatenate([outer, inner])
+    path = tmp_path / "shells.ply"
+    mesh.export(path)
+    return path, mesh
+
+
+def test_a_mesh_of_shells_is_cut_open_at_mid_y_and_its_title_says_so(tmp_path):
+    from ellipca_cli import _render_server as rs
+
+    v = rs._vtk()
+    path, mesh = _shells(tmp_path)
+    title, bounds = rs._scene(v, v["vtkRenderer"](), str(path))
+    size = f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces"
+    assert title == f"{size}; 2 shells, cut away at y = 0"
+    # the half nearer the (+x +y +z) camera is gone: what is drawn ends at the cut
+    assert bounds[2] == pytest.approx(-5.0) and bounds[3] == pytest.approx(0.0, abs=1e-9)
+    import trimesh
+
+    one = tmp_path / "box.ply"
+    trimesh.creation.box(extents=(10.0, 6.0, 4.0)).export(one)
+    title, bounds = rs._scene(v, v["vtkRenderer"](), str(one))
+    assert title == "8 vertices, 12 faces"  # one shell: drawn whole
+    assert np.allclose(bounds, (-5, 5, -3, 3, -2, 2))
+
+
+def test_mesh_render_is_a_titled_shaded_picture(tmp_path):
+    _, mesh = _shells(tmp_path)
+    png = tmp_path / "mesh.png"
+    with plot.MeshRenderer() as r:
+        used = r.render(png, mesh)
+    assert used in ("vtk", "matplotlib")
+    img = imread(png)[..., :3]
+    if used == "vtk":
+        assert img.shape[:2] == (750, 900)
+    dark = img.max(axis=2) < 0.3
+    # a title along the top, the axes' labels and ticks elsewhere
+    assert dark[: img.shape[0] // 12].any() and dark[img.shape[0] // 12 :].any()
+    # the mesh, shaded: warm pixels (red > green > blue) in a range of brightness
+    warm = (img[..., 0] > img[..., 1] + 0.03) & (img[..., 1] > img[..., 2] + 0.03)
+    assert warm.mean() > 0.05
+    assert np.ptp(img[warm].sum(axis=1)) > 0.5
+
+
+def test_the_render_process_imports_vtk_alone(tmp_path):
+    # it is started before this process imports matplotlib, to take the idle core
+    # then: it must need neither matplotlib nor pyvista (whose plotting imports
+    # pyplot), nor this package
+    import subprocess
+
+    server = os.path.join(os.path.dirname(plot.__file__), "_render_server.py")
+    code = (
+        "import io, runpy, sys; "
+        f"ns = runpy.run_path({server!r}); "
+        "ns['serve'](io.StringIO('\\n'), io.StringIO()); "
+        "print(sorted(m for m in ('matplotlib', 'pyvista', 'ellipca_cli') if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert out.stdout.strip().splitlines()[-1] == "[]"
