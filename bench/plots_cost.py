@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import statistics
 import subprocess
@@ -47,10 +48,12 @@ def measure(
     """Time runs without and with ``--plots=LEVEL``; return medians and ratios.
 
     Returns a dict: ``slices``, ``workers``, ``repeat``, ``labels`` (in run order,
-    ``"no plots"`` first), and per label ``wall`` and ``cpu`` (median seconds),
-    ``stages`` (report.json's seconds of the last run) and, for the plot levels,
-    ``ratio`` and ``cpu_ratio`` against the run without plots.
+    ``"no plots"`` first), ``load`` (the 1-minute load average before and after: the
+    machine's other work), and per label ``wall`` and ``cpu`` (median seconds),
+    ``walls`` (every run's), ``stages`` (report.json's seconds of the last run) and, for
+    the plot levels, ``ratio`` and ``cpu_ratio`` against the run without plots.
     """
+    load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as t:
         root = keep or Path(t)
         stack = root / "skull"
@@ -103,11 +106,13 @@ def measure(
                 cpu[label].append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
                 stages[label] = json.loads((out / "report.json").read_text())["seconds"]
     res: dict = {"slices": slices, "workers": workers, "repeat": repeat}
+    res["load"] = (load0, os.getloadavg()[0])
     res["labels"] = [label for label, _ in runs]
     for label in res["labels"]:
         res[label] = {
             "wall": statistics.median(times[label]),
             "cpu": statistics.median(cpu[label]),
+            "walls": times[label],
             "stages": stages[label],
         }
     base = res["no plots"]
@@ -133,10 +138,16 @@ def main() -> None:
         levels=tuple(a.levels.split(",")),
         keep=a.keep,
     )
-    print(f"{a.slices}-slice skull, {a.workers} workers, median of {a.repeat}:")
+    load = res["load"]
+    print(
+        f"{a.slices}-slice skull, {a.workers} workers, median of {a.repeat} "
+        f"(load average {load[0]:.2f} before, {load[1]:.2f} after):"
+    )
     for k in res["labels"]:
         r = res[k]
-        print(f"  {k:14s} {r['wall']:6.2f} s wall, {r['cpu']:6.2f} CPU s; stages {r['stages']}")
+        walls = ", ".join(f"{w:.2f}" for w in r["walls"])
+        print(f"  {k:14s} {r['wall']:6.2f} s wall ({walls}), {r['cpu']:6.2f} CPU s")
+        print(f"  {'':14s} stages {r['stages']}")
     base = res["no plots"]
     for k in res["labels"][1:]:
         r = res[k]
