@@ -51,7 +51,9 @@ def measure(
     ``"no plots"`` first), ``load`` (the 1-minute load average before and after: the
     machine's other work), and per label ``wall`` and ``cpu`` (median seconds),
     ``walls`` (every run's), ``stages`` (report.json's seconds of the last run) and, for
-    the plot levels, ``ratio`` and ``cpu_ratio`` against the run without plots.
+    the plot levels, ``ratio`` and ``cpu_ratio`` against the run without plots (of the
+    medians) and ``pair_ratio`` (the median of each repeat's ratio to the run without
+    plots just before it: less moved by load that changes between repeats).
     """
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as t:
@@ -120,6 +122,9 @@ def measure(
         r = res[label]
         r["ratio"] = r["wall"] / base["wall"]
         r["cpu_ratio"] = r["cpu"] / base["cpu"]
+        r["pair_ratio"] = statistics.median(
+            w / w0 for w, w0 in zip(times[label], times["no plots"], strict=True)
+        )
     return res
 
 
@@ -153,8 +158,9 @@ def main() -> None:
         r = res[k]
         goal = f" (goal <= {GOAL}x)" if k == "--plots=basic" else ""
         print(
-            f"  {k} costs {r['ratio']:.2f}x a run without{goal}, "
-            f"{r['cpu_ratio']:.2f}x its CPU ({r['cpu'] - base['cpu']:.2f} CPU s more)"
+            f"  {k} costs {r['ratio']:.2f}x a run without{goal} (median of the repeats' "
+            f"ratios {r['pair_ratio']:.2f}x), {r['cpu_ratio']:.2f}x its CPU "
+            f"({r['cpu'] - base['cpu']:.2f} CPU s more)"
         )
 
 

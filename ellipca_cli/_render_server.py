@@ -193,10 +193,13 @@ def _scene(v, ren, mesh_path: str) -> tuple[str, tuple[float, ...]]:
 
 
 def _write_png(v, win, path: str) -> None:
-    """Render the window and write it as an RGB PNG."""
+    """Render the window once and write it as an RGB PNG."""
     win.Render()
     grab = v["vtkWindowToImageFilter"]()
     grab.SetInput(win)
+    # read the frame just rendered: by default the filter renders it again (a second
+    # frame, about half a render's CPU), which pyvista's screenshot also did
+    grab.ShouldRerenderOff()
     grab.SetInputBufferTypeToRGB()
     grab.ReadFrontBufferOff()
     grab.Update()
