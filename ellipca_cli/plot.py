@@ -546,8 +546,8 @@ class MeshRenderer:
         old = signal.signal(signal.SIGINT, signal.SIG_IGN)  # kept across fork and exec
         try:
             if sys.platform.startswith("linux"):
-                # forked: this process's numpy comes with it, so the child imports only
-                # VTK's modules (about a third of the CPU of a fresh Python)
+                # forked: this process's numpy (which VTK imports) comes with it, so the
+                # child imports only VTK's modules
                 self._proc: Any = _ForkedServer()
             else:
                 server = Path(__file__).with_name("_render_server.py")
