@@ -220,3 +220,22 @@ def test_a_thin_strip_comes_out_as_one_section(width, seed):
     res = reconstruct_slice(pts, topology_params=TopologyParams(closed=True))
     assert [c.closed for c in res.contours] == [True]
     assert res.stats["pinches_split"] == 0
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_crossings_the_tracer_went_through_are_not_split_again(seed):
+    # two circles crossing at a wide angle: the tracer crosses them, resolve_crossings
+    # splits both crossings, and the passes touch there; re-splitting them as pinches
+    # moved the contours 2-5 noise widths off the circles (suite Hausdorff 0.6-1.9 ->
+    # 2.5-5.1 at 1-2 dn)
+    from ellipca_cli.metrics import curve_hausdorff
+    from ellipca_cli.reconstruction import reconstruct_slice
+    from ellipca_cli.synth import CURVES, sample_contours
+
+    cv = CURVES["two_circles_crossing"]
+    rng = np.random.default_rng(seed)
+    pts = sample_contours(cv.curves, spacing=1.0, noise=1.0, rng=rng)
+    res = reconstruct_slice(pts[rng.permutation(len(pts))])
+    assert res.integration.crossings and res.stats["pinches_split"] == 0
+    # issue 11's geometric bound: (noise + 3) δn
+    assert curve_hausdorff(res.contours, cv.curves, step=0.25) <= 1.0 + 3.0

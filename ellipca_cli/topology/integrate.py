@@ -271,7 +271,14 @@ def _finish(
     # rule the user asked for, left or right, is kept as it is)
     n_pinch = 0
     if prm.split is SplitMode.AUTO:
-        curves, n_pinch = split_pinches(curves, radius=R, band=band, tuning=prm.tuning)
+        curves, n_pinch = split_pinches(
+            curves,
+            radius=R,
+            band=band,
+            tuning=prm.tuning,
+            # a shallow crossing resolved as a bounce may be a crossing after all
+            resolved=np.array([x.point for x in crossings if x.reason != "bounce"]).reshape(-1, 2),
+        )
     kept: list[Curve] = []
     dropped_len: list[np.ndarray] = []
     for p, c in curves:

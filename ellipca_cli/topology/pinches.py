@@ -56,6 +56,8 @@ def _arc(p: np.ndarray) -> tuple[np.ndarray, float]:
 
 #: a closed curve with fewer vertices has no four branches of a pinch to fit
 _MIN_RING = 8
+#: neighbours of each vertex searched for the other pass of a pinch
+_NEIGHBOURS = 16
 #: where the sectors are probed for material, from the crossing point: at the start
 #: and the middle of the branch windows (in units of pinch_window's bounds)
 _PROBES = (0.0, 0.5)
@@ -221,7 +223,12 @@ def _apply(curves: list[Curve], pin: _Pinch, r0: float, radius: float) -> list[C
 
 
 def split_pinches(
-    curves: list[Curve], *, radius: float, band: float, tuning: Tuning | None = None
+    curves: list[Curve],
+    *,
+    radius: float,
+    band: float,
+    tuning: Tuning | None = None,
+    resolved: np.ndarray | None = None,
 ) -> tuple[list[Curve], int]:
     """Split the pinches of closed curves that are crossings traced by switching strands.
 
@@ -237,6 +244,11 @@ def split_pinches(
     tuning : Tuning, optional
         ``pinch_gap``, ``pinch_window``, ``pinch_residual`` and ``pinch_min_deg`` are
         read from it.
+    resolved : ndarray of shape (K, 2), optional
+        Crossings the tracer went through, already split as crossings
+        (:func:`~ellipca_cli.topology.crossings.resolve_crossings`, not those it
+        bounced as two curves nearly touching): their passes touch there, and are not
+        split again (within ``pinch_window[0]`` R of one).
 
     Returns
     -------
@@ -273,10 +285,20 @@ def split_pinches(
     s_all = np.concatenate([arcs[k][0] for k in closed])
     L_all = np.concatenate([np.full(len(curves[k][0]), arcs[k][1]) for k in closed])
     V = np.vstack([curves[k][0] for k in closed])
-    pairs = cKDTree(V).query_pairs(tn.pinch_gap * band, output_type="ndarray")
-    if len(pairs) == 0:
+    # each vertex's nearest few within the gap (not every pair: where curves crowd, a
+    # slice's resolved crossings leave tens of thousands of vertices in a small area);
+    # its own pass takes about 2 gap / step of them, the rest are other passes
+    k = min(_NEIGHBOURS, len(V))
+    dq, nb = cKDTree(V).query(V, k=k, distance_upper_bound=tn.pinch_gap * band)
+    i = np.repeat(np.arange(len(V)), k)
+    j = nb.ravel()
+    ok = np.isfinite(dq.ravel()) & (j < len(V))
+    i, j = i[ok], j[ok]
+    i, j = np.minimum(i, j)[i != j], np.maximum(i, j)[i != j]
+    if len(i) == 0:
         return curves, 0
-    i, j = pairs[:, 0], pairs[:, 1]
+    ij = np.unique(np.column_stack([i, j]), axis=0)
+    i, j = ij[:, 0], ij[:, 1]
     # two passes: of two curves, or of one curve far enough apart along it that the
     # branch windows on either side of each do not overlap
     dd = np.abs(s_all[i] - s_all[j])
@@ -284,6 +306,22 @@ def split_pinches(
     keep = sep > 2.0 * r1
     i, j = i[keep], j[keep]
     dist = np.hypot(*(V[i] - V[j]).T)
+    # a pinch's closest approach is each of its two vertices' nearest partner: only
+    # those pairs are candidates (at most two per vertex, however many lie within the
+    # gap where curves crowd)
+    order = np.argsort(dist, kind="stable")
+    first = np.zeros(len(order), dtype=bool)
+    for side in (i, j):
+        _, at = np.unique(side[order], return_index=True)
+        first[at] = True
+    order = order[first]
+    i, j, dist = i[order], j[order], dist[order]
+    if resolved is not None and len(resolved):
+        # the pinches at a crossing already split are that crossing's own
+        near = cKDTree(np.asarray(resolved, dtype=np.float64).reshape(-1, 2))
+        mid = 0.5 * (V[i] + V[j])
+        far = ~np.isfinite(near.query(mid, distance_upper_bound=r0)[0])
+        i, j, dist = i[far], j[far], dist[far]
     blocked = {k: np.zeros(len(curves[k][0]), dtype=bool) for k in closed}
     cell = 2.0 * r1
     tried: set[tuple[int, int, int, int]] = set()
