@@ -9,16 +9,22 @@ sectioned exactly (the tiling and the tracer play no part); the first planes' of
 spread evenly over the spacing.
 """
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import shapely
 import trimesh
 from trimesh.transformations import rotation_matrix
 
-from ellipca_cli.contour import Contour
 from ellipca_cli.loft import loft, mesh_summary
 
 from .conftest import self_intersecting_faces
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
+
+import loft_caps as LC  # the bench's exact sectioning, shared
 
 #: offsets of the first plane, evenly spread over the spacing
 OFFSETS = (np.arange(24) + 0.5) / 24
@@ -28,20 +34,8 @@ VOLUME_GOAL = 0.01
 
 
 def sliced(mesh, offset, spacing=1.0):
-    """The mesh's exact sections at planes offset + k·spacing above its bottom."""
-    lo, hi = mesh.bounds[:, 2]
-    cs, zs = [], []
-    for z in np.arange(lo + offset * spacing, hi, spacing):
-        sec = mesh.section(plane_origin=[0, 0, z], plane_normal=[0, 0, 1])
-        if sec is None:
-            continue
-        row = []
-        for d in sec.discrete:
-            p = d[:-1, :2] if np.allclose(d[0], d[-1]) else d[:, :2]
-            row.append(Contour(np.ascontiguousarray(p), closed=True))
-        cs.append(row)
-        zs.append(float(z))
-    return cs, np.array(zs)
+    """The mesh's exact sections at planes offset·spacing + k·spacing above its bottom."""
+    return LC.sliced(mesh, spacing, offset * spacing)
 
 
 def _prisms():
