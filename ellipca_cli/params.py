@@ -227,11 +227,28 @@ class Tuning:
         wider than this many noise bands: the points of one band lie far closer
         together than that, and the walls of a slot 2–4 noise widths wide leave a
         band or more of empty space between them (1.0).
+    band_seed_flank : float
+        A seed on one of several parallel bands in its disk (the walls of a narrow
+        slot): at most this fraction of its band's points may lie in the next band width
+        on either side; a band of a clean wall has none there, a blob or a crossing
+        about as many as in the band (0.15).
     turn_reach : float
         No jump when a few points lie within this many R of the end beside the trend
         (off the noise band, not behind): the curve turns there, it has no gap (1.5).
 
-    Integration: crossings and clean-up
+    Integration: tees, crossings and clean-up
+
+    tee_reach : float
+        A free end meets a curve in a tee when the curve lies within this many R ahead
+        of it (the tracer's dead end is at most a support short of the edge) (1.5).
+    tee_min_deg : float
+        ... at more than this angle to the curve: a wall runs into the edge, not
+        along it (45).
+    tee_mouth : float
+        Two tees at most this many R apart along the edge, with the edge bare between
+        them, are the walls of a slot whose mouth the edge was traced across: a mouth
+        wider than a support leaves the tracer's support empty there, and the tracer
+        does not cross it (1.5).
 
     shallow_crossing_deg : float
         Branches crossing within this angle of parallel are two curves nearly
@@ -479,7 +496,11 @@ class Tuning:
     gap_cone_deg: float = 30.0
     gap_radius: float = 1.5
     turn_reach: float = 1.5
+    tee_reach: float = 1.5
+    tee_min_deg: float = 45.0
+    tee_mouth: float = 1.5
     band_gap: float = 1.0
+    band_seed_flank: float = 0.15
     ellipse_max_gap: float = 1.0
     tangent_reach: float = 1.0
     max_gap: float = 8.0

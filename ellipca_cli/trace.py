@@ -224,6 +224,7 @@ class _Tracer:
         self.R_max = self.tn.max_radius_factor * R
         self.retrace_steps = math.ceil(6.0 / prm.step)
         self.min_pts = 3
+        self.band_seeds = False
         self.acc_incl = 0
         self.acc_dec = 0
         self.steps = 0
@@ -596,9 +597,16 @@ class _Tracer:
         sample is sparser than the slice's typical spacing the disk widens, so that a
         sparse stretch seeds at all.
         """
-        P, tree = self.P, self.tree
         sp = max(1.0, float(self.sp_point[i]))
         R = min(max(self.R0, 5.0 * sp), self.R_max)
+        s = self._disk_seed(i, R, sp)
+        if s is None and self.band_seeds:
+            s = self._band_seed(i, R, sp)
+        return s
+
+    def _disk_seed(self, i: int, R: float, sp: float) -> tuple | None:
+        """Seed as the paper does: the disk at i (moved once onto its centroid) is linear."""
+        P, tree = self.P, self.tree
         px, py = P[i]
         for _ in range(2):
             idx = np.asarray(tree.query_ball_point((px, py), R), dtype=np.int64)
@@ -612,6 +620,44 @@ class _Tracer:
         if rho < self.seed_lb:
             return None
         return px, py, ux, uy, R, sp
+
+    def _band_seed(self, i: int, R: float, sp: float) -> tuple | None:
+        """Seed on the one band through point i when its disk holds parallel bands.
+
+        The walls of a slot a few noise widths wide, sparsely sampled, put two or three
+        bands into one disk, whose PCA is then unclear (or runs across them) and never
+        seeds. Of the lines through i and each other point of the disk, the one whose
+        noise band holds the most points is the wall's when that band is parted from
+        the rest: no more than ``band_seed_flank`` of its count lie in the next band
+        width on either side (a blob or a crossing has points all across), it runs the
+        length of the disk and holds the points a seed's disk needs, mostly unused.
+        """
+        P = self.P
+        idx = np.asarray(self.tree.query_ball_point((P[i, 0], P[i, 1]), R), dtype=np.int64)
+        self.acc_incl += len(idx)
+        D = P[idx] - P[i]
+        d = np.hypot(D[:, 0], D[:, 1])
+        far = d > 1.0
+        if np.count_nonzero(far) < self.min_pts:
+            return None
+        U = D[far] / d[far, None]
+        off = np.abs(D @ np.column_stack([-U[:, 1], U[:, 0]]).T)  # (points, lines)
+        inb = off <= self.band
+        j = int(np.argmax(inb.sum(axis=0)))
+        band = inb[:, j]
+        k = int(np.count_nonzero(band))
+        flank = np.count_nonzero((off[:, j] > self.band) & (off[:, j] <= 2.0 * self.band))
+        if k < max(self.min_pts, 0.4 * R / sp) or flank > self.tn.band_seed_flank * k:
+            return None
+        if np.count_nonzero(self.used[idx[band]]) > 0.3 * k:
+            return None
+        t = D[band] @ U[j]
+        if t.min() > -0.5 * R or t.max() < 0.5 * R:
+            return None
+        rho, mx, my, ux, uy, _ = self._pca(D[band])
+        if rho < self.seed_lb:
+            return None
+        return P[i, 0] + mx, P[i, 1] + my, ux, uy, R, sp
 
 
 class _ScaledTree:
@@ -775,6 +821,13 @@ def trace(
     rest = np.flatnonzero(~tr.used)
     if len(rest) >= max(3, 0.4 * R) and tr.seed_lb > lb:
         tr.seed_lb = lb
+        considered[rest] = False
+        seed_pass(rest)
+    # Fourth pass: points whose disks hold parallel bands (the walls of a narrow slot)
+    # seed on their own band (:meth:`_Tracer._band_seed`).
+    rest = np.flatnonzero(~tr.used)
+    if len(rest) >= max(3, 0.4 * R):
+        tr.band_seeds = True
         considered[rest] = False
         seed_pass(rest)
     used = int(tr.used.sum())

@@ -515,3 +515,23 @@ def test_a_head_traced_twice_is_cut_where_another_curve_runs_beside_it():
     ring = _close_overlap(_SLOTTED, 0.5, 2.0, [twin])
     assert ring is not None and len(ring) == len(_SLOTTED) - 4
     assert shapely.LinearRing(ring).is_simple
+
+
+@pytest.mark.parametrize("theta", [60, 90, 120])
+def test_two_sides_traced_a_little_past_their_corner_meet_there(theta):
+    # a triangle's apex: both sides were traced up to the corner and each ran a little
+    # past it (less than the noise band), so each end lies behind the other's line; the
+    # corner is where the two sides meet, and it costs next to nothing (the slot-mouth
+    # picture of a slotted plate, where a dearer bridge took one of these ends first)
+    rng = np.random.default_rng(theta)
+    ring = _corner_polygon(theta, True)
+    pts = _sample([(ring, True)], rng, hw=0.1)
+    a, b = ring[1] / np.hypot(*ring[1]), ring[2] / np.hypot(*ring[2])
+    side_a = _trace(np.vstack([ring[1], -0.4 * a]), rng, jitter=0.0)  # down side a, past 0
+    side_b = _trace(np.vstack([-0.4 * b, ring[2]]), rng, jitter=0.0)  # from past 0 up side b
+    rest = _trace(np.vstack([ring[2] + 2 * (ring[1] - ring[2]) / 40, ring[1]]), rng, jitter=0.0)
+    res = _close([(side_a, False), (side_b, False), (rest, False)], pts, closed=True)
+    closed = _closed_curves(res)
+    assert len(closed) == 1 and res.kinds["corner"] >= 1
+    assert float(np.hypot(*closed[0].T).min()) <= 0.1, "the corner vertex is at the apex"
+    _disjoint_and_simple(res.curves)

@@ -183,7 +183,7 @@ _CORNER_WORST = {  # measured with the corner sharpening (topology/corners.py)
     "hexagon_120": (0.8, 1.0, 0.8, 4.4, 0.9),
     "dodecagon_150": (8.4, 7.7, 4.2, 5.0, 4.6),
     "L_concave_90": (1.9, 5.9, 3.2, 3.6, 4.2),
-    "star_concave_125": (1.6, 1.4, 1.0, 1.2, 0.9),
+    "star_concave_125": (1.6, 0.8, 1.0, 1.2, 0.9),  # seed 1: 1.4 before the tee commit
     "notch_concave_30": (3.2, 3.4, 35.0, 3.9, 2.9),
 }
 CORNER_VERTEX_XFAIL = {
@@ -255,11 +255,13 @@ def test_density_jump_is_followed(ratio, seed):
 
 SLOT_HW = 0.5
 # share of the slot's mid-line inside the contour (it spans the mouth), seeds 0–3
-_SLOT_INSIDE = {2: (98, 98, 44, None), 3: (96, 98, None, 96), 4: (None, 96, 98, 90)}
+# (measured on the tee commit; None: passes)
+_SLOT_INSIDE = {2: (2, 14, 38, 98), 3: (None, 28, 16, None), 4: (None, None, None, 90)}
 SLOT_XFAIL = {
-    (w, k): _miss("1 open curve" if f is None else f"mid-line {f} % inside the contour")
+    (w, k): _miss(f"mid-line {f} % inside the contour", "the tee commit")
     for w, inside in _SLOT_INSIDE.items()
     for k, f in enumerate(inside)
+    if f is not None
 }
 
 
@@ -371,17 +373,18 @@ MESH_STACKS = [
     ("cad", "slotted_plate", "vertices"),
 ]
 MESH_XFAIL = {
-    ("ant", "ant", "vertices", 0): _miss("5 of 10 slabs wrong (best IoU 0.00–0.87, open curves)"),
-    ("ant", "ant", "vertices", 1): _miss("5 of 10 slabs wrong (best IoU 0.10–0.89, open curves)"),
-    ("cad", "slotted_plate", "surface", 0): _miss("7 of 10 slabs wrong (extra contours, open)"),
-    ("cad", "slotted_plate", "surface", 1): _miss("10 of 11 slabs wrong (extra contours, open)"),
-    ("cad", "slotted_plate", "vertices", 0): _miss(
-        "7 of 11 slabs wrong (open curves round the slotted hole's rounded ends)",
-        "the end-step commit",
+    ("ant", "ant", "vertices", 0): _miss(
+        "4 of 10 slabs wrong (slabs 3, 5, 7, 11)", "the tee commit"
     ),
-    ("cad", "slotted_plate", "vertices", 1): _miss(
-        "11 of 11 slabs wrong (open curves round the slotted hole's rounded ends)",
-        "the end-step commit",
+    ("ant", "ant", "vertices", 1): _miss(
+        "5 of 10 slabs wrong (slabs 3, 7, 8, 10, 11)", "the tee commit"
+    ),
+    ("cad", "slotted_plate", "surface", 0): _miss("1 of 10 slabs wrong (slab 9)", "the tee commit"),
+    ("cad", "slotted_plate", "surface", 1): _miss(
+        "2 of 11 slabs wrong (slabs 0, 7)", "the tee commit"
+    ),
+    ("cad", "slotted_plate", "vertices", 0): _miss(
+        "1 of 11 slabs wrong (slab 11)", "the tee commit"
     ),
 }
 

@@ -50,16 +50,21 @@ def _hermite(a: np.ndarray, ta: np.ndarray, b: np.ndarray, tb: np.ndarray, n: in
 
 
 def _corner(
-    a: np.ndarray, ta: np.ndarray, b: np.ndarray, tb: np.ndarray, *, overshoot: float
+    a: np.ndarray, ta: np.ndarray, b: np.ndarray, tb: np.ndarray, *, overshoot: float, meet: float
 ) -> tuple[np.ndarray, float, float] | None:
-    """Intersection of the lines a + s ta and b + u tb, with s and u (≥ −overshoot)."""
+    """Intersection of the lines a + s ta and b + u tb, with s and u (≥ −overshoot).
+
+    Not both may lie behind the ends (the ends have run past each other), unless both
+    by no more than ``meet`` (the noise band): two sides traced up to a corner, each
+    stopping a little past it.
+    """
     den = ta[0] * (-tb[1]) - ta[1] * (-tb[0])
     if abs(den) < 1e-9:
         return None
     g = b - a
     s = (g[0] * (-tb[1]) - g[1] * (-tb[0])) / den
     u = (ta[0] * g[1] - ta[1] * g[0]) / den
-    if s < -overshoot or u < -overshoot or (s <= 0 and u <= 0):
+    if s < -overshoot or u < -overshoot or (s <= 0 and u <= 0 and min(s, u) < -meet):
         return None
     return a + s * ta, float(s), float(u)
 
@@ -219,7 +224,7 @@ def _bridges(
     a, b = qa[-1], qb[-1]
     out: list[tuple[str, np.ndarray, int, int]] = []
     gap = float(np.hypot(*(b - a)))
-    c = _corner(a, ta, b, tb, overshoot=tn.corner_overshoot * R)
+    c = _corner(a, ta, b, tb, overshoot=tn.corner_overshoot * R, meet=band)
     if c is not None:
         x, s, u = c
         inner = _turn(-ta, -tb)  # interior angle at the corner between the two sides
@@ -269,6 +274,11 @@ def best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index, *, last_re
         L = float(np.hypot(*seg.T).sum())
         if L <= 0:
             return None
+        # a corner that replaces the stretches the traces ran past it invents only the
+        # length it adds to them
+        cut = polyline_length(qa[len(qa) - 1 - ka :], closed=False) if ka else 0.0
+        cut += polyline_length(qb[len(qb) - 1 - kb :], closed=False) if kb else 0.0
+        added = max(L - cut, 0.0)
         # turning where the bridge leaves and enters: a corner bridge leaves along the
         # tangents by construction; a sharp one (the fall-backs below) may turn at an
         # end as a corner does; the others must not turn more than a curve can
@@ -293,7 +303,7 @@ def best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index, *, last_re
                 return None
         if _hits(br, i, j, ka, kb, e, f, opened, index):
             return None
-        return L / sp + tn.turn_cost * (turn_a + turn_b) + tn.gap_cost * gap_len / sp
+        return added / sp + tn.turn_cost * (turn_a + turn_b) + tn.gap_cost * gap_len / sp
 
     best = None
     for kind, br, ka, kb in _bridges(qa, ta, qb, tb, R, sup.band, tn):

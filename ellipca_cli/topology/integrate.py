@@ -67,6 +67,7 @@ from .join import join_fragments
 from .mouths import open_mouths
 from .pinches import split_pinches
 from .sections import fit_small_sections
+from .tees import join_tees
 from .thicken import thicken_slivers
 
 __all__ = ["IntegrationResult", "integrate"]
@@ -219,6 +220,10 @@ def _finish(
             tuning=prm.tuning,
         )
 
+    n_tee = 0
+    if len(pts):
+        # the walls of a slot end on the edge the tracer ran across its mouth
+        curves, n_tee = join_tees(curves, pts, radius=R, band=band, tuning=prm.tuning)
     early = close(curves, False)
     curves = early.curves
     curves, crossings = resolve_crossings(
@@ -334,6 +339,7 @@ def _finish(
         "thin_thickened": n_thin,
         "curves_enclosed": n_enclosed,
         "mouths_opened": n_mouth,
+        "tees_joined": n_tee,
         "small_sections": n_small,
         "corners_sharpened": n_corner,
         "unclosed": len(unclosed),
