@@ -433,7 +433,9 @@ class Tuning:
         chain by this factor: an arc is not bent shut across its opening (3).
     self_gap_fraction : float
         A curve's two ends are paired only when their gap is at most this fraction of
-        its length (0.35): the same rule, for a single curve, before any other test.
+        its length (0.35): the same rule, for a single curve, before any other test;
+        the last resort of a slice that must close (``force_close``) closes only such
+        a curve.
     min_loop_length : float
         A curve shorter than this (R) is not closed on itself when closure is forced:
         it is a spur, not a section (2.0, as ``TopologyParams.min_closed_length``).

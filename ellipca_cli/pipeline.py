@@ -132,18 +132,30 @@ def describe_unclosed(entries: list[dict[str, Any]], *, shown: int = _UNCLOSED_S
     >>> describe_unclosed(e * 5)  # doctest: +NORMALIZE_WHITESPACE
     '5 curves left open: from (0, 1) to (2.5, 1): not_simple; from (0, 1) to (2.5, 1):
     not_simple; from (0, 1) to (2.5, 1): not_simple; and 2 more'
+    >>> f = unclosed_entries([OpenEnd((0.0, 1.0), (2.5, 1.0), "crosses", forced=True)])
+    >>> describe_unclosed(f)  # doctest: +NORMALIZE_WHITESPACE
+    '1 curve closed by force (the largest region it bounds with its chord) from (0, 1)
+    to (2.5, 1): crosses'
     """
 
     def one(e: dict[str, Any]) -> str:
         (x0, y0), (x1, y1) = e["start"], e["end"]
         return f"from ({x0:g}, {y0:g}) to ({x1:g}, {y1:g}): {e['reason']}"
 
-    if len(entries) == 1:
-        return f"1 curve left open {one(entries[0])}"
-    parts = [one(e) for e in entries[:shown]]
-    if len(entries) > shown:
-        parts.append(f"and {len(entries) - shown} more")
-    return f"{len(entries)} curves left open: " + "; ".join(parts)
+    def some(group: list[dict[str, Any]], what: str) -> str:
+        if len(group) == 1:
+            return f"1 curve {what} {one(group[0])}"
+        parts = [one(e) for e in group[:shown]]
+        if len(group) > shown:
+            parts.append(f"and {len(group) - shown} more")
+        return f"{len(group)} curves {what}: " + "; ".join(parts)
+
+    left = [e for e in entries if not e.get("forced")]
+    forced = [e for e in entries if e.get("forced")]
+    out = [some(left, "left open")] if left else []
+    if forced:
+        out.append(some(forced, "closed by force (the largest region it bounds with its chord)"))
+    return "; ".join(out)
 
 
 # ---------------------------------------------------------------- executors, progress

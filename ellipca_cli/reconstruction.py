@@ -18,7 +18,7 @@ import numpy as np
 
 from .contour import Contour
 from .errors import NoCurveWarning
-from .params import TopologyParams, TraceParams, split_kwargs
+from .params import TopologyParams, TraceParams, Tuning, split_kwargs
 from .refine import RefineResult, refine_contours
 from .topology.integrate import IntegrationResult, integrate
 from .trace import TraceResult, trace, validate_points
@@ -139,6 +139,9 @@ def reconstruct_slice(
             if ig2.contours and all(c.closed for c in ig2.contours):
                 tr, ig, coarse = tr2, ig2, f
                 break
+    if gp.closed and any(not c.closed for c in ig.contours):
+        # the last resort: what no scale closed is closed by force, and reported
+        ig = _force_closed(ig, gp.tuning)
     if not gp.refine:
         return SliceResult(ig.contours, tr, ig, coarse=coarse)
     sc = tr.scale
@@ -151,6 +154,40 @@ def reconstruct_slice(
         tuning=gp.tuning,
     )
     return SliceResult(rf.contours, tr, ig, rf, coarse=coarse)
+
+
+def _force_closed(ig: IntegrationResult, tuning: Tuning) -> IntegrationResult:
+    """Close the open curves of a slice that must close by force (``force_close``).
+
+    Each curve closed this way keeps its :class:`~ellipca_cli.topology.OpenEnd` in
+    ``unclosed``, marked ``forced``, so the report says where and why; the contours are
+    nested again, and the small sections fitted whole are found again by their
+    lexicographically least vertex.
+    """
+    from .contour import nest
+    from .topology.closure import force_close
+
+    curves = [(c.points, c.closed) for c in ig.contours]
+    curves, forced = force_close(curves, tuning=tuning)
+    if not forced:
+        return ig
+    ends = {(tuple(ig.contours[k].points[0]), tuple(ig.contours[k].points[-1])) for k in forced}
+    unclosed = [replace(u, forced=True) if (u.start, u.end) in ends else u for u in ig.unclosed]
+
+    def least(p: np.ndarray) -> tuple[float, float]:
+        k = np.lexsort((p[:, 1], p[:, 0]))[0]
+        return float(p[k, 0]), float(p[k, 1])
+
+    fits = {least(ig.contours[k].points) for k in ig.fitted}
+    contours = nest([p for p, c in curves if c], open_curves=[p for p, c in curves if not c])
+    fitted = tuple(k for k, c in enumerate(contours) if c.closed and least(c.points) in fits)
+    stats = {
+        **ig.stats,
+        "forced_closed": len(forced),
+        "contours_closed": sum(c.closed for c in contours),
+        "contours_open": sum(not c.closed for c in contours),
+    }
+    return replace(ig, contours=contours, stats=stats, unclosed=unclosed, fitted=fitted)
 
 
 def _new_blobs(coarse: IntegrationResult, fine: IntegrationResult) -> bool:

@@ -41,16 +41,23 @@ def unclosed_entries(unclosed: Iterable[OpenEnd]) -> list[dict[str, Any]]:
     Returns
     -------
     list of dict
-        ``{"start": [x, y], "end": [x, y], "reason": str}`` per curve: the end points in
-        input units, in the slice's own frame (z is the slice's).
+        ``{"start": [x, y], "end": [x, y], "reason": str, "forced": bool}`` per curve:
+        the end points in input units, in the slice's own frame (z is the slice's), why
+        no supported bridge closed it, and whether the last resort then closed it by
+        force (its contour is the largest simple region it bounds with its chord).
 
     Examples
     --------
     >>> unclosed_entries([OpenEnd((0.0, 1.0), (2.5, 1.0), "not_simple")])
-    [{'start': [0.0, 1.0], 'end': [2.5, 1.0], 'reason': 'not_simple'}]
+    [{'start': [0.0, 1.0], 'end': [2.5, 1.0], 'reason': 'not_simple', 'forced': False}]
     """
     return [
-        {"start": [float(v) for v in o.start], "end": [float(v) for v in o.end], "reason": o.reason}
+        {
+            "start": [float(v) for v in o.start],
+            "end": [float(v) for v in o.end],
+            "reason": o.reason,
+            "forced": bool(o.forced),
+        }
         for o in unclosed
     ]
 

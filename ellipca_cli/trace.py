@@ -629,8 +629,11 @@ class _Tracer:
         seeds. Of the lines through i and each other point of the disk, the one whose
         noise band holds the most points is the wall's when that band is parted from
         the rest: no more than ``band_seed_flank`` of its count lie in the next band
-        width on either side (a blob or a crossing has points all across), it runs the
-        length of the disk and holds the points a seed's disk needs, mostly unused.
+        width on either side (a blob has points all across), no branch crosses it (on
+        both sides, points spanning more than two bands across and less than R along
+        it: a crossing, whose strands the first passes seed away from it; a corner's
+        other side, on one side only, is fine), and it runs the length of the disk
+        and holds the points a seed's disk needs, mostly unused.
         """
         P = self.P
         idx = np.asarray(self.tree.query_ball_point((P[i, 0], P[i, 1]), R), dtype=np.int64)
@@ -649,6 +652,19 @@ class _Tracer:
         flank = np.count_nonzero((off[:, j] > self.band) & (off[:, j] <= 2.0 * self.band))
         if k < max(self.min_pts, 0.4 * R / sp) or flank > self.tn.band_seed_flank * k:
             return None
+        # the other points are bands parallel to it (a slot's other wall), not a branch
+        # across it (a crossing, a corner): on each side their offsets span a band or so
+        rest = D[~band]
+        o = rest @ np.array([-U[j, 1], U[j, 0]])
+        along = rest @ U[j]
+        across = [
+            np.any(side)
+            and float(np.ptp(o[side])) > 2.0 * self.band
+            and float(np.ptp(along[side])) < R
+            for side in (o > 0, o < 0)
+        ]
+        if all(across):
+            return None  # a branch across it on both sides: a crossing
         if np.count_nonzero(self.used[idx[band]]) > 0.3 * k:
             return None
         t = D[band] @ U[j]

@@ -535,3 +535,41 @@ def test_two_sides_traced_a_little_past_their_corner_meet_there(theta):
     assert len(closed) == 1 and res.kinds["corner"] >= 1
     assert float(np.hypot(*closed[0].T).min()) <= 0.1, "the corner vertex is at the apex"
     _disjoint_and_simple(res.curves)
+
+
+@pytest.mark.parametrize("past", [0.3, 0.9])
+@pytest.mark.parametrize("gap", [2.0, 4.0])
+def test_strands_traced_a_little_past_a_crossing_are_joined_through_it(past, gap):
+    # an X of two straight strands, sampled through the crossing; each strand traced
+    # `past` beyond the crossing point, its other half starting `gap` later: the ends
+    # lie behind each other's line as at a corner, but the sample runs on beyond them
+    rng = np.random.default_rng(1)
+    h, v = np.array([[-30.0, 0], [30, 0]]), np.array([[0.0, -30], [0, 30]])
+    pts = _sample([(h, False), (v, False)], rng)
+    a1 = np.column_stack([np.linspace(-30, past, 40), np.zeros(40)])
+    a2 = np.column_stack([np.linspace(past + gap, 30, 40), np.zeros(40)])
+    b1, b2 = a1[:, ::-1].copy(), a2[:, ::-1].copy()
+    res = _close([(a1, False), (a2, False), (b1, False), (b2, False)], pts)
+    for end_a, end_b in (((-30, 0), (30, 0)), ((0, -30), (0, 30))):
+        assert any(
+            np.all(np.isclose(p, end_a), axis=1).any()
+            and np.all(np.isclose(p, end_b), axis=1).any()
+            for p, _ in res.curves
+        ), f"the strand from {end_a} to {end_b} is not joined straight through"
+    assert res.kinds["corner"] == 0
+
+
+def test_force_close_keeps_the_largest_region_a_hooked_curve_bounds():
+    from ellipca_cli.topology.closure import force_close
+
+    # the ends hook past each other: the chord would cross the curve
+    p = np.array([[0.0, 0], [10, 0], [10, 10], [0, 10], [0, 2], [3, -1]])
+    other = np.array([[20.0, 0], [30, 0]])  # a segment bounds no region
+    out, forced = force_close([(p, False), (other, False)])
+    assert forced == [0] and out[0][1] and not out[1][1]
+    ring = shapely.LinearRing(out[0][0])
+    assert ring.is_simple and abs(shapely.Polygon(ring).area - 98) < 1
+    # one whose region would touch another curve is left open
+    blocker = np.array([[5.0, 5], [5, 20]])
+    out, forced = force_close([(p, False), (blocker, False)])
+    assert forced == [] and not out[0][1]

@@ -212,7 +212,8 @@ def test_run_reports_a_curve_that_cannot_close(tmp_path, monkeypatch):
     by_stem = {s["stem"]: s for s in rep["slices"]}
     assert all(by_stem[f"s{k}"]["unclosed"] == [] for k in (0, 1, 3, 4, 5))
     (entry,) = by_stem["s2"]["unclosed"]
-    assert sorted(entry) == ["end", "reason", "start"] and entry["reason"] == "not_simple"
+    assert sorted(entry) == ["end", "forced", "reason", "start"]
+    assert entry["reason"] == "not_simple" and entry["forced"] is False  # a zig-zag: not round
     assert_ends_are_zigzag_ends(entry["start"], entry["end"])
     cs, _ = read_contours_csv(tmp_path / "out" / "contours" / "s2.csv")
     assert sorted(c.closed for c in cs) == [False, True]
@@ -259,7 +260,7 @@ def test_reconstruct_stack_closes_whatever_the_params_say():
 def test_describe_unclosed_names_the_first_few_and_counts_the_rest():
     ends = [OpenEnd((float(k), 0.5), (float(k), 2.0), f"r{k}") for k in range(5)]
     entries = unclosed_entries(ends)
-    assert entries[1] == {"start": [1.0, 0.5], "end": [1.0, 2.0], "reason": "r1"}
+    assert entries[1] == {"start": [1.0, 0.5], "end": [1.0, 2.0], "reason": "r1", "forced": False}
     msg = describe_unclosed(entries)
     assert msg == (
         "5 curves left open: from (0, 0.5) to (0, 2): r0; from (1, 0.5) to (1, 2): r1; "
@@ -335,3 +336,17 @@ def test_run_keeps_slices_only_a_coarser_trace_closes_and_says_so(tmp_path, monk
         assert s["delta"] == pytest.approx(s["coarse"] * first, rel=1e-9)
         assert s["pinches_split"] == 0  # a plate's walls cross nothing
     assert rep["mesh"]["watertight"]
+
+
+def test_describe_unclosed_says_which_curves_were_closed_by_force():
+    ends = [
+        OpenEnd((0.0, 0.5), (0.0, 2.0), "not_simple"),
+        OpenEnd((1.0, 0.5), (1.0, 2.0), "crosses", forced=True),
+    ]
+    msg = describe_unclosed(unclosed_entries(ends))
+    assert msg.startswith("1 curve left open from (0, 0.5) to (0, 2): not_simple; ")
+    assert msg.endswith(
+        "1 curve closed by force (the largest region it bounds with its chord) "
+        "from (1, 0.5) to (1, 2): crosses"
+    )
+    assert [e["forced"] for e in unclosed_entries(ends)] == [False, True]

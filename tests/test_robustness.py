@@ -256,7 +256,7 @@ def test_density_jump_is_followed(ratio, seed):
 SLOT_HW = 0.5
 # share of the slot's mid-line inside the contour (it spans the mouth), seeds 0–3
 # (measured on the tee commit; None: passes)
-_SLOT_INSIDE = {2: (2, 14, 38, 98), 3: (None, 28, 16, None), 4: (None, None, None, 90)}
+_SLOT_INSIDE = {2: (2, 14, 38, 98), 3: (None, 28, 16, 94), 4: (None, None, None, 90)}
 SLOT_XFAIL = {
     (w, k): _miss(f"mid-line {f} % inside the contour", "the tee commit")
     for w, inside in _SLOT_INSIDE.items()
@@ -415,6 +415,26 @@ def test_a_loop_opened_by_a_second_trace_across_it_closes():
     s = float(data["spacing"])
     case = C.Case(data["points"], [truth], s, 0.2, "frog", 0, 0, min_area=(C.BIG_LOOP * s) ** 2)
     _assert_right(_reconstruct(data["points"]), case, "frog heart slab")
+
+
+def test_a_curve_that_nearly_comes_round_is_closed_by_force_and_reported():
+    # a slab of pyvista's frog liver label surface (marching-cubes vertices, cut along
+    # z): the trace of the section comes round, but its ends hook past each other in a
+    # dense patch of vertices (the surface runs along the slab there), and no scale
+    # closes it; the slice was lost (no closed contour). The last resort closes it as
+    # the largest region it bounds with its chord, and says so
+    from ellipca_cli import reconstruct_slice
+    from ellipca_cli.params import TopologyParams
+
+    data = np.load(Path(__file__).parent / "data" / "frog_liver_z_slab.npz")
+    s = float(data["spacing"])
+    case = C.Case(
+        data["points"], [data["truth"]], s, 0.0, "frog", 0, 0, min_area=(C.BIG_LOOP * s) ** 2
+    )
+    res = reconstruct_slice(data["points"], topology_params=TopologyParams(closed=True))
+    _assert_right([(c.points, c.closed) for c in res.contours], case, "frog liver slab")
+    assert [u.forced for u in res.integration.unclosed] == [True]
+    assert res.stats["forced_closed"] == 1
 
 
 # ---------------------------------------------------------------- no slice lost

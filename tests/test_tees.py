@@ -110,3 +110,44 @@ def test_a_comb_at_random_positions_keeps_both_slots_open(seed):
         mid = np.column_stack([np.full(30, x), np.linspace(14 + gap, 40 - gap, 30)])
         inside = shapely.contains_xy(reg, mid[:, 0], mid[:, 1])
         assert not inside.any(), f"seed {seed}: slot at {x}: {inside.mean():.0%} inside"
+
+
+def _comb(n_slots, start=(0.0, 0.0)):
+    """A 10 n × 20 ring with n slots 2 wide from its top edge, traced across their mouths.
+
+    The ring starts at ``start`` (a vertex inserted there), the slots are traced as U
+    curves ending 0.8 below the edge, and the sample is evenly spaced, the mouths bare.
+    """
+    W = 10.0 * n_slots
+    ring = np.array([[0.0, 0], [W, 0], [W, 20], [0, 20]])
+    slots = [
+        np.array([[10 * i + 4.0, 19.2], [10 * i + 4, 8], [10 * i + 6, 8], [10 * i + 6, 19.2]])
+        for i in range(n_slots)
+    ]
+    pts = _edges(ring)
+    mouth = np.zeros(len(pts), bool)
+    for i in range(n_slots):
+        mouth |= (pts[:, 1] == 20) & (pts[:, 0] > 10 * i + 4.2) & (pts[:, 0] < 10 * i + 5.8)
+    pts = np.vstack([pts[~mouth]] + [_edges(s, closed=False) for s in slots])
+    k = int(np.argmin(np.hypot(*(ring - np.asarray(start)).T)))
+    ring = np.roll(ring, -k, axis=0)
+    return ring, slots, pts
+
+
+@pytest.mark.parametrize("start", [(0.0, 0.0), (50.0, 20.0)], ids=["start-0", "start-top"])
+def test_every_mouth_of_a_combs_edge_is_cut(start):
+    ring, slots, pts = _comb(5, start)
+    curves = [(ring, True)] + [(s, False) for s in slots]
+    out, n = join_tees(curves, pts, radius=2.0, band=0.3)
+    assert n == 5 and len(out) == 1 and out[0][1]
+    assert shapely.LinearRing(out[0][0]).is_simple
+    assert abs(_region(out).area - (50 * 20 - 5 * 2 * 12)) <= 2.0
+
+
+def test_a_mouth_across_the_start_of_a_ring_that_crosses_itself_is_cut():
+    # the outline starts inside the mouth, and crosses itself (a bow tie) elsewhere: a
+    # ring that is not simple still wraps round its start
+    slot = np.array([[9.0, 19.2], [9, 8], [11, 8], [11, 19.2]])
+    sq = np.array([[10.0, 20], [0, 20], [0, 0], [6, 0], [7, 1], [7, -1], [8, 0], [20, 0], [20, 20]])
+    out, n = join_tees([(sq, True), (slot, False)], _mouth_sample(slot), radius=2.0, band=0.3)
+    assert n == 1 and len(out) == 1 and out[0][1]

@@ -172,3 +172,45 @@ def test_a_tight_loop_closes_at_its_seed_without_going_round_twice(r, noise, see
     traced = sum(np.hypot(*np.diff(f.points, axis=0).T).sum() for f in res.fragments)
     assert traced < 1.4 * 2 * np.pi * r
     assert "loop" in res.fragments[0].ends
+
+
+# the walls of a narrow slot, sparsely sampled: each wall's disk holds the other wall too,
+# so no disk there is linear and (before the band seeds) neither wall seeded in 6 of 8
+# seeds; measured on the tee commit's review fixes (share of each wall's depth traced)
+_WALLS_XFAIL = {2: (0.43, 0.81), 3: (0.87, 0.47), 5: (0.34, 0.82)}
+
+
+@pytest.mark.parametrize(
+    "seed",
+    [
+        pytest.param(
+            k,
+            marks=pytest.mark.xfail(
+                strict=True, reason=f"walls traced over {_WALLS_XFAIL[k]} of their depth"
+            ),
+        )
+        if k in _WALLS_XFAIL
+        else k
+        for k in range(8)
+    ],
+)
+def test_both_walls_of_a_narrow_slot_are_traced(seed):
+    import shapely
+
+    from ellipca_cli.synth import sample_random_positions
+
+    # a 40 × 40 plate with a slot 3 wide (3 noise bands) and 28 deep, random positions
+    rng = np.random.default_rng(100 + seed)
+    gap = 3.0
+    body = shapely.box(0, 0, 40, 40).difference(shapely.box(20 - gap / 2, 12, 20 + gap / 2, 41))
+    pts = sample_random_positions(
+        [(np.asarray(body.exterior.coords)[:-1], True)], half_width=0.5, rng=rng
+    )
+    res = trace(pts)
+    for x in (20 - gap / 2, 20 + gap / 2):
+        best = 0.0
+        for f in res.fragments:
+            on = (np.abs(f.points[:, 0] - x) <= 0.75) & (f.points[:, 1] > 12)
+            if on.sum() >= 2:
+                best = max(best, float(np.ptp(f.points[on, 1])) / 28)
+        assert best >= 0.5, f"seed {seed}: the wall at x = {x} traced over {best:.2f} of it"

@@ -151,6 +151,21 @@ class BridgeSupport:
             return None  # the direct hop: the chord
         return P[walk[::-1]]
 
+    def continues(self, x: np.ndarray, t: np.ndarray, R: float) -> bool:
+        """Whether the sample runs on ahead of x along t: past a crossing, not a corner.
+
+        Ahead: from one band to R beyond x, the half of it or more within the band of
+        some point (any point: a strand traced past a crossing has the other half of
+        its own line ahead, a side traced past a corner has empty space).
+        """
+        if self.tree is None or R <= self.band:
+            return False
+        s = x + np.linspace(self.band, R, max(3, int(np.ceil(R / (0.5 * self.band)))))[
+            :, None
+        ] * np.asarray(t)
+        d, _ = self.tree.query(s, distance_upper_bound=self.band)
+        return bool(np.mean(np.isfinite(d)) >= 0.5)
+
     def unsupported(self, bridge: np.ndarray, h: float, tol: float, R: float) -> float:
         """Longest stretch (arc length) of the bridge farther than tol from every free point.
 
@@ -274,11 +289,19 @@ def best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index, *, last_re
         L = float(np.hypot(*seg.T).sum())
         if L <= 0:
             return None
+        # where the sample runs on beyond an end the corner cuts back, the end may be a
+        # strand traced a little past a crossing: both ends so (each cut back) are a
+        # crossing's two strands, not a corner; one so is a corner at full length
+        runs_on = kind == "corner" and (
+            (ka and sup.continues(a, ta, R)) or (kb and sup.continues(b, tb, R))
+        )
+        if runs_on and ka and kb:
+            return None
         # a corner that replaces the stretches the traces ran past it invents only the
         # length it adds to them
         cut = polyline_length(qa[len(qa) - 1 - ka :], closed=False) if ka else 0.0
         cut += polyline_length(qb[len(qb) - 1 - kb :], closed=False) if kb else 0.0
-        added = max(L - cut, 0.0)
+        added = L if runs_on else max(L - cut, 0.0)
         # turning where the bridge leaves and enters: a corner bridge leaves along the
         # tangents by construction; a sharp one (the fall-backs below) may turn at an
         # end as a corner does; the others must not turn more than a curve can

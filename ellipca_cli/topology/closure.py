@@ -46,7 +46,7 @@ from ..params import Tuning
 from .bridges import BridgeSupport, _open_line, _shrink, best_bridge, end_frame
 from .curves import Curve, _unit
 
-__all__ = ["ClosureResult", "OpenEnd", "close_curves"]
+__all__ = ["ClosureResult", "OpenEnd", "close_curves", "force_close"]
 
 
 @dataclass(frozen=True)
@@ -63,11 +63,16 @@ class OpenEnd:
         ``sliver`` (the ring would be thinner than the noise band: a stretch traced
         there and back) or ``too_short`` (the curve is too short to be a closed
         section).
+    forced : bool
+        The curve was then closed by force (:func:`force_close`, the last resort of a
+        slice that must close): its contour is the largest simple region the curve
+        and its chord bound, not a bridge the sample supports.
     """
 
     start: tuple[float, float]
     end: tuple[float, float]
     reason: str
+    forced: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -482,3 +487,67 @@ def _self_close_reason(
         if m != k and g.intersects(chord):
             return "crosses"
     return None
+
+
+def force_close(
+    curves: list[Curve], *, tuning: Tuning | None = None
+) -> tuple[list[Curve], list[int]]:
+    """Close each open curve as the largest simple region it bounds with its chord.
+
+    The last resort of a slice that must close, where :func:`close_curves` could not
+    (the chord crosses the curve, or another curve): a curve that nearly comes round
+    (its chord at most ``self_gap_fraction`` of its length, as for any curve whose
+    ends may pair) and its chord make a polygon that crosses itself; of the simple
+    regions it falls into (shapely's ``make_valid``) the largest is kept, its outline
+    the contour, when that outline touches no other curve. The chord is a guess, not a
+    bridge the sample supports: the caller reports every curve closed this way. A
+    curve that does not come round (a zig-zag, an arc) is left open.
+
+    Parameters
+    ----------
+    curves : list of (ndarray of shape (M, 2), bool)
+    tuning : Tuning, optional
+
+    Returns
+    -------
+    curves : list of (ndarray, bool)
+        The same list, the open curves that could be closed replaced in place.
+    forced : list of int
+        Their indices.
+
+    Examples
+    --------
+    A curve whose ends hook past each other (the chord crosses it):
+
+    >>> import shapely
+    >>> p = np.array([[0.0, 0], [10, 0], [10, 10], [0, 10], [0, 2], [3, -1]])
+    >>> out, k = force_close([(p, False)])
+    >>> k, out[0][1], round(abs(shapely.Polygon(out[0][0]).area))
+    ([0], True, 98)
+    """
+    import shapely
+
+    tn = tuning or Tuning()
+    out = list(curves)
+    forced: list[int] = []
+    for k, (p, c) in enumerate(curves):
+        if c or len(p) < 3:
+            continue
+        chord = float(np.hypot(*(p[-1] - p[0])))
+        if chord > tn.self_gap_fraction * polyline_length(p, closed=False):
+            continue
+        poly = shapely.make_valid(shapely.Polygon(p))
+        parts = [g for g in shapely.get_parts(poly) if g.geom_type == "Polygon" and g.area > 0]
+        if not parts:
+            continue
+        ring = np.asarray(max(parts, key=lambda g: g.area).exterior.coords)[:-1]
+        g = shapely.LinearRing(ring)
+        if any(
+            g.intersects(shapely.LinearRing(q) if cq else shapely.LineString(q))
+            for j, (q, cq) in enumerate(out)
+            if j != k and len(q) >= (3 if cq else 2)
+        ):
+            continue
+        out[k] = (np.ascontiguousarray(ring, dtype=np.float64), True)
+        forced.append(k)
+    return out, forced

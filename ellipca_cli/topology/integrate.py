@@ -343,6 +343,7 @@ def _finish(
         "small_sections": n_small,
         "corners_sharpened": n_corner,
         "unclosed": len(unclosed),
+        "forced_closed": 0,  # set by the last resort (reconstruction._force_closed)
         "short_dropped": len(dropped_len),
         "short_dropped_points": covered,
         "guard_dropped": n_guard,
