@@ -249,6 +249,11 @@ class Tuning:
         them, are the walls of a slot whose mouth the edge was traced across: a mouth
         wider than a support leaves the tracer's support empty there, and the tracer
         does not cross it (1.5).
+    tee_bare : float
+        ... and bare: this share of the edge across the mouth (less a band at each
+        end) lies farther than the noise from every point. Most, not all: one point
+        of a wall's noise may stray into the mouth; a fully sampled edge at random
+        positions (spacing δ) reads as bare there in about 3 of 20 samples (0.85).
 
     shallow_crossing_deg : float
         Branches crossing within this angle of parallel are two curves nearly
@@ -436,6 +441,11 @@ class Tuning:
         its length (0.35): the same rule, for a single curve, before any other test;
         the last resort of a slice that must close (``force_close``) closes only such
         a curve.
+    force_keep : float
+        A curve closed by force (the last resort) keeps this share of its vertices
+        beyond its end hooks on its contour: the largest region of a curve and its
+        chord may drop a small fold where the ends hooked through a dense patch, not a
+        spiral's inner turn (0.8).
     min_loop_length : float
         A curve shorter than this (R) is not closed on itself when closure is forced:
         it is a spur, not a section (2.0, as ``TopologyParams.min_closed_length``).
@@ -501,6 +511,7 @@ class Tuning:
     tee_reach: float = 1.5
     tee_min_deg: float = 45.0
     tee_mouth: float = 1.5
+    tee_bare: float = 0.85
     band_gap: float = 1.0
     band_seed_flank: float = 0.15
     ellipse_max_gap: float = 1.0
@@ -541,6 +552,7 @@ class Tuning:
     gap_cost: float = 2.0
     loop_length_ratio: float = 3.0
     self_gap_fraction: float = 0.35
+    force_keep: float = 0.8
     min_loop_length: float = 2.0
     corner_turn_deg: float = 20.0
     corner_side_near: float = 1.0

@@ -94,6 +94,9 @@ def reconstruct_slice(
     the support radius was given, the slice is traced again at the coarser scales of
     ``Tuning.coarse_factors`` and the first trace whose curves all close is kept
     (``SliceResult.coarse`` says which; the trace's scale is then the coarse one).
+    What is still open then is closed by force where it nearly comes round
+    (:func:`~ellipca_cli.topology.closure.force_close`), and reported: its
+    ``OpenEnd`` in ``integration.unclosed`` is marked ``forced``.
 
     Parameters
     ----------
@@ -140,8 +143,9 @@ def reconstruct_slice(
                 tr, ig, coarse = tr2, ig2, f
                 break
     if gp.closed and any(not c.closed for c in ig.contours):
-        # the last resort: what no scale closed is closed by force, and reported
-        ig = _force_closed(ig, gp.tuning)
+        # the last resort: what still cannot close (at any scale tried) is closed by
+        # force where it nearly comes round, and reported
+        ig = _force_closed(ig, tr, gp.tuning)
     if not gp.refine:
         return SliceResult(ig.contours, tr, ig, coarse=coarse)
     sc = tr.scale
@@ -156,7 +160,7 @@ def reconstruct_slice(
     return SliceResult(rf.contours, tr, ig, rf, coarse=coarse)
 
 
-def _force_closed(ig: IntegrationResult, tuning: Tuning) -> IntegrationResult:
+def _force_closed(ig: IntegrationResult, tr: TraceResult, tuning: Tuning) -> IntegrationResult:
     """Close the open curves of a slice that must close by force (``force_close``).
 
     Each curve closed this way keeps its :class:`~ellipca_cli.topology.OpenEnd` in
@@ -165,14 +169,24 @@ def _force_closed(ig: IntegrationResult, tuning: Tuning) -> IntegrationResult:
     lexicographically least vertex.
     """
     from .contour import nest
-    from .topology.closure import force_close
+    from .topology.closure import OpenEnd, force_close
 
+    sc = tr.scale
     curves = [(c.points, c.closed) for c in ig.contours]
-    curves, forced = force_close(curves, tuning=tuning)
+    curves, forced = force_close(
+        curves, radius=sc.radius, band=max(2.0 * sc.noise, sc.delta), tuning=tuning
+    )
     if not forced:
         return ig
-    ends = {(tuple(ig.contours[k].points[0]), tuple(ig.contours[k].points[-1])) for k in forced}
+
+    def ends_of(p: np.ndarray) -> tuple:
+        return (float(p[0, 0]), float(p[0, 1])), (float(p[-1, 0]), float(p[-1, 1]))
+
+    ends = {ends_of(ig.contours[k].points) for k in forced}
     unclosed = [replace(u, forced=True) if (u.start, u.end) in ends else u for u in ig.unclosed]
+    # a forced curve the closure did not report (its ends changed after it) is reported
+    known = {(u.start, u.end) for u in ig.unclosed}
+    unclosed += [OpenEnd(a, b, "open", forced=True) for a, b in sorted(ends - known)]
 
     def least(p: np.ndarray) -> tuple[float, float]:
         k = np.lexsort((p[:, 1], p[:, 0]))[0]

@@ -517,16 +517,25 @@ def test_a_head_traced_twice_is_cut_where_another_curve_runs_beside_it():
     assert shapely.LinearRing(ring).is_simple
 
 
+@pytest.mark.parametrize("neighbour", [False, True], ids=["alone", "edge-beyond"])
 @pytest.mark.parametrize("theta", [60, 90, 120])
-def test_two_sides_traced_a_little_past_their_corner_meet_there(theta):
+def test_two_sides_traced_a_little_past_their_corner_meet_there(theta, neighbour):
     # a triangle's apex: both sides were traced up to the corner and each ran a little
     # past it (less than the noise band), so each end lies behind the other's line; the
     # corner is where the two sides meet, and it costs next to nothing (the slot-mouth
     # picture of a slotted plate, where a dearer bridge took one of these ends first)
+    # with `neighbour`, another section's edge continues side a's line 3 beyond the
+    # apex (the far side of a narrow mouth): only one end runs on, still a corner
     rng = np.random.default_rng(theta)
     ring = _corner_polygon(theta, True)
     pts = _sample([(ring, True)], rng, hw=0.1)
     a, b = ring[1] / np.hypot(*ring[1]), ring[2] / np.hypot(*ring[2])
+    if neighbour:
+        n, p0 = np.array([a[1], -a[0]]), -3.0 * a
+        sq = np.array([p0, p0 - 20 * a, p0 - 20 * a + 20 * n, p0 + 20 * n])
+        if shapely.Polygon(sq).intersects(shapely.Polygon(ring)):
+            sq = np.array([p0, p0 - 20 * a, p0 - 20 * a - 20 * n, p0 - 20 * n])
+        pts = np.vstack([pts, _sample([(sq, True)], rng, hw=0.1)])
     side_a = _trace(np.vstack([ring[1], -0.4 * a]), rng, jitter=0.0)  # down side a, past 0
     side_b = _trace(np.vstack([-0.4 * b, ring[2]]), rng, jitter=0.0)  # from past 0 up side b
     rest = _trace(np.vstack([ring[2] + 2 * (ring[1] - ring[2]) / 40, ring[1]]), rng, jitter=0.0)
@@ -565,11 +574,27 @@ def test_force_close_keeps_the_largest_region_a_hooked_curve_bounds():
     # the ends hook past each other: the chord would cross the curve
     p = np.array([[0.0, 0], [10, 0], [10, 10], [0, 10], [0, 2], [3, -1]])
     other = np.array([[20.0, 0], [30, 0]])  # a segment bounds no region
-    out, forced = force_close([(p, False), (other, False)])
+    out, forced = force_close([(p, False), (other, False)], radius=1.0, band=0.2)
     assert forced == [0] and out[0][1] and not out[1][1]
     ring = shapely.LinearRing(out[0][0])
     assert ring.is_simple and abs(shapely.Polygon(ring).area - 98) < 1
     # one whose region would touch another curve is left open
     blocker = np.array([[5.0, 5], [5, 20]])
-    out, forced = force_close([(p, False), (blocker, False)])
+    out, forced = force_close([(p, False), (blocker, False)], radius=1.0, band=0.2)
     assert forced == [] and not out[0][1]
+
+
+def test_force_close_leaves_a_spiral_and_a_there_and_back_stretch_open():
+    from ellipca_cli.topology.closure import force_close
+
+    # a spiral of 1.7 turns: the largest region of it and its chord drops the inner
+    # turn; a stretch traced there and back, 0.1 apart: a sliver, not a section
+    t = np.linspace(0.0, 1.7 * 2 * np.pi, 400)
+    spiral = np.column_stack([np.cos(t), np.sin(t)]) * (20.0 + 8.0 * t / (2 * np.pi))[:, None]
+    x = np.linspace(0.0, 30.0, 60)
+    back = np.vstack(
+        [np.column_stack([x, np.zeros(60)]), np.column_stack([x[::-1], np.full(60, 0.1)])]
+    )
+    for p in (spiral, back):
+        out, forced = force_close([(p, False)], radius=2.0, band=0.5)
+        assert forced == [] and not out[0][1]

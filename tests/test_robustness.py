@@ -256,7 +256,7 @@ def test_density_jump_is_followed(ratio, seed):
 SLOT_HW = 0.5
 # share of the slot's mid-line inside the contour (it spans the mouth), seeds 0–3
 # (measured on the tee commit; None: passes)
-_SLOT_INSIDE = {2: (2, 14, 38, 98), 3: (None, 28, 16, 94), 4: (None, None, None, 90)}
+_SLOT_INSIDE = {2: (2, 14, 38, 98), 3: (None, 28, 16, None), 4: (None, None, None, 90)}
 SLOT_XFAIL = {
     (w, k): _miss(f"mid-line {f} % inside the contour", "the tee commit")
     for w, inside in _SLOT_INSIDE.items()

@@ -40,8 +40,9 @@ def test_a_slots_walls_ending_below_the_edge_open_the_mouth():
     assert abs(reg.area - (400 - 2 * 12)) <= 1.0, "the slot (2 × 12) is cut out, no more"
 
 
-def test_walls_that_ran_past_the_edge_are_cut_back_to_it():
-    slot = np.array([[9.0, 20.6], [9, 8], [11, 8], [11, 20.6]])
+@pytest.mark.parametrize("top", [20.0, 20.6], ids=["on-the-edge", "past-it"])
+def test_walls_that_reach_or_run_past_the_edge_are_cut_back_to_it(top):
+    slot = np.array([[9.0, top], [9, 8], [11, 8], [11, top]])
     out, n = join_tees([(SQUARE, True), (slot, False)], _mouth_sample(slot), radius=2.0, band=0.3)
     assert n == 1 and len(out) == 1 and out[0][1]
     ring = out[0][0]
@@ -115,7 +116,7 @@ def test_a_comb_at_random_positions_keeps_both_slots_open(seed):
 def _comb(n_slots, start=(0.0, 0.0)):
     """A 10 n × 20 ring with n slots 2 wide from its top edge, traced across their mouths.
 
-    The ring starts at ``start`` (a vertex inserted there), the slots are traced as U
+    The ring starts at ``start`` (a vertex inserted there on an edge), the slots are U
     curves ending 0.8 below the edge, and the sample is evenly spaced, the mouths bare.
     """
     W = 10.0 * n_slots
@@ -129,12 +130,22 @@ def _comb(n_slots, start=(0.0, 0.0)):
     for i in range(n_slots):
         mouth |= (pts[:, 1] == 20) & (pts[:, 0] > 10 * i + 4.2) & (pts[:, 0] < 10 * i + 5.8)
     pts = np.vstack([pts[~mouth]] + [_edges(s, closed=False) for s in slots])
-    k = int(np.argmin(np.hypot(*(ring - np.asarray(start)).T)))
+    # insert the start on the edge it lies on, and start the ring there
+    x = np.asarray(start, dtype=np.float64)
+    for k in range(4):
+        a, b = ring[k], ring[(k + 1) % 4]
+        d, e = b - a, x - a
+        if abs(d[0] * e[1] - d[1] * e[0]) < 1e-9 and 0 < e @ d < d @ d:
+            ring = np.vstack([ring[: k + 1], x, ring[k + 1 :]])
+            break
+    k = int(np.argmin(np.hypot(*(ring - x).T)))
     ring = np.roll(ring, -k, axis=0)
     return ring, slots, pts
 
 
-@pytest.mark.parametrize("start", [(0.0, 0.0), (50.0, 20.0)], ids=["start-0", "start-top"])
+@pytest.mark.parametrize(
+    "start", [(0.0, 0.0), (25.0, 20.0), (45.0, 20.0)], ids=["corner", "in-mouth", "last-mouth"]
+)
 def test_every_mouth_of_a_combs_edge_is_cut(start):
     ring, slots, pts = _comb(5, start)
     curves = [(ring, True)] + [(s, False) for s in slots]
@@ -151,3 +162,26 @@ def test_a_mouth_across_the_start_of_a_ring_that_crosses_itself_is_cut():
     sq = np.array([[10.0, 20], [0, 20], [0, 0], [6, 0], [7, 1], [7, -1], [8, 0], [20, 0], [20, 20]])
     out, n = join_tees([(sq, True), (slot, False)], _mouth_sample(slot), radius=2.0, band=0.3)
     assert n == 1 and len(out) == 1 and out[0][1]
+
+
+def test_a_mouth_that_cannot_be_cut_does_not_stop_the_others():
+    # square A's slot walls lean across each other at the top (their joins to the edge
+    # would cross); square B beside it has an ordinary slot: B's mouth is still cut
+    def square(x0, lo, hi):
+        sq = np.array([[0.0, 0], [20, 0], [20, 20], [0, 20]]) + np.array([x0, 0.0])
+        pts = _edges(sq)
+        return sq, pts[~((pts[:, 1] == 20) & (pts[:, 0] > x0 + lo) & (pts[:, 0] < x0 + hi))]
+
+    sq_a, pts_a = square(0, 8.9, 11.1)
+    slot_a = np.array([[9.5, 18], [7.83, 16], [7.83, 8], [12.17, 8], [12.17, 16], [10.5, 18]])
+    sq_b, pts_b = square(30, 8.7, 11.3)
+    slot_b = np.array([[38.5, 19.2], [38.5, 8], [41.5, 8], [41.5, 19.2]])
+    pts = np.vstack([pts_a, pts_b, _edges(slot_a, False), _edges(slot_b, False)])
+    curves = [(sq_a, True), (slot_a, False), (sq_b, True), (slot_b, False)]
+    out, n = join_tees(curves, pts, radius=2.0, band=0.3)
+    assert n == 1
+    rings = [p for p, c in out if c]
+    assert any(
+        shapely.Polygon(p).contains(shapely.Point(40, 12)) is False and p[:, 0].min() >= 30
+        for p in rings
+    )

@@ -292,11 +292,11 @@ def best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index, *, last_re
         # where the sample runs on beyond an end the corner cuts back, the end may be a
         # strand traced a little past a crossing: both ends so (each cut back) are a
         # crossing's two strands, not a corner; one so is a corner at full length
-        runs_on = kind == "corner" and (
-            (ka and sup.continues(a, ta, R)) or (kb and sup.continues(b, tb, R))
-        )
-        if runs_on and ka and kb:
+        on_a = kind == "corner" and bool(ka) and sup.continues(a, ta, R)
+        on_b = kind == "corner" and bool(kb) and sup.continues(b, tb, R)
+        if on_a and on_b:
             return None
+        runs_on = on_a or on_b
         # a corner that replaces the stretches the traces ran past it invents only the
         # length it adds to them
         cut = polyline_length(qa[len(qa) - 1 - ka :], closed=False) if ka else 0.0

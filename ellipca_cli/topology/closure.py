@@ -490,7 +490,7 @@ def _self_close_reason(
 
 
 def force_close(
-    curves: list[Curve], *, tuning: Tuning | None = None
+    curves: list[Curve], *, radius: float, band: float, tuning: Tuning | None = None
 ) -> tuple[list[Curve], list[int]]:
     """Close each open curve as the largest simple region it bounds with its chord.
 
@@ -499,13 +499,20 @@ def force_close(
     (its chord at most ``self_gap_fraction`` of its length, as for any curve whose
     ends may pair) and its chord make a polygon that crosses itself; of the simple
     regions it falls into (shapely's ``make_valid``) the largest is kept, its outline
-    the contour, when that outline touches no other curve. The chord is a guess, not a
-    bridge the sample supports: the caller reports every curve closed this way. A
-    curve that does not come round (a zig-zag, an arc) is left open.
+    the contour, when that outline touches no other curve, keeps the curve but the
+    hooks at its ends (``force_keep`` of the vertices farther than R, or the chord if
+    longer, along it from both ends lie within the band of the outline: a spiral's
+    inner turn is not dropped), and is a
+    section (at least ``min_loop_length`` R round, not a sliver: a stretch traced
+    there and back stays open). The chord is a guess, not a bridge the sample
+    supports: the caller reports every curve closed this way. A curve that does not
+    come round (a zig-zag, an arc) is left open.
 
     Parameters
     ----------
     curves : list of (ndarray of shape (M, 2), bool)
+    radius, band : float
+        Support radius R and the noise band (input units).
     tuning : Tuning, optional
 
     Returns
@@ -521,7 +528,7 @@ def force_close(
 
     >>> import shapely
     >>> p = np.array([[0.0, 0], [10, 0], [10, 10], [0, 10], [0, 2], [3, -1]])
-    >>> out, k = force_close([(p, False)])
+    >>> out, k = force_close([(p, False)], radius=1.0, band=0.2)
     >>> k, out[0][1], round(abs(shapely.Polygon(out[0][0]).area))
     ([0], True, 98)
     """
@@ -542,6 +549,17 @@ def force_close(
             continue
         ring = np.asarray(max(parts, key=lambda g: g.area).exterior.coords)[:-1]
         g = shapely.LinearRing(ring)
+        if polyline_length(ring, closed=True) < tn.min_loop_length * radius or _is_sliver(
+            ring, band
+        ):
+            continue
+        seg = np.hypot(*np.diff(p, axis=0).T)
+        arc = np.concatenate([[0.0], np.cumsum(seg)])
+        hook = max(radius, chord)  # the ends may hook past each other by the chord
+        body = p[(arc > hook) & (arc < arc[-1] - hook)]
+        kept = shapely.distance(g, shapely.points(body)) <= band if len(body) else np.ones(1)
+        if float(np.mean(kept)) < tn.force_keep:
+            continue  # more of the curve than its hooks would go
         if any(
             g.intersects(shapely.LinearRing(q) if cq else shapely.LineString(q))
             for j, (q, cq) in enumerate(out)

@@ -278,6 +278,11 @@ def split_pinches(
     closed = [k for k, (p, c) in enumerate(curves) if c and len(p) >= _MIN_RING]
     if not closed:
         return curves, 0
+    if len(find_crossings(curves)):
+        # not a 1-manifold (a slice under heavy noise whose curves the clean-up left
+        # crossing): every split's check below would fail, each costing a search of
+        # all the curves' crossings (a skull slice at 3 δn: 100 pinches, 77 s)
+        return curves, 0
     r0, r1 = tn.pinch_window[0] * radius, tn.pinch_window[1] * radius
     owner = np.concatenate([np.full(len(curves[k][0]), k) for k in closed])
     index = np.concatenate([np.arange(len(curves[k][0])) for k in closed])

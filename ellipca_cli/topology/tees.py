@@ -9,7 +9,8 @@ bare: no sample point lies within the noise (half the band) of it.
 Where two free ends head into the same curve (within ``tee_reach`` supports ahead, at
 more than ``tee_min_deg`` to it), from the same side, at two points at most
 ``tee_mouth`` supports apart along it, and the curve's stretch between the two points
-(less a band at each end, where the walls' own points lie) is bare, the stretch is cut
+(less a band at each end, where the walls' own points lie) is bare (``tee_bare`` of it
+farther than the noise from every point), the stretch is cut
 out and each wall is joined to the edge on its side: the outline runs down one wall,
 round the slot and up the other. A wall that ran a little past the edge is cut back to
 it. Every mouth of one curve is cut at once.
@@ -88,26 +89,33 @@ def join_tees(
         return curves, 0
     tree = cKDTree(pts)
     count = 0
-    for _ in range(len(curves)):
-        cands = _candidates(curves, tree, radius, band, tn)
+    refused: set[tuple] = set()  # mouths (by their tee points) whose joins would cross
+    for _ in range(2 * len(curves) + 1):
+        cands = [c for c in _candidates(curves, tree, radius, band, tn) if _key(c) not in refused]
         if not cands:
             break
         # every mouth of the curve with the narrowest one, cut at once (a comb's edge
-        # has one per slot); a mouth whose new joins would cross a curve is left
+        # has one per slot); a mouth whose new joins would cross a curve is left, and
+        # the other curves' mouths are still cut
         m = cands[0][1]
         group = _disjoint([c for c in cands if c[1] == m])
         out = None
         while group:
-            out, bad = _cut(curves, m, group)
+            out, bad = _cut(curves, m, group, radius)
             if bad is None:
                 break
+            refused.add(_key(group[bad]))
             group = [c for k, c in enumerate(group) if k != bad]
             out = None
-        if out is None:
-            break
-        curves = out
-        count += len(group)
+        if out is not None:
+            curves = out
+            count += len(group)
     return curves, count
+
+
+def _key(cand: tuple) -> tuple:
+    """Return a mouth's identity across rounds: its two tee points (curves renumber)."""
+    return tuple(np.round(np.concatenate([cand[6][0], cand[7][0]]), 9).tolist())
 
 
 def _candidates(curves, tree, R, band, tn: Tuning) -> list[tuple]:
@@ -181,7 +189,7 @@ def _candidates(curves, tree, R, band, tn: Tuning) -> list[tuple]:
             width = hi - lo
             if width > tn.tee_mouth * R or width <= 0:
                 continue
-            if not _bare(lines[m], curves[m][1], lo, hi, tree, band):
+            if not _bare(lines[m], curves[m][1], lo, hi, tree, band, tn.tee_bare):
                 continue
             out.append((width, m, lo, hi, first[2:4], second[2:4], first[5:7], second[5:7]))
     out.sort(key=lambda r: (r[0], r[1], r[2]))
@@ -215,11 +223,12 @@ def _tangent(line, closed: bool, s: float, R: float) -> np.ndarray:
     return d / n if n > 0 else np.array([1.0, 0.0])
 
 
-def _bare(line, closed: bool, lo: float, hi: float, tree, band: float) -> bool:
+def _bare(line, closed: bool, lo: float, hi: float, tree, band: float, share: float) -> bool:
     """Whether the stretch [lo, hi] of the line is bare: no point within the noise of it.
 
-    The noise is half the band. A band's width at each end is left out: the walls'
-    own points lie within the noise of the walls' lines there.
+    The noise is half the band; bare are ``share`` of evenly spaced places along it. A
+    band's width at each end is left out: the walls' own points lie within the noise of
+    the walls' lines there.
     """
     h = 0.5 * band
     a, b = lo + band, hi - band
@@ -229,7 +238,7 @@ def _bare(line, closed: bool, lo: float, hi: float, tree, band: float) -> bool:
     s = np.linspace(a, b, max(2, int(np.ceil((b - a) / (0.5 * h))) + 1))
     q = np.array([line.interpolate(x % L if closed else x).coords[0] for x in s])
     dist, _ = tree.query(q, k=1)
-    return bool(np.all(dist > h))
+    return bool(np.mean(dist > h) >= share)
 
 
 def _sub(p: np.ndarray, closed: bool, a: float, b: float) -> np.ndarray:
@@ -260,7 +269,9 @@ def _trim_past(q: np.ndarray | None, at_start: bool, x: np.ndarray, t: np.ndarra
     return r[::-1] if at_start else r
 
 
-def _cut(curves: list[Curve], m: int, group: list[tuple]) -> tuple[list[Curve] | None, int | None]:
+def _cut(
+    curves: list[Curve], m: int, group: list[tuple], R: float
+) -> tuple[list[Curve] | None, int | None]:
     """Cut the mouths of ``group`` (sorted along curve m) out of it; join the walls.
 
     Returns the new curves and None, or None and the index in ``group`` of a mouth
@@ -322,6 +333,8 @@ def _cut(curves: list[Curve], m: int, group: list[tuple]) -> tuple[list[Curve] |
         for k, w in enumerate(rest)
         if len(w) >= 2
     ]
+    # (a join of no length, a wall that ends on the edge, adds nothing)
+    joins = [(i, pa, pe) for i, pa, pe in joins if np.hypot(*(pe - pa)) > 1e-9 * R]
     segs = [
         shapely.LineString([pa + 1e-6 * (pe - pa), pe - 1e-6 * (pe - pa)]) for _, pa, pe in joins
     ]
