@@ -232,6 +232,10 @@ class Tuning:
         slot): at most this fraction of its band's points may lie in the next band width
         on either side; a band of a clean wall has none there, a blob or a crossing
         about as many as in the band (0.15).
+    band_seed_branch : float
+        ... and no branch crosses it: points on both sides of it spanning more than
+        this many bands across it (and less than R along it) are a crossing's other
+        strand, whose own passes seed away from the crossing (2.0).
     turn_reach : float
         No jump when a few points lie within this many R of the end beside the trend
         (off the noise band, not behind): the curve turns there, it has no gap (1.5).
@@ -249,6 +253,12 @@ class Tuning:
         them, are the walls of a slot whose mouth the edge was traced across: a mouth
         wider than a support leaves the tracer's support empty there, and the tracer
         does not cross it (1.5).
+    tee_back : float
+        The ray from a free end looking for the edge it meets starts this many R
+        behind the end: a trace may run a little past the edge before it stops (0.5).
+    tee_own : float
+        A free end's ray does not meet its own curve within this many R of the end
+        along it (the curve's last stretch leads to the end) (2.0).
     tee_bare : float
         ... and bare: this share of the edge across the mouth (less a band at each
         end) lies farther than the noise from every point. Most, not all: one point
@@ -426,6 +436,11 @@ class Tuning:
     corner_min_deg, corner_max_deg : float
         Interior angles a corner bridge may have: the 30°–150° corners of CAD sections,
         with a margin for the noise of the end tangents (20, 170).
+    corner_run_on : float
+        A corner bridge that cuts back an end is at a crossing, not a corner, where the
+        sample runs on beyond that end: this share of the stretch from one band to R
+        ahead of it within the band of some point (both ends so: no corner; one: the
+        corner costs its full length) (0.5).
     max_end_turn_deg : float
         A smooth or straight bridge may not turn more than this away from an end's
         tangent: a continuing curve does not turn more within a gap (60).
@@ -512,8 +527,11 @@ class Tuning:
     tee_min_deg: float = 45.0
     tee_mouth: float = 1.5
     tee_bare: float = 0.85
+    tee_back: float = 0.5
+    tee_own: float = 2.0
     band_gap: float = 1.0
     band_seed_flank: float = 0.15
+    band_seed_branch: float = 2.0
     ellipse_max_gap: float = 1.0
     tangent_reach: float = 1.0
     max_gap: float = 8.0
@@ -534,6 +552,7 @@ class Tuning:
     corner_overshoot: float = 0.75
     corner_min_deg: float = 20.0
     corner_max_deg: float = 170.0
+    corner_run_on: float = 0.5
     max_end_turn_deg: float = 60.0
     smooth_min_radius: float = 1.0
     refine_corner_deg: float = 35.0

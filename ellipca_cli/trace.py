@@ -659,7 +659,7 @@ class _Tracer:
         along = rest @ U[j]
         across = [
             np.any(side)
-            and float(np.ptp(o[side])) > 2.0 * self.band
+            and float(np.ptp(o[side])) > self.tn.band_seed_branch * self.band
             and float(np.ptp(along[side])) < R
             for side in (o > 0, o < 0)
         ]

@@ -151,10 +151,10 @@ class BridgeSupport:
             return None  # the direct hop: the chord
         return P[walk[::-1]]
 
-    def continues(self, x: np.ndarray, t: np.ndarray, R: float) -> bool:
+    def continues(self, x: np.ndarray, t: np.ndarray, R: float, share: float = 0.5) -> bool:
         """Whether the sample runs on ahead of x along t: past a crossing, not a corner.
 
-        Ahead: from one band to R beyond x, the half of it or more within the band of
+        Ahead: from one band to R beyond x, ``share`` of it or more within the band of
         some point (any point: a strand traced past a crossing has the other half of
         its own line ahead, a side traced past a corner has empty space).
         """
@@ -164,7 +164,7 @@ class BridgeSupport:
             :, None
         ] * np.asarray(t)
         d, _ = self.tree.query(s, distance_upper_bound=self.band)
-        return bool(np.mean(np.isfinite(d)) >= 0.5)
+        return bool(np.mean(np.isfinite(d)) >= share)
 
     def unsupported(self, bridge: np.ndarray, h: float, tol: float, R: float) -> float:
         """Longest stretch (arc length) of the bridge farther than tol from every free point.
@@ -292,8 +292,8 @@ def best_bridge(e, f, X, T, spacing, lens, R, sup, tn, opened, index, *, last_re
         # where the sample runs on beyond an end the corner cuts back, the end may be a
         # strand traced a little past a crossing: both ends so (each cut back) are a
         # crossing's two strands, not a corner; one so is a corner at full length
-        on_a = kind == "corner" and bool(ka) and sup.continues(a, ta, R)
-        on_b = kind == "corner" and bool(kb) and sup.continues(b, tb, R)
+        on_a = kind == "corner" and bool(ka) and sup.continues(a, ta, R, tn.corner_run_on)
+        on_b = kind == "corner" and bool(kb) and sup.continues(b, tb, R, tn.corner_run_on)
         if on_a and on_b:
             return None
         runs_on = on_a or on_b

@@ -145,7 +145,7 @@ def _candidates(curves, tree, R, band, tn: Tuning) -> list[tuple]:
         for at_start in (True, False):
             e, t = end_frame(p, at_start, R)
             # from half a support behind the end: it may have run a little past the edge
-            ray = shapely.LineString([e - 0.5 * R * t, e + reach * t])
+            ray = shapely.LineString([e - tn.tee_back * R * t, e + reach * t])
             best = None
             for j in index.query(ray, predicate="intersects").tolist():
                 m = valid[j]
@@ -154,7 +154,7 @@ def _candidates(curves, tree, R, band, tn: Tuning) -> list[tuple]:
                     if q.geom_type != "Point":
                         continue
                     s = lines[m].project(q)
-                    if m == k and min(s, length - s) < 2.0 * R:
+                    if m == k and min(s, length - s) < tn.tee_own * R:
                         continue  # the end's own curve, near the end
                     xy = np.asarray(q.coords[0])
                     d = float((xy - e) @ t)
