@@ -20,7 +20,7 @@ from .contour import Contour
 from .errors import NoCurveWarning
 from .params import TopologyParams, TraceParams, Tuning, split_kwargs
 from .refine import RefineResult, refine_contours
-from .topology.integrate import IntegrationResult, integrate
+from .topology.integrate import IntegrationResult, _least, integrate
 from .trace import TraceResult, trace, validate_points
 
 __all__ = ["SliceResult", "reconstruct", "reconstruct_slice"]
@@ -188,13 +188,9 @@ def _force_closed(ig: IntegrationResult, tr: TraceResult, tuning: Tuning) -> Int
     known = {(u.start, u.end) for u in ig.unclosed}
     unclosed += [OpenEnd(a, b, "open", forced=True) for a, b in sorted(ends - known)]
 
-    def least(p: np.ndarray) -> tuple[float, float]:
-        k = np.lexsort((p[:, 1], p[:, 0]))[0]
-        return float(p[k, 0]), float(p[k, 1])
-
-    fits = {least(ig.contours[k].points) for k in ig.fitted}
+    fits = {_least(ig.contours[k].points) for k in ig.fitted}
     contours = nest([p for p, c in curves if c], open_curves=[p for p, c in curves if not c])
-    fitted = tuple(k for k, c in enumerate(contours) if c.closed and least(c.points) in fits)
+    fitted = tuple(k for k, c in enumerate(contours) if c.closed and _least(c.points) in fits)
     stats = {
         **ig.stats,
         "forced_closed": len(forced),

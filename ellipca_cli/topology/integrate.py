@@ -220,10 +220,8 @@ def _finish(
             tuning=prm.tuning,
         )
 
-    n_tee = 0
-    if len(pts):
-        # the walls of a slot end on the edge the tracer ran across its mouth
-        curves, n_tee = join_tees(curves, pts, radius=R, band=band, tuning=prm.tuning)
+    # the walls of a slot end on the edge the tracer ran across its mouth
+    curves, n_tee = join_tees(curves, pts, radius=R, band=band, tuning=prm.tuning)
     early = close(curves, False)
     curves = early.curves
     curves, crossings = resolve_crossings(
