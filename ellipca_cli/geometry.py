@@ -6,6 +6,8 @@
   by the scale estimate and the tracer. (The corner sharpening's side lines and the
   small sections' moment ellipses call LAPACK's ``eigh``, whose eigenvector signs and
   exact axis-parallel directions their outputs depend on; see the comments there.)
+- :func:`circle_rms`: how well one circle explains a point set (the corner sharpening's
+  and the refinement's test of a corner against a bend).
 - :func:`densify`, :class:`DenseCurves`, :func:`near_curves`: densified polylines, an
   index of them (which curve is nearest a point, and where along it), and the points
   near them (the integration's redundancy, spur and dropped-point counts, the stack
@@ -30,6 +32,7 @@ from scipy.spatial import cKDTree
 
 __all__ = [
     "DenseCurves",
+    "circle_rms",
     "densify",
     "even_odd_region",
     "filled",
@@ -159,6 +162,41 @@ def pca(points: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     c, sxx, sxy, syy = second_moments(points)
     rho, v, _, _ = principal_axes(sxx, sxy, syy)
     return float(rho), c, v
+
+
+def circle_rms(points: np.ndarray) -> float:
+    """RMS radial residual of the algebraic (Kasa) least-squares circle of a point set.
+
+    The points are centred and scaled first, so the fit is scale-invariant; a bend is
+    an arc, which this circle fits as well as the noise allows (the corner tests
+    compare two lines against it).
+
+    Parameters
+    ----------
+    points : ndarray of shape (K, 2)
+        At least three points.
+
+    Returns
+    -------
+    float
+        In the points' units.
+
+    Examples
+    --------
+    >>> t = np.linspace(0.0, 2.0, 9)
+    >>> round(circle_rms(np.c_[5 * np.cos(t), 5 * np.sin(t)]), 12)
+    0.0
+    >>> circle_rms(np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [2.0, 1.0], [2.0, 2.0]])) > 0.05
+    True
+    """
+    q = np.asarray(points, dtype=np.float64)
+    m = q.mean(axis=0)
+    scale = max(float(np.abs(q - m).max()), 1e-300)
+    z = (q - m) / scale
+    A = np.column_stack([2 * z, np.ones(len(z))])
+    sol, *_ = np.linalg.lstsq(A, (z**2).sum(axis=1), rcond=None)
+    rad = math.sqrt(max(float(sol[2] + sol[0] ** 2 + sol[1] ** 2), 0.0))
+    return float(np.sqrt(np.mean((np.hypot(*(z - sol[:2]).T) - rad) ** 2))) * scale
 
 
 # ---------------------------------------------------------------- polylines

@@ -359,8 +359,12 @@ class Tuning:
         points bridge (1.0).
     refine_corner_deg : float
         Refinement leaves a vertex that turns by more than this (degrees), and the
-        vertices within R of it, where they are: a corner (the tracer's vertices half a
-        support apart turn by less than 30° on any bend it follows) (35.0).
+        vertices within R of it, where they are, when it is a corner: its points either
+        side lie on two lines rather than one circle (``corner_model_ratio``), or it is
+        where a crossing was split. The tracer's vertices half a support apart turn by
+        less than 30° on a bend it follows evenly; a few vertices a support apart round
+        a tight bend, sampled at random positions, turn by 45° and more, and are refined
+        (35.0).
     refine_min_points : int
         Least number of owned points within R of a vertex for its parabola fit (three
         coefficients, twice over) (6).
@@ -409,8 +413,10 @@ class Tuning:
         many noise bands (Douglas-Peucker): a sixteenth of the band, an eighth of the
         noise half-width (issue 12 asks for at most a quarter; a quarter thinned the
         hand stack's contours to 31 % of their vertices but put its mesh 0.54 δn off
-        the surface, over the samples' own 0.5), so vertex spacing follows curvature
-        (0.0625).
+        the surface, over the samples' own 0.5), so vertex spacing follows curvature;
+        and a chord whose midpoint on the curve through its four nearest vertices (the
+        arc of their mean curvature) lies farther than this from it is split, so a few
+        vertices round a tight bend do not cut it (0.0625).
     refine_min_loop : float
         Traced loops shorter than this (R) stay as they are: a circle of radius R or
         less is tighter than a support, too short for windows along it (2π ≈ 6.28).
@@ -472,7 +478,8 @@ class Tuning:
     corner_side_near, corner_side_far : float
         Where the two sides of a rounded corner are read (R): beyond the support that
         rounded it, over four supports, whose points fix each side's line well enough
-        to place the corner within the noise (1.0, 5.0).
+        to place the corner within the noise; the refinement reads a sharp vertex's
+        sides out to ``corner_side_far`` (1.0, 5.0).
     corner_side_rms : float
         Each side's points must lie on a line, their RMS distance across it under this
         fraction of the noise band (uniform noise of half-width w gives w/√3, about
@@ -480,7 +487,8 @@ class Tuning:
     corner_model_ratio : float
         The two lines meeting at the corner must fit the points round it with an RMS
         residual under this fraction of the least-squares circle's: a bend is an arc,
-        which the circle fits as well as the noise allows (0.7).
+        which the circle fits as well as the noise allows. The refinement's test of a
+        sharp vertex is the same (one line per side) (0.7).
     corner_reach_curve : float
         The corner lies within this many R of the rounded curve (1.5).
     small_min_points : int

@@ -155,6 +155,7 @@ def reconstruct_slice(
         radius=sc.radius,
         band=max(2.0 * sc.noise, sc.delta),
         fixed=ig.fitted,
+        pins=[x.point for x in ig.crossings],
         tuning=gp.tuning,
     )
     return SliceResult(rf.contours, tr, ig, rf, coarse=coarse)

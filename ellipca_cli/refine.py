@@ -26,15 +26,21 @@ fit's noise down; the vertex moves to p + c₀ n (moving-least-squares style, on
 * **Every window costs O(1) per vertex.** The weights are polynomials in the arc offset,
   so the sums a fit needs are differences of running sums of the products of u, w and d
   along the widest window's (vertex, point) pairs, taken once (:func:`_fits`).
-* **Chords do not cut bends.** After the fit, vertices a chord replaces within
+* **Chords do not cut bends.** After the fit, a chord whose midpoint on the curve
+  through its four nearest vertices (the arc of their mean curvature) lies farther than
+  ``refine_chord`` bands from it is split there (:func:`_subdivide`: a few vertices a
+  support apart round a tight bend cut it by L²/(8r)), and vertices a chord replaces within
   ``refine_chord`` bands are dropped (Douglas-Peucker); a chord across a bend lies 2/3 of
   its sagitta inside it on average, so the kept vertices move out until each chord sits
   on the mean line of the run it replaced (:func:`_chord_shift`): the thinned contour
   keeps the refined one's area, corners stay where they are.
-* **Corners stay sharp.** A vertex where the contour turns by more than
-  ``refine_corner_deg`` (a corner placed by the closure or by the corner sharpening),
-  and every vertex within R of arc of one, stays where it is: a parabola cannot model a
-  corner, and the corner vertex is already the two sides' intersection.
+* **Corners stay sharp.** A corner (placed by the closure or by the corner
+  sharpening, or where a crossing was split), and every vertex within R of arc of one,
+  stays where it is: a parabola cannot model a corner, and the corner vertex is already
+  the two sides' intersection. A corner is a vertex that turns by more than
+  ``refine_corner_deg`` where the points either side of it lie on two lines rather than
+  on one circle (:func:`_corners`): the few vertices of a contour round a tight bend, a
+  support apart, turn as sharply, and are refined.
 * **Where the fit is not supported, nothing moves**: fewer than ``refine_min_points``
   owned points, or none on one side of the vertex along the tangent. A loop shorter
   than ``refine_min_loop`` R is too short for windows along it.
@@ -57,10 +63,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .contour import Contour, signed_area
-from .geometry import DenseCurves
+from .geometry import DenseCurves, circle_rms, principal_axes, second_moments
 from .params import Tuning
+from .topology.crossings import PULL
 
 __all__ = ["RefineResult", "refine_contours"]
 
@@ -113,9 +121,71 @@ def _frames(p: np.ndarray, closed: bool) -> tuple[np.ndarray, np.ndarray, np.nda
     return t, n, turn
 
 
-def _frozen(p: np.ndarray, closed: bool, turn: np.ndarray, R: float, limit: float) -> np.ndarray:
-    """Vertices within R of arc of a corner (a vertex turning by more than limit)."""
-    corner = turn > limit
+def _corners(
+    p: np.ndarray,
+    closed: bool,
+    turn: np.ndarray,
+    own: np.ndarray,
+    own_arc: np.ndarray,
+    R: float,
+    tn: Tuning,
+    pins: np.ndarray,
+) -> np.ndarray:
+    """Mark the vertices that are corners: they turn sharply, and their points say so.
+
+    A vertex turning by more than ``refine_corner_deg`` is a corner when the points the
+    contour owns within ``corner_side_far`` R of arc either side of it (the corner
+    sharpening's reach; or as far as the next such vertex, where that is nearer: a side
+    ends at the next corner) are explained better by two lines, one per side, than by
+    one circle (RMS residuals, the lines' under ``corner_model_ratio`` of the circle's;
+    :func:`~ellipca_cli.geometry.circle_rms`). Sides that long tell an obtuse corner
+    from a bend under noise, where a support's worth of each does not (a 120° corner's
+    short sides fit a circle nearly as well). A bend is an arc, which the circle fits
+    as well as the noise allows: a contour whose few vertices stand a support apart on
+    a tight bend turns sharply at each (45° and more on a circle ten spacings round,
+    sampled at random positions), and those vertices are no corners. Where either side
+    holds fewer than three points the sharp turn is taken as a corner: nothing says
+    otherwise. So is a vertex at one of ``pins``, the points where the integration
+    split a crossing (within twice its pull-apart distance): each loop of a split
+    crossing turns there by construction, whether or not its points make two lines.
+    """
+    cand = turn > np.radians(tn.refine_corner_deg)
+    if not cand.any() or not len(own):
+        return cand
+    s, total = _arcs(p, closed)
+    W = tn.corner_side_far * R
+    out = cand.copy()
+    pinned = np.zeros(len(p), dtype=bool)
+    if len(pins):
+        pinned = np.isfinite(cKDTree(pins).query(p, distance_upper_bound=2.0 * PULL * R)[0])
+    ci = np.flatnonzero(cand)
+    for k, i in enumerate(ci):
+        if pinned[i]:
+            continue
+        # each side reaches W, or the next sharp turn along the contour if nearer
+        if closed:
+            back = (s[i] - s[ci[k - 1]]) % total or total
+            ahead = (s[ci[(k + 1) % len(ci)]] - s[i]) % total or total
+        else:
+            back = s[i] - s[ci[k - 1]] if k else np.inf
+            ahead = s[ci[k + 1]] - s[i] if k + 1 < len(ci) else np.inf
+        d = own_arc - s[i]
+        if closed:
+            d = (d + 0.5 * total) % total - 0.5 * total
+        sides = [own[(d < 0) & (d >= -min(W, back))], own[(d > 0) & (d <= min(W, ahead))]]
+        if min(len(q) for q in sides) < 3:
+            continue
+        ss = 0.0
+        for q in sides:
+            _, sxx, sxy, syy = second_moments(q)
+            ss += float(principal_axes(sxx, sxy, syy)[3])  # Σ squared distance to the line
+        r_lines = float(np.sqrt(ss / (len(sides[0]) + len(sides[1]))))
+        out[i] = r_lines <= tn.corner_model_ratio * circle_rms(np.vstack(sides))
+    return out
+
+
+def _frozen(p: np.ndarray, closed: bool, corner: np.ndarray, R: float) -> np.ndarray:
+    """Vertices within R of arc of a corner (:func:`_corners`)."""
     if not corner.any():
         return corner
     seg = np.hypot(*np.diff(np.vstack([p, p[:1]]) if closed else p, axis=0).T)
@@ -147,6 +217,7 @@ def _offsets(
     band: float,
     tn: Tuning,
     frames: tuple[np.ndarray, np.ndarray, np.ndarray],
+    corner: np.ndarray,
 ) -> np.ndarray:
     """Return the normal displacement of every vertex from the parabola fits (0: stays).
 
@@ -156,11 +227,11 @@ def _offsets(
     the widest of the nested windows whose intercept agrees with every narrower one's
     (Lepski's rule, module doc).
     """
-    t, n, turn = frames  # _frames(p, closed)
+    t, n, _ = frames  # _frames(p, closed)
     off = np.zeros(len(p))
     if len(own) < tn.refine_min_points or len(p) < 4:
         return off
-    frozen = _frozen(p, closed, turn, R, np.radians(tn.refine_corner_deg))
+    frozen = _frozen(p, closed, corner, R)
     s, total = _arcs(p, closed)
     if closed and total < tn.refine_min_loop * R:
         return off  # tighter than a support: not traced but fitted to its points whole
@@ -484,6 +555,7 @@ def refine_contours(
     radius: float,
     band: float,
     fixed: tuple[int, ...] = (),
+    pins: object = (),
     tuning: Tuning | None = None,
 ) -> RefineResult:
     """Move contour vertices onto local parabola fits of their own points (module doc).
@@ -502,6 +574,9 @@ def refine_contours(
     fixed : tuple of int
         Small sections fitted whole: refitted whole (a radial Fourier series of the
         points they own) rather than vertex by vertex.
+    pins : array_like of shape (K, 2), optional
+        Points where the integration split a crossing (``Crossing.point``): a vertex
+        there is a corner, whatever its points say (:func:`_corners`).
     tuning : Tuning, optional
 
     Returns
@@ -527,6 +602,7 @@ def refine_contours(
     tn = tuning or Tuning()
     R, band = float(radius), float(band)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    pin = np.asarray(pins, dtype=np.float64).reshape(-1, 2)
     if not contours or not len(pts) or R <= 0 or band <= 0:
         nv = sum(len(c.points) for c in contours)
         return RefineResult(list(contours), 0.0, 0, 0, nv, nv)
@@ -574,17 +650,20 @@ def refine_contours(
                 nout += len(p)
             continue
         frames = _frames(p, c.closed)
-        off = _offsets(p, c.closed, pts[mine], own_arc[mine], R, band, tn, frames)
+        corner = _corners(p, c.closed, frames[2], pts[mine], own_arc[mine], R, tn, pin)
+        off = _offsets(p, c.closed, pts[mine], own_arc[mine], R, band, tn, frames, corner)
         sign = float(np.sign(signed_area(p))) if c.closed else 0.0
-        corner = frames[2] > np.radians(tn.refine_corner_deg)
         tol = tn.refine_chord * band
         q = p
         done = None
         if off.any():
             n = frames[1]
-            # the refined contour thinned, checked once (the output is what is checked);
-            # where no thinned version is valid, the full displacement, half, then none
-            done = _thin(p + off[:, None] * n, c.closed, sign, others, k, tol, corner, False)
+            # the refined contour, its long chords across bends split and its short
+            # ones on straight stretches thinned, checked once (the output is what is
+            # checked); where no such version is valid, the full displacement, half,
+            # then none
+            q1, keep1 = _subdivide(p + off[:, None] * n, c.closed, corner, tol, pts[mine], band)
+            done = _thin(q1, c.closed, sign, others, k, tol, keep1, False)
             scale = 1.0
             if done is None:
                 for scale in (1.0, 0.5, 0.0):
@@ -620,24 +699,95 @@ def _thin(
     sagitta on average), so the kept vertices then move out by what the chords lost
     (:func:`_chord_shift`; ``keep`` marks vertices that stay, the corners). The thinned
     contour must stay valid (simple, same orientation, clear of the others): else the
-    unshifted thinned one, else q (None instead of q, unchecked, without ``fallback``).
+    unshifted thinned one, else q (unchecked; without ``fallback``, q where it is
+    valid and nothing was thinned, else None).
     """
     import shapely
 
     back = q if fallback else None
     if tol <= 0 or len(q) < (5 if closed else 3):
-        return back
+        return back if fallback or _valid(q, closed, sign, others, k) else None
     g = shapely.LinearRing(q) if closed else shapely.LineString(q)
     t = np.asarray(shapely.simplify(g, tol, preserve_topology=True).coords)
     if closed:
         t = t[:-1]
     if len(t) >= len(q) or len(t) < (4 if closed else 2):
-        return back
+        return q if fallback or _valid(q, closed, sign, others, k) else None
     shifted = _chord_shift(q, t, closed, keep)
     for cand in (shifted, t):
         if cand is not None and _valid(cand, closed, sign, others, k):
             return cand
     return back
+
+
+def _menger(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Return the signed curvature of the circle through a, b, c, row by row (> 0: left)."""
+    ab, bc, ca = b - a, c - b, a - c
+    cross = ab[:, 0] * bc[:, 1] - ab[:, 1] * bc[:, 0]
+    den = np.hypot(*ab.T) * np.hypot(*bc.T) * np.hypot(*ca.T)
+    return np.where(den > 0, 2.0 * cross / np.maximum(den, 1e-300), 0.0)
+
+
+def _subdivide(
+    q: np.ndarray,
+    closed: bool,
+    corner: np.ndarray,
+    tol: float,
+    own: np.ndarray,
+    band: float,
+    levels: int = 3,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Split the chords of q that cut a bend by more than ``tol``; return q and its corners.
+
+    Each edge's midpoint on the curve is that of the arc over it whose curvature is the
+    mean of the circles through its two vertex triples (the edge with the vertex before
+    it, and with the vertex after): an arc of curvature κ over a chord of length L rises
+    (1 − √(1 − (κL/2)²))/κ above its middle, on the bend's outer side. Four vertices on
+    one circle give a point on that circle, on one line a point on the line. Where the
+    rise exceeds ``tol`` the point is inserted, up to ``levels`` times: a contour whose
+    few vertices stand a support apart round a tight bend then follows the bend instead
+    of cutting it (by L²/(8r) on a radius r). The point must be where the contour's own
+    points ``own`` are, one within ``band`` of it: a long straight edge between two
+    sharp turns is no arc (its circle would bulge far off the points). No edge at a
+    corner (``corner``) is split, nor an open curve's end edges: the arc would round the
+    corner. ``corner`` is returned for the new vertex list (inserted vertices are no
+    corners).
+    """
+    keep = np.asarray(corner, dtype=bool)
+    tree = None
+    for _ in range(levels):
+        if len(q) < 4:
+            break
+        if closed:
+            q0, q1, q2, q3 = (np.roll(q, -o, axis=0) for o in (-1, 0, 1, 2))
+            k1, k2 = keep, np.roll(keep, -1)
+        else:
+            q0, q1, q2, q3 = q[:-3], q[1:-2], q[2:-1], q[3:]
+            k1, k2 = keep[1:-2], keep[2:-1]
+        kappa = 0.5 * (_menger(q0, q1, q2) + _menger(q1, q2, q3))
+        e = q2 - q1
+        L = np.hypot(*e.T)
+        x = 0.5 * kappa * L
+        ok = (np.abs(x) < 1.0) & (L > 0)
+        rise = np.zeros(len(L))
+        k = ok & (kappa != 0)
+        rise[k] = (1.0 - np.sqrt(1.0 - x[k] ** 2)) / kappa[k]  # signed with κ
+        split = ok & (np.abs(rise) > tol) & ~k1 & ~k2
+        if not split.any() or not len(own):
+            break
+        left = np.column_stack([-e[:, 1], e[:, 0]]) / np.maximum(L, 1e-300)[:, None]
+        # a left turn (κ > 0) has its centre on the left: the arc rises on the right
+        mid = 0.5 * (q1 + q2) - rise[:, None] * left
+        if tree is None:
+            tree = cKDTree(own)
+        split[split] = np.isfinite(tree.query(mid[split], distance_upper_bound=band)[0])
+        if not split.any():
+            break
+        # edge e runs from vertex e (closed) or e + 1 (open) to the next
+        at = np.flatnonzero(split) + (0 if closed else 1) + 1
+        q = np.insert(q, at, mid[split], axis=0)
+        keep = np.insert(keep, at, False)
+    return q, keep
 
 
 def _chord_shift(
@@ -653,8 +803,6 @@ def _chord_shift(
     normals). Vertices of q marked in ``keep`` stay. None when t is not a subsequence
     of q's vertices.
     """
-    from scipy.spatial import cKDTree
-
     dist, idx = cKDTree(q).query(t)
     if np.any(dist > 0):
         return None

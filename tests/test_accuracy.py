@@ -88,11 +88,11 @@ def _miss(value, figure):
     "noise",
     [
         0.5,
-        _miss(1, "on / off 0.602"),
-        _miss(2, "on / off 0.696"),
+        _miss(1, "on / off 0.577"),
+        _miss(2, "on / off 0.652"),
         3,
-        _miss(4, "on / off 0.521"),
-        _miss(6, "on / off 0.587"),
+        _miss(4, "on / off 0.518"),
+        _miss(6, "on / off 0.534"),
     ],
 )
 def test_refined_mean_distance_at_most_half_the_unrefined(noise):
@@ -125,9 +125,9 @@ def test_refined_never_worse_than_unrefined(noise):
     "noise",
     [
         0.5,
-        _miss(1, "circle r = 10 -3.44 %"),
-        _miss(2, "circle r = 10 +3.94 %, blob r = 10 -2.70 %"),
-        _miss(3, "circle r = 30 -1.55 %"),
+        _miss(1, "circle r = 10 -1.40 %"),
+        _miss(2, "circle r = 10 +3.94 %, blob r = 10 -1.74 %"),
+        _miss(3, "circle r = 30 -1.37 %"),
     ],
 )
 def test_closed_contour_area_within_one_percent(noise):
@@ -142,8 +142,8 @@ def test_closed_contour_area_within_one_percent(noise):
     "noise",
     [
         0.5,
-        _miss(1, "circle r = 10: 0.448"),
-        _miss(2, "ellipse r = 10: 0.408, blob r = 10: 0.440"),
+        1,
+        _miss(2, "ellipse r = 10: 0.429"),
         3,
         4,
         6,
@@ -189,7 +189,7 @@ def hand_mesh(hand_run):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="whole hand mesh -1.01 % (unrefined -2.26 %; the part between the end slices "
+    reason="whole hand mesh -1.002 % (unrefined -2.26 %; the part between the end slices "
     "is within 1 %: the deficit is beyond them, where the true mesh reaches 1.08 spacings "
     "past the wrist's end slice and a cap rises half a spacing); issue 12",
 )
@@ -212,8 +212,8 @@ def test_hand_mesh_volume_between_the_end_slices_within_one_percent(hand_mesh):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="hand_014 0.571, hand_016 0.556 (over 0.55: the finger contours of these "
-    "slices now sit a little outside), hand_020 0.448; issue 12",
+    reason="hand_014 0.571, hand_016 0.558 (over 0.55: the finger contours of these "
+    "slices now sit a little outside); issue 12",
 )
 def test_every_hand_slice_holds_half_its_points(hand_run):
     # the issue's finger measure, per slice: of each true contour's own points (those

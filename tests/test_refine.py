@@ -76,6 +76,43 @@ def test_corner_vertices_stay_where_they_are():
     assert res.vertices_in == len(contour) and res.vertices_out < 0.5 * len(contour)
 
 
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_a_tight_bend_traced_by_few_vertices_is_refined_onto_it(seed):
+    # a circle of radius 10 traced by a 9-gon 0.7 inside it, its vertices at random
+    # angles (each turns by 40° on average, some by 60°: sharper than refine_corner_deg,
+    # as a trace a support apart round a tight bend at random positions does); the
+    # points say bend, not corners: the contour moves onto the circle and its chords
+    # are split, so the region is the circle's within the issue's 1 % (issue 12)
+    rng = np.random.default_rng(seed)
+    pts = _annulus(rng, 10.0, 0.5, 600)
+    a = np.sort(
+        rng.uniform(0, 2 * np.pi, 1)[0]
+        + np.linspace(0, 2 * np.pi, 9, endpoint=False)
+        + rng.uniform(-0.2, 0.2, 9)
+    )
+    coarse = 9.3 * np.column_stack([np.cos(a), np.sin(a)])
+    res = refine_contours([Contour(coarse, True)], pts, radius=3.0, band=1.0)
+    out = res.contours[0].points
+    area = shapely.Polygon(out).area / (np.pi * 100.0)
+    assert abs(area - 1.0) <= 0.01, f"area ratio {area:.4f}"
+    assert res.moved == 9 and res.vertices_out > 9
+
+
+def test_a_vertex_where_a_crossing_was_split_stays_put():
+    # the same bend traced by an even 9-gon 0.7 inside (each vertex turns by 40°): its
+    # points say bend, so every vertex moves out; but where the integration split a
+    # crossing (a pin) the vertex is a corner of the loop by construction, and it stays
+    rng = np.random.default_rng(5)
+    pts = _annulus(rng, 10.0, 0.5, 600)
+    a = np.linspace(0, 2 * np.pi, 9, endpoint=False)
+    coarse = 9.3 * np.column_stack([np.cos(a), np.sin(a)])
+    free = refine_contours([Contour(coarse, True)], pts, radius=3.0, band=1.0)
+    pinned = refine_contours([Contour(coarse, True)], pts, radius=3.0, band=1.0, pins=[coarse[0]])
+    assert float(np.hypot(*(free.contours[0].points - coarse[0]).T).min()) >= 0.3
+    assert float(np.hypot(*(pinned.contours[0].points - coarse[0]).T).min()) <= 1e-12
+    assert free.moved == 9 and pinned.moved == 8
+
+
 def test_refinement_never_makes_two_contours_touch():
     # two boxes 0.4 apart whose facing sides' points both lie in the gap's middle: each
     # side alone would move onto them and the boxes would touch

@@ -25,7 +25,7 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..geometry import densify
+from ..geometry import circle_rms, densify
 from ..params import Tuning
 from .curves import Curve, _unit
 
@@ -226,15 +226,7 @@ def _corner_fits_better(pts, tree, d, i0, j1, x, sides, band, tn) -> bool:
         ends.append(c + float((end - c) @ u) * u)  # the stretch's end, on its side line
     model = shapely.LineString([ends[0], x, ends[1]])
     r_corner = float(np.sqrt(np.mean(shapely.distance(shapely.points(q), model) ** 2)))
-    # algebraic (Kasa) circle, centred and scaled first
-    m = q.mean(axis=0)
-    z = (q - m) / max(float(np.abs(q - m).max()), 1e-300)
-    A = np.column_stack([2 * z, np.ones(len(z))])
-    sol, *_ = np.linalg.lstsq(A, (z**2).sum(axis=1), rcond=None)
-    rad = math.sqrt(max(float(sol[2] + sol[0] ** 2 + sol[1] ** 2), 0.0))
-    scale = max(float(np.abs(q - m).max()), 1e-300)
-    r_circle = float(np.sqrt(np.mean((np.hypot(*(z - sol[:2]).T) - rad) ** 2))) * scale
-    return r_corner <= tn.corner_model_ratio * r_circle
+    return r_corner <= tn.corner_model_ratio * circle_rms(q)
 
 
 def _replace(p, closed, x, sides, band, near, R) -> np.ndarray | None:
