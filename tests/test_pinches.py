@@ -42,7 +42,7 @@ def _region(p):
     return shapely.make_valid(shapely.Polygon(p))
 
 
-def _switched_ring(gap=0.6):
+def _switched_ring(gap=0.6, step=1.0):
     """One ring through the crossing twice, each pass turning onto the other strand.
 
     In along A from the left, out along B to the right, round the right lobe, in along A
@@ -50,10 +50,10 @@ def _switched_ring(gap=0.6):
     ``gap`` apart at the crossing, as traced passes do.
     """
     lo, hi = np.array([0.0, -0.5 * gap]), np.array([0.0, 0.5 * gap])
-    pass1 = np.vstack([_line(-L * A, lo)[1:], [lo], _line(lo, L * B)[1:]])
-    right = _arc(L * B, L * A, 15.0)
-    pass2 = np.vstack([_line(L * A, hi)[1:], [hi], _line(hi, -L * B)[1:]])
-    left = _arc(-L * B, -L * A, 15.0)
+    pass1 = np.vstack([_line(-L * A, lo, step)[1:], [lo], _line(lo, L * B, step)[1:]])
+    right = _arc(L * B, L * A, 15.0, step)
+    pass2 = np.vstack([_line(L * A, hi, step)[1:], [hi], _line(hi, -L * B, step)[1:]])
+    left = _arc(-L * B, -L * A, 15.0, step)
     return np.vstack([pass1, right, pass2, left])
 
 
@@ -82,6 +82,19 @@ def test_a_crossing_traced_by_switching_strands_is_split_into_its_lobes():
     # sharp at the crossing: both lobes have a vertex on the crossing point
     for p, _ in out:
         assert np.min(np.hypot(*(p - X).T)) <= 0.01 * R
+
+
+@pytest.mark.parametrize("step", [1.5 * R, 2.5 * R])
+def test_a_pinch_traced_with_a_vertex_every_support_or_two_is_split(step):
+    # under heavy noise the tracer puts a vertex every support or so: each branch window
+    # (1 to 3 R from the pinch) holds one vertex or none, and the branches are read
+    # along the polyline between them (a three-loop curve at 4 dn kept a petal and its
+    # middle as one ring)
+    ring = _place(_switched_ring(step=step))
+    assert shapely.LinearRing(ring).is_simple
+    out, n = split_pinches([(ring, True)], radius=R, band=BAND)
+    assert n == 1 and len(out) == 2 and all(c for _, c in out)
+    assert not check_manifold([Contour(p, closed=True) for p, _ in out])
 
 
 def test_two_lobes_already_split_at_a_crossing_stay_as_they_are():

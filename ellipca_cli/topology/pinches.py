@@ -12,7 +12,9 @@ round its three petals and its middle).
 pinch is where two passes of closed curves come within ``pinch_gap`` noise bands of
 each other, far apart along the curve. Its four branches are fitted as lines away from
 it, from ``pinch_window[0]`` to ``pinch_window[1]`` R along the curve (near the pinch
-the switched trace runs down the middle of both bands). It is a crossing when
+the switched trace runs down the middle of both bands), read along the polyline every
+eighth of that span, not at its vertices (under heavy noise a trace has a vertex every
+support or so: one or none in a window). It is a crossing when
 
 * each pass turns there by ``pinch_min_deg`` or more (two passes running straight on
   are a thin wall's two sides, a neck, a slot's walls);
@@ -39,7 +41,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..geometry import pca
+from ..geometry import densify, pca
 from ..params import Tuning
 from .crossings import PULL, ArcGraph, _sector_bisector, find_crossings
 from .curves import Curve, _drop_close_duplicates
@@ -58,6 +60,8 @@ def _arc(p: np.ndarray) -> tuple[np.ndarray, float]:
 _MIN_RING = 8
 #: neighbours of each vertex searched for the other pass of a pinch
 _NEIGHBOURS = 16
+#: the polyline is read every this much of the branch window (pinch_window's span)
+_DENSE = 1.0 / 8.0
 #: where the sectors are probed for material, from the crossing point: at the start
 #: and the middle of the branch windows (in units of pinch_window's bounds)
 _PROBES = (0.0, 0.5)
@@ -133,6 +137,7 @@ def _evaluate(
     band: float,
     tn: Tuning,
     arcs: dict[int, tuple[np.ndarray, float]],
+    dense: dict[int, tuple[np.ndarray, np.ndarray]],
 ) -> _Pinch | None:
     """Return the pinch at vertex a of curve kp and b of curve kq if it is a crossing."""
     import shapely
@@ -141,17 +146,23 @@ def _evaluate(
     for k in (kp, kq):
         if k not in arcs:
             arcs[k] = _arc(curves[k][0])
+        if k not in dense:
+            # the branches are read along the polyline, not at its vertices: a trace
+            # under heavy noise puts a vertex every support or so, one or none in a window
+            d = densify(curves[k][0], closed=True, step=_DENSE * (r1 - r0))[:-1]
+            dense[k] = (d, _arc(d)[0])
     sp_, Lp = arcs[kp]
     sq_, Lq = arcs[kq]
     x0 = 0.5 * (P[a] + Q[b])
     rays = {}
-    for name, (pp, s, L, at, sign) in {
-        "Pb": (P, sp_, Lp, sp_[a], -1),
-        "Pa": (P, sp_, Lp, sp_[a], 1),
-        "Qb": (Q, sq_, Lq, sq_[b], -1),
-        "Qa": (Q, sq_, Lq, sq_[b], 1),
+    for name, (k, L, at, sign) in {
+        "Pb": (kp, Lp, sp_[a], -1),
+        "Pa": (kp, Lp, sp_[a], 1),
+        "Qb": (kq, Lq, sq_[b], -1),
+        "Qa": (kq, Lq, sq_[b], 1),
     }.items():
-        r = _ray(pp, _window(s, L, at, r0, r1, sign), x0)
+        d, s = dense[k]
+        r = _ray(d, _window(s, L, at, r0, r1, sign), x0)
         if r is None:
             return None
         rays[name] = r
@@ -287,6 +298,7 @@ def split_pinches(
     owner = np.concatenate([np.full(len(curves[k][0]), k) for k in closed])
     index = np.concatenate([np.arange(len(curves[k][0])) for k in closed])
     arcs = {k: _arc(curves[k][0]) for k in closed}
+    dense: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     s_all = np.concatenate([arcs[k][0] for k in closed])
     L_all = np.concatenate([np.full(len(curves[k][0]), arcs[k][1]) for k in closed])
     V = np.vstack([curves[k][0] for k in closed])
@@ -343,7 +355,7 @@ def split_pinches(
         if any((kp, ca + u, kq, cb + w) in tried for u in (-1, 0, 1) for w in (-1, 0, 1)):
             continue
         tried.add((kp, ca, kq, cb))
-        pin = _evaluate(curves, kp, a, kq, b, r0, r1, band, tn, arcs)
+        pin = _evaluate(curves, kp, a, kq, b, r0, r1, band, tn, arcs, dense)
         if pin is None:
             continue
         found.append(pin)
@@ -366,7 +378,7 @@ def split_pinches(
         pb = where.get(tuple(map(float, curves[pin.kq][0][pin.b])))
         if pa is None or pb is None:
             continue
-        again = _evaluate(out, pa[0], pa[1], pb[0], pb[1], r0, r1, band, tn, {})
+        again = _evaluate(out, pa[0], pa[1], pb[0], pb[1], r0, r1, band, tn, {}, {})
         if again is None:
             continue
         res = _apply(out, again, r0, radius)
