@@ -415,8 +415,9 @@ class Tuning:
         hand stack's contours to 31 % of their vertices but put its mesh 0.54 δn off
         the surface, over the samples' own 0.5), so vertex spacing follows curvature;
         and a chord whose midpoint on the curve through its four nearest vertices (the
-        arc of their mean curvature) lies farther than this from it is split, so a few
-        vertices round a tight bend do not cut it (0.0625).
+        arc of their mean curvature) lies farther than this from it is split there,
+        where the contour's own points are (one within a band) and neither end is a
+        corner, so a few refined vertices round a tight bend do not cut it (0.0625).
     refine_min_loop : float
         Traced loops shorter than this (R) stay as they are: a circle of radius R or
         less is tighter than a support, too short for windows along it (2π ≈ 6.28).
@@ -488,7 +489,8 @@ class Tuning:
         The two lines meeting at the corner must fit the points round it with an RMS
         residual under this fraction of the least-squares circle's: a bend is an arc,
         which the circle fits as well as the noise allows. The refinement's test of a
-        sharp vertex is the same (one line per side) (0.7).
+        sharp vertex is alike, with each side its own line or circle (two arcs meeting
+        are a corner too) (0.7).
     corner_reach_curve : float
         The corner lies within this many R of the rounded curve (1.5).
     small_min_points : int

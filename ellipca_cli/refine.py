@@ -29,18 +29,19 @@ fit's noise down; the vertex moves to p + c₀ n (moving-least-squares style, on
 * **Chords do not cut bends.** After the fit, a chord whose midpoint on the curve
   through its four nearest vertices (the arc of their mean curvature) lies farther than
   ``refine_chord`` bands from it is split there (:func:`_subdivide`: a few vertices a
-  support apart round a tight bend cut it by L²/(8r)), and vertices a chord replaces within
-  ``refine_chord`` bands are dropped (Douglas-Peucker); a chord across a bend lies 2/3 of
-  its sagitta inside it on average, so the kept vertices move out until each chord sits
-  on the mean line of the run it replaced (:func:`_chord_shift`): the thinned contour
-  keeps the refined one's area, corners stay where they are.
+  support apart round a tight bend cut it by L²/(8r); only where the fit moved some
+  vertex), and vertices a chord replaces within ``refine_chord`` bands are dropped
+  (Douglas-Peucker); a chord across a bend lies 2/3 of its sagitta inside it on
+  average, so the kept vertices move out until each chord sits on the mean line of the
+  run it replaced (:func:`_chord_shift`): the thinned contour keeps the refined one's
+  area, corners stay where they are.
 * **Corners stay sharp.** A corner (placed by the closure or by the corner
   sharpening, or where a crossing was split), and every vertex within R of arc of one,
   stays where it is: a parabola cannot model a corner, and the corner vertex is already
   the two sides' intersection. A corner is a vertex that turns by more than
-  ``refine_corner_deg`` where the points either side of it lie on two lines rather than
-  on one circle (:func:`_corners`): the few vertices of a contour round a tight bend, a
-  support apart, turn as sharply, and are refined.
+  ``refine_corner_deg`` where the points either side of it lie on two curves (a line
+  or a circle each) rather than on one circle (:func:`_corners`): the few vertices of
+  a contour round a tight bend, a support apart, turn as sharply, and are refined.
 * **Where the fit is not supported, nothing moves**: fewer than ``refine_min_points``
   owned points, or none on one side of the vertex along the tangent. A loop shorter
   than ``refine_min_loop`` R is too short for windows along it.
@@ -68,7 +69,6 @@ from scipy.spatial import cKDTree
 from .contour import Contour, signed_area
 from .geometry import DenseCurves, circle_rms, principal_axes, second_moments
 from .params import Tuning
-from .topology.crossings import PULL
 
 __all__ = ["RefineResult", "refine_contours"]
 
@@ -128,26 +128,33 @@ def _corners(
     own: np.ndarray,
     own_arc: np.ndarray,
     R: float,
+    band: float,
     tn: Tuning,
-    pins: np.ndarray,
+    pins: cKDTree | None,
 ) -> np.ndarray:
     """Mark the vertices that are corners: they turn sharply, and their points say so.
 
     A vertex turning by more than ``refine_corner_deg`` is a corner when the points the
     contour owns within ``corner_side_far`` R of arc either side of it (the corner
     sharpening's reach; or as far as the next such vertex, where that is nearer: a side
-    ends at the next corner) are explained better by two lines, one per side, than by
-    one circle (RMS residuals, the lines' under ``corner_model_ratio`` of the circle's;
-    :func:`~ellipca_cli.geometry.circle_rms`). Sides that long tell an obtuse corner
-    from a bend under noise, where a support's worth of each does not (a 120° corner's
-    short sides fit a circle nearly as well). A bend is an arc, which the circle fits
-    as well as the noise allows: a contour whose few vertices stand a support apart on
-    a tight bend turns sharply at each (45° and more on a circle ten spacings round,
-    sampled at random positions), and those vertices are no corners. Where either side
-    holds fewer than three points the sharp turn is taken as a corner: nothing says
-    otherwise. So is a vertex at one of ``pins``, the points where the integration
-    split a crossing (within twice its pull-apart distance): each loop of a split
-    crossing turns there by construction, whether or not its points make two lines.
+    ends at the next corner) are explained better by two curves, one per side, than by
+    one: each side's own line or circle, whichever fits it better, against one circle
+    through both (RMS residuals, the sides' under ``corner_model_ratio`` of the one
+    circle's; :func:`~ellipca_cli.geometry.circle_rms`). A corner of straight sides or
+    of curved ones (two arcs meeting at a lens's tip) is two curves; a bend is one arc,
+    which the one circle fits as well as the noise allows: a contour whose few vertices
+    stand a support apart on a tight bend turns sharply at each (45° and more on a
+    circle ten spacings round, sampled at random positions), and those vertices are no
+    corners. Sides that long tell an obtuse corner from a bend under noise, where a
+    support's worth of each does not. Where either side holds fewer than
+    ``refine_min_points`` points the sharp turn is taken as a corner: nothing says
+    otherwise (a side's own circle would fit a few points exactly). So is a sharp
+    vertex within a band of one of ``pins``, the points where the integration split a
+    crossing: each loop of a split crossing turns there by construction, whatever its
+    points say.
+
+    The owned points are sorted by arc once; each side is a run of them (O(N log N)
+    for N owned points, plus the sides' sizes).
     """
     cand = turn > np.radians(tn.refine_corner_deg)
     if not cand.any() or not len(own):
@@ -156,31 +163,39 @@ def _corners(
     W = tn.corner_side_far * R
     out = cand.copy()
     pinned = np.zeros(len(p), dtype=bool)
-    if len(pins):
-        pinned = np.isfinite(cKDTree(pins).query(p, distance_upper_bound=2.0 * PULL * R)[0])
+    if pins is not None:
+        pinned = np.isfinite(pins.query(p, distance_upper_bound=band)[0])
+    order = np.argsort(own_arc, kind="stable")
+    arc, pts = own_arc[order], own[order]
+    if closed:  # one more lap either side, so a side may wrap
+        arc = np.concatenate([arc - total, arc, arc + total])
+        pts = np.vstack([pts, pts, pts])
     ci = np.flatnonzero(cand)
     for k, i in enumerate(ci):
         if pinned[i]:
             continue
-        # each side reaches W, or the next sharp turn along the contour if nearer
+        # each side reaches W, or the next sharp turn along the contour if nearer (on
+        # a closed contour at most half-way round)
         if closed:
-            back = (s[i] - s[ci[k - 1]]) % total or total
-            ahead = (s[ci[(k + 1) % len(ci)]] - s[i]) % total or total
+            back = min((s[i] - s[ci[k - 1]]) % total or total, 0.5 * total)
+            ahead = min((s[ci[(k + 1) % len(ci)]] - s[i]) % total or total, 0.5 * total)
         else:
             back = s[i] - s[ci[k - 1]] if k else np.inf
             ahead = s[ci[k + 1]] - s[i] if k + 1 < len(ci) else np.inf
-        d = own_arc - s[i]
-        if closed:
-            d = (d + 0.5 * total) % total - 0.5 * total
-        sides = [own[(d < 0) & (d >= -min(W, back))], own[(d > 0) & (d <= min(W, ahead))]]
-        if min(len(q) for q in sides) < 3:
+        lo = np.searchsorted(arc, s[i] - min(W, back), side="left")
+        mid0 = np.searchsorted(arc, s[i], side="left")
+        mid1 = np.searchsorted(arc, s[i], side="right")
+        hi = np.searchsorted(arc, s[i] + min(W, ahead), side="right")
+        sides = [pts[lo:mid0], pts[mid1:hi]]
+        if min(len(q) for q in sides) < tn.refine_min_points:
             continue
         ss = 0.0
         for q in sides:
             _, sxx, sxy, syy = second_moments(q)
-            ss += float(principal_axes(sxx, sxy, syy)[3])  # Σ squared distance to the line
-        r_lines = float(np.sqrt(ss / (len(sides[0]) + len(sides[1]))))
-        out[i] = r_lines <= tn.corner_model_ratio * circle_rms(np.vstack(sides))
+            line = float(principal_axes(sxx, sxy, syy)[3])  # Σ squared distance to the line
+            ss += min(line, len(q) * circle_rms(q) ** 2)
+        r_sides = float(np.sqrt(ss / (len(sides[0]) + len(sides[1]))))
+        out[i] = r_sides <= tn.corner_model_ratio * circle_rms(np.vstack(sides))
     return out
 
 
@@ -496,8 +511,10 @@ class _Others:
 
     ``geoms`` holds every contour's current geometry and is updated as contours are
     refined; the tree indexes them as they came in. A contour refined since lies within
-    ``margin`` of its input (no vertex moves farther than the band, and thinning keeps a
-    subset of the vertices), so its input's envelope grown by ``margin`` holds it: the
+    ``margin`` of its input, and :meth:`update` grows the margin to the farthest any
+    refined contour lies from its input (no vertex moves farther than the band, but a
+    chord split over a bend may rise farther), so its input's envelope grown by
+    ``margin`` holds it: the
     candidates of a query are the indexed envelopes meeting the query's envelope grown
     by ``margin``, and only those are tested exactly. A check then costs O(log K + its
     candidates), and the whole slice O(K log K) for K contours, where testing every
@@ -509,8 +526,18 @@ class _Others:
 
         self.geoms = np.empty(len(geoms), dtype=object)
         self.geoms[:] = geoms
-        self.tree = shapely.STRtree(self.geoms)
+        self.inputs = self.geoms.copy()
+        self.tree = shapely.STRtree(self.inputs)
         self.margin = float(margin)
+
+    def update(self, k: int, g) -> None:
+        """Contour k is g now: the margin grows to its farthest point from its input."""
+        import shapely
+
+        pts = shapely.points(shapely.get_coordinates(g))
+        far = float(shapely.distance(pts, self.inputs[k]).max())
+        self.margin = max(self.margin, far)
+        self.geoms[k] = g
 
     def touch(self, g, k: int) -> bool:
         """Whether g meets the current geometry of any contour other than k."""
@@ -576,7 +603,8 @@ def refine_contours(
         points they own) rather than vertex by vertex.
     pins : array_like of shape (K, 2), optional
         Points where the integration split a crossing (``Crossing.point``): a vertex
-        there is a corner, whatever its points say (:func:`_corners`).
+        within a band of one that turns by more than ``refine_corner_deg`` is a corner,
+        whatever its points say (:func:`_corners`).
     tuning : Tuning, optional
 
     Returns
@@ -602,7 +630,8 @@ def refine_contours(
     tn = tuning or Tuning()
     R, band = float(radius), float(band)
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    pin = np.asarray(pins, dtype=np.float64).reshape(-1, 2)
+    pin_xy = np.asarray(pins, dtype=np.float64).reshape(-1, 2)
+    pin = cKDTree(pin_xy) if len(pin_xy) else None
     if not contours or not len(pts) or R <= 0 or band <= 0:
         nv = sum(len(c.points) for c in contours)
         return RefineResult(list(contours), 0.0, 0, 0, nv, nv)
@@ -642,7 +671,7 @@ def refine_contours(
                 moved += len(p)
                 total += float(shapely.distance(shapely.points(p), shapely.LinearRing(q)).sum())
                 out.append(Contour(q, c.closed, c.depth, c.parent))
-                others.geoms[k] = shapely.LinearRing(q)
+                others.update(k, shapely.LinearRing(q))
                 nout += len(q)
             else:
                 kept += q is not None
@@ -650,7 +679,7 @@ def refine_contours(
                 nout += len(p)
             continue
         frames = _frames(p, c.closed)
-        corner = _corners(p, c.closed, frames[2], pts[mine], own_arc[mine], R, tn, pin)
+        corner = _corners(p, c.closed, frames[2], pts[mine], own_arc[mine], R, band, tn, pin)
         off = _offsets(p, c.closed, pts[mine], own_arc[mine], R, band, tn, frames, corner)
         sign = float(np.sign(signed_area(p))) if c.closed else 0.0
         tol = tn.refine_chord * band
@@ -677,7 +706,7 @@ def refine_contours(
                 kept += 1
         q = done if done is not None else _thin(q, c.closed, sign, others, k, tol, corner)
         out.append(c if q is p else Contour(q, c.closed, c.depth, c.parent))
-        others.geoms[k] = shapely.LinearRing(q) if c.closed else shapely.LineString(q)
+        others.update(k, shapely.LinearRing(q) if c.closed else shapely.LineString(q))
         nout += len(q)
     return RefineResult(out, total / max(nvert, 1), moved, kept, nvert, nout)
 
@@ -706,7 +735,7 @@ def _thin(
 
     back = q if fallback else None
     if tol <= 0 or len(q) < (5 if closed else 3):
-        return back if fallback or _valid(q, closed, sign, others, k) else None
+        return q if fallback or _valid(q, closed, sign, others, k) else None
     g = shapely.LinearRing(q) if closed else shapely.LineString(q)
     t = np.asarray(shapely.simplify(g, tol, preserve_topology=True).coords)
     if closed:

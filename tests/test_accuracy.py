@@ -88,11 +88,11 @@ def _miss(value, figure):
     "noise",
     [
         0.5,
-        _miss(1, "on / off 0.577"),
-        _miss(2, "on / off 0.652"),
+        _miss(1, "on / off 0.587"),
+        _miss(2, "on / off 0.682"),
         3,
         _miss(4, "on / off 0.518"),
-        _miss(6, "on / off 0.534"),
+        _miss(6, "on / off 0.549"),
     ],
 )
 def test_refined_mean_distance_at_most_half_the_unrefined(noise):
@@ -125,7 +125,7 @@ def test_refined_never_worse_than_unrefined(noise):
     "noise",
     [
         0.5,
-        _miss(1, "circle r = 10 -1.40 %"),
+        _miss(1, "circle r = 10 -2.13 %"),
         _miss(2, "circle r = 10 +3.94 %, blob r = 10 -1.74 %"),
         _miss(3, "circle r = 30 -1.37 %"),
     ],

@@ -160,6 +160,79 @@ def test_touching_check_sees_every_contour_as_refined_so_far():
     assert 0.2 < np.mean(answers) < 0.8  # both answers were exercised
 
 
+def test_touching_check_sees_a_contour_that_rose_past_the_margin():
+    # a chord split over a bend may rise farther from the input than a vertex may move:
+    # the margin grows to what a refined contour's farthest point is from its input, so
+    # a probe there still finds it
+    from ellipca_cli.refine import _Others
+
+    a = shapely.LinearRing([(0, 0), (10, 0), (10, 1), (0, 1)])
+    b = shapely.LinearRing([(20, 0), (30, 0), (30, 1), (20, 1)])
+    others = _Others([a, b], margin=2.0)
+    risen = shapely.LinearRing([(0, 0), (10, 0), (10, 1), (5, 6), (0, 1)])  # 5 above a
+    others.update(0, risen)
+    probe = shapely.LinearRing([(4, 5.5), (6, 5.5), (6, 8), (4, 8)])
+    assert others.margin >= 5.0 - 1e-9
+    assert others.touch(probe, 1)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_corner_where_two_arcs_meet_stays_sharp(seed):
+    # a lens: two arcs of radius 15 meeting at 74° tips, its points 0.3 outside the
+    # contour; each side is an arc (no line fits it), but two arcs are still a corner:
+    # the tips stay where they are while the sides move out
+    from ellipca_cli.geometry import densify
+
+    r, h = 15.0, 9.0
+    th = np.arccos(h / r)
+    t = np.linspace(-th, th, int(2 * th * r / 1.5) + 1)
+    a1 = np.column_stack([-h + r * np.cos(t), r * np.sin(t)])
+    a2 = np.column_stack([h - r * np.cos(t), -r * np.sin(t)])
+    lens = np.vstack([a1, a2[1:-1]])
+    rng = np.random.default_rng(seed)
+    d = densify(lens, closed=True, step=0.01)
+    pts = d[rng.integers(0, len(d) - 1, 1500)]
+    ang = rng.uniform(0, 2 * np.pi, len(pts))
+    pts = (
+        pts
+        + np.column_stack([np.cos(ang), np.sin(ang)]) * rng.uniform(-0.5, 0.5, len(pts))[:, None]
+    )
+    shrunk = shapely.Polygon(lens).buffer(-0.3, join_style="mitre")
+    contour = np.asarray(shrunk.exterior.coords)[:-1]
+    res = refine_contours([Contour(contour, True)], pts, radius=3.0, band=1.0)
+    out = res.contours[0].points
+    corners = np.asarray(shrunk.exterior.coords)[:-1]
+    tip_in = corners[np.argsort(np.abs(corners[:, 0]))[:2]]  # the shrunk lens's tips
+    for tip in tip_in:  # still vertices, where they were
+        assert float(np.hypot(*(out - tip).T).min()) <= 1e-9
+    assert res.moved > 0
+
+
+def test_a_chord_over_a_bend_is_split_on_an_open_curve_and_either_way_round():
+    # an open 270° arc of radius 10 traced by 7 vertices on it, and the same circle as a
+    # clockwise 9-gon: the split points lie on the circle (not reflected inside), the
+    # open curve's end vertices stay its ends
+    from ellipca_cli.refine import _subdivide
+
+    u = np.linspace(0.0, 2 * np.pi, 2000, endpoint=False)
+    sample = 10.0 * np.column_stack([np.cos(u), np.sin(u)])  # where the points are
+    t = np.linspace(0.0, 1.5 * np.pi, 7)
+    arc = 10.0 * np.column_stack([np.cos(t), np.sin(t)])
+    q, keep = _subdivide(arc, False, np.zeros(7, dtype=bool), 0.05, sample, 1.0)
+    assert len(q) > 7 and len(keep) == len(q) and not keep.any()
+    assert np.allclose(np.hypot(*q.T), 10.0, atol=0.02)
+    assert np.array_equal(q[0], arc[0]) and np.array_equal(q[-1], arc[-1])
+    a = -np.linspace(0.0, 2 * np.pi, 9, endpoint=False)  # clockwise
+    ring = 10.0 * np.column_stack([np.cos(a), np.sin(a)])
+    corner = np.zeros(9, dtype=bool)
+    corner[0] = True  # no edge at a corner is split
+    q, keep = _subdivide(ring, True, corner, 0.05, sample, 1.0)
+    assert len(q) > 9 and np.allclose(np.hypot(*q.T), 10.0, atol=1e-9)
+    i = int(np.flatnonzero(keep)[0])
+    assert np.array_equal(q[i], ring[0])
+    assert np.array_equal(q[i - 1], ring[-1]) and np.array_equal(q[(i + 1) % len(q)], ring[1])
+
+
 def test_refinement_is_on_by_default_and_can_be_turned_off():
     pts = _annulus(np.random.default_rng(9), 5.0, 0.3, 500)
     on = reconstruct_slice(pts, topology_params=TopologyParams(closed=True))

@@ -326,7 +326,6 @@ def test_three_crossing_curve_is_kept_at_4dn(seed):
 
 THREE_1DN_XFAIL = {
     (3,): _miss("3 loops unmatched, best IoU 0.41 (a crossing traced as a zig-zag)", "abf506e"),
-    (4,): _miss("2 loops unmatched, best IoU 0.57", "abf506e"),
 }
 
 
@@ -335,7 +334,8 @@ def test_three_crossing_curve_is_split_at_its_shallow_crossings_at_1dn(seed):
     # the crossings of THREE_CROSSINGS are shallow (about 30°): the bands overlap for a
     # support, and the tracer may leave a crossing on the other strand, tracing the curve
     # as one ring pinched at it (topology/pinches.py splits such a pinch). Seed 0 failed
-    # so before the pinches were split: 3 loops unmatched, best IoU 0.41
+    # so before the pinches were split: 3 loops unmatched, best IoU 0.41; seed 4 (2 loops
+    # unmatched, best IoU 0.57) until a pinch's branches were read along the polyline
     case, _, _ = _slice([THREE_CROSSINGS], seed, 1.0)
     _assert_right(_reconstruct(case.points), case, f"three-crossing curve at 1δn, seed {seed}")
 
