@@ -340,6 +340,18 @@ def test_three_crossing_curve_is_split_at_its_shallow_crossings_at_1dn(seed):
     _assert_right(_reconstruct(case.points), case, f"three-crossing curve at 1δn, seed {seed}")
 
 
+@pytest.mark.parametrize("seed", [31342, 555006])
+def test_a_shallow_crossing_passed_by_switching_strands_is_split(seed):
+    # bench/corpus.py's three-loop curve at 3-4 dn (seeds the pinch commit looked at): a
+    # crossing of about 25° traced by switching strands leaves one ring round a petal
+    # and the middle; the bands overlap along b / sin(θ/2) either side of the crossing,
+    # and the passes' closest approach lay 6 from where the strands meet, past the
+    # support the pinch's safety net allowed
+    case = C.tight_loops(seed)[1]
+    assert case.meta["shape"] == "three_loops"
+    _assert_right(_reconstruct(case.points), case, f"three loops, seed {seed}")
+
+
 # ---------------------------------------------------------------- tiny sections
 
 TINY_XFAIL = {

@@ -20,13 +20,16 @@ support or so: one or none in a window). It is a crossing when
   are a thin wall's two sides, a neck, a slot's walls);
 * each branch of one pass runs straight on into a branch of the *other*: the two
   branches' points lie within ``pinch_residual`` noise bands (RMS) of one line, the
-  strand;
+  strand, and the two strands meet near the pinch (within b / sin(θ/2) of it for
+  strands crossing at θ, where the bands overlap, at least ``pinch_window[0]`` R and at
+  most ``pinch_window[1]`` R);
 * the sector between each pass's own branches is outside by the even-odd parity of the
   two curves (where it is material, the crossing is already split the even-odd way:
   two rings touching, as a crossing of two nearly touching curves is resolved).
 
-The branches are then cut back to the window's start and joined at the strands'
-intersection, the crossing point, reconnected the even-odd way
+The branches are then cut back to the window's start (and by X's distance from the
+pinch further) and joined at the strands' intersection, the crossing point, reconnected
+the even-odd way
 (:func:`~ellipca_cli.topology.crossings.resolve_crossings` does the same for crossings
 the tracer did go through): each lobe becomes a ring of its own, sharp at the crossing.
 Pinches are split one at a time, each checked: one whose new branches would cross
@@ -180,9 +183,14 @@ def _evaluate(
     if max(rms_a, rms_b) > tn.pinch_residual * band:
         return None  # no straight strand runs through (within a band of one line)
     X = _intersect(ca, va, cb, vb)
-    if X is None or np.hypot(*(X - x0)) > r0:
-        # a safety net: straight strands through passes this close, turning as much,
-        # meet at the pinch; lines meeting elsewhere are a degenerate fit
+    # a safety net: straight strands through passes this close, turning as much, meet
+    # at the pinch; lines meeting elsewhere are a degenerate fit. Two bands a band wide
+    # crossing at θ overlap along b / sin(θ/2) either side of the crossing, and the
+    # passes' closest approach may lie anywhere on it: a shallow crossing's point is
+    # farther from it than a support (within the branch windows still)
+    half = 0.5 * math.asin(min(abs(_cross(va, vb)), 1.0))
+    reach = min(r1, max(r0, band / max(math.sin(half), 1e-12)))
+    if X is None or np.hypot(*(X - x0)) > reach:
         return None
     # already split the even-odd way (two rings touching, as a crossing of two curves
     # nearly touching is resolved): the sector between a pass's branches is material
@@ -199,13 +207,20 @@ def _evaluate(
 
 
 def _apply(curves: list[Curve], pin: _Pinch, r0: float, radius: float) -> list[Curve]:
-    """Cut the pinch's passes back to r0 from it and join them at X the even-odd way."""
+    """Cut the pinch's passes back from it and join them at X the even-odd way.
+
+    Each pass is cut back r0 along the curve beyond X's distance from the passes'
+    closest approach: at a shallow crossing X lies along the strands from it, and a
+    pass cut back r0 only would run on past X beside its own new branch.
+    """
+    x0 = 0.5 * (curves[pin.kp][0][pin.a] + curves[pin.kq][0][pin.b])
+    back = r0 + float(np.hypot(*(pin.X - x0)))
     cut: dict[int, tuple[np.ndarray, dict[int, int]]] = {}
     for br, (k, v) in enumerate(((pin.kp, pin.a), (pin.kq, pin.b))):
         p = curves[k][0]
         s, L = _arc(p)
         drop, put = cut.setdefault(k, (np.zeros(len(p), dtype=bool), {}))
-        drop |= ((s - s[v] + 0.5 * L) % L - 0.5 * L) ** 2 < r0 * r0
+        drop |= ((s - s[v] + 0.5 * L) % L - 0.5 * L) ** 2 < back * back
         put[v] = br
     new = list(curves)
     at: dict[int, int] = {}
