@@ -558,7 +558,12 @@ def _random_star(k):
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason=_miss("167 of 200 right (83.5 %)", "the end-step commit"),
+    reason=_miss(
+        "179 of 200 right (89.5 %; all 21 misses are IoU 0.82-0.90: acute corners cut "
+        "under noise up to a quarter of the feature, where R is a fifth of the polygon "
+        "and the corner sharpening's sides of 1-5 R do not fit)",
+        "ac9482b",
+    ),
 )
 def test_most_random_stars_with_corners_are_right():
     # the property's rate: what a user needs of random star polygons with corners,
