@@ -511,14 +511,13 @@ class _Others:
 
     ``geoms`` holds every contour's current geometry and is updated as contours are
     refined; the tree indexes them as they came in. A contour refined since lies within
-    ``margin`` of its input, and :meth:`update` grows the margin to the farthest any
-    refined contour lies from its input (no vertex moves farther than the band, but a
-    chord split over a bend may rise farther), so its input's envelope grown by
-    ``margin`` holds it: the
-    candidates of a query are the indexed envelopes meeting the query's envelope grown
-    by ``margin``, and only those are tested exactly. A check then costs O(log K + its
-    candidates), and the whole slice O(K log K) for K contours, where testing every
-    other contour cost O(K²).
+    ``margin`` of its input: :meth:`update` grows the margin to the farthest any refined
+    contour lies from its input (no vertex moves farther than the band, but a chord
+    split over a bend may rise farther), so its input's envelope grown by ``margin``
+    holds it. The candidates of a query are the indexed envelopes meeting the query's
+    envelope grown by ``margin``, and only those are tested exactly. A check then costs
+    O(log K + its candidates), and the whole slice O(K log K) for K contours, where
+    testing every other contour cost O(K²).
     """
 
     def __init__(self, geoms: list, margin: float) -> None:

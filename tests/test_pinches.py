@@ -97,6 +97,34 @@ def test_a_pinch_traced_with_a_vertex_every_support_or_two_is_split(step):
     assert not check_manifold([Contour(p, closed=True) for p, _ in out])
 
 
+def _bent_wall(bend, thickness, arm=30.0, step=0.5):
+    """A closed wall ``thickness`` thick along a spine bent by ``bend`` at its middle."""
+    u = np.array([np.cos(bend), np.sin(bend)])
+    s = np.arange(-arm, arm + 1e-9, step)[:, None]
+    spine = np.where(s < 0, s * np.array([1.0, 0.0]), s * u)
+    n = np.where(s < 0, np.array([0.0, 1.0]), np.array([-u[1], u[0]]))
+    n[np.abs(s[:, 0]) < 1e-9] = np.array([-np.sin(bend / 2), np.cos(bend / 2)]) / np.cos(bend / 2)
+    th = np.linspace(np.pi / 2, -np.pi / 2, 9)[1:-1, None]
+    right = spine[-1] + 0.5 * thickness * (np.cos(th) * u + np.sin(th) * np.array([-u[1], u[0]]))
+    left = spine[0] - 0.5 * thickness * (np.cos(th) * np.array([1.0, 0.0]) + np.sin(th) * [0, 1.0])
+    top, bot = spine + 0.5 * thickness * n, spine - 0.5 * thickness * n
+    return np.vstack([bot, right[::-1], top[::-1], left[::-1]])
+
+
+@pytest.mark.parametrize(
+    ("bend", "band"), [(45.0, 1.0), (20.0, 1.0), (10.0, 2.0), (20.0, 2.0), (30.0, 2.0)]
+)
+def test_a_bent_thin_wall_is_not_split_at_its_bend(bend, band):
+    # a closed wall 1.4 bands thick bent by a few tens of degrees: at the bend both
+    # sides turn, and each side runs on into the other side's far arm within a band of
+    # one line, as crossing strands do; but the sides keep their distance where crossing
+    # strands draw apart: one ring, as it came
+    ring = _place(_bent_wall(np.radians(bend), 1.4 * band))
+    assert shapely.LinearRing(ring).is_simple
+    out, n = split_pinches([(ring, True)], radius=R, band=band)
+    assert n == 0 and len(out) == 1
+
+
 def test_two_lobes_already_split_at_a_crossing_stay_as_they_are():
     # the even-odd resolution, as resolve_crossings leaves a crossing of two curves
     # nearly touching: two rings meeting at the crossing point

@@ -17,12 +17,15 @@ eighth of that span, not at its vertices (under heavy noise a trace has a vertex
 support or so: one or none in a window). It is a crossing when
 
 * each pass turns there by ``pinch_min_deg`` or more (two passes running straight on
-  are a thin wall's two sides, a neck, a slot's walls);
+  are a straight thin wall's two sides, a neck, a slot's walls);
 * each branch of one pass runs straight on into a branch of the *other*: the two
   branches' points lie within ``pinch_residual`` noise bands (RMS) of one line, the
   strand, and the two strands meet near the pinch (within b / sin(θ/2) of it for
   strands crossing at θ, where the bands overlap, at least ``pinch_window[0]`` R and at
   most ``pinch_window[1]`` R);
+* the strands part: each branch and the other pass's branch beside it draw apart going
+  out, at least half as fast as strands crossing at θ do (a thin wall's two sides bent
+  by θ turn and run on into each other's far arm as well, but keep their distance);
 * the sector between each pass's own branches is outside by the even-odd parity of the
   two curves (where it is material, the crossing is already split the even-odd way:
   two rings touching, as a crossing of two nearly touching curves is resolved).
@@ -102,6 +105,29 @@ def _line_rms(q: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     _, c, v = pca(q)
     n = np.array([-v[1], v[0]])
     return float(np.sqrt(np.mean(((q - c) @ n) ** 2))), c, v
+
+
+def _part(r1: tuple, r2: tuple, x0: np.ndarray, sin_half: float) -> bool:
+    """Whether two branches beside each other draw apart as crossing strands do.
+
+    Each branch's points are split at the median of their distance out along it from
+    the pinch x0; the distance between the two branches' outer halves (centroids) must
+    exceed that between their inner halves by at least half of 2 sin(θ/2) times how
+    much farther out the outer halves are (θ the strands' crossing angle).
+    """
+    halves = []
+    for v, q in (r1, r2):
+        t = (q - x0) @ v
+        cut = np.median(t)
+        inner, outer = q[t <= cut], q[t > cut]
+        if not len(inner) or not len(outer):
+            return False
+        halves.append(
+            (inner.mean(axis=0), outer.mean(axis=0), float(t[t > cut].mean() - t[t <= cut].mean()))
+        )
+    (i1, o1, d1), (i2, o2, d2) = halves
+    grow = float(np.hypot(*(o1 - o2)) - np.hypot(*(i1 - i2)))
+    return grow >= 0.5 * 2.0 * sin_half * 0.5 * (d1 + d2)
 
 
 def _intersect(c1, v1, c2, v2) -> np.ndarray | None:
@@ -192,6 +218,13 @@ def _evaluate(
     reach = min(r1, max(r0, band / max(math.sin(half), 1e-12)))
     if X is None or np.hypot(*(X - x0)) > reach:
         return None
+    # the strands part: each branch of P and the branch of Q beside it (on the same
+    # side of the pinch) draw apart as 2 sin(θ/2) of the way out, as crossing strands
+    # do, at least half that; a thin wall's two sides bent by θ turn and run straight on
+    # into each other's far arm just as well, but keep their distance
+    for h1, h2 in (("Pb", y), ("Pa", x)):
+        if not _part(rays[h1], rays[h2], x0, math.sin(half)):
+            return None
     # already split the even-odd way (two rings touching, as a crossing of two curves
     # nearly touching is resolved): the sector between a pass's branches is material
     # then, not the outside connected through the pinch. Both passes' sectors must be
@@ -209,18 +242,25 @@ def _evaluate(
 def _apply(curves: list[Curve], pin: _Pinch, r0: float, radius: float) -> list[Curve]:
     """Cut the pinch's passes back from it and join them at X the even-odd way.
 
-    Each pass is cut back r0 along the curve beyond X's distance from the passes'
-    closest approach: at a shallow crossing X lies along the strands from it, and a
-    pass cut back r0 only would run on past X beside its own new branch.
+    Each pass is cut back r0 along the curve either way, and on the side X lies on by
+    X's distance from the passes' closest approach further: at a shallow crossing X
+    lies along the strands from it, and a pass cut back r0 only would run on past X
+    beside its own new branch.
     """
     x0 = 0.5 * (curves[pin.kp][0][pin.a] + curves[pin.kq][0][pin.b])
-    back = r0 + float(np.hypot(*(pin.X - x0)))
+    extra = float(np.hypot(*(pin.X - x0)))
     cut: dict[int, tuple[np.ndarray, dict[int, int]]] = {}
     for br, (k, v) in enumerate(((pin.kp, pin.a), (pin.kq, pin.b))):
         p = curves[k][0]
         s, L = _arc(p)
         drop, put = cut.setdefault(k, (np.zeros(len(p), dtype=bool), {}))
-        drop |= ((s - s[v] + 0.5 * L) % L - 0.5 * L) ** 2 < back * back
+        off = (s - s[v] + 0.5 * L) % L - 0.5 * L  # signed arc offset from the pass
+        # the side X lies on: that of the pass's vertex nearest X, within reach
+        near = np.abs(off) <= r0 + extra
+        j = int(np.argmin(np.where(near, np.hypot(*(p - pin.X).T), np.inf)))
+        lo = -(r0 + extra) if off[j] < 0 else -r0
+        hi = r0 + extra if off[j] > 0 else r0
+        drop |= (off > lo) & (off < hi)
         put[v] = br
     new = list(curves)
     at: dict[int, int] = {}
