@@ -277,8 +277,8 @@ class Tuning:
         the curve, in R: the switched trace runs down the middle of both bands for
         about a support from the crossing. The strands' crossing point may lie from
         the first to the second of these from the pinch (b / sin(θ/2) between: where
-        bands crossing at θ overlap), and the passes are cut back the first, and on
-        the crossing's side by its distance further (1, 3).
+        bands crossing at θ overlap), and the passes are cut back the first and its
+        distance further (1, 3).
     pinch_residual : float
         ... when the branches of one pass run straight on into the other's: the points
         of each strand so found lie within this many noise bands (RMS) of one line (0.5).

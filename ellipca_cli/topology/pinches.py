@@ -242,25 +242,21 @@ def _evaluate(
 def _apply(curves: list[Curve], pin: _Pinch, r0: float, radius: float) -> list[Curve]:
     """Cut the pinch's passes back from it and join them at X the even-odd way.
 
-    Each pass is cut back r0 along the curve either way, and on the side X lies on by
-    X's distance from the passes' closest approach further: at a shallow crossing X
-    lies along the strands from it, and a pass cut back r0 only would run on past X
-    beside its own new branch.
+    Each pass is cut back along the curve, either way, r0 beyond X's distance from the
+    passes' closest approach: at a shallow crossing X lies along the strands from it,
+    and the switched passes run down the middle of both bands on both sides of it (a
+    pass cut back r0 only would run on past X beside its own new branch; cut back
+    that far on X's side only, it kept a wedge on the other: a three-loop curve's
+    petal at IoU 0.89).
     """
     x0 = 0.5 * (curves[pin.kp][0][pin.a] + curves[pin.kq][0][pin.b])
-    extra = float(np.hypot(*(pin.X - x0)))
+    back = r0 + float(np.hypot(*(pin.X - x0)))
     cut: dict[int, tuple[np.ndarray, dict[int, int]]] = {}
     for br, (k, v) in enumerate(((pin.kp, pin.a), (pin.kq, pin.b))):
         p = curves[k][0]
         s, L = _arc(p)
         drop, put = cut.setdefault(k, (np.zeros(len(p), dtype=bool), {}))
-        off = (s - s[v] + 0.5 * L) % L - 0.5 * L  # signed arc offset from the pass
-        # the side X lies on: that of the pass's vertex nearest X, within reach
-        near = np.abs(off) <= r0 + extra
-        j = int(np.argmin(np.where(near, np.hypot(*(p - pin.X).T), np.inf)))
-        lo = -(r0 + extra) if off[j] < 0 else -r0
-        hi = r0 + extra if off[j] > 0 else r0
-        drop |= (off > lo) & (off < hi)
+        drop |= ((s - s[v] + 0.5 * L) % L - 0.5 * L) ** 2 < back * back
         put[v] = br
     new = list(curves)
     at: dict[int, int] = {}
