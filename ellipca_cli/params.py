@@ -363,11 +363,11 @@ class Tuning:
     refine_corner_deg : float
         Refinement leaves a vertex that turns by more than this (degrees), and the
         vertices within R of it, where they are, when it is a corner: its points either
-        side lie on two lines rather than one circle (``corner_model_ratio``), or it is
-        where a crossing was split. The tracer's vertices half a support apart turn by
-        less than 30° on a bend it follows evenly; a few vertices a support apart round
-        a tight bend, sampled at random positions, turn by 45° and more, and are refined
-        (35.0).
+        side lie on two curves (a line or a circle each) rather than on one circle
+        (``corner_model_ratio``), or it is where a crossing was split. The tracer's
+        vertices half a support apart turn by less than 30° on a bend it follows
+        evenly; a few vertices a support apart round a tight bend, sampled at random
+        positions, turn by 45° and more, and are refined (35.0).
     refine_min_points : int
         Least number of owned points within R of a vertex for its parabola fit (three
         coefficients, twice over) (6).
