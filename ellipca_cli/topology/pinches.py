@@ -127,7 +127,8 @@ def _part(r1: tuple, r2: tuple, x0: np.ndarray, sin_half: float) -> bool:
         )
     (i1, o1, d1), (i2, o2, d2) = halves
     grow = float(np.hypot(*(o1 - o2)) - np.hypot(*(i1 - i2)))
-    return grow >= 0.5 * 2.0 * sin_half * 0.5 * (d1 + d2)
+    # half of 2 sin(θ/2) times the mean distance between the halves
+    return grow >= sin_half * 0.5 * (d1 + d2)
 
 
 def _intersect(c1, v1, c2, v2) -> np.ndarray | None:
