@@ -332,7 +332,13 @@ class Tuning:
         (both bridges overshoot by up to a support, so 1.5).
     mouth_min_run : float
         ... each such stretch at least this many sampling intervals long: shorter bare
-        stretches are the ordinary spacing between points (2.0).
+        stretches are the ordinary spacing between points (2.0), unless ...
+    mouth_wall_deg : float
+        ... the contour of one of the two stretches turns back there: a support on from
+        either end of its stretch it has gone the same way within this angle, away
+        from the other stretch. That contour runs up a slot's two walls from the slot's
+        end, which lies across the other contour's edge of a mouth narrower than two
+        spacings and two noise bands (45).
     thin_reach : float
         A curve left open as a sliver in closed mode is the middle of a thin section
         or slot; the points within this many noise bands of it (and nearer it than to
@@ -555,6 +561,7 @@ class Tuning:
     overlap_twin: float = 2.0
     mouth_reach: float = 1.5
     mouth_min_run: float = 2.0
+    mouth_wall_deg: float = 45.0
     thin_reach: float = 2.0
     thin_max_gap: float = 4.0
     thin_min_half: float = 0.5

@@ -1,6 +1,7 @@
 """A slot traced across its mouth and closed off as a hole opens again (closed mode)."""
 
 import numpy as np
+import pytest
 import shapely
 
 from ellipca_cli.topology.mouths import open_mouths
@@ -55,4 +56,79 @@ def test_contours_with_every_stretch_sampled_are_left_alone():
     pts = np.vstack([_edges(SQUARE), _edges(inner)])
     curves = [(SQUARE, True), (inner, True)]
     out, n = open_mouths(curves, pts, radius=2.0, band=0.3, delta=0.25)
+    assert n == 0 and out is curves
+
+
+def _random_boundary(geom, spacing, hw, rng):
+    """Points at uniformly random positions along geom's boundary, jittered within hw."""
+    line = geom.boundary
+    s = np.sort(rng.uniform(0.0, line.length, int(line.length / spacing)))
+    p = shapely.get_coordinates(shapely.line_interpolate_point(line, s))
+    return p + rng.uniform(-hw, hw, p.shape)
+
+
+def _circle(r, n=400):
+    t = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    return np.column_stack([r * np.cos(t), r * np.sin(t)])
+
+
+def test_a_slot_reaching_a_hole_through_a_mouth_narrower_than_the_spacing_opens_into_it():
+    # a split ring (annulus 10–20 cut through by a slot 1.6 wide): the outline ran in along
+    # both walls and turned back just short of the hole, whose ring ran on across the
+    # slot's mouth. Either mouth is bare for under 1 (two spacings, the ordinary
+    # gap between points), but the outline turns back there, up the walls
+    truth = shapely.Polygon(_circle(20.0), [_circle(10.0)]).difference(
+        shapely.box(-0.8, 0.0, 0.8, 21.0)
+    )
+    rng = np.random.default_rng(7)
+    pts = _random_boundary(truth, 0.6, 0.2, rng)
+    arc = _circle(20.0, 800)
+    arc = arc[(arc[:, 1] <= 0) | (np.abs(arc[:, 0]) > 0.8)]
+    start = int(np.argmax((arc[:, 1] > 0) & (arc[:, 0] < 0)))  # the arc's end left of the slot
+    arc = np.roll(arc, -start, axis=0)
+    y0 = float(np.sqrt(400.0 - 0.64))
+    walls = [[-0.8, y0], [-0.8, 10.6], [0.8, 10.6], [0.8, y0]]
+    outline = np.vstack([arc[::-1], walls]) if arc[0, 0] > 0 else np.vstack([arc, walls[::-1]])
+    outline = outline[::-1] if shapely.LinearRing(outline).is_ccw else outline
+    assert shapely.Polygon(outline).is_valid
+    curves = [(outline, True), (_circle(10.0, 200), True)]
+    out, n = open_mouths(curves, pts, radius=3.0, band=0.5, delta=0.6)
+    assert n >= 1 and len(out) == 1, "one C-shaped contour, no hole"
+    reg = _region(out)
+    assert not reg.contains(shapely.Point(0.0, 10.3)), "the slot runs into the hole"
+    iou = reg.intersection(truth).area / reg.union(truth).area
+    assert iou >= 0.97, f"IoU {iou:.3f} with the split ring"
+
+
+def _tube(spacing, gap, rng):
+    """A tube wall (rings of radius 10 and 8.8) sampled every ``spacing`` (give or take a
+    third), with a gap ``gap`` long atop both rings."""
+    pts = []
+    for r in (10.0, 8.8):
+        n = int(2.0 * np.pi * r / spacing)
+        t = (np.arange(n) + rng.uniform(-0.3, 0.3, n)) * 2.0 * np.pi / n
+        t = t[np.abs(np.angle(np.exp(1j * (t - np.pi / 2)))) * r > gap / 2]
+        p = np.column_stack([r * np.cos(t), r * np.sin(t)])
+        pts.append(p + rng.uniform(-0.2, 0.2, p.shape))
+    return [(_circle(10.0), True), (_circle(8.8), True)], np.vstack(pts)
+
+
+def test_a_thin_wall_with_short_gaps_side_by_side_stays_whole():
+    # a tube wall 1.2 thick (over two bands) whose rings both have a gap of 0.9 at the
+    # same place, bare for about 0.4 (under two spacings): neither ring turns back there
+    curves, pts = _tube(0.3, 0.9, np.random.default_rng(8))
+    out, n = open_mouths(curves, pts, radius=3.0, band=0.5, delta=0.3)
+    assert n == 0 and out is curves
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured on the mouth-wall commit: 1 or more strips cut. Gaps over two "
+    "spacings long side by side on both sides of a wall thinner than two spacings look "
+    "like a mouth (both stretches bare, nothing between, the short sides too short to "
+    "sample)",
+)
+def test_a_thin_wall_with_long_gaps_side_by_side_stays_whole():
+    curves, pts = _tube(0.3, 2.4, np.random.default_rng(8))
+    out, n = open_mouths(curves, pts, radius=3.0, band=0.5, delta=0.3)
     assert n == 0 and out is curves

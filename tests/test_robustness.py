@@ -286,6 +286,16 @@ def test_narrow_slot_walls_stay_separate(width, seed):
     )
 
 
+@pytest.mark.parametrize(("seed", "index"), [(31339, 2), (31344, 2), (31354, 2), (555006, 1)])
+def test_a_slot_mouth_narrower_than_two_spacings_opens(seed, index):
+    # bench/corpus.py's split rings and combs with slots 2.3-4.6 wide (seeds the mouth-wall
+    # commit looked at, each wrong before it): the mouth is bare for less than two
+    # spacings, but the contour on one side turns back there up the slot's walls
+    case = C.slots(seed)[index]
+    assert case.meta["shape"] in ("split_ring", "comb")
+    _assert_right(_reconstruct(case.points), case, f"{case.meta['shape']}, seed {seed}")
+
+
 # ---------------------------------------------------------------- tight loops
 
 LOOP_HW = 4.0  # 4 δn: noise half-width 4 mean spacings
@@ -394,9 +404,6 @@ MESH_XFAIL = {
     ("cad", "slotted_plate", "surface", 0): _miss("1 of 10 slabs wrong (slab 9)", "the tee commit"),
     ("cad", "slotted_plate", "surface", 1): _miss(
         "2 of 11 slabs wrong (slabs 0, 7)", "the tee commit"
-    ),
-    ("cad", "slotted_plate", "vertices", 0): _miss(
-        "1 of 11 slabs wrong (slab 11)", "the tee commit"
     ),
 }
 

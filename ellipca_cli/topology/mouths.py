@@ -12,10 +12,20 @@ unsupported stretches of different contours face each other within ``mouth_reach
 supports, the strip between them holds no point and the walls run through it, the
 strip is cut out of the material, and the hole opens into the slot it is.
 
+A mouth narrower than two spacings and two noise bands leaves only a short bare
+stretch, as long as the ordinary gaps between points (a split ring's slot, traced as
+the outline running in along the walls and turning back just short of the hole, whose
+ring runs on across its mouth). Such a pair counts where one of the two contours turns
+back there (``mouth_wall_deg``): a support on from either end of its bare stretch it
+has gone the same way, away from the other stretch, up the slot's two walls. Two
+contours that merely pass each other run on both ways.
+
 A thin-walled part whose wall is cut through by a gap of the sample and by a cross
 wall at the same place would look the same: gaps of several spacings on both sides
 of the wall within one support, with sampled walls at both ends (BENCHMARKS §8
-measures the net effect).
+measures the net effect). A wall thinner than two spacings, whose short sides are too
+short to be sampled, is cut where gaps over two spacings long lie side by side on
+both its sides (tests/test_mouths.py keeps that as a strict xfail).
 O(M log M) in the contours' vertices to find the unsupported stretches (a k-d tree of
 the points); each candidate strip then tests the points near it, and the overlay is
 shapely's.
@@ -94,7 +104,8 @@ def open_mouths(
     tree = cKDTree(pts)
     step = 0.5 * band
     min_run = tn.mouth_min_run * delta
-    runs = []  # (ring index, LineString of an unsupported stretch)
+    cos_wall = np.cos(np.radians(tn.mouth_wall_deg))
+    runs = []  # (ring index, LineString of an unsupported stretch, long, (ring, ends))
     for r, (_, p) in enumerate(rings):
         d = densify(p, closed=True, step=step)
         dist, _ = tree.query(d, k=1)
@@ -105,24 +116,48 @@ def open_mouths(
         s = int(np.argmin(bare))
         b = np.roll(bare, -s)
         q = np.roll(d, -s, axis=0)
+        m = len(q)
         edges = np.flatnonzero(np.diff(b.astype(np.int8)))
         for a, z in zip(edges[::2] + 1, edges[1::2] + 1, strict=False):
             seg = q[max(a - 1, 0) : z + 1]
-            if len(seg) >= 2 and (z - a) * step >= min_run:
-                runs.append((r, shapely.LineString(seg)))
+            if len(seg) >= 2:
+                long = (z - a) * step >= min_run
+                runs.append((r, shapely.LineString(seg), long, (q, max(a - 1, 0), min(z, m - 1))))
     if len(runs) < 2:
         return curves, 0
-    material = even_odd_region([p for _, p in rings])
     reach = tn.mouth_reach * radius
-    index = shapely.STRtree([g for _, g in runs])
+    # a ring's way on from a stretch's end: the first of its next samples (over up to
+    # 4 supports of arc) a support away
+    ahead = int(np.ceil(4.0 * radius / step))
+    ways: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def turns_back(k: int, other: object) -> bool:
+        if k not in ways:
+            q, a0, z0 = runs[k][3]
+            on = np.arange(1, min(ahead, len(q) // 2) + 1)
+            ways[k] = (
+                _away(q[(a0 - on) % len(q)], q[a0], radius),
+                _away(q[(z0 + on) % len(q)], q[z0], radius),
+            )
+        return _turns_back(runs[k][1], other, ways[k], cos_wall)
+
+    index = shapely.STRtree([g for _, g, _, _ in runs])
+    material = grown = None
     strips = []
-    for a, (ra, ga) in enumerate(runs):
+    for a, (ra, ga, long_a, _) in enumerate(runs):
         for b in index.query(ga, predicate="dwithin", distance=reach).tolist():
-            rb, gb = runs[b]
+            rb, gb, long_b, _ = runs[b]
             if b <= a or rb == ra:
                 continue
+            if not (long_a and long_b) and not (turns_back(a, gb) or turns_back(b, ga)):
+                # a short bare stretch is the ordinary spacing between points, unless one
+                # contour turns back there: the end of a slot whose walls it runs along
+                continue
+            if material is None:
+                material = even_odd_region([p for _, p in rings])
+                grown = material.buffer(band)
             strip = shapely.convex_hull(shapely.union(ga, gb))
-            if strip.area <= 0 or not material.buffer(band).contains(strip):
+            if strip.area <= 0 or not grown.contains(strip):
                 continue
             # nothing between the two stretches: no point farther than the band from both
             near = tree.query_ball_point(
@@ -154,8 +189,33 @@ def open_mouths(
     if not strips:
         return curves, 0
     cut = shapely.union_all(strips)
-    material = shapely.difference(material, cut)
-    return replace_by_region(curves, material, cut.buffer(band)), len(strips)
+    touched = cut.buffer(band)
+    # a scrap of the strip's material left between two strips goes with them
+    material = shapely.multipolygons(
+        [g for g in shapely.get_parts(shapely.difference(material, cut)) if not touched.contains(g)]
+    )
+    return replace_by_region(curves, material, touched), len(strips)
+
+
+def _away(path: np.ndarray, start: np.ndarray, radius: float) -> np.ndarray:
+    """Return the vector from ``start`` to the first point of ``path`` ``radius`` or more away."""
+    far = np.flatnonzero(np.hypot(*(path - start).T) >= radius)
+    return path[far[0]] - start if len(far) else np.zeros(2)
+
+
+def _turns_back(g: object, other: object, out: tuple, cos_wall: float) -> bool:
+    """Whether the ring of stretch g leaves both its ends the same way, away from ``other``.
+
+    ``out`` are the vectors from g's ends to where its ring is a support away. At
+    the end of a slot the ring runs back up both walls side by side, away from the edge
+    across the slot's end; a ring that merely passes by runs on either way.
+    """
+    u, v = out
+    nu, nv = float(np.hypot(*u)), float(np.hypot(*v))
+    if nu == 0 or nv == 0 or float(np.dot(u, v)) < cos_wall * nu * nv:
+        return False
+    c = np.asarray(g.centroid.coords[0]) - np.asarray(other.centroid.coords[0])
+    return float(np.dot(u, c)) > 0 and float(np.dot(v, c)) > 0
 
 
 def _sampled(a: np.ndarray, b: np.ndarray, tree: cKDTree, band: float, delta: float) -> bool:
