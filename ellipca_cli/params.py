@@ -516,6 +516,13 @@ class Tuning:
     small_keep : float
         A loop kept clear of the other curves must keep this fraction of its ellipse's
         area; less means it belongs to them (0.6).
+    small_dot_bands : float
+        A cluster whose points all lie within this many noise bands of its centroid is
+        a section smaller than the noise (the tip of an antenna in a slab of a scan):
+        its ellipse is that of its points' spread, with no noise taken off, which would
+        leave nothing or a stroke. Only a cluster no wider than half the empty space
+        round it, beside other points, is such a dot: in a slice of a dozen scattered
+        points, the noise estimate is their spread (2.0).
 
     Closed mode: a coarser scale
 
@@ -604,6 +611,7 @@ class Tuning:
     small_min_aspect: float = 0.2
     small_min_sectors: int = 9
     small_keep: float = 0.6
+    small_dot_bands: float = 2.0
     coarse_factors: tuple[float, ...] = (1.5, 3.0, 6.0, 12.0, 24.0, 48.0)
     coarse_max_radius: float = 0.25
     shallow_crossing_deg: float = 30.0

@@ -456,6 +456,34 @@ def test_a_compact_cluster_beside_a_normal_curve_is_not_dropped():
 
 
 @pytest.mark.parametrize("seed", range(3))
+def test_two_specks_smaller_than_the_noise_get_a_loop_each_not_the_jump_between(seed):
+    # the tips of an ant's antennae in a slab of a scan: 10 points each within 0.4 of
+    # their centre, noise 0.2, 9 apart, and the trace's jump from one to the other
+    rng = np.random.default_rng([64, seed])
+    centres = np.array([[-4.5, 7.3], [4.5, 7.2]])
+    pts = np.vstack([c + rng.uniform(-0.3, 0.3, (10, 2)) for c in centres])
+    jump = (np.array([[-4.6, 7.3], [0.0, 7.3], [4.9, 7.2]]), False)
+    out, added = fit_small_sections([jump], pts, radius=0.85, noise=0.2, band=0.4)
+    assert added == 2 and len(out) == 2 and all(c for _, c in out), "two loops, no jump"
+    for c in centres:
+        loops = [shapely.Polygon(p) for p, _ in out]
+        loop = next(g for g in loops if g.contains(shapely.Point(c)))
+        assert loop.area <= np.pi * 0.6**2, "a loop the size of its speck"
+
+
+def test_a_ring_through_two_compact_arcs_of_one_section_is_kept():
+    # a hole whose sample has gaps at both sides: linked at one support its two arcs are
+    # two compact clusters, but the traced ring runs through both, and it is kept
+    rng = np.random.default_rng(65)
+    hole = _circle(7.0, 2000)
+    arcs = [_circle(7.0, 500, t0, t0 + 2.2) for t0 in (0.47, 0.47 + np.pi)]
+    pts = _sample([(a, False) for a in arcs], rng, hw=0.2, spacing=0.6)
+    traced = (_trace(hole, rng, closed=True), True)
+    out, added = fit_small_sections([traced], pts, radius=3.2, noise=0.2, band=0.4)
+    assert added == 0 and len(out) == 1 and out[0][0] is traced[0]
+
+
+@pytest.mark.parametrize("seed", range(3))
 def test_a_short_stroke_of_points_gets_no_ellipse(seed):
     rng = np.random.default_rng([63, seed])
     stroke = np.array([[0.0, 0.0], [10.0, 0.0]])

@@ -13,14 +13,16 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..geometry import near_curves
+from ..geometry import densify, near_curves
 from ..params import Tuning
 from .curves import Curve
 
 __all__ = ["fit_small_sections"]
 
 
-def _ellipse(sub: np.ndarray, noise: float, tn: Tuning) -> np.ndarray | None:
+def _ellipse(
+    sub: np.ndarray, noise: float, tn: Tuning, dot: float | None = None
+) -> np.ndarray | None:
     """Fit a closed 24-gon on the ellipse through a small cluster (None: a stroke, not a loop).
 
     Three candidates, and the one nearest the points (median distance) wins: the direct
@@ -41,7 +43,11 @@ def _ellipse(sub: np.ndarray, noise: float, tn: Tuning) -> np.ndarray | None:
     # loft tiles from there; the closed form gives the same ring from another vertex,
     # which moved the hand mesh's volume by 1.4e-5 (kept as it is, to change no output)
     lam, vec = np.linalg.eigh(d.T @ d / len(sub))  # ascending: minor axis first
-    ab = np.sqrt(np.maximum(2.0 * (lam - noise * noise / 3.0), 0.0))
+    if dot is not None and float(np.hypot(*d.T).max()) <= dot:
+        # a section smaller than the noise: the points' own spread is all there is
+        ab = np.sqrt(2.0 * np.maximum(lam, 0.0))
+    else:
+        ab = np.sqrt(np.maximum(2.0 * (lam - noise * noise / 3.0), 0.0))
     if ab[1] <= 0 or ab[0] < tn.small_min_aspect * ab[1]:
         return None
     th = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
@@ -114,38 +120,55 @@ def _fit_circle(x: np.ndarray, th: np.ndarray) -> np.ndarray | None:
     return vals[:2] + vals[2] * np.column_stack([np.cos(th), np.sin(th)])
 
 
-def _components(pts: np.ndarray, link: float) -> tuple[np.ndarray, int, np.ndarray]:
-    """Points in lexicographic order, and their connected components at distance link.
+def _components(pts: np.ndarray, link: float) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
+    """Points in lexicographic order, their components at distance link, and the order.
 
-    The order makes the clusters' order (and so which fitted loop is placed first)
-    independent of the input's order.
+    The order (indices into ``pts``) makes the clusters' order (and so which fitted
+    loop is placed first) independent of the input's order.
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+    order = np.lexsort((pts[:, 1], pts[:, 0]))
+    pts = pts[order]
     pairs = cKDTree(pts).query_pairs(link, output_type="ndarray")
     n = len(pts)
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     ncomp, lab = connected_components(graph, directed=False)
-    return pts, ncomp, lab
+    return pts, ncomp, lab, order
 
 
-def _compact_loops(pts: np.ndarray, link: float, R: float, noise: float, tn: Tuning):
+def _compact_loops(
+    pts: np.ndarray, link: float, R: float, noise: float, tn: Tuning, *, isolated: bool = False
+):
     """Yield (points, fitted loop) of each cluster at distance ``link`` that is compact.
 
-    Compact: at least ``small_min_points`` points, all within ``small_extent`` R of
-    their centroid, and not a stroke (:func:`_ellipse` gives a loop).
+    Compact: all its points within ``small_extent`` R of their centroid. A loop is
+    fitted where it has at least ``small_min_points`` points and is not a stroke
+    (:func:`_ellipse` gives a loop). Clusters of the whole sample (``isolated``) may
+    be dots, and the other compact clusters are yielded too, with None. A dot is a
+    section smaller than the noise (within ``small_dot_bands`` bands of its centroid):
+    it is told from noise only by lying apart, so it must be no wider than half the
+    empty space round it, and other points must be there to show it. The third item is
+    the cluster's indices into ``pts``.
     """
-    pts, ncomp, lab = _components(pts, link)
-    sizes = np.bincount(lab, minlength=ncomp)
-    for c in np.flatnonzero(sizes >= tn.small_min_points).tolist():
+    pts, ncomp, lab, order = _components(pts, link)
+    tree = cKDTree(pts) if isolated and ncomp > 1 else None
+    for c in range(ncomp):
         sub = pts[lab == c]
-        if float(np.hypot(*(sub - sub.mean(axis=0)).T).max()) > tn.small_extent * R:
+        extent = float(np.hypot(*(sub - sub.mean(axis=0)).T).max())
+        if extent > tn.small_extent * R:
             continue
-        ell = _ellipse(sub, noise, tn)
-        if ell is not None:
-            yield sub, ell
+        dot = None
+        if tree is not None and len(sub) >= tn.small_min_points:
+            # the nearest point of another cluster: among each point's len(sub) + 1
+            # nearest, the cluster holding only len(sub)
+            dist, nb = tree.query(sub, k=len(sub) + 1)
+            apart = float(dist[lab[nb] != c].min())
+            dot = min(tn.small_dot_bands * 2.0 * noise, 0.5 * apart)
+        ell = _ellipse(sub, noise, tn, dot) if len(sub) >= tn.small_min_points else None
+        if ell is not None or isolated:
+            yield sub, ell, order[lab == c]
 
 
 def fit_small_sections(
@@ -208,12 +231,33 @@ def fit_small_sections(
     # the support can tell apart anyway
     out = list(curves)
     added = 0
-    for sub, ell in _compact_loops(pts, R, R, noise, tn):
+    compact = list(_compact_loops(pts, R, R, noise, tn, isolated=True))
+    loops = [(sub, ell) for sub, ell, _ in compact if ell is not None]
+    if not loops:
+        return _unexplained(out, pts, R, band, noise, tn)
+    # an open curve near no point but the compact clusters' (a trace that jumped from
+    # one to the next across the empty space between them) is the trace's attempt at
+    # them
+    hit = np.zeros(len(pts), dtype=bool)
+    for _, _, members in compact:
+        hit[members] = True
+    rest = cKDTree(pts[~hit]) if (~hit).any() else None
+
+    def attempt(p: np.ndarray, closed: bool) -> bool:
+        if closed:
+            return False  # a ring through several clusters is a section of its own
+        if rest is None:
+            return True
+        d = densify(p, closed=False, step=0.5 * R)
+        return not np.isfinite(rest.query(d, distance_upper_bound=R)[0]).any()
+
+    fitted: set[int] = set()  # the loops placed so far are no attempts at the next
+    for sub, ell in loops:
         hull = shapely.MultiPoint(sub).convex_hull.buffer(R)
         keep, clash = [], False
         for p, cl in out:
             g = shapely.LinearRing(p) if cl and len(p) >= 3 else shapely.LineString(p)
-            if hull.covers(g):
+            if hull.covers(g) or (id(p) not in fitted and g.intersects(hull) and attempt(p, cl)):
                 continue  # the trace's own attempt at this cluster
             if g.intersects(shapely.Polygon(ell)):
                 clash = True  # another curve runs through: not an isolated section
@@ -222,11 +266,19 @@ def fit_small_sections(
         if clash:
             continue
         out = [*keep, (ell, True)]
+        fitted.add(id(ell))
         added += 1
-    if band is not None and out:
-        out, n_loops = _unexplained_loops(out, pts, R, band, noise, tn)
-        added += n_loops
-    return out, added
+    out, n_loops = _unexplained(out, pts, R, band, noise, tn)
+    return out, added + n_loops
+
+
+def _unexplained(
+    curves: list[Curve], pts: np.ndarray, R: float, band: float | None, noise: float, tn: Tuning
+) -> tuple[list[Curve], int]:
+    """:func:`_unexplained_loops` where ``band`` is given and there are curves."""
+    if band is None or not curves:
+        return curves, 0
+    return _unexplained_loops(curves, pts, R, band, noise, tn)
 
 
 def _unexplained_loops(
@@ -250,7 +302,7 @@ def _unexplained_loops(
         return curves, 0
     out = list(curves)
     added = 0
-    for sub, ell in _compact_loops(q, 0.5 * R, R, noise, tn):
+    for sub, ell, _ in _compact_loops(q, 0.5 * R, R, noise, tn):
         poly = shapely.Polygon(ell)
         # a ring, not a scatter: points near the ellipse, all round it
         ring = shapely.LinearRing(ell)
