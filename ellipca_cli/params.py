@@ -336,9 +336,15 @@ class Tuning:
     mouth_wall_deg : float
         ... the contour of one of the two stretches turns back there: a support on from
         either end of its stretch it has gone the same way within this angle, away
-        from the other stretch. That contour runs up a slot's two walls from the slot's
-        end, which lies across the other contour's edge of a mouth narrower than two
-        spacings and two noise bands (45).
+        from the other stretch, which lies between those two ways' lines. That contour
+        runs up a slot's two walls from the slot's end, which lies across the other
+        contour's edge of a mouth narrower than two spacings and two noise bands. On
+        the corpus's split rings the traced walls left 23–30° apart, and rings passing
+        by 100° or more apart (45).
+    mouth_wall_arc : float
+        ... where its ring is a support away, searched over this many supports of arc
+        from the stretch's end: a U-turn round a slot's end takes about π/2 of them,
+        and the search stays linear in the ring's length (4.0).
     thin_reach : float
         A curve left open as a sliver in closed mode is the middle of a thin section
         or slot; the points within this many noise bands of it (and nearer it than to
@@ -520,9 +526,12 @@ class Tuning:
         A cluster whose points all lie within this many noise bands of its centroid is
         a section smaller than the noise (the tip of an antenna in a slab of a scan):
         its ellipse is that of its points' spread, with no noise taken off, which would
-        leave nothing or a stroke. Only a cluster no wider than half the empty space
-        round it, beside other points, is such a dot: in a slice of a dozen scattered
-        points, the noise estimate is their spread (2.0).
+        leave nothing or a stroke. A noise band here is twice the noise half-width (2.0).
+    small_dot_apart : float
+        ... and no wider than this fraction of the empty space round it (to the nearest
+        point of another cluster), beside other points: in a slice of a dozen
+        scattered points, the noise estimate is their spread, and the whole slice
+        would be one dot (0.5).
 
     Closed mode: a coarser scale
 
@@ -569,6 +578,7 @@ class Tuning:
     mouth_reach: float = 1.5
     mouth_min_run: float = 2.0
     mouth_wall_deg: float = 45.0
+    mouth_wall_arc: float = 4.0
     thin_reach: float = 2.0
     thin_max_gap: float = 4.0
     thin_min_half: float = 0.5
@@ -612,6 +622,7 @@ class Tuning:
     small_min_sectors: int = 9
     small_keep: float = 0.6
     small_dot_bands: float = 2.0
+    small_dot_apart: float = 0.5
     coarse_factors: tuple[float, ...] = (1.5, 3.0, 6.0, 12.0, 24.0, 48.0)
     coarse_max_radius: float = 0.25
     shallow_crossing_deg: float = 30.0

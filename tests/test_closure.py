@@ -483,6 +483,19 @@ def test_a_ring_through_two_compact_arcs_of_one_section_is_kept():
     assert added == 0 and len(out) == 1 and out[0][0] is traced[0]
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_an_open_curve_through_two_compact_arcs_is_kept(seed):
+    # an open C (radius 7, 5.2 rad) whose sample falls into two arcs of 2.2 rad with a
+    # gap between them, each compact at one support: the traced curve runs along both
+    # and is no jump between specks (it was replaced by two ellipses)
+    rng = np.random.default_rng([66, seed])
+    arcs = [_circle(7.0, 500, t0, t0 + 2.2) for t0 in (0.0, 3.0)]
+    pts = _sample([(a, False) for a in arcs], rng, hw=0.2, spacing=0.6)
+    traced = (_trace(_circle(7.0, 2000, 0.0, 5.2, endpoint=True), rng), False)
+    out, added = fit_small_sections([traced], pts, radius=3.2, noise=0.2, band=0.4)
+    assert added == 0 and len(out) == 1 and out[0][0] is traced[0]
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_a_short_stroke_of_points_gets_no_ellipse(seed):
     rng = np.random.default_rng([63, seed])

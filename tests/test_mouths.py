@@ -113,10 +113,12 @@ def _tube(spacing, gap, rng):
     return [(_circle(10.0), True), (_circle(8.8), True)], np.vstack(pts)
 
 
-def test_a_thin_wall_with_short_gaps_side_by_side_stays_whole():
+@pytest.mark.parametrize("seed", range(20))
+def test_a_thin_wall_with_short_gaps_side_by_side_stays_whole(seed):
     # a tube wall 1.2 thick (over two bands) whose rings both have a gap of 0.9 at the
     # same place, bare for about 0.4 (under two spacings): neither ring turns back there
-    curves, pts = _tube(0.3, 0.9, np.random.default_rng(8))
+    # (with any short pair counted, 10 of these 20 seeds were cut)
+    curves, pts = _tube(0.3, 0.9, np.random.default_rng([8, seed]))
     out, n = open_mouths(curves, pts, radius=3.0, band=0.5, delta=0.3)
     assert n == 0 and out is curves
 
@@ -124,11 +126,85 @@ def test_a_thin_wall_with_short_gaps_side_by_side_stays_whole():
 @pytest.mark.xfail(
     strict=True,
     reason="measured on the mouth-wall commit: 1 or more strips cut. Gaps over two "
-    "spacings long side by side on both sides of a wall thinner than two spacings look "
-    "like a mouth (both stretches bare, nothing between, the short sides too short to "
-    "sample)",
+    "spacings long side by side on both sides of a wall 2.4 bands thick look like a "
+    "mouth: both stretches bare, nothing between, and the short sides across the wall "
+    "count as sampled, their ends lying on the sampled rings",
 )
 def test_a_thin_wall_with_long_gaps_side_by_side_stays_whole():
     curves, pts = _tube(0.3, 2.4, np.random.default_rng(8))
     out, n = open_mouths(curves, pts, radius=3.0, band=0.5, delta=0.3)
     assert n == 0 and out is curves
+
+
+def test_a_bare_stretch_through_the_rings_first_vertex_counts():
+    # the first test's square, its vertex list starting in the mouth: the mouth's bare
+    # stretch runs through the ring's first vertex (it was dropped, so the slot stayed a
+    # hole whichever way round the list started there)
+    square = np.array([[10.0, 20], [0, 20], [0, 0], [20, 0], [20, 20]])
+    hole = np.array([[9.0, 8], [11, 8], [11, 18.5], [9, 18.5]])
+    pts = _edges(SQUARE)
+    pts = pts[~((pts[:, 1] == 20) & (pts[:, 0] > 8.5) & (pts[:, 0] < 11.5))]
+    walls = [((9.0, 8), (9.0, 20)), ((11.0, 8), (11.0, 20)), ((9.0, 8), (11.0, 8))]
+    pts = np.vstack([pts] + [np.add(a, T * np.subtract(b, a)) for a, b in walls])
+    out, n = open_mouths([(square, True), (hole, True)], pts, radius=2.0, band=0.3, delta=0.25)
+    assert n == 1 and len(out) == 1
+
+
+def test_a_cut_that_would_leave_no_material_is_refused():
+    # a 4 x 4 square round a 2 x 2 hole, sampled at its corners only: every stretch is
+    # bare, and the strips between them cover all the material (which raised, then
+    # deleted the section)
+    outer = np.array([[0.0, 0], [4, 0], [4, 4], [0, 4]])
+    hole = np.array([[1.0, 1], [3, 1], [3, 3], [1, 3]])
+    curves = [(outer, True), (hole, True)]
+    out, n = open_mouths(curves, np.vstack([outer, hole]), radius=2.0, band=0.5, delta=0.5)
+    assert n == 0 and out is curves
+
+
+def _split_ring(rng, wall=None):
+    """A split ring (annulus 10-20, slot 1.6 wide) at random positions, traced as the
+    outline running in along the slot's walls and turning back just short of the hole
+    (0.6 short; with ``wall``, the slot is blind and ends that far short of it, sampled),
+    and the hole's ring running on across the slot's mouth."""
+    top = 10.6 if wall is None else 10.0 + wall
+    truth = shapely.Polygon(_circle(20.0), [_circle(10.0)]).difference(
+        shapely.box(-0.8, 0.0 if wall is None else top, 0.8, 21.0)
+    )
+    pts = _random_boundary(truth, 0.6, 0.2, rng)
+    arc = _circle(20.0, 800)
+    arc = arc[(arc[:, 1] <= 0) | (np.abs(arc[:, 0]) > 0.8)]
+    arc = np.roll(arc, -int(np.argmax((arc[:, 1] > 0) & (arc[:, 0] < 0))), axis=0)
+    y0 = float(np.sqrt(400.0 - 0.64))
+    outline = np.vstack([arc, [[0.8, y0], [0.8, top], [-0.8, top], [-0.8, y0]]])
+    return [(outline, True), (_circle(10.0, 200), True)], pts, truth
+
+
+def test_most_split_rings_open_into_their_hole():
+    # 40 samples: the mouth's evidence is two short bare stretches and the outline
+    # turning back there; a gap of the sample in either stretch's way hides it
+    opened = sum(
+        open_mouths(
+            *_split_ring(np.random.default_rng([9, k]))[:2], radius=3.0, band=0.5, delta=0.6
+        )[1]
+        > 0
+        for k in range(40)
+    )
+    assert opened >= 20, f"{opened} of 40 opened"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured on the mouth-wall fix: cut in 2 and 2 of 40 samples (walls 1.5 and "
+    "2.0). The blind slot's end and the hole's rim are sampled, but a gap of the sample "
+    "in each, across from each other between the walls, reads as a mouth",
+)
+@pytest.mark.parametrize("wall", [1.5, 2.0])
+def test_a_blind_slot_ending_three_bands_or_more_short_of_a_hole_stays_shut(wall):
+    cut = sum(
+        open_mouths(
+            *_split_ring(np.random.default_rng([10, k]), wall)[:2], radius=3.0, band=0.5, delta=0.6
+        )[1]
+        > 0
+        for k in range(40)
+    )
+    assert cut <= 1, f"{cut} of 40 cut"

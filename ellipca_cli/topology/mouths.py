@@ -17,8 +17,11 @@ stretch, as long as the ordinary gaps between points (a split ring's slot, trace
 the outline running in along the walls and turning back just short of the hole, whose
 ring runs on across its mouth). Such a pair counts where one of the two contours turns
 back there (``mouth_wall_deg``): a support on from either end of its bare stretch it
-has gone the same way, away from the other stretch, up the slot's two walls. Two
-contours that merely pass each other run on both ways.
+has gone the same way, away from the other stretch, up the slot's two walls, and the
+other stretch lies between the lines of those walls. Two contours that merely pass
+each other run on both ways. A blind slot ending a few bands short of a hole looks the
+same where gaps of the sample lie across from each other in its end and in the hole's
+rim (2 in 40 samples at 3 and 4 bands: tests/test_mouths.py, a strict xfail).
 
 A thin-walled part whose wall is cut through by a gap of the sample and by a cross
 wall at the same place would look the same: gaps of several spacings on both sides
@@ -108,27 +111,31 @@ def open_mouths(
     runs = []  # (ring index, LineString of an unsupported stretch, long, (ring, ends))
     for r, (_, p) in enumerate(rings):
         d = densify(p, closed=True, step=step)
+        if len(d) > 1 and np.array_equal(d[0], d[-1]):
+            d = d[:-1]  # densify repeats the first vertex at the end of a ring
         dist, _ = tree.query(d, k=1)
         bare = dist > band
         if not bare.any() or bare.all():
             continue
-        # runs of bare samples around the ring (rolled to start on a supported one)
+        # runs of bare samples around the ring, rolled to start on a supported one and
+        # closed by it again at the end (so that a run through the first vertex counts)
         s = int(np.argmin(bare))
-        b = np.roll(bare, -s)
+        b = np.append(np.roll(bare, -s), False)
         q = np.roll(d, -s, axis=0)
         m = len(q)
+        ring = np.vstack([q, q[:1]])
         edges = np.flatnonzero(np.diff(b.astype(np.int8)))
-        for a, z in zip(edges[::2] + 1, edges[1::2] + 1, strict=False):
-            seg = q[max(a - 1, 0) : z + 1]
+        for a, z in zip(edges[::2] + 1, edges[1::2] + 1, strict=True):
+            seg = ring[a - 1 : z + 1]
             if len(seg) >= 2:
                 long = (z - a) * step >= min_run
-                runs.append((r, shapely.LineString(seg), long, (q, max(a - 1, 0), min(z, m - 1))))
+                runs.append((r, shapely.LineString(seg), long, (q, a - 1, z % m)))
     if len(runs) < 2:
         return curves, 0
     reach = tn.mouth_reach * radius
     # a ring's way on from a stretch's end: the first of its next samples (over up to
-    # 4 supports of arc) a support away
-    ahead = int(np.ceil(4.0 * radius / step))
+    # mouth_wall_arc supports of arc) a support away
+    ahead = int(np.ceil(tn.mouth_wall_arc * radius / step))
     ways: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def turns_back(k: int, other: object) -> bool:
@@ -138,6 +145,8 @@ def open_mouths(
             ways[k] = (
                 _away(q[(a0 - on) % len(q)], q[a0], radius),
                 _away(q[(z0 + on) % len(q)], q[z0], radius),
+                q[a0],
+                q[z0],
             )
         return _turns_back(runs[k][1], other, ways[k], cos_wall)
 
@@ -190,11 +199,14 @@ def open_mouths(
         return curves, 0
     cut = shapely.union_all(strips)
     touched = cut.buffer(band)
-    # a scrap of the strip's material left between two strips goes with them
-    material = shapely.multipolygons(
-        [g for g in shapely.get_parts(shapely.difference(material, cut)) if not touched.contains(g)]
-    )
-    return replace_by_region(curves, material, touched), len(strips)
+    # a scrap of the strip's material left between two strips goes with them; a cut
+    # that would leave no material at all is no mouth
+    parts = [
+        g for g in shapely.get_parts(shapely.difference(material, cut)) if not touched.contains(g)
+    ]
+    if not parts:
+        return curves, 0
+    return replace_by_region(curves, shapely.multipolygons(parts), touched), len(strips)
 
 
 def _away(path: np.ndarray, start: np.ndarray, radius: float) -> np.ndarray:
@@ -204,18 +216,27 @@ def _away(path: np.ndarray, start: np.ndarray, radius: float) -> np.ndarray:
 
 
 def _turns_back(g: object, other: object, out: tuple, cos_wall: float) -> bool:
-    """Whether the ring of stretch g leaves both its ends the same way, away from ``other``.
+    """Whether the ring of stretch g turns back across from ``other``, up a slot's walls.
 
-    ``out`` are the vectors from g's ends to where its ring is a support away. At
-    the end of a slot the ring runs back up both walls side by side, away from the edge
-    across the slot's end; a ring that merely passes by runs on either way.
+    ``out`` holds the vectors from g's ends to where its ring is a support away, and
+    those ends. At the end of a slot the ring runs back up both walls side by side
+    (within ``cos_wall``), away from the other stretch, which lies across the slot's
+    end: between the lines of the two walls. A ring that merely passes by runs on
+    either way.
     """
-    u, v = out
+    u, v, e0, e1 = out
     nu, nv = float(np.hypot(*u)), float(np.hypot(*v))
     if nu == 0 or nv == 0 or float(np.dot(u, v)) < cos_wall * nu * nv:
         return False
     c = np.asarray(g.centroid.coords[0]) - np.asarray(other.centroid.coords[0])
-    return float(np.dot(u, c)) > 0 and float(np.dot(v, c)) > 0
+    if not (float(np.dot(u, c)) > 0 and float(np.dot(v, c)) > 0):
+        return False
+    # the other stretch lies across the slot's end, between the lines of its walls
+    axis = u / nu + v / nv
+    n = np.array([-axis[1], axis[0]]) / np.hypot(*axis)
+    w0, w1 = float(np.dot(e0 + u, n)), float(np.dot(e1 + v, n))
+    y = float(np.dot(np.asarray(other.centroid.coords[0]), n))
+    return min(w0, w1) <= y <= max(w0, w1)
 
 
 def _sampled(a: np.ndarray, b: np.ndarray, tree: cKDTree, band: float, delta: float) -> bool:

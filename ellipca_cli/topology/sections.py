@@ -6,6 +6,8 @@ all): :func:`fit_small_sections` gives it the best of three fitted loops (direct
 least-squares ellipse, least-squares circle, the moments' ellipse). Rings of points
 that no curve explains (the inner loop of a limaçon under heavy noise, which no
 support narrower than the band can see) get theirs, kept clear of the other curves.
+A speck smaller than the noise, apart from the rest of the sample (the tip of an
+antenna in a slab of a scan), is a dot: its loop is its points' own spread.
 """
 
 from __future__ import annotations
@@ -141,34 +143,36 @@ def _components(pts: np.ndarray, link: float) -> tuple[np.ndarray, int, np.ndarr
 def _compact_loops(
     pts: np.ndarray, link: float, R: float, noise: float, tn: Tuning, *, isolated: bool = False
 ):
-    """Yield (points, fitted loop) of each cluster at distance ``link`` that is compact.
+    """Yield (points, fitted loop or None, indices into ``pts``) of the compact clusters.
 
-    Compact: all its points within ``small_extent`` R of their centroid. A loop is
-    fitted where it has at least ``small_min_points`` points and is not a stroke
-    (:func:`_ellipse` gives a loop). Clusters of the whole sample (``isolated``) may
-    be dots, and the other compact clusters are yielded too, with None. A dot is a
-    section smaller than the noise (within ``small_dot_bands`` bands of its centroid):
-    it is told from noise only by lying apart, so it must be no wider than half the
-    empty space round it, and other points must be there to show it. The third item is
-    the cluster's indices into ``pts``.
+    A cluster is a connected component at distance ``link``; compact, when all its
+    points lie within ``small_extent`` R of their centroid. A loop is fitted where it
+    has at least ``small_min_points`` points and is not a stroke (:func:`_ellipse`
+    gives a loop); only those are yielded, unless ``isolated`` (clusters of the whole
+    sample), when every compact cluster is, and a cluster may be a dot: a section
+    smaller than the noise (within ``small_dot_bands`` noise bands of its centroid).
+    A dot is told from noise only by lying apart, so it must be no wider than
+    ``small_dot_apart`` of the empty space round it, and other points must be there
+    to show it.
     """
     pts, ncomp, lab, order = _components(pts, link)
-    tree = cKDTree(pts) if isolated and ncomp > 1 else None
-    for c in range(ncomp):
-        sub = pts[lab == c]
+    groups = np.split(np.argsort(lab, kind="stable"), np.cumsum(np.bincount(lab))[:-1])
+    dots = isolated and ncomp > 1
+    for idx in groups:
+        sub = pts[idx]
         extent = float(np.hypot(*(sub - sub.mean(axis=0)).T).max())
         if extent > tn.small_extent * R:
             continue
         dot = None
-        if tree is not None and len(sub) >= tn.small_min_points:
-            # the nearest point of another cluster: among each point's len(sub) + 1
-            # nearest, the cluster holding only len(sub)
-            dist, nb = tree.query(sub, k=len(sub) + 1)
-            apart = float(dist[lab[nb] != c].min())
-            dot = min(tn.small_dot_bands * 2.0 * noise, 0.5 * apart)
+        if dots and len(sub) >= tn.small_min_points and extent <= tn.small_dot_bands * 2 * noise:
+            # the empty space round it: to the nearest point of another cluster
+            others = np.ones(len(pts), dtype=bool)
+            others[idx] = False
+            apart = float(cKDTree(pts[others]).query(sub)[0].min())
+            dot = min(tn.small_dot_bands * 2.0 * noise, tn.small_dot_apart * apart)
         ell = _ellipse(sub, noise, tn, dot) if len(sub) >= tn.small_min_points else None
         if ell is not None or isolated:
-            yield sub, ell, order[lab == c]
+            yield sub, ell, order[idx]
 
 
 def fit_small_sections(
@@ -188,9 +192,11 @@ def fit_small_sections(
     cuts its bends by R²/(6r) and may not close at all. Its contour is the best of the
     direct least-squares ellipse, the least-squares circle and the ellipse of its
     moments (:func:`_ellipse`), 24 vertices, and it replaces whatever curves the trace
-    made of the cluster. A cluster thinner than ``small_min_aspect`` (a
-    short stroke of points, not a section) or with fewer than ``small_min_points``
-    points is left as it is.
+    made of the cluster, and any open curve that is only a jump between such clusters
+    (near no other point, far from every point for most of its length). A cluster
+    thinner than ``small_min_aspect`` (a short stroke of points, not a section) or
+    with fewer than ``small_min_points`` points is left as it is; one smaller than the
+    noise, apart from the other points, is a dot (:func:`_compact_loops`).
 
     With ``band`` given, compact rings of the points that no curve explains (loops
     tighter than the support) also get their ellipse, clear of the other curves.
@@ -235,29 +241,30 @@ def fit_small_sections(
     loops = [(sub, ell) for sub, ell, _ in compact if ell is not None]
     if not loops:
         return _unexplained(out, pts, R, band, noise, tn)
-    # an open curve near no point but the compact clusters' (a trace that jumped from
-    # one to the next across the empty space between them) is the trace's attempt at
-    # them
+    # an open curve near no point but the compact clusters', and far from every point
+    # for most of its length (a trace that jumped from one speck towards the next
+    # across the empty space between them), is the trace's attempt at them; an open
+    # section whose sample falls into compact arcs runs along its points
     hit = np.zeros(len(pts), dtype=bool)
     for _, _, members in compact:
         hit[members] = True
     rest = cKDTree(pts[~hit]) if (~hit).any() else None
+    every = cKDTree(pts)
 
     def attempt(p: np.ndarray, closed: bool) -> bool:
         if closed:
             return False  # a ring through several clusters is a section of its own
-        if rest is None:
-            return True
         d = densify(p, closed=False, step=0.5 * R)
-        return not np.isfinite(rest.query(d, distance_upper_bound=R)[0]).any()
+        if rest is not None and np.isfinite(rest.query(d, distance_upper_bound=R)[0]).any():
+            return False
+        return float(np.isfinite(every.query(d, distance_upper_bound=R)[0]).mean()) < 0.5
 
-    fitted: set[int] = set()  # the loops placed so far are no attempts at the next
     for sub, ell in loops:
         hull = shapely.MultiPoint(sub).convex_hull.buffer(R)
         keep, clash = [], False
         for p, cl in out:
             g = shapely.LinearRing(p) if cl and len(p) >= 3 else shapely.LineString(p)
-            if hull.covers(g) or (id(p) not in fitted and g.intersects(hull) and attempt(p, cl)):
+            if hull.covers(g) or (g.intersects(hull) and attempt(p, cl)):
                 continue  # the trace's own attempt at this cluster
             if g.intersects(shapely.Polygon(ell)):
                 clash = True  # another curve runs through: not an isolated section
@@ -266,7 +273,6 @@ def fit_small_sections(
         if clash:
             continue
         out = [*keep, (ell, True)]
-        fitted.add(id(ell))
         added += 1
     out, n_loops = _unexplained(out, pts, R, band, noise, tn)
     return out, added + n_loops
