@@ -21,6 +21,7 @@ from ellipca_cli.topology import (
     close_curves,
     fit_small_sections,
     join_fragments,
+    refit_small_rings,
 )
 
 R, BAND, DELTA, HW = 5.0, 1.0, 1.0, 0.5
@@ -494,6 +495,45 @@ def test_an_open_curve_through_two_compact_arcs_is_kept(seed):
     traced = (_trace(_circle(7.0, 2000, 0.0, 5.2, endpoint=True), rng), False)
     out, added = fit_small_sections([traced], pts, radius=3.2, noise=0.2, band=0.4)
     assert added == 0 and len(out) == 1 and out[0][0] is traced[0]
+
+
+def _two_small_circles(rng, hw=1.0):
+    """Circles of radius 7 and 8, 4 apart, at random positions with uniform noise hw."""
+    a, b = _circle(7.0, 2000), _circle(8.0, 2000, c=(19.0, 0.0))
+    return a, b, _sample([(a, True), (b, True)], rng, hw=hw)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_small_rings_traced_inside_their_bends_beside_each_other_are_fitted(seed):
+    # two small circles a support apart (so not fitted whole as isolated clusters),
+    # traced 12 % inside their bends (R^2 / 6r and the chords): each gets its fit
+    rng = np.random.default_rng([67, seed])
+    a, b, pts = _two_small_circles(rng)
+    ctr_b = np.array([19.0, 0.0])
+    traced = [(0.88 * a[::100], True), (ctr_b + 0.88 * (b[::100] - ctr_b), True)]
+    out, n = refit_small_rings(traced, pts, radius=4.5, noise=1.0, band=2.0)
+    assert n == 2 and len(out) == 2 and all(c for _, c in out)
+    assert _iou(out[0][0], a) >= 0.9 and _iou(out[1][0], b) >= 0.9
+
+
+def test_a_small_square_traced_with_its_corners_keeps_its_ring():
+    rng = np.random.default_rng(68)
+    sq = np.array([[0.0, 0], [10, 0], [10, 10], [0, 10]])
+    pts = _sample([(sq, True)], rng, hw=0.2, spacing=0.5)
+    traced = [(sq, True)]
+    out, n = refit_small_rings(traced, pts, radius=4.5, noise=0.2, band=0.4)
+    assert n == 0 and out[0][0] is sq
+
+
+def test_a_small_ring_through_a_split_crossing_keeps_its_ring():
+    # the inner loop of a limacon ends in a tip at the crossing, where the outer loop
+    # meets it: its vertex there stays
+    rng = np.random.default_rng(69)
+    a, b, pts = _two_small_circles(rng)
+    traced = [(0.88 * a[::100], True), (b[::100], True)]
+    pin = 0.88 * a[0]
+    out, _ = refit_small_rings(traced, pts, radius=4.5, noise=1.0, band=2.0, pins=pin[None])
+    assert out[0][0] is traced[0][0]
 
 
 @pytest.mark.parametrize("seed", range(3))

@@ -379,6 +379,16 @@ def test_a_shallow_crossing_passed_by_switching_strands_is_split(seed):
     _assert_right(_reconstruct(case.points), case, f"three loops, seed {seed}")
 
 
+@pytest.mark.parametrize("seed", [31341, 31356])
+def test_two_small_circles_a_support_apart_are_each_fitted(seed):
+    # bench/corpus.py's two small circles (radius 6-10, 3-6 apart) at 1.1-1.2 noise: a
+    # support apart, so no isolated cluster; traced, each cut its bends (best IoU 0.87,
+    # 0.77 before the ring refit)
+    case = C.tight_loops(seed)[2]
+    assert case.meta["shape"] == "two_small_circles"
+    _assert_right(_reconstruct(case.points), case, f"two small circles, seed {seed}")
+
+
 # ---------------------------------------------------------------- tiny sections
 
 TINY_XFAIL = {

@@ -32,7 +32,7 @@ from .crossings import Arc, ArcGraph, Crossing, find_crossings, resolve_crossing
 from .curves import Curve
 from .integrate import IntegrationResult, integrate
 from .join import join_fragments
-from .sections import fit_small_sections
+from .sections import fit_small_sections, refit_small_rings
 
 __all__ = [
     "Arc",
@@ -49,6 +49,7 @@ __all__ = [
     "fit_small_sections",
     "integrate",
     "join_fragments",
+    "refit_small_rings",
     "resolve_crossings",
     "sharpen_corners",
 ]

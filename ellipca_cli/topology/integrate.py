@@ -33,7 +33,9 @@
    points they covered); rounded corners are sharpened
    (:func:`~ellipca_cli.topology.corners.sharpen_corners`, O(C M log M)); compact
    clusters too small to trace get their fitted loop
-   (:func:`~ellipca_cli.topology.sections.fit_small_sections`); then the final guard.
+   (:func:`~ellipca_cli.topology.sections.fit_small_sections`), and so do traced rings
+   as small beside another section, where it fits better
+   (:func:`~ellipca_cli.topology.sections.refit_small_rings`); then the final guard.
 8. **Orientation and nesting** by even-odd depth (:func:`ellipca_cli.contour.nest`).
 
 With ``closed=True``, when curves stay open and some open joined curve crosses a closed
@@ -66,7 +68,7 @@ from .enclose import enclose_leftovers
 from .join import join_fragments
 from .mouths import open_mouths
 from .pinches import split_pinches
-from .sections import fit_small_sections
+from .sections import fit_small_sections, refit_small_rings
 from .tees import join_tees
 from .thicken import thicken_slivers
 
@@ -298,14 +300,22 @@ def _finish(
     if len(pts):
         kept, n_corner = sharpen_corners(kept, pts, radius=R, band=band, tuning=prm.tuning)
         before = {id(p) for p, _ in kept}
-        kept, n_small = fit_small_sections(
+        scale = {
+            "radius": R,
+            "noise": 0.5 * band if noise is None else noise,
+            "band": band,
+            "tuning": prm.tuning,
+        }
+        kept, n_small = fit_small_sections(kept, pts, **scale)
+        # a traced ring too small for the support, beside another curve, fitted whole
+        kept, n_refit = refit_small_rings(
             kept,
             pts,
-            radius=R,
-            noise=0.5 * band if noise is None else noise,
-            band=band,
-            tuning=prm.tuning,
+            fitted={k for k, (p, _) in enumerate(kept) if id(p) not in before},
+            pins=np.array([x.point for x in crossings]).reshape(-1, 2),
+            **scale,
         )
+        n_small += n_refit
     else:
         before = {id(p) for p, _ in kept}
     kept, n_guard = _guard(kept)

@@ -7,7 +7,10 @@ least-squares ellipse, least-squares circle, the moments' ellipse). Rings of poi
 that no curve explains (the inner loop of a limaçon under heavy noise, which no
 support narrower than the band can see) get theirs, kept clear of the other curves.
 A speck smaller than the noise, apart from the rest of the sample (the tip of an
-antenna in a slab of a scan), is a dot: its loop is its points' own spread.
+antenna in a slab of a scan), is a dot: its loop is its points' own spread. A traced
+ring as small, but within a support of another section (two small circles side by
+side), gets its fitted loop where the loop fits its points better
+(:func:`refit_small_rings`).
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ from ..geometry import densify, near_curves
 from ..params import Tuning
 from .curves import Curve
 
-__all__ = ["fit_small_sections"]
+__all__ = ["fit_small_sections", "refit_small_rings"]
 
 
 def _ellipse(
@@ -331,3 +334,93 @@ def _unexplained_loops(
         out.append((rim, True))
         added += 1
     return out, added
+
+
+def refit_small_rings(
+    curves: list[Curve],
+    points: np.ndarray,
+    *,
+    radius: float,
+    noise: float,
+    band: float,
+    fitted: set[int] = frozenset(),
+    pins: np.ndarray | None = None,
+    tuning: Tuning | None = None,
+) -> tuple[list[Curve], int]:
+    """Replace a traced ring too small for the support by its fitted loop where that fits better.
+
+    A closed curve whose vertices all lie within ``small_extent`` R of their centroid
+    was traced by a support that cuts its bends (by R²/(6r) on a radius r) and spaces
+    its vertices a step apart; :func:`fit_small_sections` did not fit it whole because
+    another section lies within one support of it (two small circles side by side, the
+    inner loop of a limaçon). Its own points (within R of it and nearer it than any
+    other curve, all round it: ``small_min_sectors`` of 12) get the fits of
+    :func:`_ellipse`, where another curve lies within two supports of it; the best
+    replaces the ring where the points lie nearer it, at
+    the median and at the 90th percentile of their distances (a stadium or a polygon
+    traced with its corners keeps its ring), and it keeps a quarter band clear of
+    every other curve. ``fitted`` are the indices of curves fitted already; a ring
+    through one of ``pins`` (the crossings split, within a band) keeps its vertex
+    there, so it is not fitted: a lens or a limaçon's inner loop has a tip there, and
+    its neighbours meet it there. O(N log N) in the points and curves' vertices.
+    """
+    import shapely
+
+    tn = tuning or Tuning()
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    R = float(radius)
+    small = [
+        k
+        for k, (p, c) in enumerate(curves)
+        if c
+        and k not in fitted
+        and len(p) >= 3
+        and float(np.hypot(*(p - p.mean(axis=0)).T).max()) <= tn.small_extent * R
+    ]
+    if not small or len(pts) < tn.small_min_points:
+        return curves, 0
+    geoms = [
+        shapely.LinearRing(p) if c and len(p) >= 3 else shapely.LineString(p) for p, c in curves
+    ]
+    tree = shapely.STRtree(geoms)
+    if pins is not None and len(pins):
+        pinned = set(
+            tree.query(
+                shapely.points(np.asarray(pins).reshape(-1, 2)), predicate="dwithin", distance=band
+            )[1].tolist()
+        )
+        small = [k for k in small if k not in pinned]
+        if not small:
+            return curves, 0
+    src, owner = tree.query_nearest(shapely.points(pts), max_distance=R)
+    order = np.argsort(owner, kind="stable")
+    cut = np.searchsorted(owner[order], np.arange(len(curves) + 1))
+    out = list(curves)
+    n = 0
+    for k in small:
+        if not np.any(tree.query(geoms[k], predicate="dwithin", distance=2.0 * R) != k):
+            continue  # alone: fit_small_sections would have fitted it, had it been one
+        sub = pts[src[order[cut[k] : cut[k + 1]]]]
+        if len(sub) < tn.small_min_points:
+            continue
+        ctr = curves[k][0].mean(axis=0)
+        ang = np.arctan2(sub[:, 1] - ctr[1], sub[:, 0] - ctr[0])
+        sectors = np.unique(np.floor((ang + np.pi) / (2 * np.pi) * 12).astype(int) % 12)
+        if len(sectors) < tn.small_min_sectors:
+            continue
+        ell = _ellipse(sub, noise, tn)
+        if ell is None:
+            continue
+        fit = shapely.LinearRing(ell)
+        g = shapely.points(sub)
+        d_fit, d_ring = shapely.distance(g, fit), shapely.distance(g, geoms[k])
+        if np.any(np.percentile(d_fit, [50, 90]) >= np.percentile(d_ring, [50, 90])):
+            continue
+        near = tree.query(fit, predicate="dwithin", distance=0.25 * band)
+        if np.any(near != k):
+            continue
+        if not shapely.Polygon(ell).is_valid:
+            continue
+        out[k] = (ell, True)
+        n += 1
+    return out, n
