@@ -516,6 +516,21 @@ def test_small_rings_traced_inside_their_bends_beside_each_other_are_fitted(seed
     assert _iou(out[0][0], a) >= 0.9 and _iou(out[1][0], b) >= 0.9
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_two_small_rings_fitted_side_by_side_stay_clear_of_each_other(seed):
+    # two small circles 0.3 apart (well within the band), traced 12 % inside: each fit
+    # grows back to its circle, and the second must keep clear of the first's fit, not
+    # only of the ring it replaced
+    rng = np.random.default_rng([70, seed])
+    a, b = _circle(7.0, 2000), _circle(8.0, 2000, c=(15.3, 0.0))
+    pts = _sample([(a, True), (b, True)], rng, hw=1.0)
+    ctr_b = np.array([15.3, 0.0])
+    traced = [(0.88 * a[::100], True), (ctr_b + 0.88 * (b[::100] - ctr_b), True)]
+    out, _ = refit_small_rings(traced, pts, radius=4.5, noise=1.0, band=2.0)
+    ra, rb = (shapely.LinearRing(p) for p, _ in out)
+    assert ra.distance(rb) >= 0.25 * 2.0
+
+
 def test_a_small_square_traced_with_its_corners_keeps_its_ring():
     rng = np.random.default_rng(68)
     sq = np.array([[0.0, 0], [10, 0], [10, 10], [0, 10]])

@@ -26,9 +26,10 @@ rim (2 in 40 samples at 3 and 4 bands: tests/test_mouths.py, a strict xfail).
 A thin-walled part whose wall is cut through by a gap of the sample and by a cross
 wall at the same place would look the same: gaps of several spacings on both sides
 of the wall within one support, with sampled walls at both ends (BENCHMARKS §8
-measures the net effect). A wall thinner than two spacings, whose short sides are too
-short to be sampled, is cut where gaps over two spacings long lie side by side on
-both its sides (tests/test_mouths.py keeps that as a strict xfail).
+measures the net effect). So is a tube's wall a couple of bands thick where gaps over
+two spacings long lie side by side on both its sides: the strip's short sides across
+the wall count as sampled, their ends lying on the sampled rings (tests/test_mouths.py
+keeps that as a strict xfail).
 O(M log M) in the contours' vertices to find the unsupported stretches (a k-d tree of
 the points); each candidate strip then tests the points near it, and the overlay is
 shapely's.
@@ -136,7 +137,7 @@ def open_mouths(
     # a ring's way on from a stretch's end: the first of its next samples (over up to
     # mouth_wall_arc supports of arc) a support away
     ahead = int(np.ceil(tn.mouth_wall_arc * radius / step))
-    ways: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    ways: dict[int, tuple[np.ndarray, ...]] = {}  # (way on from each end, the ends)
 
     def turns_back(k: int, other: object) -> bool:
         if k not in ways:

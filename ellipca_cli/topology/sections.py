@@ -359,7 +359,8 @@ def refit_small_rings(
     replaces the ring where the points lie nearer it, at
     the median and at the 90th percentile of their distances (a stadium or a polygon
     traced with its corners keeps its ring), and it keeps a quarter band clear of
-    every other curve. ``fitted`` are the indices of curves fitted already; a ring
+    every other curve and of the loops fitted before it. ``fitted`` are the indices
+    of curves fitted already; a ring
     through one of ``pins`` (the crossings split, within a band) keeps its vertex
     there, so it is not fitted: a lens or a limaçon's inner loop has a tip there, and
     its neighbours meet it there. O(N log N) in the points and curves' vertices.
@@ -396,6 +397,7 @@ def refit_small_rings(
     order = np.argsort(owner, kind="stable")
     cut = np.searchsorted(owner[order], np.arange(len(curves) + 1))
     out = list(curves)
+    placed: list = []  # the loops fitted so far, which replace their rings
     n = 0
     for k in small:
         if not np.any(tree.query(geoms[k], predicate="dwithin", distance=2.0 * R) != k):
@@ -417,10 +419,11 @@ def refit_small_rings(
         if np.any(np.percentile(d_fit, [50, 90]) >= np.percentile(d_ring, [50, 90])):
             continue
         near = tree.query(fit, predicate="dwithin", distance=0.25 * band)
-        if np.any(near != k):
+        if np.any(near != k) or any(shapely.dwithin(fit, f, 0.25 * band) for f in placed):
             continue
         if not shapely.Polygon(ell).is_valid:
             continue
         out[k] = (ell, True)
+        placed.append(fit)
         n += 1
     return out, n
