@@ -531,13 +531,16 @@ def test_two_small_rings_fitted_side_by_side_stay_clear_of_each_other(seed):
     assert ra.distance(rb) >= 0.25 * 2.0
 
 
-def test_a_small_square_traced_with_its_corners_keeps_its_ring():
+def test_small_squares_traced_with_their_corners_keep_their_rings():
+    # two small squares 3 apart, traced with their corners: an ellipse fits their points
+    # worse, so neither ring is replaced
     rng = np.random.default_rng(68)
     sq = np.array([[0.0, 0], [10, 0], [10, 10], [0, 10]])
-    pts = _sample([(sq, True)], rng, hw=0.2, spacing=0.5)
-    traced = [(sq, True)]
+    sq2 = sq + np.array([13.0, 0.0])
+    pts = _sample([(sq, True), (sq2, True)], rng, hw=0.2, spacing=0.5)
+    traced = [(sq, True), (sq2, True)]
     out, n = refit_small_rings(traced, pts, radius=4.5, noise=0.2, band=0.4)
-    assert n == 0 and out[0][0] is sq
+    assert n == 0 and out[0][0] is sq and out[1][0] is sq2
 
 
 def test_a_small_ring_through_a_split_crossing_keeps_its_ring():
