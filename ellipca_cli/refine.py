@@ -732,7 +732,6 @@ def _thin(
     """
     import shapely
 
-    back = q if fallback else None
     if tol <= 0 or len(q) < (5 if closed else 3):
         return q if fallback or _valid(q, closed, sign, others, k) else None
     g = shapely.LinearRing(q) if closed else shapely.LineString(q)
@@ -745,7 +744,7 @@ def _thin(
     for cand in (shifted, t):
         if cand is not None and _valid(cand, closed, sign, others, k):
             return cand
-    return back
+    return q if fallback else None
 
 
 def _menger(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:

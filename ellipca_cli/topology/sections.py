@@ -290,6 +290,14 @@ def _unexplained(
     return _unexplained_loops(curves, pts, R, band, noise, tn)
 
 
+def _all_round(sub: np.ndarray, centre, tn: Tuning) -> bool:
+    """Whether points lie all round ``centre``: in ``small_min_sectors`` of 12 sectors."""
+    d = sub - np.asarray(centre, dtype=np.float64)
+    ang = np.arctan2(d[:, 1], d[:, 0])
+    sectors = np.unique(np.floor((ang + np.pi) / (2 * np.pi) * 12).astype(int) % 12)
+    return len(sectors) >= tn.small_min_sectors
+
+
 def _unexplained_loops(
     curves: list[Curve], pts: np.ndarray, R: float, band: float, noise: float, tn: Tuning
 ) -> tuple[list[Curve], int]:
@@ -316,9 +324,7 @@ def _unexplained_loops(
         # a ring, not a scatter: points near the ellipse, all round it
         ring = shapely.LinearRing(ell)
         resid = shapely.distance(shapely.points(sub), ring)
-        ang = np.arctan2(*(sub - np.asarray(poly.centroid.coords[0])).T[::-1])
-        sectors = np.unique(np.floor((ang + np.pi) / (2 * np.pi) * 12).astype(int) % 12)
-        if float(np.median(resid)) > band or len(sectors) < tn.small_min_sectors:
+        if float(np.median(resid)) > band or not _all_round(sub, poly.centroid.coords[0], tn):
             continue
         others = [
             shapely.LinearRing(p) if cl and len(p) >= 3 else shapely.LineString(p) for p, cl in out
@@ -405,10 +411,7 @@ def refit_small_rings(
         sub = pts[src[order[cut[k] : cut[k + 1]]]]
         if len(sub) < tn.small_min_points:
             continue
-        ctr = curves[k][0].mean(axis=0)
-        ang = np.arctan2(sub[:, 1] - ctr[1], sub[:, 0] - ctr[0])
-        sectors = np.unique(np.floor((ang + np.pi) / (2 * np.pi) * 12).astype(int) % 12)
-        if len(sectors) < tn.small_min_sectors:
+        if not _all_round(sub, curves[k][0].mean(axis=0), tn):
             continue
         ell = _ellipse(sub, noise, tn)
         if ell is None:
