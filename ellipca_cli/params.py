@@ -357,8 +357,13 @@ class Tuning:
         vertices do not shrink it): under uniform sampling that is 12 mean steps, which
         random gaps reach with odds n e^-12 (4.0).
     thin_min_half : float
-        Least half-width of such a thin region, in noise bands: sides closer than that
-        are one band, and the region must still hold its points' noise (0.5).
+        Inside the material, a sliver whose sides (their root mean square distance to
+        it, less the noise's share) lie closer than this many noise bands is one band,
+        a stretch of boundary traced out and back, not the two walls of a slot (0.5).
+    thin_least_half : float
+        Least half-width of a thin region's side, in spacings δ: where a side's points
+        lie on the middle line (the trace ran down that side), the region still has an
+        inside, and the side stays within the noise of its points (0.1).
     enclose_reach : float
         A curve left open in closed mode because its chord crosses a curve (or itself)
         is merged into the material with the region it bounds
@@ -582,6 +587,7 @@ class Tuning:
     thin_reach: float = 2.0
     thin_max_gap: float = 4.0
     thin_min_half: float = 0.5
+    thin_least_half: float = 0.1
     enclose_reach: float = 2.0
     free_gap: float = 2.0
     support_spacings: float = 1.0

@@ -34,11 +34,50 @@ def test_a_thin_section_outside_the_material_becomes_a_loop_around_its_two_sides
     )
     assert n == 1 and len(out) == 2
     leg = closed_region([c for c in out if not np.array_equal(c[0], SQUARE)])
-    # the two sides lie 0.4 off the middle: the loop holds them, not much more
+    # the two sides lie 0.4 off the middle: the loop's edge runs through them
     side = _rows(25, 35, [9.6, 10.4])
-    assert shapely.contains_xy(leg.buffer(NOISE), side[:, 0], side[:, 1]).mean() >= 0.95
-    assert 0.3 * 2 <= leg.area / 10.0 <= 2 * (0.4 + NOISE) * 1.5  # mean width in band
+    assert 0.35 <= shapely.contains_xy(leg, side[:, 0], side[:, 1]).mean() <= 0.65
+    assert 0.8 - NOISE <= leg.area / 10.0 <= 0.8 + NOISE  # mean width: the sides' spacing
     assert any(np.array_equal(p, SQUARE) for p, _ in out), "the square is left as it was"
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_thin_section_is_as_wide_as_its_sides_whatever_the_slice_noise(seed):
+    # disks across a thin section see its two sides as one band, so thin sections
+    # inflate the slice's noise estimate (an ant's legs cut across: 2.4 times the
+    # sides' spacing); the loop follows the sides, not that estimate
+    rng = np.random.default_rng(seed)
+    mid = np.array([[25.0, 10], [35, 10]])
+    pts = np.vstack([_rows(0, 20, [0, 20], rng=rng), _rows(25, 35, [9.6, 10.4], rng=rng)])
+    noise = 1.0
+    out, n = thicken_slivers(
+        [(SQUARE, True), (mid, False)],
+        pts,
+        [_sliver(mid)],
+        band=2 * noise,
+        noise=noise,
+        delta=DELTA,
+    )
+    assert n == 1 and len(out) == 2
+    leg = closed_region([c for c in out if not np.array_equal(c[0], SQUARE)])
+    assert 0.8 - NOISE <= leg.area / 10.0 <= 0.8 + NOISE
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_thin_section_traced_down_one_side_still_spans_both(seed):
+    # the trace ran along one side (the lower wall): the region reaches the other
+    rng = np.random.default_rng(seed)
+    mid = np.array([[25.0, 9.6], [35, 9.6]])
+    pts = np.vstack([_rows(0, 20, [0, 20], rng=rng), _rows(25, 35, [9.6, 10.4], rng=rng)])
+    out, n = thicken_slivers(
+        [(SQUARE, True), (mid, False)], pts, [_sliver(mid)], band=BAND, noise=NOISE, delta=DELTA
+    )
+    assert n == 1 and len(out) == 2
+    leg = closed_region([c for c in out if not np.array_equal(c[0], SQUARE)])
+    # each edge within the noise of its wall
+    strip = shapely.box(25, 9.6, 35, 10.4)
+    assert leg.difference(strip.buffer(NOISE)).area <= 0.05 * strip.area
+    assert strip.buffer(-NOISE).difference(leg).area <= 0.05 * strip.area
 
 
 def test_a_thin_section_touching_a_contour_is_joined_to_it():

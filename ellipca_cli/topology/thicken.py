@@ -12,9 +12,13 @@ of a thin region, and the region is what the sample shows:
 - it is sampled along its whole length (no stretch of it without points longer than
   ``thin_max_gap`` of its own spacings: a curve that jumped a gap is not the middle of
   anything);
-- its half-width is measured from the points the curve explains (their mean squared
-  distance to it, less the noise's share), at least half the noise band;
-- it is the curve's buffer by that half-width (round ends);
+- its edge runs through the points the curve explains, half of them inside: along the
+  curve, each side's half-width is the median offset of that side's points nearby, and
+  each end reaches as far as the median of the points beyond it (:func:`_sides`). The
+  slice's noise is no guide to the width: disks across a thin section see its two
+  sides as one band, so thin sections inflate the slice's noise estimate (an ant's
+  legs cut across: a band 2.4 times their sides' spacing), and a region as wide as
+  that band was twice as wide as the leg;
 - outside the material of the slice's closed contours it is material (a thin section,
   added: joined to a contour it touches); inside, it is a slot, cut out, and an end
   within reach of the material's boundary opens the slot through it. A slot has two
@@ -144,14 +148,17 @@ def thicken_slivers(
         # σ² = a²/3): the mean squared distance to the middle is w² + σ²
         w2 = float(np.mean(d[own] ** 2)) - noise**2 / 3.0
         w = float(np.sqrt(max(w2, 0.0)))
-        h = max(w, tn.thin_min_half * band)
+        # the region's edge runs through its sides' points, half of them inside (the
+        # median distance, w for sides at ±w under noise narrower than w; module doc)
+        least = tn.thin_least_half * delta
+        h = max(float(np.median(d[own])), least)
         mid = line.interpolate(0.5, normalized=True)
         inside = material is not None and bool(material.contains(mid))
         if inside and w < tn.thin_min_half * band:
             # one band, not two sides: a stretch of boundary left open inside the
             # material (one side of a notch traced out and back), not a slot
             continue
-        shape = line
+        region = _sides(line, pts[own], spacing, h, least)
         if inside:
             # a slot: an end within reach of the boundary opens it through the boundary
             edge = material.boundary
@@ -162,8 +169,8 @@ def thicken_slivers(
                     v = np.array(q.coords[0]) - e
                     n = float(np.hypot(*v))
                     tip = np.array(q.coords[0]) + (v / n * h if n > 0 else 0.0)
-                    shape = shapely.union(shape, shapely.LineString([e, tip]))
-        region = shape.buffer(h, quad_segs=4)
+                    cut = shapely.LineString([e, tip]).buffer(h, quad_segs=4)
+                    region = shapely.union(region, cut)
         if material is None:
             material = region
         elif inside:
@@ -175,3 +182,63 @@ def thicken_slivers(
     if not done:
         return curves, 0
     return replace_by_region(curves, material, shapely.union_all(cuts), drop=done), len(done)
+
+
+def _sides(line, own: np.ndarray, spacing: float, h: float, least: float):
+    """Return the thin region whose middle is ``line``, its edge through its sides' points.
+
+    Each own point is written in the frame of the line where it projects (arc s,
+    signed offset across). At stations a spacing apart along the line, each side's
+    half-width is the median offset of that side's points within a spacing of arc,
+    so that half of them lie inside (interpolated where a side has none there; ``h``
+    where it has none at all); the ends reach as far as the median of the points
+    beyond them. The line need not be the middle: traced down one side, the other
+    side still sets the width. A region that folds over itself (a middle bending
+    tighter than its width) is the round buffer of half-width ``h`` instead.
+    """
+    import shapely
+
+    length = float(line.length)
+    if length <= 0 or len(own) < 3:
+        return line.buffer(h, quad_segs=4)
+    eps = min(0.25 * spacing, 0.25 * length)
+    where = shapely.points(own)
+    s = shapely.line_locate_point(line, where)
+
+    def frame(at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a = shapely.get_coordinates(shapely.line_interpolate_point(line, np.maximum(at - eps, 0)))
+        b = shapely.get_coordinates(shapely.line_interpolate_point(line, at + eps))
+        t = b - a
+        t /= np.maximum(np.hypot(*t.T), 1e-300)[:, None]
+        return shapely.get_coordinates(shapely.line_interpolate_point(line, at)), t
+
+    foot, t = frame(s)
+    v = own - foot
+    along = np.einsum("ij,ij->i", v, t)
+    off = t[:, 0] * v[:, 1] - t[:, 1] * v[:, 0]
+    m = max(3, int(np.ceil(length / spacing)) + 1)
+    st = np.linspace(0.0, length, m)
+    near = np.abs(s[None, :] - st[:, None]) <= spacing  # (stations, points)
+    width = []
+    for side in (off > 0, off < 0):
+        w = np.full(m, np.nan)
+        for j in range(m):
+            sel = near[j] & side
+            if np.count_nonzero(sel) >= 2:
+                w[j] = float(np.median(np.abs(off[sel])))
+        ok = np.isfinite(w)
+        w = np.interp(st, st[ok], w[ok]) if ok.any() else np.full(m, h)
+        width.append(np.maximum(w, least))
+    sf, tf = frame(st)
+    nf = np.column_stack([-tf[:, 1], tf[:, 0]])
+    left = sf + nf * width[0][:, None]
+    right = sf - nf * width[1][:, None]
+    tips = []
+    for j, beyond in ((0, (s <= 0) & (along < 0)), (m - 1, (s >= length) & (along > 0))):
+        e = float(np.median(np.abs(along[beyond]))) if np.count_nonzero(beyond) >= 2 else 0.0
+        tips.append(sf[j] + (tf[j] * e if j else -tf[j] * e))
+    ring = np.vstack([tips[0], left, tips[1], right[::-1]])
+    poly = shapely.Polygon(ring)
+    if not poly.is_valid:
+        return line.buffer(h, quad_segs=4)
+    return poly
