@@ -49,8 +49,8 @@ fit's noise down; the vertex moves to p + c₀ n (moving-least-squares style, on
   :mod:`~ellipca_cli.topology.sections` (its ellipse, 24 vertices: ``fixed``) is
   refitted as one radial Fourier series ρ(θ) of the points it owns, about its centre,
   of the order (at most ``refine_loop_order``) Schwarz's criterion picks: a round
-  section keeps a circle's three coefficients, a lobed one gets the harmonics its
-  points carry, which no ellipse has (:func:`_loop`).
+  section keeps its circle, a lobed one gets the harmonics its points carry, which no
+  ellipse has (:func:`_loop`).
 * **Topology is checked, not assumed.** A refined contour must stay simple, keep its
   orientation, and touch no other contour (refined or not); where it would not, half
   the displacement is tried, then none (a refitted section: none). No vertex moves
@@ -415,6 +415,7 @@ def _fourier(th: np.ndarray, m: int) -> np.ndarray:
 _FOLD = 0.75
 # coefficients of the section fit a refit competes with (an ellipse's five)
 _SECTION_COEFS = 5
+_CIRCLE_COEFS = 3
 
 
 def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray | None:
@@ -430,8 +431,9 @@ def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray
     coefficient must pay for itself, so a round section keeps a circle's three (a
     leave-one-out choice took a fourth and fifth too often on 60 points) and a lobed one
     gets the harmonics its points carry. Fitted twice, the second time about the first
-    fit's centroid. The section's own fit competes by the same criterion (its radial
-    residuals about that centre, five coefficients): it stays unless a series beats it.
+    fit's centroid. The section's own fit competes by the same criterion on the points'
+    distances to either loop (five coefficients, three for a circle, against the
+    series' 2m + 1 and the two of its centre): it stays unless the series beats it.
     The loop is sampled where the chord stays within ``refine_chord``
     bands (at least as many vertices as it had), its radii grown as the small-section
     fit grows its polygon (its area is the curve's), and no vertex moves farther than
@@ -483,13 +485,22 @@ def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray
     th0, r0 = pol
     a0 = float(np.arctan2(*(p[0] - c)[::-1]))
     ccw = area > 0
-    # the section's own fit (an ellipse: five coefficients) is a candidate too: it stays
-    # unless a series beats it by the same criterion
-    phi = np.mod((th - a0) if ccw else (a0 - th), 2.0 * np.pi)
-    rho_p = np.interp(phi, np.concatenate([th0, [2.0 * np.pi]]), np.concatenate([r0, r0[:1]]))
-    rss_p = float(np.sum((rho - rho_p) ** 2))
-    N = len(rho)
-    if N * np.log(max(rss_p, 1e-300) / N) + _SECTION_COEFS * np.log(N) <= best:
+    # the section's own fit (an ellipse: five coefficients, a circle's vertices at one
+    # radius from their centre: three) is a candidate too: it stays unless the series
+    # beats it by the same criterion on the points' distances to either loop (radial
+    # residuals favour the series, which minimises them, over an ellipse fitted to the
+    # distances across it, by as much as it gains on an elongated one)
+    import shapely
+
+    rv = np.hypot(*(p - p.mean(axis=0)).T)
+    circle = float(np.ptp(rv)) <= 1e-9 * float(rv.mean())
+    where = shapely.points(own)
+    N = len(own)
+    rss = [float(np.sum(shapely.distance(where, shapely.LinearRing(g)) ** 2)) for g in (p, ring)]
+    coefs = _CIRCLE_COEFS if circle else _SECTION_COEFS
+    kept = N * np.log(max(rss[0], 1e-300) / N) + coefs * np.log(N)
+    # the series spends its 2m + 1 coefficients and the two of the centre it is about
+    if kept <= N * np.log(max(rss[1], 1e-300) / N) + (2 * order + 3) * np.log(N):
         return None
     rmax = float(np.max(np.abs(_fourier(t, order) @ beta)))
     tol = max(tn.refine_chord * band, 1e-12)

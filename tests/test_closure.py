@@ -441,6 +441,51 @@ def test_a_compact_cluster_gets_an_ellipse_close_to_the_true_small_circle(r, n, 
     assert _iou(out[0][0], circle) >= 0.9
 
 
+@pytest.mark.parametrize(
+    "noise",
+    [
+        0.15,
+        pytest.param(
+            0.25,
+            marks=pytest.mark.xfail(
+                strict=True, raises=AssertionError, reason="35 of 40 (issue 11)"
+            ),
+        ),
+    ],
+)
+def test_round_clusters_at_random_positions_are_fitted_round(noise):
+    # 20-48 points at random angles round a circle of radius 3 are spread unevenly; the
+    # ellipse of their moments is as uneven as the positions, and a least-squares
+    # ellipse's two more parameters fit the noise: the fit that pays for its
+    # parameters is the circle. The tiny family's rule: IoU ≥ 0.9 in 95 % of samples
+    r, good = 3.0, 0
+    circle = _circle(r, 2000, c=(40.0, -25.0))
+    for seed in range(40):
+        rng = np.random.default_rng([63, seed])
+        n, a = int(rng.integers(20, 49)), noise * r
+        pts = _sample([(circle, True)], rng, hw=a, spacing=2 * np.pi * r / n)
+        out, _ = fit_small_sections([], pts, radius=max(10 * np.pi * r / n, 3.5 * a), noise=a)
+        good += len(out) == 1 and _iou(out[0][0], circle) >= 0.9
+    assert good >= 0.95 * 40, f"{good} of 40"
+
+
+def test_a_small_circle_under_heavy_noise_is_not_grown_by_it():
+    # noise across the curve of variance σ² makes an algebraic circle fit's r² the
+    # points' mean squared distance, r² + σ²: a circle of radius 3 under a band ±1.5
+    # grew by a tenth (median of these samples); the points' mean distance from the
+    # centre is r
+    rng = np.random.default_rng(64)
+    r, a = 3.0, 1.5
+    circle = _circle(r, 2000)
+    errs = []
+    for _ in range(20):
+        pts = _sample([(circle, True)], rng, hw=a, spacing=2 * np.pi * r / 48)
+        out, _ = fit_small_sections([], pts, radius=3.5 * a, noise=a)
+        assert len(out) == 1
+        errs.append(shapely.Polygon(out[0][0]).area / (np.pi * r * r) - 1.0)
+    assert abs(float(np.median(errs))) <= 0.02, f"median area error {np.median(errs):+.3f}"
+
+
 def test_a_compact_cluster_beside_a_normal_curve_is_not_dropped():
     rng = np.random.default_rng(62)
     big = _circle(25.0, 4000)

@@ -352,13 +352,6 @@ def test_a_lobed_small_section_is_refitted_onto_its_lobes():
         assert _mean_distance(res.contours[0].points, ring) <= 0.125, seed
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="2 of 6 seeds refitted 0.088 and 0.124 off (the section fit 0.013): Schwarz's "
-    "criterion compares radial residuals, and those of the 24-gon section fit carry its "
-    "own chord error",
-)
 def test_a_small_section_fitted_by_its_true_ellipse_is_not_refitted_farther_off():
     for seed in range(6):
         pts, ring = _section_case("ellipse", seed)

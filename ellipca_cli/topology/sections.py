@@ -30,14 +30,17 @@ def _ellipse(
 ) -> np.ndarray | None:
     """Fit a closed 24-gon on the ellipse through a small cluster (None: a stroke, not a loop).
 
-    Three candidates, and the one nearest the points (median distance) wins: the direct
-    least-squares ellipse of scikit-image's EllipseModel (Halir and Flusser), the
-    least-squares circle of its CircleModel (steadier on a few noisy points of a round
-    section), and the ellipse of the cluster's moments (an ellipse of semi-axes a ≥ b
-    sampled evenly, with noise of half-width w, has covariance eigenvalues a²/2 + w²/3
-    and b²/2 + w²/3). The fits use where the points are, the moments also how they are
-    spread along the loop, which random positions make uneven. The cluster is centred
-    and scaled first, so the fits are scale-invariant.
+    Three candidates, and the one nearest the points for its parameters wins (Schwarz's
+    criterion on the mean squared distance): the direct least-squares ellipse of
+    scikit-image's EllipseModel (Halir and Flusser), the least-squares circle of its
+    CircleModel (steadier on a few noisy points of a round section), and the ellipse of
+    the cluster's moments (an ellipse of semi-axes a ≥ b sampled evenly, with noise of
+    half-width w, has covariance eigenvalues a²/2 + w²/3 and b²/2 + w²/3). The fits use
+    where the points are, the moments also how they are spread along the loop, which
+    random positions make uneven. The cluster is centred and scaled first, so the fits
+    are scale-invariant. The median distance chose before: it let an ellipse win on a
+    round section by a hair, and the moments' ellipse of a circle at random positions
+    is as uneven as the positions.
     """
     import shapely
 
@@ -60,6 +63,7 @@ def _ellipse(
     x = d / scale
     ref = ab / scale
     cands = [np.cos(th)[:, None] * ref[1] * vec[:, 1] + np.sin(th)[:, None] * ref[0] * vec[:, 0]]
+    fits = []
     for fit in (_fit_ellipse, _fit_circle):
         c = fit(x, th)
         # a fit far from the moments' size or centre is a degenerate conic, not a loop
@@ -71,8 +75,18 @@ def _ellipse(
                 and r.max() <= 2.0 * ref[1]
             ):
                 cands.append(c)
+                fits.append(fit)
+    # the nearest to the points for the parameters it spends (Schwarz's criterion:
+    # n log(mean d²) + k log n; a circle has 3, an ellipse 5), so that an ellipse's two
+    # more parameters must buy a fit a round section cannot give
     pts = shapely.points(x)
-    err = [float(np.median(shapely.distance(pts, shapely.LinearRing(c)))) for c in cands]
+    k = [5, *(3 if f is _fit_circle else 5 for f in fits)]
+    m = len(x)
+    err = [
+        m * np.log(max(float(np.mean(shapely.distance(pts, shapely.LinearRing(c)) ** 2)), 1e-24))
+        + kc * np.log(m)
+        for c, kc in zip(cands, k, strict=True)
+    ]
     best = cands[int(np.argmin(err))]
     # an n-gon inscribed in the ellipse holds n sin(2π/n) / 2π of its area (1.1 % short
     # for 24): grown about its centre by the root of the inverse, it holds all of it,
@@ -122,6 +136,10 @@ def _fit_circle(x: np.ndarray, th: np.ndarray) -> np.ndarray | None:
     vals = np.array([xc, yc, r], dtype=np.float64)
     if not np.all(np.isfinite(vals)) or vals[2] <= 0:
         return None
+    # the radius about that centre that the points' distances give: the algebraic
+    # fit's r² is their mean squared distance, which noise across the curve (of
+    # variance σ²) makes r² + σ², a section a few noise widths across grown by σ²/2r
+    vals[2] = float(np.mean(np.hypot(x[:, 0] - vals[0], x[:, 1] - vals[1])))
     return vals[:2] + vals[2] * np.column_stack([np.cos(th), np.sin(th)])
 
 
