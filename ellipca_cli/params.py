@@ -513,6 +513,19 @@ class Tuning:
         are a corner too) (0.7).
     corner_reach_curve : float
         The corner lies within this many R of the rounded curve (1.5).
+    sparse_link : float
+        A slice of closed sections that closed nothing (too sparse for any support)
+        falls into clusters, one section each: its points linked within this many
+        times their median nearest-neighbour distance (a section's few vertices lie
+        one or two of it apart, sections many) (3.0).
+    sparse_min_points : int
+        ... and a cluster of at least this many points gets the ellipse of its
+        moments (three points span an ellipse; two only a stroke) (3).
+    sparse_apart : float
+        ... when the nearest point of another cluster lies this many times its width
+        away (or the linking distance, if more): legs cut across lie several widths
+        apart, while a curve's stretches between random gaps lie about a width apart
+        (2.0).
     small_min_points : int
         Fewest points a compact cluster needs to get an ellipse of its own (8).
     small_extent : float
@@ -623,6 +636,9 @@ class Tuning:
     corner_model_ratio: float = 0.7
     corner_reach_curve: float = 1.5
     small_min_points: int = 8
+    sparse_link: float = 3.0
+    sparse_min_points: int = 3
+    sparse_apart: float = 2.0
     small_extent: float = 2.5
     small_min_aspect: float = 0.2
     small_min_sectors: int = 9

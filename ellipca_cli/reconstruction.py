@@ -146,6 +146,9 @@ def reconstruct_slice(
         # the last resort: what still cannot close (at any scale tried) is closed by
         # force where it nearly comes round, and reported
         ig = _force_closed(ig, tr, gp.tuning)
+    if gp.closed and len(pts) and not any(c.closed for c in ig.contours):
+        # too sparse for any support (a few vertices a section): a loop per cluster
+        ig = _sparse_sections(ig, pts, gp.tuning)
     if not gp.refine:
         return SliceResult(ig.contours, tr, ig, coarse=coarse)
     sc = tr.scale
@@ -199,6 +202,30 @@ def _force_closed(ig: IntegrationResult, tr: TraceResult, tuning: Tuning) -> Int
         "contours_open": sum(not c.closed for c in contours),
     }
     return replace(ig, contours=contours, stats=stats, unclosed=unclosed, fitted=fitted)
+
+
+def _sparse_sections(ig: IntegrationResult, pts: np.ndarray, tuning: Tuning) -> IntegrationResult:
+    """Give a slice that closed nothing a loop per cluster of its points (last resort).
+
+    :func:`~ellipca_cli.topology.sections.fit_sparse_sections`; the loops are fitted
+    sections (``fitted``: refinement leaves them), counted in ``sparse_sections``.
+    """
+    from .contour import nest
+    from .topology.sections import fit_sparse_sections
+
+    curves = [(c.points, c.closed) for c in ig.contours]
+    curves, added = fit_sparse_sections(curves, pts, tuning=tuning)
+    if not added:
+        return ig
+    contours = nest([p for p, c in curves if c], open_curves=[p for p, c in curves if not c])
+    stats = {
+        **ig.stats,
+        "sparse_sections": added,
+        "contours_closed": sum(c.closed for c in contours),
+        "contours_open": sum(not c.closed for c in contours),
+    }
+    fitted = tuple(k for k, c in enumerate(contours) if c.closed)
+    return replace(ig, contours=contours, stats=stats, fitted=fitted)
 
 
 def _new_blobs(coarse: IntegrationResult, fine: IntegrationResult) -> bool:

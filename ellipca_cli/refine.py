@@ -415,7 +415,11 @@ def _fourier(th: np.ndarray, m: int) -> np.ndarray:
 _FOLD = 0.75
 # coefficients of the section fit a refit competes with (an ellipse's five)
 _SECTION_COEFS = 5
+# ... or a circle's three, when its vertices lie at one radius from their centre, up to
+# this relative spread and this many units in the last place of its coordinates
 _CIRCLE_COEFS = 3
+_ROUND_RELATIVE = 1e-9
+_ROUND_ULPS = 64
 
 
 def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray | None:
@@ -493,7 +497,11 @@ def _loop(p: np.ndarray, own: np.ndarray, band: float, tn: Tuning) -> np.ndarray
     import shapely
 
     rv = np.hypot(*(p - p.mean(axis=0)).T)
-    circle = float(np.ptp(rv)) <= 1e-9 * float(rv.mean())
+    # equal up to the rounding of the coordinates (a section far from the origin)
+    tol_round = _ROUND_RELATIVE * float(rv.mean()) + _ROUND_ULPS * np.spacing(
+        float(np.abs(p).max())
+    )
+    circle = float(np.ptp(rv)) <= tol_round
     where = shapely.points(own)
     N = len(own)
     rss = [float(np.sum(shapely.distance(where, shapely.LinearRing(g)) ** 2)) for g in (p, ring)]

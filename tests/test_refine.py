@@ -361,3 +361,23 @@ def test_a_small_section_fitted_by_its_true_ellipse_is_not_refitted_farther_off(
         res = refine_contours([sec], pts, radius=2.0, band=1.0, fixed=(0,))
         got, was = _mean_distance(res.contours[0].points, ring), _mean_distance(sec.points, ring)
         assert got <= was + 1e-9, f"seed {seed}: {was:.3f} -> {got:.3f}"
+
+
+def test_a_round_section_far_from_the_origin_is_refitted_as_at_the_origin():
+    # a fitted circle is charged a circle's three coefficients: told by its vertices at
+    # one radius, which must hold however far the section lies (UTM coordinates in
+    # metres, a section half a metre across)
+    rng = np.random.default_rng(22)
+    t = rng.uniform(0, 2 * np.pi, 60)
+    r = 0.5 + rng.uniform(-0.07, 0.07, 60)
+    pts = np.column_stack([np.cos(t), np.sin(t)]) * r[:, None]
+    a = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    sec = 0.5 * np.column_stack([np.cos(a), np.sin(a)])
+    got = []
+    for off in (np.zeros(2), np.array([3.0e7, 5.0e7])):
+        res = refine_contours(
+            [Contour(sec + off, True)], pts + off, radius=0.2, band=0.07, fixed=(0,)
+        )
+        got.append(res.contours[0].points - off)
+    assert got[0].shape == got[1].shape
+    assert np.abs(got[0] - got[1]).max() <= 1e-6

@@ -409,6 +409,65 @@ def test_tiny_sections_get_a_small_closed_contour(seed, index):
     _assert_right(_reconstruct(case.points), case, f"tiny {case.meta['shape']}, seed {seed}")
 
 
+@functools.cache
+def _ant_vertex_slabs():
+    """pyvista's ant.ply, its 486 vertices cut as ``ellipca slice --axis x --count 20``."""
+    import pyvista.examples
+
+    from ellipca_cli.slicing import SliceParams, slice_cloud
+
+    cloud = np.asarray(pyvista.read(pyvista.examples.antfile).points, dtype=np.float64)
+    return [s[:, :2] for s in slice_cloud(lambda: [cloud], SliceParams(axis="x", count=20)).slabs]
+
+
+@pytest.mark.parametrize(
+    "slab",
+    [
+        0,
+        pytest.param(
+            5,
+            marks=pytest.mark.xfail(
+                strict=True,
+                raises=AssertionError,
+                reason="the middle leg's fourth vertex, 1.2 from the other three (3.6 median "
+                "neighbour distances), is left out of its loop: 1.17 from it (issue 11)",
+            ),
+        ),
+    ],
+)
+def test_legs_of_a_few_vertices_each_get_a_loop_each(slab):
+    # the slab holds three legs, each as 3-5 vertices about 6 apart: too sparse for any
+    # support, nothing closes, and the slice must not be lost (it failed `ellipca run`)
+    pts = _ant_vertex_slabs()[slab]
+    res = reconstruct_slice(pts, topology_params=TopologyParams(closed=True))
+    loops = [filled(c.points) for c in res.contours if c.closed]
+    assert len(loops) == 3 and len(res.contours) == 3
+    legs = [pts[pts[:, 1] > 2.5], pts[np.abs(pts[:, 1]) <= 2.5], pts[pts[:, 1] < -2.5]]
+    for leg in legs:
+        mine = [g for g in loops if g.distance(shapely.MultiPoint(leg)) == 0]
+        assert len(mine) == 1, "one loop per leg"
+        assert float(shapely.distance(mine[0].boundary, shapely.points(leg)).max()) <= 1.0
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="4 of 20 (slabs 3, 4 and 16: three legs of two vertices each; slab 15: five "
+    "vertices, three legs of one or two, linked into one cluster; 14 of 20 before the sparse "
+    "sections; issue 11)",
+)
+def test_no_slab_of_the_ant_vertices_is_without_a_closed_contour():
+    failed = [
+        k
+        for k, pts in enumerate(_ant_vertex_slabs())
+        if not any(
+            c.closed
+            for c in reconstruct_slice(pts, topology_params=TopologyParams(closed=True)).contours
+        )
+    ]
+    assert not failed, f"{len(failed)} of 20 slabs without a closed contour: {failed}"
+
+
 # ---------------------------------------------------------------- slabs of real meshes
 
 MESH_STACKS = [

@@ -26,7 +26,7 @@ def _sliver(p):
 SQUARE = np.array([[0.0, 0], [20, 0], [20, 20], [0, 20]])
 
 
-def test_a_thin_section_outside_the_material_becomes_a_loop_around_its_two_sides():
+def test_a_thin_section_outside_the_material_becomes_a_loop_through_its_two_sides():
     mid = np.array([[25.0, 10], [35, 10]])
     pts = np.vstack([_rows(0, 20, [0, 20]), _rows(25, 35, [9.6, 10.4])])
     out, n = thicken_slivers(

@@ -32,7 +32,7 @@ from .crossings import Arc, ArcGraph, Crossing, find_crossings, resolve_crossing
 from .curves import Curve
 from .integrate import IntegrationResult, integrate
 from .join import join_fragments
-from .sections import fit_small_sections, refit_small_rings
+from .sections import fit_small_sections, fit_sparse_sections, refit_small_rings
 
 __all__ = [
     "Arc",
@@ -47,6 +47,7 @@ __all__ = [
     "drop_redundant",
     "find_crossings",
     "fit_small_sections",
+    "fit_sparse_sections",
     "integrate",
     "join_fragments",
     "refit_small_rings",

@@ -22,7 +22,7 @@ from ..geometry import densify, near_curves
 from ..params import Tuning
 from .curves import Curve
 
-__all__ = ["fit_small_sections", "refit_small_rings"]
+__all__ = ["fit_small_sections", "fit_sparse_sections", "refit_small_rings"]
 
 
 def _ellipse(
@@ -448,3 +448,130 @@ def refit_small_rings(
         placed.append(fit)
         n += 1
     return out, n
+
+
+def fit_sparse_sections(
+    curves: list[Curve], points: np.ndarray, *, tuning: Tuning | None = None
+) -> tuple[list[Curve], int]:
+    """Last resort for a slice of closed sections that closed nothing: one loop per cluster.
+
+    A slice of a few dozen points or fewer (a mesh's vertices cut into thin slabs: an
+    ant's legs as three or four vertices each) is too sparse for any support: the scale
+    the tracer estimates from it spans several sections, and nothing closes. Its points
+    still fall into clusters, each a section seen at a few of its boundary points: the
+    components of the points linked within ``sparse_link`` times their median
+    nearest-neighbour distance (a leg's vertices lie a few tenths apart, legs five
+    units). A cluster gets the ellipse of its moments (points spread round an ellipse
+    of semi-axes a ≥ b have covariance eigenvalues a²/2 and b²/2), no thinner than
+    ``small_min_aspect`` of its length, as a 24-gon, when
+
+    - it has at least ``sparse_min_points`` points and fewer than ``small_min_points``
+      (a larger cluster was offered a fit by :func:`fit_small_sections`, and one that
+      got none is a noise blob or a stroke, not a section);
+    - it lies apart: the nearest point of another cluster of ``sparse_min_points`` or
+      more ``sparse_apart`` times its width away (a curve's stretch between random
+      gaps lies about as near the next as it is wide; a stray vertex or two beside a
+      section may be its own, and says nothing);
+    - no curve the trace left runs within the linking distance of it (its points).
+
+    A single cluster (scattered points, one curve) is no sign of sections, and gets
+    nothing. Larger loops are placed first; a loop that would touch one placed before,
+    or a curve, is left out. Deterministic: the clusters come in the points'
+    lexicographic order.
+
+    Parameters
+    ----------
+    curves : list of (ndarray, bool)
+        The slice's curves (none of them closed).
+    points : ndarray of shape (N, 2)
+    tuning : Tuning, optional
+
+    Returns
+    -------
+    curves : list of (ndarray, bool)
+        ``curves`` and the loops.
+    added : int
+        Number of loops.
+
+    Examples
+    --------
+    Three clusters of three vertices each, far apart:
+
+    >>> tri = np.array([[0.0, 0.0], [1.0, 0.2], [0.4, 0.9]])
+    >>> pts = np.vstack([tri, tri + [8.0, 0.0], tri + [0.0, 8.0]])
+    >>> out, n = fit_sparse_sections([], pts)
+    >>> n, all(c for _, c in out)
+    (3, True)
+    """
+    import shapely
+
+    tn = tuning or Tuning()
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+    if len(pts) < tn.sparse_min_points:
+        return curves, 0
+    nn = cKDTree(pts).query(pts, k=2)[0][:, 1]
+    if not np.any(nn > 0):
+        return curves, 0
+    link = tn.sparse_link * float(np.median(nn[nn > 0]))
+    pts, ncomp, lab, _ = _components(pts, link)
+    if ncomp < 2:
+        return curves, 0  # one cluster: scattered points, or one curve, not sections
+    lines = [
+        shapely.LinearRing(p) if cl else shapely.LineString(p) for p, cl in curves if len(p) >= 2
+    ]
+    near_line = (
+        np.min(np.stack([shapely.distance(shapely.points(pts), g) for g in lines]), axis=0) <= link
+        if lines
+        else np.zeros(len(pts), dtype=bool)
+    )
+    # each point's nearest point of another cluster of sparse_min_points or more (a
+    # stray vertex or two beside a section may be its own, and says nothing)
+    size = np.bincount(lab, minlength=ncomp)
+    big = size[lab] >= tn.sparse_min_points
+    outside = np.full(len(pts), np.inf)
+    for c in np.flatnonzero(size >= tn.sparse_min_points):
+        others = big & (lab != c)
+        if others.any():
+            mine = lab == c
+            outside[mine] = cKDTree(pts[others]).query(pts[mine])[0]
+    th = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+    grow = float(np.sqrt(2.0 * np.pi / (24 * np.sin(2.0 * np.pi / 24))))
+    loops = []
+    by = np.argsort(lab, kind="stable")
+    cuts = np.searchsorted(lab[by], np.arange(ncomp + 1))
+    for c in range(ncomp):
+        members = by[cuts[c] : cuts[c + 1]]
+        sub = pts[members]
+        if not tn.sparse_min_points <= len(sub) < tn.small_min_points:
+            # a larger cluster had its chance at a fit (fit_small_sections): one that
+            # got none is no section (a noise blob, a stroke)
+            continue
+        wide = float(np.max(np.hypot(*(sub[:, None, :] - sub[None, :, :]).T)))
+        if float(outside[members].min()) < tn.sparse_apart * max(wide, link):
+            # not apart from the rest: a stretch of a curve between gaps, not a section
+            continue
+        if near_line[members].any():
+            continue  # a curve the trace left open runs through it: its points, not a section
+        ctr = sub.mean(axis=0)
+        d = sub - ctr
+        lam, vec = np.linalg.eigh(d.T @ d / len(sub))
+        a = float(np.sqrt(2.0 * max(lam[1], 0.0)))
+        if a <= 0:
+            continue
+        b = max(float(np.sqrt(2.0 * max(lam[0], 0.0))), tn.small_min_aspect * a)
+        ring = ctr + grow * (
+            np.cos(th)[:, None] * a * vec[:, 1] + np.sin(th)[:, None] * b * vec[:, 0]
+        )
+        loops.append((a * b, c, ring))
+    placed = list(lines)
+    out = list(curves)
+    added = 0
+    for _, _, ring in sorted(loops, key=lambda x: (-x[0], x[1])):
+        g = shapely.Polygon(ring)
+        if any(g.intersects(q) for q in placed):
+            continue
+        placed.append(g)
+        out.append((ring, True))
+        added += 1
+    return out, added

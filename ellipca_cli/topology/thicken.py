@@ -28,7 +28,8 @@ of a thin region, and the region is what the sample shows:
 The contours the region changes are replaced by the region's rings; the others stay as
 they were. Runs only when a sliver is left open; then O(N K) distances for N points
 and K curves (each point's distance to every curve, in shapely's vectorised calls),
-plus shapely's overlay of the M vertices.
+each sliver's points sorted along it (its sides' windows by binary search, O(n log n)
+for its n points), plus shapely's overlay of the M vertices.
 """
 
 from __future__ import annotations
@@ -82,7 +83,7 @@ def thicken_slivers(
     Examples
     --------
     A thin leg beside a square: its points lie in two rows 0.6 apart, traced as one
-    line down the middle; it comes back as a thin closed loop around them.
+    line down the middle; it comes back as a thin closed loop through them.
 
     >>> sq = np.array([[0.0, 0], [10, 0], [10, 10], [0, 10]])
     >>> leg = np.array([[15.0, 0], [15, 10]])
@@ -184,6 +185,10 @@ def thicken_slivers(
     return replace_by_region(curves, material, shapely.union_all(cuts), drop=done), len(done)
 
 
+# points of a side a station's median needs (one is no median of anything)
+_SIDE_MIN_POINTS = 2
+
+
 def _sides(line, own: np.ndarray, spacing: float, h: float, least: float):
     """Return the thin region whose middle is ``line``, its edge through its sides' points.
 
@@ -218,14 +223,17 @@ def _sides(line, own: np.ndarray, spacing: float, h: float, least: float):
     off = t[:, 0] * v[:, 1] - t[:, 1] * v[:, 0]
     m = max(3, int(np.ceil(length / spacing)) + 1)
     st = np.linspace(0.0, length, m)
-    near = np.abs(s[None, :] - st[:, None]) <= spacing  # (stations, points)
     width = []
     for side in (off > 0, off < 0):
+        # each station's window of arc by binary search in the side's points sorted
+        # along the line: every point falls in two or three windows, O(n log n)
+        o = np.argsort(s[side], kind="stable")
+        ss, oo = s[side][o], np.abs(off[side])[o]
+        lo = np.searchsorted(ss, st - spacing, side="left")
+        hi = np.searchsorted(ss, st + spacing, side="right")
         w = np.full(m, np.nan)
-        for j in range(m):
-            sel = near[j] & side
-            if np.count_nonzero(sel) >= 2:
-                w[j] = float(np.median(np.abs(off[sel])))
+        for j in np.flatnonzero(hi - lo >= _SIDE_MIN_POINTS):
+            w[j] = float(np.median(oo[lo[j] : hi[j]]))
         ok = np.isfinite(w)
         w = np.interp(st, st[ok], w[ok]) if ok.any() else np.full(m, h)
         width.append(np.maximum(w, least))
