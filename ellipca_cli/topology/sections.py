@@ -38,7 +38,7 @@ def _ellipse(
     half-width w, has covariance eigenvalues a²/2 + w²/3 and b²/2 + w²/3). The fits use
     where the points are, the moments also how they are spread along the loop, which
     random positions make uneven. The cluster is centred and scaled first, so the fits
-    are scale-invariant. The median distance chose before: it let an ellipse win on a
+    are scale-invariant. Not the median distance alone: it lets an ellipse win on a
     round section by a hair, and the moments' ellipse of a circle at random positions
     is as uneven as the positions.
     """

@@ -34,12 +34,17 @@ for its n points), plus shapely's overlay of the M vertices.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..geometry import even_odd_region
 from ..params import Tuning
 from .closure import OpenEnd
 from .curves import Curve, replace_by_region
+
+if TYPE_CHECKING:
+    import shapely
 
 __all__ = ["thicken_slivers"]
 
@@ -189,7 +194,9 @@ def thicken_slivers(
 _SIDE_MIN_POINTS = 2
 
 
-def _sides(line, own: np.ndarray, spacing: float, h: float, least: float):
+def _sides(
+    line: shapely.LineString, own: np.ndarray, spacing: float, h: float, least: float
+) -> shapely.Polygon:
     """Return the thin region whose middle is ``line``, its edge through its sides' points.
 
     Each own point is written in the frame of the line where it projects (arc s,
