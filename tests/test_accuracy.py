@@ -94,7 +94,7 @@ def _miss(value, figure):
         # truth (0.767 -> 0.689) than the refined ones did (0.358 -> 0.354)
         _miss(3, "on / off 0.514"),
         _miss(4, "on / off 0.556"),
-        _miss(6, "on / off 0.612"),
+        _miss(6, "on / off 0.629"),
     ],
 )
 def test_refined_mean_distance_at_most_half_the_unrefined(noise):
