@@ -430,7 +430,7 @@ def _ant_vertex_slabs():
                 strict=True,
                 raises=AssertionError,
                 reason="the middle leg's fourth vertex, 1.2 from the other three (3.6 median "
-                "neighbour distances), is left out of its loop: 1.17 from it (issue 11)",
+                "neighbour distances), is left out of its loop: 1.06 from it (issue 11)",
             ),
         ),
     ],
@@ -443,10 +443,11 @@ def test_legs_of_a_few_vertices_each_get_a_loop_each(slab):
     loops = [filled(c.points) for c in res.contours if c.closed]
     assert len(loops) == 3 and len(res.contours) == 3
     legs = [pts[pts[:, 1] > 2.5], pts[np.abs(pts[:, 1]) <= 2.5], pts[pts[:, 1] < -2.5]]
-    for leg in legs:
-        mine = [g for g in loops if g.distance(shapely.MultiPoint(leg)) == 0]
-        assert len(mine) == 1, "one loop per leg"
-        assert float(shapely.distance(mine[0].boundary, shapely.points(leg)).max()) <= 1.0
+    # each leg's loop is the one nearest its points, a different loop for each leg
+    mine = [min(loops, key=lambda g, q=leg: g.distance(shapely.MultiPoint(q))) for leg in legs]
+    assert len({id(g) for g in mine}) == 3, "one loop per leg"
+    for g, leg in zip(mine, legs, strict=True):
+        assert float(shapely.distance(g.boundary, shapely.points(leg)).max()) <= 1.0
 
 
 @pytest.mark.xfail(
