@@ -527,14 +527,16 @@ def fit_sparse_sections(
     )
     # each point's nearest point of another cluster of sparse_min_points or more (a
     # stray vertex or two beside a section may be its own, and says nothing)
+    # among its small_min_points + 1 nearest such points (a candidate has fewer points
+    # than small_min_points, so one of them lies outside it): one index, O(N log N)
     size = np.bincount(lab, minlength=ncomp)
-    big = size[lab] >= tn.sparse_min_points
+    big = np.flatnonzero(size[lab] >= tn.sparse_min_points)
     outside = np.full(len(pts), np.inf)
-    for c in np.flatnonzero(size >= tn.sparse_min_points):
-        others = big & (lab != c)
-        if others.any():
-            mine = lab == c
-            outside[mine] = cKDTree(pts[others]).query(pts[mine])[0]
+    if len(big):
+        kb = min(len(big), tn.small_min_points + 1)
+        db, jb = cKDTree(pts[big]).query(pts, k=kb)
+        db, jb = db.reshape(len(pts), kb), jb.reshape(len(pts), kb)
+        outside = np.where(lab[big][jb] != lab[:, None], db, np.inf).min(axis=1)
     th = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
     grow = float(np.sqrt(2.0 * np.pi / (24 * np.sin(2.0 * np.pi / 24))))
     loops = []
