@@ -172,7 +172,6 @@ def _force_closed(ig: IntegrationResult, tr: TraceResult, tuning: Tuning) -> Int
     nested again, and the small sections fitted whole are found again by their
     lexicographically least vertex.
     """
-    from .contour import nest
     from .topology.closure import OpenEnd, force_close
 
     sc = tr.scale
@@ -193,15 +192,27 @@ def _force_closed(ig: IntegrationResult, tr: TraceResult, tuning: Tuning) -> Int
     unclosed += [OpenEnd(a, b, "open", forced=True) for a, b in sorted(ends - known)]
 
     fits = {_least(ig.contours[k].points) for k in ig.fitted}
+    out = _renested(ig, curves, fits, forced_closed=len(forced))
+    return replace(out, unclosed=unclosed)
+
+
+def _renested(ig: IntegrationResult, curves: list, fits: set, **counts: int) -> IntegrationResult:
+    """``ig`` with ``curves`` nested again as its contours, ``counts`` added to its stats.
+
+    The small sections fitted whole are found again by their lexicographically least
+    vertex (``fits``: those of the ones fitted).
+    """
+    from .contour import nest
+
     contours = nest([p for p, c in curves if c], open_curves=[p for p, c in curves if not c])
     fitted = tuple(k for k, c in enumerate(contours) if c.closed and _least(c.points) in fits)
     stats = {
         **ig.stats,
-        "forced_closed": len(forced),
+        **counts,
         "contours_closed": sum(c.closed for c in contours),
         "contours_open": sum(not c.closed for c in contours),
     }
-    return replace(ig, contours=contours, stats=stats, unclosed=unclosed, fitted=fitted)
+    return replace(ig, contours=contours, stats=stats, fitted=fitted)
 
 
 def _sparse_sections(ig: IntegrationResult, pts: np.ndarray, tuning: Tuning) -> IntegrationResult:
@@ -210,22 +221,14 @@ def _sparse_sections(ig: IntegrationResult, pts: np.ndarray, tuning: Tuning) -> 
     :func:`~ellipca_cli.topology.sections.fit_sparse_sections`; the loops are fitted
     sections (``fitted``: refinement leaves them), counted in ``sparse_sections``.
     """
-    from .contour import nest
     from .topology.sections import fit_sparse_sections
 
     curves = [(c.points, c.closed) for c in ig.contours]
     curves, added = fit_sparse_sections(curves, pts, tuning=tuning)
     if not added:
         return ig
-    contours = nest([p for p, c in curves if c], open_curves=[p for p, c in curves if not c])
-    stats = {
-        **ig.stats,
-        "sparse_sections": added,
-        "contours_closed": sum(c.closed for c in contours),
-        "contours_open": sum(not c.closed for c in contours),
-    }
-    fitted = tuple(k for k, c in enumerate(contours) if c.closed)
-    return replace(ig, contours=contours, stats=stats, fitted=fitted)
+    # the slice closed nothing before: every closed curve is one of the loops
+    return _renested(ig, curves, {_least(p) for p, c in curves if c}, sparse_sections=added)
 
 
 def _new_blobs(coarse: IntegrationResult, fine: IntegrationResult) -> bool:

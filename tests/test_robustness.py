@@ -286,23 +286,18 @@ def test_narrow_slot_walls_stay_separate(width, seed):
     )
 
 
+MOUTH_XFAIL = {
+    (31344, 2): _miss(
+        "right on the mouth-wall commit, wrong again (best IoU 0.69) on its fix: the "
+        "hole's bare stretch lies outside the lines of the traced walls",
+        "f706fa5",
+    )
+}
+
+
 @pytest.mark.parametrize(
     ("seed", "index"),
-    [
-        (31339, 2),
-        pytest.param(
-            31344,
-            2,
-            marks=pytest.mark.xfail(
-                strict=True,
-                raises=AssertionError,
-                reason="right on the mouth-wall commit, wrong again (best IoU 0.69) on its "
-                "fix: the hole's bare stretch lies outside the lines of the traced walls",
-            ),
-        ),
-        (31354, 2),
-        (555006, 1),
-    ],
+    _params([(31339, 2), (31344, 2), (31354, 2), (555006, 1)], MOUTH_XFAIL),
 )
 def test_a_slot_mouth_narrower_than_two_spacings_opens(seed, index):
     # bench/corpus.py's split rings and combs with slots 2.3-4.6 wide (seeds the mouth-wall
@@ -420,21 +415,16 @@ def _ant_vertex_slabs():
     return [s[:, :2] for s in slice_cloud(lambda: [cloud], SliceParams(axis="x", count=20)).slabs]
 
 
-@pytest.mark.parametrize(
-    "slab",
-    [
-        0,
-        pytest.param(
-            5,
-            marks=pytest.mark.xfail(
-                strict=True,
-                raises=AssertionError,
-                reason="the middle leg's fourth vertex, 1.2 from the other three (3.6 median "
-                "neighbour distances), is left out of its loop: 1.06 from it (issue 11)",
-            ),
-        ),
-    ],
-)
+LEGS_XFAIL = {
+    (5,): _miss(
+        "the middle leg's fourth vertex, 1.2 from the other three (3.6 median neighbour "
+        "distances), is left out of its loop: 1.06 from it",
+        "7846bd1",
+    )
+}
+
+
+@pytest.mark.parametrize("slab", _params([0, 5], LEGS_XFAIL))
 def test_legs_of_a_few_vertices_each_get_a_loop_each(slab):
     # the slab holds three legs, each as 3-5 vertices about 6 apart: too sparse for any
     # support, nothing closes, and the slice must not be lost (it failed `ellipca run`)
@@ -653,10 +643,10 @@ def _random_star(k):
     strict=True,
     raises=AssertionError,
     reason=_miss(
-        "179 of 200 right (89.5 %; all 21 misses are IoU 0.82-0.90: acute corners cut "
+        "178 of 200 right (89 %; all 22 misses are IoU 0.82-0.90: acute corners cut "
         "under noise up to a quarter of the feature, where R is a fifth of the polygon "
         "and the corner sharpening's sides of 1-5 R do not fit)",
-        "ac9482b",
+        "7846bd1",
     ),
 )
 def test_most_random_stars_with_corners_are_right():
